@@ -1,0 +1,1 @@
+//! The robot file (contract section 2).
