@@ -1,1 +1,667 @@
-//! (module under construction)
+//! Logged drives in: ROS 2 MCAP files and rosbag2 folders, read through a sans-io decoder,
+//! mapped through the robot file onto the contract's roles (camera, camera_info, tf, imu,
+//! wheels, odom) and decoded into [`LogEvent`]s in log-time order.
+//!
+//! Bad messages (a short CDR payload, an image whose size does not match, NaN readings, a
+//! timestamp that goes backwards within its topic) are counted and skipped, never fatal; a
+//! broken file (truncated, bad chunk CRC, unknown compression) ends the stream with an error
+//! after every message that could be read.
+
+pub mod cdr;
+pub mod inspect;
+pub mod msg;
+pub mod reader;
+
+use crate::robot::{Robot, RobotError, RobotSource};
+use msg::{CameraInfo, CompressedImage, Image, Imu, JointState, MsgType, Odometry, TfMessage};
+use reader::{MergedReader, RawMessage, ReadOptions, Source, StreamReader};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// Why a log could not be read.
+#[derive(Debug, Error)]
+pub enum LogError {
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {source} (at or before byte {offset}, after {messages_read} messages). {hint}", hint = mcap_hint(source))]
+    Mcap {
+        path: String,
+        offset: u64,
+        messages_read: u64,
+        source: mcap::McapError,
+    },
+    #[error("{path} is not a drive: {why}")]
+    NotADrive { path: String, why: String },
+    #[error("{path} has no robot file: pass --robot FILE (see the README for its format), or record a `robot.toml` attachment into the log")]
+    NoRobot { path: String },
+    #[error("robot.toml attachment of {path}: {source}")]
+    AttachedRobot { path: String, source: RobotError },
+    #[error(transparent)]
+    Robot(#[from] RobotError),
+    #[error("{path} has no {role} topic `{topic}` ({hint}); the log has: {available}")]
+    MissingTopic {
+        path: String,
+        role: &'static str,
+        topic: String,
+        hint: &'static str,
+        available: String,
+    },
+    #[error("image on {topic} at {t_ns} ns: {why}")]
+    Image {
+        topic: String,
+        t_ns: i64,
+        why: String,
+    },
+}
+
+fn mcap_hint(e: &mcap::McapError) -> &'static str {
+    use mcap::McapError as E;
+    match e {
+        E::UnexpectedEof | E::BadFooter | E::BadMagic => {
+            "The file is truncated or not an MCAP: was the recording cut short? Messages before the break were read; `mcap recover` can rebuild the file's end"
+        }
+        E::BadChunkCrc { .. } | E::BadDataCrc { .. } => {
+            "A chunk is corrupt: the file was damaged after it was written"
+        }
+        E::UnsupportedCompression(_) => {
+            "Only zstd, lz4 and uncompressed chunks are read: re-compress with `mcap compress --compression zstd`"
+        }
+        E::RecordTooLarge { .. } | E::ChunkTooLarge(_) => {
+            "A record claims an absurd length: the file is corrupt"
+        }
+        _ => "The file is not a valid MCAP",
+    }
+}
+
+/// A problem with one message: counted and skipped.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Problem {
+    /// The CDR payload could not be decoded (too short, absurd length, bad encapsulation).
+    Decode(String),
+    /// A reading was NaN or infinite.
+    NonFinite,
+    /// The log time went backwards within the topic.
+    Backwards,
+    /// A wheel joint of the robot file is missing from the JointState.
+    MissingJoint(String),
+    /// A raw image whose data length is not height × step, or an unknown encoding.
+    BadImage(String),
+    /// The schema or message encoding is not one this crate reads.
+    Unsupported(String),
+}
+
+impl std::fmt::Display for Problem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Problem::Decode(e) => write!(f, "undecodable CDR: {e}"),
+            Problem::NonFinite => write!(f, "NaN or Inf reading"),
+            Problem::Backwards => write!(f, "timestamp goes backwards"),
+            Problem::MissingJoint(j) => write!(f, "wheel joint `{j}` missing from JointState"),
+            Problem::BadImage(e) => write!(f, "bad image: {e}"),
+            Problem::Unsupported(e) => write!(f, "unsupported: {e}"),
+        }
+    }
+}
+
+/// The contract's roles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    Camera,
+    CameraInfo,
+    Tf,
+    Imu,
+    Wheels,
+    Odom,
+}
+
+impl Role {
+    pub const ALL: [Role; 6] = [
+        Role::Camera,
+        Role::CameraInfo,
+        Role::Tf,
+        Role::Imu,
+        Role::Wheels,
+        Role::Odom,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Camera => "camera",
+            Role::CameraInfo => "camera_info",
+            Role::Tf => "tf",
+            Role::Imu => "imu",
+            Role::Wheels => "wheels",
+            Role::Odom => "odom",
+        }
+    }
+    /// The message types a topic of this role may carry.
+    pub fn accepts(self, t: MsgType) -> bool {
+        matches!(
+            (self, t),
+            (Role::Camera, MsgType::CompressedImage | MsgType::Image)
+                | (Role::CameraInfo, MsgType::CameraInfo)
+                | (Role::Tf, MsgType::TfMessage)
+                | (Role::Imu, MsgType::Imu)
+                | (Role::Wheels, MsgType::JointState)
+                | (Role::Odom, MsgType::Odometry)
+        )
+    }
+    /// Whether a drive without it is refused (contract section 1).
+    pub fn required(self) -> bool {
+        matches!(self, Role::Camera | Role::Imu | Role::Wheels | Role::Odom)
+    }
+}
+
+/// The role of a topic under a robot file, if any.
+pub fn role_of(topic: &str, robot: &Robot) -> Option<Role> {
+    let t = &robot.topics;
+    if topic == t.image || topic == t.image_raw {
+        Some(Role::Camera)
+    } else if topic == t.camera_info {
+        Some(Role::CameraInfo)
+    } else if topic == t.tf_static {
+        Some(Role::Tf)
+    } else if topic == t.imu {
+        Some(Role::Imu)
+    } else if topic == t.joint_states {
+        Some(Role::Wheels)
+    } else if topic == t.odom {
+        Some(Role::Odom)
+    } else {
+        None
+    }
+}
+
+/// How an image is stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageKind {
+    Compressed,
+    Raw,
+}
+
+/// A camera frame, not yet decoded (decoding is the costly part, so callers choose).
+#[derive(Debug, Clone)]
+pub struct ImageMsg {
+    pub t_ns: i64,
+    pub topic: std::sync::Arc<str>,
+    pub kind: ImageKind,
+    /// The whole CDR payload.
+    pub payload: Vec<u8>,
+}
+
+impl ImageMsg {
+    fn err(&self, why: impl Into<String>) -> LogError {
+        LogError::Image {
+            topic: self.topic.to_string(),
+            t_ns: self.t_ns,
+            why: why.into(),
+        }
+    }
+
+    /// The compressed bytes and format, for a compressed image.
+    pub fn compressed(&self) -> Result<CompressedImage<'_>, LogError> {
+        CompressedImage::decode(&self.payload).map_err(|e| self.err(e.to_string()))
+    }
+
+    /// Decodes to RGB.
+    pub fn decode(&self) -> Result<image::RgbImage, LogError> {
+        match self.kind {
+            ImageKind::Compressed => {
+                let c = self.compressed()?;
+                let format = compressed_format(&c.format).ok_or_else(|| {
+                    self.err(format!(
+                        "unknown compressed format `{}`: only jpeg and png are read",
+                        c.format
+                    ))
+                })?;
+                let img = image::load_from_memory_with_format(c.data, format)
+                    .map_err(|e| self.err(format!("cannot decode {:?}: {e}", format)))?;
+                Ok(img.into_rgb8())
+            }
+            ImageKind::Raw => {
+                let raw = Image::decode(&self.payload).map_err(|e| self.err(e.to_string()))?;
+                raw_to_rgb(&raw).map_err(|why| self.err(why))
+            }
+        }
+    }
+}
+
+fn compressed_format(format: &str) -> Option<image::ImageFormat> {
+    let f = format.to_ascii_lowercase();
+    if f.contains("jpeg") || f.contains("jpg") {
+        Some(image::ImageFormat::Jpeg)
+    } else if f.contains("png") {
+        Some(image::ImageFormat::Png)
+    } else {
+        None
+    }
+}
+
+/// Checks a raw image's size and converts it to RGB.
+pub fn raw_to_rgb(raw: &Image<'_>) -> Result<image::RgbImage, String> {
+    let channels: usize = match raw.encoding.as_str() {
+        "rgb8" | "bgr8" => 3,
+        "rgba8" | "bgra8" => 4,
+        "mono8" => 1,
+        other => {
+            return Err(format!(
+                "unknown encoding `{other}`: rgb8, bgr8, rgba8, bgra8 and mono8 are read"
+            ))
+        }
+    };
+    let (w, h, step) = (raw.width as usize, raw.height as usize, raw.step as usize);
+    let expected = h.checked_mul(step).ok_or("height × step overflows")?;
+    if raw.data.len() != expected {
+        return Err(format!(
+            "data is {} bytes, but height × step = {h} × {step} = {expected}",
+            raw.data.len()
+        ));
+    }
+    if step < w.saturating_mul(channels) {
+        return Err(format!("step {step} is less than width × {channels} bytes"));
+    }
+    let mut out = image::RgbImage::new(raw.width, raw.height);
+    for (y, row) in raw.data.chunks_exact(step.max(1)).take(h).enumerate() {
+        for x in 0..w {
+            let p = &row[x * channels..x * channels + channels];
+            let rgb = match raw.encoding.as_str() {
+                "rgb8" | "rgba8" => [p[0], p[1], p[2]],
+                "bgr8" | "bgra8" => [p[2], p[1], p[0]],
+                _ => [p[0], p[0], p[0]],
+            };
+            out.put_pixel(x as u32, y as u32, image::Rgb(rgb));
+        }
+    }
+    Ok(out)
+}
+
+/// A decoded message, by role. Times are the log time in nanoseconds.
+#[derive(Debug, Clone)]
+pub enum LogEvent {
+    Image(ImageMsg),
+    CameraInfo {
+        t_ns: i64,
+        info: CameraInfo,
+    },
+    Tf {
+        t_ns: i64,
+        tf: TfMessage,
+    },
+    Imu {
+        t_ns: i64,
+        /// m/s², gravity included, base_link axes.
+        linear_acceleration: [f64; 3],
+        angular_velocity: [f64; 3],
+    },
+    /// Wheel velocities (rad/s) and efforts (N·m), in the robot file's `wheel_joints` order.
+    Wheels {
+        t_ns: i64,
+        velocity: Vec<f64>,
+        effort: Vec<f64>,
+    },
+    Odom {
+        t_ns: i64,
+        /// Pose of base_footprint in odom.
+        position: [f64; 3],
+        /// Quaternion x, y, z, w.
+        orientation: [f64; 4],
+        /// Forward ground speed, m/s.
+        speed_mps: f64,
+        /// Yaw rate, rad/s.
+        yaw_rate: f64,
+    },
+}
+
+impl LogEvent {
+    pub fn t_ns(&self) -> i64 {
+        match self {
+            LogEvent::Image(m) => m.t_ns,
+            LogEvent::CameraInfo { t_ns, .. }
+            | LogEvent::Tf { t_ns, .. }
+            | LogEvent::Imu { t_ns, .. }
+            | LogEvent::Wheels { t_ns, .. }
+            | LogEvent::Odom { t_ns, .. } => *t_ns,
+        }
+    }
+}
+
+fn finite(xs: &[f64]) -> bool {
+    xs.iter().all(|x| x.is_finite())
+}
+
+/// Decodes one raw message for its role. `Ok(None)` for topics without a role.
+pub fn decode_event(raw: &RawMessage, robot: &Robot) -> Result<Option<LogEvent>, Problem> {
+    let Some(role) = role_of(&raw.channel.topic, robot) else {
+        return Ok(None);
+    };
+    if &*raw.channel.message_encoding != "cdr" {
+        return Err(Problem::Unsupported(format!(
+            "message encoding `{}` (only cdr is read)",
+            raw.channel.message_encoding
+        )));
+    }
+    let ty = MsgType::from_schema_name(&raw.channel.schema_name)
+        .filter(|t| role.accepts(*t))
+        .ok_or_else(|| {
+            Problem::Unsupported(format!(
+                "schema `{}` for the {} role",
+                raw.channel.schema_name,
+                role.name()
+            ))
+        })?;
+    let t_ns = raw.log_time_ns as i64;
+    let d = |e: cdr::CdrError| Problem::Decode(e.to_string());
+    let event = match ty {
+        MsgType::CompressedImage | MsgType::Image => {
+            let kind = if ty == MsgType::Image {
+                // Check the size now, so bad frames are counted where they are read.
+                let img = Image::decode(&raw.data).map_err(d)?;
+                let channels = match img.encoding.as_str() {
+                    "rgb8" | "bgr8" => 3u64,
+                    "rgba8" | "bgra8" => 4,
+                    "mono8" => 1,
+                    other => return Err(Problem::BadImage(format!("unknown encoding `{other}`"))),
+                };
+                let expected = u64::from(img.height) * u64::from(img.step);
+                if img.data.len() as u64 != expected
+                    || u64::from(img.step) < u64::from(img.width) * channels
+                {
+                    return Err(Problem::BadImage(format!(
+                        "data is {} bytes, height × step is {expected}",
+                        img.data.len()
+                    )));
+                }
+                ImageKind::Raw
+            } else {
+                let c = CompressedImage::decode(&raw.data).map_err(d)?;
+                if compressed_format(&c.format).is_none() {
+                    return Err(Problem::BadImage(format!("unknown format `{}`", c.format)));
+                }
+                ImageKind::Compressed
+            };
+            LogEvent::Image(ImageMsg {
+                t_ns,
+                topic: raw.channel.topic.clone(),
+                kind,
+                payload: raw.data.clone(),
+            })
+        }
+        MsgType::CameraInfo => LogEvent::CameraInfo {
+            t_ns,
+            info: CameraInfo::decode(&raw.data).map_err(d)?,
+        },
+        MsgType::TfMessage => LogEvent::Tf {
+            t_ns,
+            tf: TfMessage::decode(&raw.data).map_err(d)?,
+        },
+        MsgType::Imu => {
+            let m = Imu::decode(&raw.data).map_err(d)?;
+            if !finite(&m.linear_acceleration) || !finite(&m.angular_velocity) {
+                return Err(Problem::NonFinite);
+            }
+            LogEvent::Imu {
+                t_ns,
+                linear_acceleration: m.linear_acceleration,
+                angular_velocity: m.angular_velocity,
+            }
+        }
+        MsgType::JointState => {
+            let m = JointState::decode(&raw.data).map_err(d)?;
+            let joints = &robot.vehicle.wheel_joints;
+            let mut velocity = Vec::with_capacity(joints.len());
+            let mut effort = Vec::with_capacity(joints.len());
+            for j in joints {
+                let i = m
+                    .name
+                    .iter()
+                    .position(|n| n == j)
+                    .ok_or_else(|| Problem::MissingJoint(j.clone()))?;
+                let (Some(&v), Some(&e)) = (m.velocity.get(i), m.effort.get(i)) else {
+                    return Err(Problem::Decode(format!(
+                        "joint `{j}` has no velocity or effort entry"
+                    )));
+                };
+                velocity.push(v);
+                effort.push(e);
+            }
+            if !finite(&velocity) || !finite(&effort) {
+                return Err(Problem::NonFinite);
+            }
+            LogEvent::Wheels {
+                t_ns,
+                velocity,
+                effort,
+            }
+        }
+        MsgType::Odometry => {
+            let m = Odometry::decode(&raw.data).map_err(d)?;
+            if !finite(&m.position)
+                || !finite(&m.orientation)
+                || !finite(&m.linear)
+                || !finite(&m.angular)
+            {
+                return Err(Problem::NonFinite);
+            }
+            LogEvent::Odom {
+                t_ns,
+                position: m.position,
+                orientation: m.orientation,
+                speed_mps: m.linear[0],
+                yaw_rate: m.angular[2],
+            }
+        }
+    };
+    Ok(Some(event))
+}
+
+/// Counts of what was read and skipped, per topic.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct TopicCounts {
+    pub messages: u64,
+    pub problems: BTreeMap<String, u64>,
+    pub last_time_ns: Option<u64>,
+}
+
+/// Opening options for a drive.
+#[derive(Debug, Clone, Default)]
+pub struct DriveOptions {
+    /// The robot file; without it the log's `robot.toml` attachment is used.
+    pub robot: Option<PathBuf>,
+    pub read: ReadOptions,
+}
+
+/// An open drive: its inputs, its robot, and the decoded event stream.
+pub struct Drive {
+    name: String,
+    reader: MergedReader,
+    robot: Robot,
+    robot_source: RobotSource,
+    counts: BTreeMap<String, TopicCounts>,
+    saw_compressed: bool,
+}
+
+/// The inputs behind a path: `-` is stdin, a folder is a rosbag2 folder, else one file.
+pub fn open_sources(path: &str, read: ReadOptions) -> Result<Vec<StreamReader>, LogError> {
+    if path == "-" {
+        return Ok(vec![StreamReader::open(Source::Stdin, 0, read)?]);
+    }
+    let p = Path::new(path);
+    let files = if p.is_dir() {
+        reader::rosbag2_files(p)?
+    } else {
+        vec![p.to_path_buf()]
+    };
+    files
+        .into_iter()
+        .enumerate()
+        .map(|(i, f)| StreamReader::open(Source::File(f), i, read))
+        .collect()
+}
+
+/// Finds the robot: the `--robot` file, else a `robot.toml` attachment.
+pub fn resolve_robot(
+    path: &str,
+    robot: Option<&Path>,
+    reader: &mut MergedReader,
+) -> Result<(Robot, RobotSource), LogError> {
+    if let Some(file) = robot {
+        return Ok((
+            Robot::from_file(file)?,
+            RobotSource::File(file.display().to_string()),
+        ));
+    }
+    let from_attachment = |bytes: &[u8]| -> Result<(Robot, RobotSource), LogError> {
+        let text = String::from_utf8_lossy(bytes);
+        Robot::from_toml(&text, RobotSource::Attachment)
+            .map(|r| (r, RobotSource::Attachment))
+            .map_err(|source| LogError::AttachedRobot {
+                path: path.to_string(),
+                source,
+            })
+    };
+    // Seekable files: look in the summary's attachment index first.
+    for src in reader.sources() {
+        if let Source::File(f) = src {
+            if let Some(bytes) = reader::find_attachment(f, "robot.toml")? {
+                return from_attachment(&bytes);
+            }
+        }
+    }
+    // Streams: an attachment recorded at the start.
+    reader.prime()?;
+    if let Some((_, bytes)) = reader.attachments().iter().find(|(n, _)| n == "robot.toml") {
+        return from_attachment(bytes);
+    }
+    Err(LogError::NoRobot {
+        path: path.to_string(),
+    })
+}
+
+impl Drive {
+    /// Opens a drive (file, rosbag2 folder or `-`) and finds its robot.
+    pub fn open(path: &str, options: &DriveOptions) -> Result<Self, LogError> {
+        let mut reader = MergedReader::new(open_sources(path, options.read)?);
+        let (robot, robot_source) = resolve_robot(path, options.robot.as_deref(), &mut reader)?;
+        Ok(Self {
+            name: path.to_string(),
+            reader,
+            robot,
+            robot_source,
+            counts: BTreeMap::new(),
+            saw_compressed: false,
+        })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    pub fn robot(&self) -> &Robot {
+        &self.robot
+    }
+    pub fn robot_source(&self) -> &RobotSource {
+        &self.robot_source
+    }
+    /// What was read and skipped so far, per topic.
+    pub fn counts(&self) -> &BTreeMap<String, TopicCounts> {
+        &self.counts
+    }
+    /// Total messages skipped for a problem.
+    pub fn problems(&self) -> u64 {
+        self.counts.values().flat_map(|c| c.problems.values()).sum()
+    }
+
+    /// The next event with a role, in log-time order. Bad messages are counted, logged and
+    /// skipped; an error ends the stream.
+    pub fn next_event(&mut self) -> Result<Option<LogEvent>, LogError> {
+        while let Some(raw) = self.reader.next_message()? {
+            let counts = self
+                .counts
+                .entry(raw.channel.topic.to_string())
+                .or_default();
+            counts.messages += 1;
+            if counts
+                .last_time_ns
+                .is_some_and(|last| raw.log_time_ns < last)
+            {
+                *counts
+                    .problems
+                    .entry(Problem::Backwards.to_string())
+                    .or_default() += 1;
+                tracing::warn!(topic = %raw.channel.topic, t_ns = raw.log_time_ns, "timestamp goes backwards: message skipped");
+                continue;
+            }
+            counts.last_time_ns = Some(raw.log_time_ns);
+            match decode_event(&raw, &self.robot) {
+                Ok(Some(LogEvent::Image(img))) => {
+                    // Prefer the compressed topic when both are logged (contract section 1).
+                    if img.kind == ImageKind::Compressed {
+                        self.saw_compressed = true;
+                    } else if self.saw_compressed {
+                        continue;
+                    }
+                    return Ok(Some(LogEvent::Image(img)));
+                }
+                Ok(Some(event)) => return Ok(Some(event)),
+                Ok(None) => {}
+                Err(problem) => {
+                    tracing::debug!(topic = %raw.channel.topic, t_ns = raw.log_time_ns, %problem, "message skipped");
+                    *counts.problems.entry(problem.to_string()).or_default() += 1;
+                }
+            }
+        }
+        Ok(None)
+    }
+
+    /// Checks that every required role was seen, naming what is missing.
+    pub fn check_roles(&self) -> Result<(), LogError> {
+        let seen: Vec<&String> = self.counts.keys().collect();
+        for role in Role::ALL.into_iter().filter(|r| r.required()) {
+            let has = self
+                .counts
+                .keys()
+                .any(|t| role_of(t, &self.robot) == Some(role));
+            if !has {
+                return Err(missing_topic(&self.name, role, &self.robot, &seen));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The error for a drive lacking a role.
+pub fn missing_topic(path: &str, role: Role, robot: &Robot, seen: &[&String]) -> LogError {
+    let t = &robot.topics;
+    let (topic, hint) = match role {
+        Role::Camera => (
+            format!("{} (or {})", t.image, t.image_raw),
+            "set [topics] image or image_raw in the robot file",
+        ),
+        Role::CameraInfo => (t.camera_info.clone(), "set [topics] camera_info"),
+        Role::Tf => (t.tf_static.clone(), "set [topics] tf_static"),
+        Role::Imu => (t.imu.clone(), "set [topics] imu in the robot file"),
+        Role::Wheels => (
+            t.joint_states.clone(),
+            "set [topics] joint_states in the robot file",
+        ),
+        Role::Odom => (t.odom.clone(), "set [topics] odom in the robot file"),
+    };
+    LogError::MissingTopic {
+        path: path.to_string(),
+        role: role.name(),
+        topic,
+        hint,
+        available: if seen.is_empty() {
+            "no topics at all".into()
+        } else {
+            seen.iter()
+                .map(|s| s.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        },
+    }
+}

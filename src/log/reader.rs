@@ -1,0 +1,473 @@
+//! Reading MCAP bytes: a sans-io decoder on top of `mcap::sans_io::LinearReader` that does no
+//! I/O of its own, and thin drivers that feed it from a file, a pipe, a file still being
+//! written, or every file of a rosbag2 folder merged in log-time order.
+
+use mcap::records::{op, Record};
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use mcap::McapError;
+use std::collections::HashMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use super::LogError;
+
+/// No single record may claim more than this: a hostile length is refused, not allocated.
+pub const RECORD_LENGTH_LIMIT: usize = 512 << 20;
+
+/// A channel as declared in the log.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelInfo {
+    pub topic: Arc<str>,
+    pub message_encoding: Arc<str>,
+    pub schema_name: Arc<str>,
+    pub schema_encoding: Arc<str>,
+}
+
+/// One message as stored in the log, payload not yet decoded.
+#[derive(Debug, Clone)]
+pub struct RawMessage {
+    pub channel: Arc<ChannelInfo>,
+    pub log_time_ns: u64,
+    /// The CDR payload.
+    pub data: Vec<u8>,
+    /// Which input file (for a rosbag2 folder).
+    pub file_index: usize,
+    /// Bytes of the input consumed when this message came out (an upper bound on its offset).
+    pub offset: u64,
+}
+
+/// What the decoder yields.
+#[derive(Debug)]
+pub enum DecodeEvent {
+    /// Feed at least this many bytes (a hint) with [`McapDecoder::insert`].
+    NeedData(usize),
+    Message(RawMessage),
+    Attachment {
+        name: String,
+        data: Vec<u8>,
+    },
+}
+
+/// A sans-io MCAP decoder: the caller feeds bytes, it yields messages and attachments.
+pub struct McapDecoder {
+    reader: LinearReader,
+    schemas: HashMap<u16, (Arc<str>, Arc<str>)>,
+    channels: HashMap<u16, Arc<ChannelInfo>>,
+    fed: u64,
+    past_data_end: bool,
+    file_index: usize,
+}
+
+impl McapDecoder {
+    pub fn new(file_index: usize) -> Self {
+        let options = LinearReaderOptions::default()
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(RECORD_LENGTH_LIMIT);
+        Self {
+            reader: LinearReader::new_with_options(options),
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            fed: 0,
+            past_data_end: false,
+            file_index,
+        }
+    }
+
+    /// Bytes fed so far.
+    pub fn bytes_fed(&self) -> u64 {
+        self.fed
+    }
+
+    /// A buffer to fill with up to `n` bytes.
+    pub fn insert(&mut self, n: usize) -> &mut [u8] {
+        self.reader.insert(n)
+    }
+
+    /// Reports how many bytes were written into the last buffer (0 = end of input).
+    pub fn notify_read(&mut self, n: usize) {
+        self.fed += n as u64;
+        self.reader.notify_read(n);
+    }
+
+    /// The next event; `Ok(None)` at the end of the log.
+    pub fn next_event(&mut self) -> Result<Option<DecodeEvent>, McapError> {
+        loop {
+            let Some(event) = self.reader.next_event() else {
+                return Ok(None);
+            };
+            match event? {
+                LinearReadEvent::ReadRequest(n) => return Ok(Some(DecodeEvent::NeedData(n))),
+                LinearReadEvent::Record { opcode, data } => {
+                    if opcode == op::DATA_END {
+                        self.past_data_end = true;
+                        continue;
+                    }
+                    if self.past_data_end {
+                        continue; // the summary repeats what we have seen
+                    }
+                    match mcap::parse_record(opcode, data)? {
+                        Record::Schema { header, data: _ } => {
+                            self.schemas
+                                .insert(header.id, (header.name.into(), header.encoding.into()));
+                        }
+                        Record::Channel(ch) => {
+                            let (schema_name, schema_encoding) = self
+                                .schemas
+                                .get(&ch.schema_id)
+                                .cloned()
+                                .unwrap_or_else(|| ("".into(), "".into()));
+                            self.channels.insert(
+                                ch.id,
+                                Arc::new(ChannelInfo {
+                                    topic: ch.topic.into(),
+                                    message_encoding: ch.message_encoding.into(),
+                                    schema_name,
+                                    schema_encoding,
+                                }),
+                            );
+                        }
+                        Record::Message { header, data } => {
+                            let channel = self.channels.get(&header.channel_id).cloned().ok_or(
+                                McapError::UnknownChannel(header.sequence, header.channel_id),
+                            )?;
+                            return Ok(Some(DecodeEvent::Message(RawMessage {
+                                channel,
+                                log_time_ns: header.log_time,
+                                data: data.into_owned(),
+                                file_index: self.file_index,
+                                offset: self.fed,
+                            })));
+                        }
+                        Record::Attachment { header, data, .. } => {
+                            return Ok(Some(DecodeEvent::Attachment {
+                                name: header.name,
+                                data: data.into_owned(),
+                            }));
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Where log bytes come from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Source {
+    File(PathBuf),
+    Stdin,
+}
+
+impl std::fmt::Display for Source {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Source::File(p) => write!(f, "{}", p.display()),
+            Source::Stdin => write!(f, "<stdin>"),
+        }
+    }
+}
+
+/// How to read.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ReadOptions {
+    /// Keep waiting at the end of the file for more bytes (a log still being written).
+    pub follow: bool,
+    /// With `follow`, give up after this long without new bytes (default 10 s).
+    pub follow_idle: Option<Duration>,
+}
+
+/// Drives an [`McapDecoder`] from a blocking reader.
+pub struct StreamReader {
+    source: Source,
+    input: Box<dyn Read + Send>,
+    decoder: McapDecoder,
+    options: ReadOptions,
+    done: bool,
+    messages: u64,
+}
+
+impl StreamReader {
+    pub fn open(source: Source, file_index: usize, options: ReadOptions) -> Result<Self, LogError> {
+        let input: Box<dyn Read + Send> = match &source {
+            Source::File(p) => Box::new(std::fs::File::open(p).map_err(|e| LogError::Io {
+                path: p.display().to_string(),
+                source: e,
+            })?),
+            Source::Stdin => Box::new(std::io::stdin()),
+        };
+        Ok(Self::from_reader(source, input, file_index, options))
+    }
+
+    pub fn from_reader(
+        source: Source,
+        input: Box<dyn Read + Send>,
+        file_index: usize,
+        options: ReadOptions,
+    ) -> Self {
+        Self {
+            source,
+            input,
+            decoder: McapDecoder::new(file_index),
+            options,
+            done: false,
+            messages: 0,
+        }
+    }
+
+    pub fn source(&self) -> &Source {
+        &self.source
+    }
+
+    /// The next message or attachment; `Ok(None)` at the end.
+    pub fn next_event(&mut self) -> Result<Option<DecodeEvent>, LogError> {
+        if self.done {
+            return Ok(None);
+        }
+        let mut idle_since: Option<Instant> = None;
+        loop {
+            let event = match self.decoder.next_event() {
+                Ok(e) => e,
+                Err(e) => {
+                    self.done = true;
+                    return Err(LogError::Mcap {
+                        path: self.source.to_string(),
+                        offset: self.decoder.bytes_fed(),
+                        messages_read: self.messages,
+                        source: e,
+                    });
+                }
+            };
+            match event {
+                None => {
+                    self.done = true;
+                    return Ok(None);
+                }
+                Some(DecodeEvent::NeedData(n)) => {
+                    let buf = self.decoder.insert(n.clamp(4096, 1 << 22));
+                    let got = match self.input.read(buf) {
+                        Ok(got) => got,
+                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => 0,
+                        Err(e) => {
+                            self.done = true;
+                            return Err(LogError::Io {
+                                path: self.source.to_string(),
+                                source: e,
+                            });
+                        }
+                    };
+                    if got == 0 && self.options.follow {
+                        let since = *idle_since.get_or_insert_with(Instant::now);
+                        let limit = self.options.follow_idle.unwrap_or(Duration::from_secs(10));
+                        if since.elapsed() < limit {
+                            // No notify: a 0 would tell the decoder the log has ended.
+                            std::thread::sleep(Duration::from_millis(50));
+                            continue;
+                        }
+                    }
+                    idle_since = None;
+                    self.decoder.notify_read(got);
+                }
+                Some(e @ DecodeEvent::Message(_)) => {
+                    self.messages += 1;
+                    return Ok(Some(e));
+                }
+                Some(e) => return Ok(Some(e)),
+            }
+        }
+    }
+}
+
+/// Lists the `.mcap` files of a rosbag2 folder, in the order `metadata.yaml` gives (or by
+/// name when it lists none).
+pub fn rosbag2_files(dir: &Path) -> Result<Vec<PathBuf>, LogError> {
+    let meta = dir.join("metadata.yaml");
+    let io = |e: std::io::Error| LogError::Io {
+        path: dir.display().to_string(),
+        source: e,
+    };
+    let listed: Vec<PathBuf> = match std::fs::read_to_string(&meta) {
+        Ok(text) => text
+            .lines()
+            .map(str::trim)
+            .filter_map(|l| l.strip_prefix("- "))
+            .map(|l| l.trim().trim_matches(['"', '\'']))
+            .filter(|l| l.ends_with(".mcap"))
+            .map(|l| dir.join(l))
+            .collect(),
+        Err(_) => {
+            return Err(LogError::NotADrive {
+                path: dir.display().to_string(),
+                why: "a folder counts as a drive only when it is a rosbag2 folder with a metadata.yaml beside its .mcap files".into(),
+            })
+        }
+    };
+    let mut files = if listed.is_empty() {
+        let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
+            .map_err(io)?
+            .filter_map(Result::ok)
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+            .collect();
+        found.sort();
+        found
+    } else {
+        listed
+    };
+    files.dedup();
+    if files.is_empty() {
+        return Err(LogError::NotADrive {
+            path: dir.display().to_string(),
+            why: "the rosbag2 folder holds no .mcap file".into(),
+        });
+    }
+    Ok(files)
+}
+
+/// Finds an attachment by name through the summary section of a seekable MCAP file,
+/// without reading the data section. `Ok(None)` when the file has no such attachment or no
+/// attachment index.
+pub fn find_attachment(path: &Path, name: &str) -> Result<Option<Vec<u8>>, LogError> {
+    use std::io::{Seek, SeekFrom};
+    let io = |e: std::io::Error| LogError::Io {
+        path: path.display().to_string(),
+        source: e,
+    };
+    let mut f = std::fs::File::open(path).map_err(io)?;
+    let len = f.metadata().map_err(io)?.len();
+    // Footer record: opcode(1) + length(8) + summary_start(8) + summary_offset_start(8) +
+    // crc(4), then the 8-byte magic.
+    const FOOTER: u64 = 1 + 8 + 20 + 8;
+    if len < FOOTER + 8 {
+        return Ok(None);
+    }
+    f.seek(SeekFrom::Start(len - FOOTER)).map_err(io)?;
+    let mut footer = [0u8; FOOTER as usize];
+    f.read_exact(&mut footer).map_err(io)?;
+    if footer[0] != op::FOOTER || &footer[29..] != mcap::MAGIC {
+        return Ok(None);
+    }
+    let summary_start = u64::from_le_bytes(footer[9..17].try_into().unwrap_or_default());
+    if summary_start == 0 || summary_start >= len - FOOTER {
+        return Ok(None);
+    }
+    let summary_len = (len - FOOTER - summary_start) as usize;
+    if summary_len > RECORD_LENGTH_LIMIT {
+        return Ok(None);
+    }
+    f.seek(SeekFrom::Start(summary_start)).map_err(io)?;
+    let mut summary = vec![0u8; summary_len];
+    f.read_exact(&mut summary).map_err(io)?;
+    let mut pos = 0usize;
+    while pos + 9 <= summary.len() {
+        let opcode = summary[pos];
+        let rec_len = u64::from_le_bytes(summary[pos + 1..pos + 9].try_into().unwrap_or_default());
+        let end = (pos as u64 + 9).saturating_add(rec_len);
+        if end > summary.len() as u64 {
+            break;
+        }
+        let body = &summary[pos + 9..end as usize];
+        pos = end as usize;
+        if opcode != op::ATTACHMENT_INDEX {
+            continue;
+        }
+        let Ok(Record::AttachmentIndex(index)) = mcap::parse_record(opcode, body) else {
+            continue;
+        };
+        if index.name != name || index.length > RECORD_LENGTH_LIMIT as u64 {
+            continue;
+        }
+        f.seek(SeekFrom::Start(index.offset)).map_err(io)?;
+        let mut rec = vec![0u8; index.length as usize];
+        f.read_exact(&mut rec).map_err(io)?;
+        if rec.len() < 9 {
+            return Ok(None);
+        }
+        let mcap_err = |e: McapError| LogError::Mcap {
+            path: path.display().to_string(),
+            offset: index.offset,
+            messages_read: 0,
+            source: e,
+        };
+        if let Record::Attachment { data, .. } =
+            mcap::parse_record(rec[0], &rec[9..]).map_err(mcap_err)?
+        {
+            return Ok(Some(data.into_owned()));
+        }
+    }
+    Ok(None)
+}
+
+/// Every input of a drive, merged in log-time order (a k-way merge with one pending message
+/// per input). Attachments are passed through as they come.
+pub struct MergedReader {
+    inputs: Vec<StreamReader>,
+    pending: Vec<Option<RawMessage>>,
+    primed: bool,
+    attachments: Vec<(String, Vec<u8>)>,
+}
+
+impl MergedReader {
+    pub fn new(inputs: Vec<StreamReader>) -> Self {
+        let n = inputs.len();
+        Self {
+            inputs,
+            pending: (0..n).map(|_| None).collect(),
+            primed: false,
+            attachments: Vec::new(),
+        }
+    }
+
+    /// The inputs' sources.
+    pub fn sources(&self) -> Vec<&Source> {
+        self.inputs.iter().map(StreamReader::source).collect()
+    }
+
+    /// Attachments seen so far (name, bytes).
+    pub fn attachments(&self) -> &[(String, Vec<u8>)] {
+        &self.attachments
+    }
+
+    fn refill(&mut self, i: usize) -> Result<(), LogError> {
+        while self.pending[i].is_none() {
+            match self.inputs[i].next_event()? {
+                None => break,
+                Some(DecodeEvent::Message(m)) => self.pending[i] = Some(m),
+                Some(DecodeEvent::Attachment { name, data }) => self.attachments.push((name, data)),
+                Some(DecodeEvent::NeedData(_)) => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads until the first message of every input is known (so attachments written at the
+    /// start are seen).
+    pub fn prime(&mut self) -> Result<(), LogError> {
+        if !self.primed {
+            self.primed = true;
+            for i in 0..self.inputs.len() {
+                self.refill(i)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The next message in log-time order across inputs.
+    pub fn next_message(&mut self) -> Result<Option<RawMessage>, LogError> {
+        self.prime()?;
+        let next = self
+            .pending
+            .iter()
+            .enumerate()
+            .filter_map(|(i, m)| m.as_ref().map(|m| (m.log_time_ns, i)))
+            .min();
+        let Some((_, i)) = next else {
+            return Ok(None);
+        };
+        let out = self.pending[i].take();
+        self.refill(i)?;
+        Ok(out)
+    }
+}
