@@ -11,6 +11,7 @@ pub mod cdr;
 pub mod inspect;
 pub mod msg;
 pub mod reader;
+pub mod write;
 
 use crate::robot::{Robot, RobotError, RobotSource};
 use msg::{CameraInfo, CompressedImage, Image, Imu, JointState, MsgType, Odometry, TfMessage};

@@ -1,0 +1,431 @@
+//! Recording a simulated drive: the vehicle moves through the world, its sensors are sampled
+//! at realistic rates with noise, the camera renders the ground, and everything goes to an
+//! MCAP file exactly as `ros2 bag record` would write it, with the robot file attached as
+//! `robot.toml`. Beside it goes the truth: the world and the vehicle's true poses.
+
+use super::render::{camera_pose, encode_jpeg, ExposureDrift, Renderer};
+use super::texture::TextureSet;
+use super::vehicle::{Ground, RouteKind, Vehicle, VehicleParams, G};
+use super::world::{TerrainKind, World};
+use crate::log::msg::{
+    CameraInfo, CompressedImage, Header, Imu, JointState, MsgType, Odometry, TfMessage, Time,
+    TransformStamped,
+};
+use crate::log::write::RosWriter;
+use crate::log::LogError;
+use crate::robot::Robot;
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use thiserror::Error;
+
+/// The log time of a simulated drive's start (ns).
+pub const T0_NS: i64 = 1_700_000_000_000_000_000;
+/// The camera's optical frame name.
+pub const CAMERA_FRAME: &str = "camera_optical_frame";
+
+#[derive(Debug, Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Log(#[from] LogError),
+    #[error(transparent)]
+    Texture(#[from] super::texture::TextureError),
+    #[error("rendering: {0}")]
+    Render(String),
+    #[error("{what} {path}: {source}")]
+    Io {
+        what: &'static str,
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("truth file {path} is not valid: {message}")]
+    Truth { path: String, message: String },
+    #[error("bad simulation setting: {0}")]
+    Setting(String),
+}
+
+/// What to simulate.
+#[derive(Debug, Clone)]
+pub struct SimParams {
+    pub seconds: f64,
+    pub seed: u64,
+    /// Real photos in `DIR/<kind>/*.png`; procedural textures when `None`.
+    pub textures: Option<PathBuf>,
+    pub width: u32,
+    pub height: u32,
+    pub fps: f64,
+    /// Horizontal field of view, degrees.
+    pub hfov_deg: f64,
+    pub route: RouteKind,
+    /// The world; generated from the seed over every terrain kind when `None`.
+    pub world: Option<World>,
+    /// Overall light level; drawn from the seed (0.85–1.15) when `None`.
+    pub lighting: Option<f32>,
+    pub jpeg_quality: u8,
+    pub robot: Robot,
+}
+
+impl Default for SimParams {
+    fn default() -> Self {
+        Self {
+            seconds: 60.0,
+            seed: 1,
+            textures: None,
+            width: 640,
+            height: 480,
+            fps: 15.0,
+            hfov_deg: 70.0,
+            route: RouteKind::Mixed,
+            world: None,
+            lighting: None,
+            jpeg_quality: 85,
+            robot: Robot::builtin(),
+        }
+    }
+}
+
+impl SimParams {
+    /// The pinhole intrinsics (fx, fy, cx, cy) of the simulated camera.
+    pub fn intrinsics(&self) -> (f64, f64, f64, f64) {
+        let f = f64::from(self.width) / 2.0 / (self.hfov_deg.to_radians() / 2.0).tan();
+        (f, f, f64::from(self.width) / 2.0, f64::from(self.height) / 2.0)
+    }
+}
+
+/// One true pose of the vehicle (base_footprint in odom).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TruthPose {
+    pub t_ns: i64,
+    pub x: f64,
+    pub y: f64,
+    pub yaw: f64,
+    pub speed: f64,
+}
+
+/// What the simulator knows and the log does not: written as `NAME.truth.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Truth {
+    pub format: u32,
+    pub seed: u64,
+    pub seconds: f64,
+    pub textures: Option<String>,
+    pub world: World,
+    pub poses: Vec<TruthPose>,
+}
+
+impl Truth {
+    /// The truth file beside a drive: `logs/a.mcap` → `logs/a.truth.json`.
+    pub fn path_for(log: &Path) -> PathBuf {
+        log.with_extension("truth.json")
+    }
+
+    pub fn load(path: &Path) -> Result<Self, SimError> {
+        let text = std::fs::read_to_string(path).map_err(|e| SimError::Io {
+            what: "reading truth file",
+            path: path.display().to_string(),
+            source: e,
+        })?;
+        let mut t: Truth = serde_json::from_str(&text).map_err(|e| SimError::Truth {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        t.world.rebuild();
+        Ok(t)
+    }
+}
+
+/// What a finished simulation made.
+#[derive(Debug, Clone)]
+pub struct SimOutcome {
+    pub log: PathBuf,
+    pub truth: PathBuf,
+    pub frames: u64,
+    pub messages: u64,
+    pub seconds: f64,
+    /// Whether it was stopped early (the log is complete up to there).
+    pub interrupted: bool,
+}
+
+enum Pending {
+    Ready(String, Vec<u8>),
+    Frame {
+        pose: nalgebra::Isometry3<f64>,
+        exposure: f32,
+        seed: u64,
+    },
+}
+
+fn header(t_ns: i64, frame: &str) -> Header {
+    Header {
+        stamp: Time::from_nanos(t_ns),
+        frame_id: frame.into(),
+    }
+}
+
+/// The base_footprint → camera optical frame transform of a robot's camera mounting.
+pub fn base_from_camera(robot: &Robot) -> nalgebra::Isometry3<f64> {
+    let c = &robot.camera;
+    camera_pose(
+        nalgebra::Point3::new(c.forward_m, 0.0, c.height_m),
+        0.0,
+        c.pitch_deg.to_radians(),
+    )
+}
+
+/// Records a drive to `out` (and its truth beside it). `stop` ends it early, keeping a
+/// complete, shorter log. `progress` gets the fraction done.
+pub fn simulate(
+    params: &SimParams,
+    out: &Path,
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(f64),
+) -> Result<SimOutcome, SimError> {
+    if !(params.seconds > 0.0 && params.seconds.is_finite()) {
+        return Err(SimError::Setting("--seconds must be positive".into()));
+    }
+    if params.width < 32 || params.height < 32 {
+        return Err(SimError::Setting("--size must be at least 32x32".into()));
+    }
+    let robot = &params.robot;
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(params.seed);
+    let lighting = params.lighting.unwrap_or_else(|| rng.gen_range(0.85..1.15));
+    let world = match &params.world {
+        Some(w) => w.clone(),
+        None => World::generate(params.seed, &TerrainKind::ALL, 150.0),
+    }
+    .with_lighting(lighting);
+    let textures = match &params.textures {
+        Some(dir) => TextureSet::from_dir(dir, 8)?,
+        None => TextureSet::procedural(params.seed),
+    };
+    let (fx, fy, cx, cy) = params.intrinsics();
+    let mut renderer = Renderer::new(params.width, params.height, fx, fy, cx, cy);
+    let mut exposure = ExposureDrift::new(params.seed ^ 0xe7905);
+    let vparams = VehicleParams::from_robot(robot);
+    let mut vehicle = Vehicle::new(vparams, params.route, params.seed, 150.0);
+    let ground_at = |x: f64, y: f64| {
+        let v = world.vti_at(x, y);
+        Ground {
+            resistance: v.resistance,
+            roughness: v.roughness,
+            friction: v.friction,
+        }
+    };
+
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| SimError::Io {
+            what: "creating folder",
+            path: dir.display().to_string(),
+            source: e,
+        })?;
+    }
+    let topics = &robot.topics;
+    let mut w = RosWriter::create(out)?;
+    w.attach("robot.toml", "application/toml", robot.to_toml().as_bytes(), T0_NS)?;
+    w.add_topic(&topics.tf_static, MsgType::TfMessage)?;
+    w.add_topic(&topics.camera_info, MsgType::CameraInfo)?;
+    w.add_topic(&topics.image, MsgType::CompressedImage)?;
+    w.add_topic(&topics.imu, MsgType::Imu)?;
+    w.add_topic(&topics.joint_states, MsgType::JointState)?;
+    w.add_topic(&topics.odom, MsgType::Odometry)?;
+
+    let b_from_c = base_from_camera(robot);
+    let tr = b_from_c.translation.vector;
+    let q = b_from_c.rotation.coords; // x, y, z, w
+    let tf = TfMessage {
+        transforms: vec![TransformStamped {
+            header: header(T0_NS, "base_footprint"),
+            child_frame_id: CAMERA_FRAME.into(),
+            translation: [tr.x, tr.y, tr.z],
+            rotation: [q.x, q.y, q.z, q.w],
+        }],
+    };
+    w.write(&topics.tf_static, T0_NS, &tf.encode())?;
+    let info = CameraInfo {
+        header: header(T0_NS, CAMERA_FRAME),
+        height: params.height,
+        width: params.width,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        ..Default::default()
+    };
+
+    let dt_s = 0.01;
+    let steps = (params.seconds / dt_s).round() as u64;
+    let frame_period_ns = (1e9 / params.fps).round() as i64;
+    let mut next_frame_ns = T0_NS;
+    let mut pending: Vec<(i64, Pending)> = Vec::new();
+    let mut poses = Vec::new();
+    let mut frames = 0u64;
+    let mut messages = 1u64;
+    let mut interrupted = false;
+    let normal = |rng: &mut Xoshiro256PlusPlus| -> f64 {
+        let u1: f64 = 1.0 - rng.gen::<f64>();
+        let u2: f64 = rng.gen();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    };
+    let joints = &robot.vehicle.wheel_joints;
+    for step in 0..steps {
+        let wheels = vehicle.step(dt_s, &ground_at);
+        let s = *vehicle.state();
+        let t_ns = T0_NS + ((step + 1) as f64 * dt_s * 1e9).round() as i64;
+        let rho = wheels.ground.iter().map(|g| g.roughness).sum::<f64>() / 4.0;
+        // IMU, 100 Hz: vertical disturbance D = ρ v, plus sensor noise.
+        let imu = Imu {
+            header: header(t_ns, "base_link"),
+            orientation: [0.0, 0.0, (s.yaw / 2.0).sin(), (s.yaw / 2.0).cos()],
+            angular_velocity: [0.0, 0.0, s.yaw_rate + 0.002 * normal(&mut rng)],
+            linear_acceleration: [
+                s.accel + 0.02 * normal(&mut rng),
+                s.speed * s.yaw_rate + 0.02 * normal(&mut rng),
+                G + rho * s.speed * normal(&mut rng) + 0.02 * normal(&mut rng),
+            ],
+            ..Default::default()
+        };
+        pending.push((t_ns, Pending::Ready(topics.imu.clone(), imu.encode())));
+        if step % 2 == 1 {
+            // JointState and Odometry, 50 Hz.
+            let n = joints.len();
+            let js = JointState {
+                header: header(t_ns, ""),
+                name: joints.clone(),
+                position: (0..n).map(|i| vehicle.wheel_angles()[i % 4]).collect(),
+                velocity: (0..n).map(|i| wheels.velocity[i % 4] + 0.005 * normal(&mut rng)).collect(),
+                effort: (0..n).map(|i| wheels.effort[i % 4] + 0.005 * normal(&mut rng)).collect(),
+            };
+            pending.push((t_ns, Pending::Ready(topics.joint_states.clone(), js.encode())));
+            let odom = Odometry {
+                header: header(t_ns, "odom"),
+                child_frame_id: "base_footprint".into(),
+                position: [s.x, s.y, 0.0],
+                orientation: [0.0, 0.0, (s.yaw / 2.0).sin(), (s.yaw / 2.0).cos()],
+                linear: [s.speed + 0.002 * normal(&mut rng), 0.0, 0.0],
+                angular: [0.0, 0.0, s.yaw_rate],
+                ..Default::default()
+            };
+            pending.push((t_ns, Pending::Ready(topics.odom.clone(), odom.encode())));
+            poses.push(TruthPose {
+                t_ns,
+                x: s.x,
+                y: s.y,
+                yaw: s.yaw,
+                speed: s.speed,
+            });
+        }
+        let exp = exposure.step(dt_s);
+        if t_ns >= next_frame_ns {
+            next_frame_ns += frame_period_ns;
+            let base = nalgebra::Isometry3::from_parts(
+                nalgebra::Translation3::new(s.x, s.y, 0.0),
+                nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, s.yaw),
+            );
+            pending.push((
+                t_ns,
+                Pending::Frame {
+                    pose: base * b_from_c,
+                    exposure: exp,
+                    seed: params.seed.wrapping_mul(1_000_003).wrapping_add(frames),
+                },
+            ));
+            frames += 1;
+        }
+        let last = step + 1 == steps;
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+        }
+        if (step + 1) % 100 == 0 || last || interrupted {
+            messages += flush(&mut w, &mut pending, &mut renderer, &world, &textures, params, &info)?;
+            progress((step + 1) as f64 / steps as f64);
+            if interrupted {
+                break;
+            }
+        }
+    }
+    let log = w.finish()?;
+    let truth = Truth {
+        format: 1,
+        seed: params.seed,
+        seconds: poses.last().map_or(0.0, |p| (p.t_ns - T0_NS) as f64 * 1e-9),
+        textures: params.textures.as_ref().map(|p| p.display().to_string()),
+        world,
+        poses,
+    };
+    let truth_path = Truth::path_for(out);
+    let json = serde_json::to_vec(&truth).map_err(|e| SimError::Truth {
+        path: truth_path.display().to_string(),
+        message: e.to_string(),
+    })?;
+    crate::atomic_write(&truth_path, &json).map_err(|e| SimError::Io {
+        what: "writing truth file",
+        path: truth_path.display().to_string(),
+        source: e,
+    })?;
+    Ok(SimOutcome {
+        log,
+        truth: truth_path,
+        frames,
+        messages,
+        seconds: truth.seconds,
+        interrupted,
+    })
+}
+
+/// Renders the pending frames (JPEG encoding in parallel) and writes everything in time
+/// order.
+fn flush(
+    w: &mut RosWriter,
+    pending: &mut Vec<(i64, Pending)>,
+    renderer: &mut Renderer,
+    world: &World,
+    textures: &TextureSet,
+    params: &SimParams,
+    info: &CameraInfo,
+) -> Result<u64, SimError> {
+    let images: Vec<(usize, image::RgbImage)> = pending
+        .iter()
+        .enumerate()
+        .filter_map(|(i, (_, p))| match p {
+            Pending::Frame { pose, exposure, seed } => {
+                Some((i, renderer.render(world, textures, pose, *exposure, *seed)))
+            }
+            Pending::Ready(..) => None,
+        })
+        .collect();
+    let encoded: Vec<(usize, Result<Vec<u8>, String>)> = images
+        .into_par_iter()
+        .map(|(i, img)| (i, encode_jpeg(&img, params.jpeg_quality).map_err(|e| e.to_string())))
+        .collect();
+    let topics = &params.robot.topics;
+    let mut jpegs = encoded.into_iter().peekable();
+    let mut n = 0;
+    for (i, (t_ns, p)) in pending.drain(..).enumerate() {
+        match p {
+            Pending::Ready(topic, payload) => w.write(&topic, t_ns, &payload)?,
+            Pending::Frame { .. } => {
+                let Some((j, jpeg)) = jpegs.next().filter(|(j, _)| *j == i) else {
+                    return Err(SimError::Render("frame order lost".into()));
+                };
+                debug_assert_eq!(j, i);
+                let jpeg = jpeg.map_err(SimError::Render)?;
+                let mut ci = info.clone();
+                ci.header = header(t_ns, CAMERA_FRAME);
+                w.write(&topics.camera_info, t_ns, &ci.encode())?;
+                let msg = CompressedImage {
+                    header: header(t_ns, CAMERA_FRAME),
+                    format: "jpeg".into(),
+                    data: &jpeg,
+                };
+                w.write(&topics.image, t_ns, &msg.encode())?;
+                n += 1;
+            }
+        }
+        n += 1;
+    }
+    Ok(n)
+}
