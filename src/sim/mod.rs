@@ -1,1 +1,6 @@
-//! (module under construction)
+//! Simulator: drives whose truth is known. `world` is the ground (terrain regions with their
+//! true VTI), `texture` the ground's appearance, `render` the camera that looks at it.
+
+pub mod render;
+pub mod texture;
+pub mod world;
