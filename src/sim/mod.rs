@@ -4,3 +4,5 @@
 pub mod render;
 pub mod texture;
 pub mod world;
+pub mod drive;
+pub mod vehicle;
