@@ -145,7 +145,7 @@ impl CameraModel {
     /// `None` when the ray is at or above the horizon (it never meets the ground in front).
     pub fn pixel_to_ground(&self, u: f64, v: f64) -> Option<Point2<f64>> {
         let d = self.pixel_ray(u, v);
-        if !(d.z < -HORIZON_EPS) {
+        if d.z.is_nan() || d.z >= -HORIZON_EPS {
             return None; // also catches NaN
         }
         let c = self.centre_in_base();
@@ -158,7 +158,7 @@ impl CameraModel {
     /// camera's image plane. The pixel may lie outside the image.
     pub fn ground_to_pixel(&self, p: Point3<f64>) -> Option<Point2<f64>> {
         let q = self.base_from_camera.inverse_transform_point(&p);
-        if !(q.z > MIN_DEPTH_M) {
+        if q.z.is_nan() || q.z <= MIN_DEPTH_M {
             return None;
         }
         Some(Point2::new(
@@ -212,7 +212,7 @@ impl CameraModel {
                 .is_some_and(|d| d < max_range_m)
         });
         let first = rows.next()?;
-        let last = rows.last().unwrap_or(first);
+        let last = rows.next_back().unwrap_or(first);
         Some((first, last + 1))
     }
 }

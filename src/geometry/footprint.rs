@@ -106,7 +106,7 @@ pub fn chip_footprint(
     let (u1, v1) = (u0 + f64::from(w), v0 + f64::from(h));
     let centre_base = camera.pixel_to_ground(0.5 * (u0 + u1), 0.5 * (v0 + v1))?;
     let range_m = centre_base.coords.norm();
-    if !(range_m <= max_range_m) {
+    if range_m.is_nan() || max_range_m.is_nan() || range_m > max_range_m {
         return None;
     }
     let pixel_corners = [(u0, v0), (u1, v0), (u1, v1), (u0, v1)];
