@@ -384,7 +384,15 @@ mod tests {
             len: 7,
         };
         let out = resample(&[0, 100, 200], &[1.0, 3.0, 2.0], &clock, 1.0);
-        let want = [None, Some(1.0), Some(2.0), Some(3.0), Some(2.5), Some(2.0), None];
+        let want = [
+            None,
+            Some(1.0),
+            Some(2.0),
+            Some(3.0),
+            Some(2.5),
+            Some(2.0),
+            None,
+        ];
         assert_eq!(out.len(), want.len());
         for (o, w) in out.iter().zip(want) {
             match (o, w) {
@@ -497,14 +505,19 @@ mod tests {
         assert_eq!(n, 1);
         assert_eq!(x[3], None);
         assert_eq!(x[5], None);
-        assert!(x.iter().enumerate().all(|(i, v)| i == 3 || i == 5 || *v == Some(1.0)));
+        assert!(x
+            .iter()
+            .enumerate()
+            .all(|(i, v)| i == 3 || i == 5 || *v == Some(1.0)));
     }
 
     #[test]
     fn remove_spikes_removes_10_sigma_spike_and_keeps_ramp() {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
         let sigma = 0.1;
-        let mut x: Vec<Option<f64>> = (0..400).map(|_| Some(5.0 + sigma * gauss(&mut rng))).collect();
+        let mut x: Vec<Option<f64>> = (0..400)
+            .map(|_| Some(5.0 + sigma * gauss(&mut rng)))
+            .collect();
         let clean = x.clone();
         x[200] = Some(5.0 + 10.0 * sigma);
         let n = remove_spikes(&mut x, 25, 5.0);
@@ -522,7 +535,9 @@ mod tests {
             assert_eq!(remove_spikes(&mut r, 25, 5.0), 0);
             assert_eq!(r, before);
         }
-        let mut step: Vec<Option<f64>> = (0..100).map(|i| Some(if i < 50 { 0.0 } else { 3.0 })).collect();
+        let mut step: Vec<Option<f64>> = (0..100)
+            .map(|i| Some(if i < 50 { 0.0 } else { 3.0 }))
+            .collect();
         let before = step.clone();
         assert_eq!(remove_spikes(&mut step, 10, 5.0), 0);
         assert_eq!(step, before);
@@ -562,7 +577,9 @@ mod tests {
         assert!(hamming_smooth(&sparse, 5)[0].is_some());
         // a constant stays constant
         let c = vec![Some(3.5); 60];
-        assert!(hamming_smooth(&c, 51).iter().all(|v| close(v.unwrap(), 3.5, 1e-12)));
+        assert!(hamming_smooth(&c, 51)
+            .iter()
+            .all(|v| close(v.unwrap(), 3.5, 1e-12)));
     }
 
     #[test]
@@ -573,7 +590,11 @@ mod tests {
         let v2: f64 = w.iter().map(|a| a * a).sum();
         let xs = [1.0, 3.0, 2.0, 7.0, 4.0];
         let m = w.iter().zip(xs).map(|(a, b)| a * b).sum::<f64>() / v1;
-        let ss = w.iter().zip(xs).map(|(a, b)| a * (b - m) * (b - m)).sum::<f64>();
+        let ss = w
+            .iter()
+            .zip(xs)
+            .map(|(a, b)| a * (b - m) * (b - m))
+            .sum::<f64>();
         let want = (ss / (v1 - v2 / v1)).sqrt();
         let y = hamming_std(&x, 5);
         assert!(close(y[2].unwrap(), want, 1e-12));

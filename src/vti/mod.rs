@@ -26,6 +26,8 @@ pub mod filters;
 pub mod params;
 pub mod physics;
 pub mod processor;
+#[cfg(test)]
+mod synthetic_tests;
 
 pub use filters::{
     derivative, hamming_smooth, hamming_std, hamming_window, remove_spikes, resample,

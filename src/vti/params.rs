@@ -258,7 +258,7 @@ impl VtiParams {
 /// Window length in samples for a window in seconds (odd, >= 1); 0 for nonsense input.
 fn window_len_for(window_s: f64, clock_hz: f64) -> usize {
     let half = (window_s * clock_hz / 2.0).round();
-    if half.is_finite() && half >= 0.0 && half < 1e9 {
+    if (0.0..1e9).contains(&half) {
         odd_window_len(2 * half as usize)
     } else {
         0
@@ -389,7 +389,10 @@ mod tests {
             (base().mass_kg(f64::NAN), E::MassNotPositive),
             (base().wheel_radius_m(-0.1), E::WheelRadiusNotPositive),
             (base().track_width_m(0.0), E::TrackWidthNotPositive),
-            (base().tire_slip_constant(0.0), E::TireSlipConstantNotPositive),
+            (
+                base().tire_slip_constant(0.0),
+                E::TireSlipConstantNotPositive,
+            ),
             (base().wheel_sides(vec![]), E::NoWheels),
             (base().min_speed_mps(-1.0), E::MinSpeedNegative),
             (base().max_accel_mps2(0.0), E::MaxAccelNotPositive),

@@ -23,7 +23,12 @@ pub fn resistance_coefficient(
 }
 
 /// Traction coefficient (3.3): `ψ = F / (m·g·cos θ)`. `None` when `cos θ <= 0`.
-pub fn traction_coefficient(force_n: f64, mass_kg: f64, pitch_rad: f64, g_mps2: f64) -> Option<f64> {
+pub fn traction_coefficient(
+    force_n: f64,
+    mass_kg: f64,
+    pitch_rad: f64,
+    g_mps2: f64,
+) -> Option<f64> {
     let normal_n = mass_kg * g_mps2 * pitch_rad.cos();
     (normal_n > 0.0).then(|| force_n / normal_n)
 }

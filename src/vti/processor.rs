@@ -229,6 +229,17 @@ impl VtiProcessor {
         }
     }
 
+    /// Raw readings held (all channels), to check that the buffer stays bounded.
+    #[cfg(test)]
+    pub(crate) fn raw_len(&self) -> usize {
+        self.velocity
+            .iter()
+            .chain(&self.effort)
+            .chain([&self.accel_z, &self.speed, &self.pitch, &self.yaw_rate])
+            .map(|c| c.t_ns.len())
+            .sum()
+    }
+
     /// The configuration.
     pub fn config(&self) -> &VtiConfig {
         &self.config
@@ -248,7 +259,10 @@ impl VtiProcessor {
             return;
         }
         let n = self.config.n_wheels();
-        for (values, channels) in [(velocities, &mut self.velocity), (efforts, &mut self.effort)] {
+        for (values, channels) in [
+            (velocities, &mut self.velocity),
+            (efforts, &mut self.effort),
+        ] {
             if values.len() != n {
                 self.stats.malformed_joint += 1;
                 continue;
@@ -350,8 +364,14 @@ impl VtiProcessor {
         while k <= k_to {
             let k_end = k.saturating_add(MAX_BLOCK - 1).min(k_to);
             // skip a stretch with no raw reading within reach: all its samples are empty
-            let reach_from = k.saturating_sub(support).saturating_mul(dt).saturating_sub(gap_ns);
-            let reach_to = k_end.saturating_add(support).saturating_mul(dt).saturating_add(gap_ns);
+            let reach_from = k
+                .saturating_sub(support)
+                .saturating_mul(dt)
+                .saturating_sub(gap_ns);
+            let reach_to = k_end
+                .saturating_add(support)
+                .saturating_mul(dt)
+                .saturating_add(gap_ns);
             match self.first_reading_at_or_after(reach_from) {
                 Some(t) if t <= reach_to => {
                     out.extend(self.compute_block(k, k_end));
@@ -359,7 +379,10 @@ impl VtiProcessor {
                 }
                 Some(t) => {
                     // next sample that can see the reading at t
-                    let k_next = t.saturating_sub(gap_ns).div_euclid(dt).saturating_sub(support);
+                    let k_next = t
+                        .saturating_sub(gap_ns)
+                        .div_euclid(dt)
+                        .saturating_sub(support);
                     k = k_next.max(k_end.saturating_add(1));
                 }
                 None => break,
@@ -408,13 +431,16 @@ impl VtiProcessor {
         let support = cfg.support_samples();
         let n_out = usize::try_from(k_to - k_from + 1).unwrap_or(0);
         let clock = Clock {
-            t0_ns: k_from
-                .saturating_sub(support as i64)
-                .saturating_mul(dt),
+            t0_ns: k_from.saturating_sub(support as i64).saturating_mul(dt),
             dt_ns: dt,
             len: n_out + 2 * support,
         };
-        let (wl, hw, gap_s, dt_s) = (cfg.window_len(), cfg.half_window(), cfg.max_gap_s(), clock.dt_s());
+        let (wl, hw, gap_s, dt_s) = (
+            cfg.window_len(),
+            cfg.half_window(),
+            cfg.max_gap_s(),
+            clock.dt_s(),
+        );
         let resampled = |ch: &RawChannel| resample(&ch.t_ns, &ch.v, &clock, gap_s);
 
         // wheel speeds: resample -> spikes out -> smooth; `(n_wheels, clock.len)`
@@ -459,7 +485,7 @@ impl VtiProcessor {
         for i in support..support + n_out {
             let mut s = VtiSample::empty(clock.time_ns(i));
             s.speed_mps = at(&speed, i);
-            let inst = Instant {
+            let inst = AtSample {
                 speed_mps: s.speed_mps,
                 accel_mps2: at(&accel, i),
                 pitch_rad: at(&pitch, i),
@@ -481,7 +507,7 @@ impl VtiProcessor {
 }
 
 /// The filtered odometry and IMU values at one clock sample.
-struct Instant {
+struct AtSample {
     speed_mps: Option<f64>,
     accel_mps2: Option<f64>,
     pitch_rad: Option<f64>,
@@ -510,9 +536,14 @@ fn group_rim_and_force<'a>(
     )
 }
 
-impl Instant {
+impl AtSample {
     /// Fills the gated VTI fields of `s` (contract 3.1–3.3, per side as in 3.4).
-    fn fill(&self, cfg: &VtiConfig, wheels: &[(Side, Option<f64>, Option<f64>)], s: &mut VtiSample) {
+    fn fill(
+        &self,
+        cfg: &VtiConfig,
+        wheels: &[(Side, Option<f64>, Option<f64>)],
+        s: &mut VtiSample,
+    ) {
         let (Some(v_g), Some(a)) = (self.speed_mps, self.accel_mps2) else {
             return;
         };
