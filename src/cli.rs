@@ -2,9 +2,9 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use indicatif::{ProgressBar, ProgressStyle};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use terramem::log::inspect;
@@ -14,8 +14,14 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s
         .split_once(['x', 'X'])
         .ok_or_else(|| format!("`{s}` is not WIDTHxHEIGHT, e.g. 640x480"))?;
-    let w: u32 = w.trim().parse().map_err(|_| format!("bad width in `{s}`"))?;
-    let h: u32 = h.trim().parse().map_err(|_| format!("bad height in `{s}`"))?;
+    let w: u32 = w
+        .trim()
+        .parse()
+        .map_err(|_| format!("bad width in `{s}`"))?;
+    let h: u32 = h
+        .trim()
+        .parse()
+        .map_err(|_| format!("bad height in `{s}`"))?;
     Ok((w, h))
 }
 
@@ -39,9 +45,11 @@ fn stop_flag() -> Arc<AtomicBool> {
 fn progress_bar(len: u64, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(len);
     pb.set_style(
-        ProgressStyle::with_template("{prefix:>10} [{bar:30}] {percent:>3}% {msg} ({elapsed}, eta {eta})")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{prefix:>10} [{bar:30}] {percent:>3}% {msg} ({elapsed}, eta {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
     );
     pb.set_prefix(what.to_string());
     pb
@@ -51,8 +59,10 @@ fn cmd_simulate(params: &SimParams, out: &std::path::Path) -> Result<ExitCode> {
     let stop = stop_flag();
     let pb = progress_bar(1000, "simulate");
     let started = std::time::Instant::now();
-    let outcome = simulate(params, out, &stop, &mut |f| pb.set_position((f * 1000.0) as u64))
-        .with_context(|| format!("simulating {}", out.display()))?;
+    let outcome = simulate(params, out, &stop, &mut |f| {
+        pb.set_position((f * 1000.0) as u64)
+    })
+    .with_context(|| format!("simulating {}", out.display()))?;
     pb.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
     eprintln!(
@@ -65,11 +75,19 @@ fn cmd_simulate(params: &SimParams, out: &std::path::Path) -> Result<ExitCode> {
         outcome.log.display(),
         outcome.truth.display()
     );
-    Ok(if outcome.interrupted { ExitCode::from(3) } else { ExitCode::SUCCESS })
+    Ok(if outcome.interrupted {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 #[derive(Parser, Debug)]
-#[command(name = "terramem", version, about = "Predict how the terrain ahead will treat a ground robot, learned from its own wheels and IMU")]
+#[command(
+    name = "terramem",
+    version,
+    about = "Predict how the terrain ahead will treat a ground robot, learned from its own wheels and IMU"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -132,7 +150,8 @@ pub fn run() -> Result<ExitCode> {
 }
 
 fn cmd_inspect(log: &str, robot: Option<PathBuf>, json: bool) -> Result<ExitCode> {
-    let report = inspect::inspect(log, robot.as_deref()).with_context(|| format!("inspecting {log}"))?;
+    let report =
+        inspect::inspect(log, robot.as_deref()).with_context(|| format!("inspecting {log}"))?;
     if json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -142,5 +161,9 @@ fn cmd_inspect(log: &str, robot: Option<PathBuf>, json: bool) -> Result<ExitCode
         anyhow::bail!("{log}: {e}");
     }
     let bad = report.roles.iter().any(|r| r.required && !r.ok);
-    Ok(if bad { ExitCode::from(3) } else { ExitCode::SUCCESS })
+    Ok(if bad {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
 }

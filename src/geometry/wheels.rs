@@ -8,14 +8,8 @@ use super::{GeometryError, Pose2};
 /// Length of a tyre contact patch along the direction of travel, when not given: 0.1 m.
 pub const DEFAULT_CONTACT_LENGTH_M: f64 = 0.1;
 
-/// A vehicle side, seen from the driver's seat (base +y is left).
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
-)]
-pub enum Side {
-    Left,
-    Right,
-}
+/// Left or right side of the vehicle: the same type the `vti` module labels with.
+pub use crate::vti::Side;
 
 /// The wheel layout of a four-wheeled vehicle whose base origin lies midway between the axles
 /// and midway between the left and right wheels.

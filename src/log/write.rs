@@ -92,8 +92,14 @@ impl RosWriter {
 
     /// Registers a JSON topic (Foxglove shows it as text).
     pub fn add_json_topic(&mut self, topic: &str, schema_name: &str) -> Result<(), LogError> {
-        self.channel(topic, schema_name, "jsonschema", b"{\"type\":\"object\"}", "json")
-            .map(|_| ())
+        self.channel(
+            topic,
+            schema_name,
+            "jsonschema",
+            b"{\"type\":\"object\"}",
+            "json",
+        )
+        .map(|_| ())
     }
 
     /// Writes one message on a registered topic.
@@ -117,7 +123,13 @@ impl RosWriter {
     }
 
     /// Adds an attachment (such as `robot.toml`).
-    pub fn attach(&mut self, name: &str, media_type: &str, data: &[u8], t_ns: i64) -> Result<(), LogError> {
+    pub fn attach(
+        &mut self,
+        name: &str,
+        media_type: &str,
+        data: &[u8],
+        t_ns: i64,
+    ) -> Result<(), LogError> {
         let att = mcap::Attachment {
             log_time: t_ns.max(0) as u64,
             create_time: t_ns.max(0) as u64,
@@ -125,7 +137,9 @@ impl RosWriter {
             media_type: media_type.to_string(),
             data: std::borrow::Cow::Borrowed(data),
         };
-        self.writer.attach(&att).map_err(|e| mcap_err(&self.path, e))
+        self.writer
+            .attach(&att)
+            .map_err(|e| mcap_err(&self.path, e))
     }
 
     /// Writes the summary, syncs and moves the file into place.
@@ -136,7 +150,9 @@ impl RosWriter {
             source: e,
         };
         let buf = self.writer.into_inner();
-        let file = buf.into_inner().map_err(|e| io(&self.tmp, e.into_error()))?;
+        let file = buf
+            .into_inner()
+            .map_err(|e| io(&self.tmp, e.into_error()))?;
         file.sync_all().map_err(|e| io(&self.tmp, e))?;
         std::fs::rename(&self.tmp, &self.path).map_err(|e| io(&self.path, e))?;
         Ok(self.path)

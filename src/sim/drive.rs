@@ -91,7 +91,12 @@ impl SimParams {
     /// The pinhole intrinsics (fx, fy, cx, cy) of the simulated camera.
     pub fn intrinsics(&self) -> (f64, f64, f64, f64) {
         let f = f64::from(self.width) / 2.0 / (self.hfov_deg.to_radians() / 2.0).tan();
-        (f, f, f64::from(self.width) / 2.0, f64::from(self.height) / 2.0)
+        (
+            f,
+            f,
+            f64::from(self.width) / 2.0,
+            f64::from(self.height) / 2.0,
+        )
     }
 }
 
@@ -224,7 +229,12 @@ pub fn simulate(
     }
     let topics = &robot.topics;
     let mut w = RosWriter::create(out)?;
-    w.attach("robot.toml", "application/toml", robot.to_toml().as_bytes(), T0_NS)?;
+    w.attach(
+        "robot.toml",
+        "application/toml",
+        robot.to_toml().as_bytes(),
+        T0_NS,
+    )?;
     w.add_topic(&topics.tf_static, MsgType::TfMessage)?;
     w.add_topic(&topics.camera_info, MsgType::CameraInfo)?;
     w.add_topic(&topics.image, MsgType::CompressedImage)?;
@@ -296,10 +306,17 @@ pub fn simulate(
                 header: header(t_ns, ""),
                 name: joints.clone(),
                 position: (0..n).map(|i| vehicle.wheel_angles()[i % 4]).collect(),
-                velocity: (0..n).map(|i| wheels.velocity[i % 4] + 0.005 * normal(&mut rng)).collect(),
-                effort: (0..n).map(|i| wheels.effort[i % 4] + 0.005 * normal(&mut rng)).collect(),
+                velocity: (0..n)
+                    .map(|i| wheels.velocity[i % 4] + 0.005 * normal(&mut rng))
+                    .collect(),
+                effort: (0..n)
+                    .map(|i| wheels.effort[i % 4] + 0.005 * normal(&mut rng))
+                    .collect(),
             };
-            pending.push((t_ns, Pending::Ready(topics.joint_states.clone(), js.encode())));
+            pending.push((
+                t_ns,
+                Pending::Ready(topics.joint_states.clone(), js.encode()),
+            ));
             let odom = Odometry {
                 header: header(t_ns, "odom"),
                 child_frame_id: "base_footprint".into(),
@@ -340,7 +357,15 @@ pub fn simulate(
             interrupted = true;
         }
         if (step + 1) % 100 == 0 || last || interrupted {
-            messages += flush(&mut w, &mut pending, &mut renderer, &world, &textures, params, &info)?;
+            messages += flush(
+                &mut w,
+                &mut pending,
+                &mut renderer,
+                &world,
+                &textures,
+                params,
+                &info,
+            )?;
             progress((step + 1) as f64 / steps as f64);
             if interrupted {
                 break;
@@ -391,15 +416,22 @@ fn flush(
         .iter()
         .enumerate()
         .filter_map(|(i, (_, p))| match p {
-            Pending::Frame { pose, exposure, seed } => {
-                Some((i, renderer.render(world, textures, pose, *exposure, *seed)))
-            }
+            Pending::Frame {
+                pose,
+                exposure,
+                seed,
+            } => Some((i, renderer.render(world, textures, pose, *exposure, *seed))),
             Pending::Ready(..) => None,
         })
         .collect();
     let encoded: Vec<(usize, Result<Vec<u8>, String>)> = images
         .into_par_iter()
-        .map(|(i, img)| (i, encode_jpeg(&img, params.jpeg_quality).map_err(|e| e.to_string())))
+        .map(|(i, img)| {
+            (
+                i,
+                encode_jpeg(&img, params.jpeg_quality).map_err(|e| e.to_string()),
+            )
+        })
         .collect();
     let topics = &params.robot.topics;
     let mut jpegs = encoded.into_iter().peekable();

@@ -154,7 +154,10 @@ impl Vehicle {
                 yaw_rate: 0.0,
                 max_accel: 0.6,
             },
-            RouteKind::Circle { radius_m, speed_mps } => Segment {
+            RouteKind::Circle {
+                radius_m,
+                speed_mps,
+            } => Segment {
                 duration_s: f64::INFINITY,
                 speed_mps,
                 yaw_rate: speed_mps / radius_m,
@@ -164,7 +167,11 @@ impl Vehicle {
                 let r = &mut self.rng;
                 let speed = r.gen_range(0.8..2.0);
                 let firm = r.gen_bool(0.35);
-                let max_accel = if firm { r.gen_range(0.9..1.4) } else { r.gen_range(0.2..0.45) };
+                let max_accel = if firm {
+                    r.gen_range(0.9..1.4)
+                } else {
+                    r.gen_range(0.2..0.45)
+                };
                 let s = &self.state;
                 let far = s.x.hypot(s.y) > 0.5 * self.half_extent_m;
                 let turn = far || r.gen_bool(0.4);
@@ -179,7 +186,11 @@ impl Vehicle {
                     r.gen_range(0.15..0.45) * if r.gen_bool(0.5) { 1.0 } else { -1.0 }
                 };
                 Segment {
-                    duration_s: if turn { r.gen_range(2.0..5.0) } else { r.gen_range(4.0..10.0) },
+                    duration_s: if turn {
+                        r.gen_range(2.0..5.0)
+                    } else {
+                        r.gen_range(4.0..10.0)
+                    },
                     speed_mps: speed,
                     yaw_rate,
                     max_accel,
@@ -200,7 +211,11 @@ impl Vehicle {
             }
         }
         let (v_cmd, w_cmd, a_max) = if moving {
-            (self.segment.speed_mps, self.segment.yaw_rate, self.segment.max_accel)
+            (
+                self.segment.speed_mps,
+                self.segment.yaw_rate,
+                self.segment.max_accel,
+            )
         } else {
             (0.0, 0.0, 0.5)
         };
@@ -221,7 +236,11 @@ impl Vehicle {
         let mut out = Wheels {
             velocity: [0.0; 4],
             effort: [0.0; 4],
-            ground: [Ground { resistance: 0.0, roughness: 0.0, friction: 1.0 }; 4],
+            ground: [Ground {
+                resistance: 0.0,
+                roughness: 0.0,
+                friction: 1.0,
+            }; 4],
             slip: [0.0; 4],
         };
         for (i, (ox, oy)) in p.wheel_offsets().into_iter().enumerate() {
@@ -234,7 +253,11 @@ impl Vehicle {
                 0.0
             };
             let psi = force / normal;
-            let slip = if s.speed > 1e-3 { slip_for(psi, ground.friction, p.tire_slip_constant) } else { 0.0 };
+            let slip = if s.speed > 1e-3 {
+                slip_for(psi, ground.friction, p.tire_slip_constant)
+            } else {
+                0.0
+            };
             let side_speed = s.speed - s.yaw_rate * oy;
             let rim = side_speed / (1.0 - slip);
             out.velocity[i] = rim / p.wheel_radius_m;
@@ -278,7 +301,11 @@ mod tests {
 
     #[test]
     fn steady_straight_drive_measures_the_contract_quantities() {
-        let ground = Ground { resistance: 0.1, roughness: 1.0, friction: 0.3 };
+        let ground = Ground {
+            resistance: 0.1,
+            roughness: 1.0,
+            friction: 0.3,
+        };
         let mut v = Vehicle::new(params(), RouteKind::Straight { speed_mps: 1.5 }, 1, 100.0);
         let mut w = None;
         for _ in 0..2000 {
@@ -301,8 +328,20 @@ mod tests {
 
     #[test]
     fn circle_keeps_its_radius() {
-        let ground = Ground { resistance: 0.02, roughness: 0.3, friction: 0.9 };
-        let mut v = Vehicle::new(params(), RouteKind::Circle { radius_m: 5.0, speed_mps: 1.0 }, 1, 100.0);
+        let ground = Ground {
+            resistance: 0.02,
+            roughness: 0.3,
+            friction: 0.9,
+        };
+        let mut v = Vehicle::new(
+            params(),
+            RouteKind::Circle {
+                radius_m: 5.0,
+                speed_mps: 1.0,
+            },
+            1,
+            100.0,
+        );
         for _ in 0..6000 {
             v.step(0.01, &|_, _| ground);
         }
@@ -315,7 +354,11 @@ mod tests {
 
     #[test]
     fn mixed_route_stays_in_the_world_and_accelerates_firmly() {
-        let ground = Ground { resistance: 0.02, roughness: 0.3, friction: 0.9 };
+        let ground = Ground {
+            resistance: 0.02,
+            roughness: 0.3,
+            friction: 0.9,
+        };
         let mut v = Vehicle::new(params(), RouteKind::Mixed, 7, 60.0);
         let mut max_a: f64 = 0.0;
         let mut max_r: f64 = 0.0;
