@@ -1,0 +1,871 @@
+//! `FeatureExtractor`: one frame + ROI -> a `ChipGrid` of chip boxes and their feature vectors
+//! `(n_chips, n_features)`; and `Normalization` (z-score) of feature matrices.
+//!
+//! Per frame: L*a*b* (only the planes needed) over the *work rectangle* (the chips' area
+//! grown by the largest window radius, plus 8 px for Canny's own blur and gradient when edges
+//! are suppressed, clipped to the frame), the texture images over the chips' area, then
+//! chip statistics. Because windows are clipped to the frame (not to the ROI) and the work
+//! rectangle holds every pixel a chip pixel's window reaches, the texture values equal those
+//! of the filter run on the whole frame. The one exception is Canny: it runs on the work
+//! rectangle, so a weak edge whose hysteresis link to a strong edge lies outside it is lost.
+//! `bright` and `grad` are computed on the whole frame (equalisation is a whole-frame step).
+
+use super::chips::{chip_grid_into, ChipBox, Roi};
+use super::color::LabLut;
+use super::filters::{local_entropy, quantize, EntropyScratch, Integral, MaskIntegral, Rect};
+use super::params::{ChipStat, FeatureConfig, FeatureImage};
+use image::{GrayImage, RgbImage};
+use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Errors from extraction and normalisation.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum FeatureError {
+    #[error("features error: ROI {roi:?} does not fit in a {width}x{height} frame")]
+    RoiOutOfFrame { roi: Roi, width: u32, height: u32 },
+    #[error("features error: feature matrix has {got} columns, normalisation expects {expected}")]
+    ShapeMismatch { expected: usize, got: usize },
+}
+
+/// The chips of one frame and their features.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ChipGrid {
+    boxes: Vec<ChipBox>,
+    /// `(n_chips, n_features)`, rows in the order of `boxes`.
+    features: Array2<f32>,
+}
+
+impl ChipGrid {
+    pub fn boxes(&self) -> &[ChipBox] {
+        &self.boxes
+    }
+    /// `(n_chips, n_features)`.
+    pub fn features(&self) -> &Array2<f32> {
+        &self.features
+    }
+    pub fn len(&self) -> usize {
+        self.boxes.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.boxes.is_empty()
+    }
+    /// Moves the parts out: `(boxes, features (n_chips, n_features))`.
+    pub fn into_parts(self) -> (Vec<ChipBox>, Array2<f32>) {
+        (self.boxes, self.features)
+    }
+}
+
+/// Which plane a feature reads.
+#[derive(Clone, Copy, Debug)]
+enum PlaneRef {
+    Simple(usize),
+    Std(usize),
+    Ent(usize),
+}
+
+#[derive(Debug)]
+struct SimplePlane {
+    image: FeatureImage,
+    values: Vec<f64>,
+}
+
+#[derive(Debug)]
+struct StdPlane {
+    rx: usize,
+    ry: usize,
+    values: Vec<f64>,
+    suppressed: Vec<bool>,
+}
+
+#[derive(Debug)]
+struct EntPlane {
+    r: usize,
+    values: Vec<f64>,
+    scratch: EntropyScratch,
+}
+
+/// Computes chip features for frames; holds buffers reused from frame to frame.
+///
+/// ```
+/// use terramem::features::{FeatureExtractor, FeatureParams, Roi};
+/// let mut fx = FeatureExtractor::new(FeatureParams::new().check().unwrap());
+/// let frame = image::RgbImage::from_pixel(320, 240, image::Rgb([90, 120, 60]));
+/// let grid = fx.extract(&frame, Roi::paper_crop(320, 240)).unwrap();
+/// assert_eq!(grid.features().dim(), (48, 5));
+/// assert!((grid.features()[[0, 1]]).abs() < 1e-6); // flat frame: no texture
+/// ```
+#[derive(Debug)]
+pub struct FeatureExtractor {
+    config: FeatureConfig,
+    lut: LabLut,
+    refs: Vec<PlaneRef>,
+    simple: Vec<SimplePlane>,
+    stds: Vec<StdPlane>,
+    ents: Vec<EntPlane>,
+    need_lab: [bool; 3],
+    margin: usize,
+    grid: ChipGrid,
+    lab: [Vec<f64>; 3],
+    integral: Integral,
+    edges: MaskIntegral,
+    l8: Vec<u8>,
+    quant: Vec<u8>,
+}
+
+impl FeatureExtractor {
+    pub fn new(config: FeatureConfig) -> Self {
+        let mut simple: Vec<SimplePlane> = Vec::new();
+        let mut stds: Vec<StdPlane> = Vec::new();
+        let mut ents: Vec<EntPlane> = Vec::new();
+        let mut refs = Vec::new();
+        let mut need_lab = [false; 3];
+        let mut radius = 0usize;
+        for spec in config.specs() {
+            let r = match spec.image {
+                FeatureImage::Std { wx, wy } => {
+                    let (rx, ry) = (wx as usize / 2, wy as usize / 2);
+                    radius = radius.max(rx).max(ry);
+                    need_lab[0] = true;
+                    let i = stds
+                        .iter()
+                        .position(|p| p.rx == rx && p.ry == ry)
+                        .unwrap_or_else(|| {
+                            stds.push(StdPlane {
+                                rx,
+                                ry,
+                                values: Vec::new(),
+                                suppressed: Vec::new(),
+                            });
+                            stds.len() - 1
+                        });
+                    PlaneRef::Std(i)
+                }
+                FeatureImage::Entropy { w } => {
+                    let r = w as usize / 2;
+                    radius = radius.max(r);
+                    need_lab[0] = true;
+                    let i = ents.iter().position(|p| p.r == r).unwrap_or_else(|| {
+                        ents.push(EntPlane {
+                            r,
+                            values: Vec::new(),
+                            scratch: EntropyScratch::new(),
+                        });
+                        ents.len() - 1
+                    });
+                    PlaneRef::Ent(i)
+                }
+                img => {
+                    match img {
+                        FeatureImage::L => need_lab[0] = true,
+                        FeatureImage::A => need_lab[1] = true,
+                        FeatureImage::B => need_lab[2] = true,
+                        _ => {}
+                    }
+                    let i = simple
+                        .iter()
+                        .position(|p| p.image == img)
+                        .unwrap_or_else(|| {
+                            simple.push(SimplePlane {
+                                image: img,
+                                values: Vec::new(),
+                            });
+                            simple.len() - 1
+                        });
+                    PlaneRef::Simple(i)
+                }
+            };
+            refs.push(r);
+        }
+        let canny_margin = if !stds.is_empty() && config.suppress_edges() {
+            8
+        } else {
+            0
+        };
+        FeatureExtractor {
+            lut: LabLut::new(),
+            refs,
+            simple,
+            stds,
+            ents,
+            need_lab,
+            margin: radius + canny_margin,
+            grid: ChipGrid::default(),
+            lab: [Vec::new(), Vec::new(), Vec::new()],
+            integral: Integral::new(),
+            edges: MaskIntegral::new(),
+            l8: Vec::new(),
+            quant: Vec::new(),
+            config,
+        }
+    }
+
+    pub fn config(&self) -> &FeatureConfig {
+        &self.config
+    }
+
+    /// Chips of `roi` (see [`super::chip_grid`]) and their feature vectors, in the order of
+    /// `config().feature_names()`. Errors if the ROI does not fit in the frame. An ROI smaller
+    /// than one chip gives an empty grid.
+    pub fn extract(&mut self, frame: &RgbImage, roi: Roi) -> Result<&ChipGrid, FeatureError> {
+        let (fw, fh) = frame.dimensions();
+        if !roi.fits(fw, fh) {
+            return Err(FeatureError::RoiOutOfFrame {
+                roi,
+                width: fw,
+                height: fh,
+            });
+        }
+        let cs = self.config.chip_size();
+        let nf = self.config.n_features();
+        let (nx, ny) = chip_grid_into(roi, cs, &mut self.grid.boxes);
+        let n_chips = self.grid.boxes.len();
+        if self.grid.features.dim() != (n_chips, nf) {
+            self.grid.features = Array2::zeros((n_chips, nf));
+        }
+        if n_chips == 0 {
+            return Ok(&self.grid);
+        }
+        let (fw, fh) = (fw as usize, fh as usize);
+        // chips' area in frame coordinates
+        let c = Rect {
+            x0: roi.x0 as usize,
+            y0: roi.y0 as usize,
+            x1: (roi.x0 + nx * cs) as usize,
+            y1: (roi.y0 + ny * cs) as usize,
+        };
+        let m = self.margin;
+        let wr = Rect {
+            x0: c.x0.saturating_sub(m),
+            y0: c.y0.saturating_sub(m),
+            x1: (c.x1 + m).min(fw),
+            y1: (c.y1 + m).min(fh),
+        };
+        let (ww, wh) = (wr.width(), wr.height());
+        // chips' area in work-rectangle coordinates
+        let cw = Rect {
+            x0: c.x0 - wr.x0,
+            y0: c.y0 - wr.y0,
+            x1: c.x1 - wr.x0,
+            y1: c.y1 - wr.y0,
+        };
+        self.lab_planes(frame, wr);
+
+        let area = cw.area();
+        let levels = self.config.entropy_levels() as usize;
+        let suppress = self.config.suppress_edges();
+        let (low, high) = (self.config.canny_low(), self.config.canny_high());
+        let Self {
+            lab,
+            integral,
+            edges,
+            l8,
+            quant,
+            stds,
+            ents,
+            simple,
+            ..
+        } = self;
+        let lplane = &lab[0];
+        rayon::join(
+            || {
+                if stds.is_empty() {
+                    return;
+                }
+                integral.build(lplane, ww, wh);
+                if suppress {
+                    l8.clear();
+                    l8.extend(
+                        lplane
+                            .iter()
+                            .map(|&v| (v * 2.55).round().clamp(0.0, 255.0) as u8),
+                    );
+                    let img = GrayImage::from_raw(ww as u32, wh as u32, std::mem::take(l8));
+                    if let Some(img) = img {
+                        let e = imageproc::edges::canny(&img, low, high);
+                        edges.build(e.as_raw(), ww, wh);
+                        *l8 = img.into_raw();
+                    }
+                }
+                stds.par_iter_mut().for_each(|p| {
+                    p.values.resize(area, 0.0);
+                    integral.std_into(p.rx, p.ry, cw, &mut p.values);
+                    p.suppressed.resize(area, false);
+                    if suppress {
+                        edges.any_into(p.rx, p.ry, cw, &mut p.suppressed);
+                    } else {
+                        p.suppressed.iter_mut().for_each(|s| *s = false);
+                    }
+                });
+            },
+            || {
+                if !ents.is_empty() {
+                    quant.resize(ww * wh, 0);
+                    quantize(lplane, 0.0, 100.0, levels, quant);
+                    let q = &quant[..];
+                    ents.par_iter_mut().for_each(|p| {
+                        p.values.resize(area, 0.0);
+                        local_entropy(q, ww, wh, levels, p.r, cw, &mut p.scratch, &mut p.values);
+                    });
+                }
+            },
+        );
+        for p in simple.iter_mut() {
+            p.values.resize(area, 0.0);
+            match p.image {
+                FeatureImage::L | FeatureImage::A | FeatureImage::B => {
+                    let k = match p.image {
+                        FeatureImage::L => 0,
+                        FeatureImage::A => 1,
+                        _ => 2,
+                    };
+                    copy_rect(&lab[k], ww, cw, &mut p.values);
+                }
+                FeatureImage::Bright | FeatureImage::Grad => {}
+                _ => {}
+            }
+        }
+        self.two_stage_planes(frame, c);
+        self.chip_stats(c);
+        Ok(&self.grid)
+    }
+
+    /// L*, a*, b* (as needed) over the work rectangle `wr` of the frame.
+    fn lab_planes(&mut self, frame: &RgbImage, wr: Rect) {
+        let (ww, wh) = (wr.width(), wr.height());
+        let fw = frame.width() as usize;
+        let raw = frame.as_raw();
+        let lut = &self.lut;
+        let [lp, ap, bp] = &mut self.lab;
+        let need = self.need_lab;
+        for (k, p) in [&mut *lp, &mut *ap, &mut *bp].into_iter().enumerate() {
+            if need[k] {
+                p.resize(ww * wh, 0.0);
+            }
+        }
+        let pix = |y: usize, x: usize| {
+            let i = 3 * ((wr.y0 + y) * fw + wr.x0 + x);
+            [raw[i], raw[i + 1], raw[i + 2]]
+        };
+        if need[1] || need[2] {
+            for p in [&mut *lp, &mut *ap, &mut *bp] {
+                p.resize(ww * wh, 0.0);
+            }
+            lp.par_chunks_mut(ww)
+                .zip(ap.par_chunks_mut(ww))
+                .zip(bp.par_chunks_mut(ww))
+                .enumerate()
+                .for_each(|(y, ((lr, ar), br))| {
+                    for x in 0..ww {
+                        let [l, a, b] = lut.lab(pix(y, x));
+                        lr[x] = l as f64;
+                        ar[x] = a as f64;
+                        br[x] = b as f64;
+                    }
+                });
+        } else if need[0] {
+            lp.par_chunks_mut(ww).enumerate().for_each(|(y, lr)| {
+                for (x, v) in lr.iter_mut().enumerate() {
+                    *v = lut.l(pix(y, x)) as f64;
+                }
+            });
+        }
+    }
+
+    /// `bright` and `grad` planes over the chips' area `c` (frame coordinates).
+    fn two_stage_planes(&mut self, frame: &RgbImage, c: Rect) {
+        if !self
+            .simple
+            .iter()
+            .any(|p| matches!(p.image, FeatureImage::Bright | FeatureImage::Grad))
+        {
+            return;
+        }
+        let gray = image::imageops::grayscale(frame);
+        let fw = frame.width() as usize;
+        for p in self.simple.iter_mut() {
+            match p.image {
+                FeatureImage::Bright => {
+                    let mut eq = gray.clone();
+                    imageproc::contrast::equalize_histogram_mut(&mut eq);
+                    let blurred =
+                        imageproc::filter::gaussian_blur_f32(&eq, self.config.bright_sigma());
+                    let plane: Vec<f64> = blurred.as_raw().iter().map(|&v| v as f64).collect();
+                    copy_rect(&plane, fw, c, &mut p.values);
+                }
+                FeatureImage::Grad => {
+                    let g = imageproc::gradients::sobel_gradients(&gray);
+                    let plane: Vec<f64> = g.as_raw().iter().map(|&v| v as f64).collect();
+                    copy_rect(&plane, fw, c, &mut p.values);
+                }
+                _ => {}
+            }
+        }
+    }
+
+    /// Fills `grid.features` from the planes (all laid out over the chips' area `c`).
+    fn chip_stats(&mut self, c: Rect) {
+        let cw = c.width();
+        let nf = self.config.n_features();
+        let specs = self.config.specs();
+        let refs = &self.refs;
+        let (simple, stds, ents) = (&self.simple, &self.stds, &self.ents);
+        let ChipGrid { boxes, features } = &mut self.grid;
+        let Some(rows) = features.as_slice_mut() else {
+            return;
+        };
+        rows.par_chunks_mut(nf).zip(boxes.par_iter()).for_each_init(
+            Vec::new,
+            |buf: &mut Vec<f64>, (row, b)| {
+                let ox = b.x as usize - c.x0;
+                let oy = b.y as usize - c.y0;
+                let (bw, bh) = (b.w as usize, b.h as usize);
+                for (k, spec) in specs.iter().enumerate() {
+                    let (values, mask): (&[f64], Option<&[bool]>) = match refs[k] {
+                        PlaneRef::Simple(i) => (&simple[i].values, None),
+                        PlaneRef::Std(i) => (&stds[i].values, Some(&stds[i].suppressed)),
+                        PlaneRef::Ent(i) => (&ents[i].values, None),
+                    };
+                    buf.clear();
+                    for y in oy..oy + bh {
+                        let s = y * cw + ox;
+                        match mask {
+                            Some(mk) => buf.extend(
+                                values[s..s + bw]
+                                    .iter()
+                                    .zip(&mk[s..s + bw])
+                                    .filter(|(_, &m)| !m)
+                                    .map(|(v, _)| *v),
+                            ),
+                            None => buf.extend_from_slice(&values[s..s + bw]),
+                        }
+                    }
+                    if buf.is_empty() {
+                        // every pixel suppressed: fall back to all pixels
+                        for y in oy..oy + bh {
+                            let s = y * cw + ox;
+                            buf.extend_from_slice(&values[s..s + bw]);
+                        }
+                    }
+                    row[k] = stat(buf, spec.stat) as f32;
+                }
+            },
+        );
+    }
+}
+
+/// Copies rectangle `r` of `plane` (row stride `stride`) into `out` (`r.area()`, row-major).
+fn copy_rect(plane: &[f64], stride: usize, r: Rect, out: &mut [f64]) {
+    let w = r.width();
+    for (j, orow) in out.chunks_mut(w.max(1)).take(r.height()).enumerate() {
+        let s = (r.y0 + j) * stride + r.x0;
+        orow.copy_from_slice(&plane[s..s + w]);
+    }
+}
+
+/// Mean, population std or median of `v` (non-empty); reorders `v` for the median.
+fn stat(v: &mut [f64], s: ChipStat) -> f64 {
+    let n = v.len() as f64;
+    match s {
+        ChipStat::Mean => v.iter().sum::<f64>() / n,
+        ChipStat::Std => {
+            let m = v.iter().sum::<f64>() / n;
+            (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n).sqrt()
+        }
+        ChipStat::Median => {
+            let len = v.len();
+            let k = len / 2;
+            let (lo, mid, _) = v.select_nth_unstable_by(k, f64::total_cmp);
+            let mid = *mid;
+            if len % 2 == 1 {
+                mid
+            } else {
+                let below = lo.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                0.5 * (below + mid)
+            }
+        }
+    }
+}
+
+/// Smallest std used by [`Normalization`] (a constant feature would otherwise divide by 0).
+pub const STD_FLOOR: f32 = 1e-6;
+
+/// z-score normalisation: `(x - mean) / std`, per feature.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Normalization {
+    /// `(n_features,)`
+    pub mean: Vec<f32>,
+    /// `(n_features,)`, population std, at least [`STD_FLOOR`].
+    pub std: Vec<f32>,
+}
+
+impl Normalization {
+    /// Fits mean and std of each column of `features` `(n_samples, n_features)` (computed in
+    /// f64). With no samples: mean 0, std 1.
+    pub fn fit(features: ArrayView2<f32>) -> Self {
+        let (n, nf) = features.dim();
+        let mut mean = vec![0.0f32; nf];
+        let mut std = vec![1.0f32; nf];
+        if n > 0 {
+            for (k, col) in features.axis_iter(Axis(1)).enumerate() {
+                let m = col.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
+                let var = col.iter().map(|&v| (v as f64 - m).powi(2)).sum::<f64>() / n as f64;
+                mean[k] = m as f32;
+                std[k] = (var.sqrt() as f32).max(STD_FLOOR);
+            }
+        }
+        Normalization { mean, std }
+    }
+
+    /// Normalises `features` `(n_samples, n_features)` in place.
+    pub fn apply(&self, mut features: ArrayViewMut2<f32>) -> Result<(), FeatureError> {
+        let nf = features.ncols();
+        if nf != self.mean.len() || nf != self.std.len() {
+            return Err(FeatureError::ShapeMismatch {
+                expected: self.mean.len(),
+                got: nf,
+            });
+        }
+        for mut row in features.axis_iter_mut(Axis(0)) {
+            for (k, v) in row.iter_mut().enumerate() {
+                *v = (*v - self.mean[k]) / self.std[k];
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::params::FeatureParams;
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_xoshiro::Xoshiro256Plus;
+
+    /// A frame with smooth blobs, noise and a strong vertical step edge.
+    fn test_frame(w: u32, h: u32, seed: u64) -> RgbImage {
+        let mut rng = Xoshiro256Plus::seed_from_u64(seed);
+        RgbImage::from_fn(w, h, |x, y| {
+            let base = if x > w / 2 { 200.0 } else { 40.0 }
+                + 30.0 * ((x as f64 * 0.3).sin() * (y as f64 * 0.2).cos());
+            let n: f64 = rng.gen_range(-25.0..25.0);
+            let v = (base + n).clamp(0.0, 255.0) as u8;
+            image::Rgb([v, v.saturating_add((y % 50) as u8), 255 - v])
+        })
+    }
+
+    fn brute_median(mut v: Vec<f64>) -> f64 {
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        }
+    }
+
+    fn brute_stat(v: Vec<f64>, s: ChipStat) -> f64 {
+        let n = v.len() as f64;
+        let m = v.iter().sum::<f64>() / n;
+        match s {
+            ChipStat::Mean => m,
+            ChipStat::Std => (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt(),
+            ChipStat::Median => brute_median(v),
+        }
+    }
+
+    /// Whole-frame reference: every feature image by direct window loops, then chip stats.
+    fn brute_features(
+        frame: &RgbImage,
+        roi: Roi,
+        cfg: &FeatureConfig,
+    ) -> (Vec<ChipBox>, Vec<Vec<f64>>) {
+        let lut = LabLut::new();
+        let (w, h) = (frame.width() as usize, frame.height() as usize);
+        let lab: Vec<[f64; 3]> = frame
+            .pixels()
+            .map(|p| lut.lab(p.0).map(|v| v as f64))
+            .collect();
+        let lplane: Vec<f64> = frame.pixels().map(|p| lut.l(p.0) as f64).collect();
+        let l8 = GrayImage::from_raw(
+            w as u32,
+            h as u32,
+            lplane
+                .iter()
+                .map(|&v| (v * 2.55).round().clamp(0.0, 255.0) as u8)
+                .collect(),
+        )
+        .unwrap();
+        let edges = imageproc::edges::canny(&l8, cfg.canny_low(), cfg.canny_high());
+        let gray = image::imageops::grayscale(frame);
+        let mut eq = gray.clone();
+        imageproc::contrast::equalize_histogram_mut(&mut eq);
+        let bright = imageproc::filter::gaussian_blur_f32(&eq, cfg.bright_sigma());
+        let grad = imageproc::gradients::sobel_gradients(&gray);
+        let levels = cfg.entropy_levels() as usize;
+        let window = |x: usize, y: usize, rx: usize, ry: usize| {
+            let mut v = Vec::new();
+            for yy in y.saturating_sub(ry)..=(y + ry).min(h - 1) {
+                for xx in x.saturating_sub(rx)..=(x + rx).min(w - 1) {
+                    v.push(yy * w + xx);
+                }
+            }
+            v
+        };
+        let pixel_value = |img: FeatureImage, x: usize, y: usize| -> (f64, bool) {
+            match img {
+                FeatureImage::L => (lab[y * w + x][0], false),
+                FeatureImage::A => (lab[y * w + x][1], false),
+                FeatureImage::B => (lab[y * w + x][2], false),
+                FeatureImage::Bright => (bright.get_pixel(x as u32, y as u32)[0] as f64, false),
+                FeatureImage::Grad => (grad.get_pixel(x as u32, y as u32)[0] as f64, false),
+                FeatureImage::Std { wx, wy } => {
+                    let idx = window(x, y, wx as usize / 2, wy as usize / 2);
+                    let vals: Vec<f64> = idx.iter().map(|&i| lplane[i]).collect();
+                    let supp = cfg.suppress_edges() && idx.iter().any(|&i| edges.as_raw()[i] != 0);
+                    (brute_stat(vals, ChipStat::Std), supp)
+                }
+                FeatureImage::Entropy { w: win } => {
+                    let idx = window(x, y, win as usize / 2, win as usize / 2);
+                    let mut hist = vec![0usize; levels];
+                    for &i in &idx {
+                        let b = ((lplane[i] / 100.0 * levels as f64).floor().max(0.0) as usize)
+                            .min(levels - 1);
+                        hist[b] += 1;
+                    }
+                    let n = idx.len() as f64;
+                    let e = hist
+                        .iter()
+                        .filter(|&&c| c > 0)
+                        .map(|&c| -(c as f64 / n) * (c as f64 / n).log2())
+                        .sum();
+                    (e, false)
+                }
+            }
+        };
+        let boxes = super::super::chip_grid(roi, cfg.chip_size());
+        let feats = boxes
+            .iter()
+            .map(|b| {
+                cfg.specs()
+                    .iter()
+                    .map(|s| {
+                        let mut kept = Vec::new();
+                        let mut all = Vec::new();
+                        for y in b.y..b.y + b.h {
+                            for x in b.x..b.x + b.w {
+                                let (v, supp) = pixel_value(s.image, x as usize, y as usize);
+                                all.push(v);
+                                if !supp {
+                                    kept.push(v);
+                                }
+                            }
+                        }
+                        brute_stat(if kept.is_empty() { all } else { kept }, s.stat)
+                    })
+                    .collect()
+            })
+            .collect();
+        (boxes, feats)
+    }
+
+    fn check_against_brute(frame: &RgbImage, roi: Roi, cfg: FeatureConfig) {
+        let (boxes, want) = brute_features(frame, roi, &cfg);
+        let mut fx = FeatureExtractor::new(cfg.clone());
+        let got = fx.extract(frame, roi).unwrap();
+        assert_eq!(got.boxes(), &boxes[..]);
+        assert_eq!(got.features().dim(), (boxes.len(), cfg.n_features()));
+        for (i, row) in want.iter().enumerate() {
+            for (k, &w) in row.iter().enumerate() {
+                let g = got.features()[[i, k]] as f64;
+                assert!(
+                    (g - w).abs() <= 1e-4 * (1.0 + w.abs()),
+                    "chip {i} {}: {g} vs {w}",
+                    cfg.feature_names()[k]
+                );
+            }
+        }
+    }
+
+    const ALL: [&str; 19] = [
+        "L_mean",
+        "a_mean",
+        "b_median",
+        "L_std",
+        "std5_mean",
+        "std11_std",
+        "std7_median",
+        "stdh11_mean",
+        "stdv9_mean",
+        "ent5_std",
+        "ent11_mean",
+        "ent3_median",
+        "ent17_std",
+        "bright_mean",
+        "bright_std",
+        "grad_mean",
+        "grad_median",
+        "std5_std",
+        "ent5_mean",
+    ];
+
+    #[test]
+    fn matches_whole_frame_brute_force_on_sub_roi_without_edges() {
+        let frame = test_frame(97, 83, 1);
+        let cfg = FeatureParams::new()
+            .feature_names(&ALL)
+            .chip_size(13)
+            .suppress_edges(false)
+            .check()
+            .unwrap();
+        check_against_brute(
+            &frame,
+            Roi {
+                x0: 9,
+                y0: 3,
+                x1: 90,
+                y1: 70,
+            },
+            cfg.clone(),
+        );
+        check_against_brute(&frame, Roi::full(97, 83), cfg);
+    }
+
+    #[test]
+    fn edge_suppression_matches_brute_force() {
+        let frame = test_frame(90, 70, 2);
+        let cfg = FeatureParams::new()
+            .feature_names(&ALL[..9])
+            .chip_size(10)
+            .canny_thresholds(80.0, 160.0)
+            .check()
+            .unwrap();
+        let (_, want) = brute_features(&frame, Roi::full(90, 70), &cfg);
+        let cfg_off = FeatureParams::new()
+            .feature_names(&ALL[..9])
+            .chip_size(10)
+            .suppress_edges(false)
+            .check()
+            .unwrap();
+        let (_, want_off) = brute_features(&frame, Roi::full(90, 70), &cfg_off);
+        assert_ne!(want, want_off, "the test frame must have Canny edges");
+        check_against_brute(&frame, Roi::full(90, 70), cfg);
+    }
+
+    #[test]
+    fn buffers_reused_across_frames_and_sizes() {
+        let cfg = FeatureParams::new()
+            .feature_names(&ALL)
+            .chip_size(8)
+            .check()
+            .unwrap();
+        let mut fx = FeatureExtractor::new(cfg.clone());
+        for (i, (w, h)) in [(60u32, 50u32), (60, 50), (41, 77), (60, 50)]
+            .into_iter()
+            .enumerate()
+        {
+            let frame = test_frame(w, h, 10 + i as u64);
+            let roi = Roi {
+                x0: 3,
+                y0: 5,
+                x1: w - 2,
+                y1: h - 1,
+            };
+            let got = fx.extract(&frame, roi).unwrap().clone();
+            let fresh = FeatureExtractor::new(cfg.clone())
+                .extract(&frame, roi)
+                .unwrap()
+                .clone();
+            assert_eq!(got, fresh);
+        }
+    }
+
+    #[test]
+    fn roi_errors_and_empty_grids() {
+        let mut fx = FeatureExtractor::new(FeatureConfig::default());
+        let frame = test_frame(40, 30, 3);
+        let e = fx
+            .extract(
+                &frame,
+                Roi {
+                    x0: 0,
+                    y0: 0,
+                    x1: 41,
+                    y1: 30,
+                },
+            )
+            .unwrap_err();
+        assert!(matches!(e, FeatureError::RoiOutOfFrame { .. }));
+        assert!(fx
+            .extract(
+                &frame,
+                Roi {
+                    x0: 5,
+                    y0: 0,
+                    x1: 4,
+                    y1: 30
+                }
+            )
+            .is_err());
+        let g = fx
+            .extract(
+                &frame,
+                Roi {
+                    x0: 0,
+                    y0: 0,
+                    x1: 23,
+                    y1: 30,
+                },
+            )
+            .unwrap();
+        assert!(g.is_empty());
+        assert_eq!(g.features().dim(), (0, 5));
+        let g = fx.extract(&frame, Roi::full(40, 30)).unwrap();
+        assert_eq!(g.len(), 1);
+    }
+
+    #[test]
+    fn normalization_z_scores() {
+        let x = ndarray::array![[1.0f32, 5.0, 3.0], [3.0, 5.0, 1.0], [5.0, 5.0, 2.0]];
+        let n = Normalization::fit(x.view());
+        assert_eq!(n.mean, vec![3.0, 5.0, 2.0]);
+        let s0 = (8.0f32 / 3.0).sqrt();
+        assert!((n.std[0] - s0).abs() < 1e-6);
+        assert_eq!(n.std[1], STD_FLOOR);
+        let mut y = x.clone();
+        n.apply(y.view_mut()).unwrap();
+        assert!((y[[0, 0]] + 2.0 / s0).abs() < 1e-5);
+        assert_eq!(y[[1, 1]], 0.0);
+        let n2 = Normalization::fit(y.view());
+        for k in [0, 2] {
+            assert!(n2.mean[k].abs() < 1e-6 && (n2.std[k] - 1.0).abs() < 1e-5);
+        }
+        let mut bad = ndarray::Array2::<f32>::zeros((2, 2));
+        assert_eq!(
+            n.apply(bad.view_mut()),
+            Err(FeatureError::ShapeMismatch {
+                expected: 3,
+                got: 2
+            })
+        );
+        let empty = Normalization::fit(ndarray::Array2::<f32>::zeros((0, 2)).view());
+        assert_eq!(
+            empty,
+            Normalization {
+                mean: vec![0.0; 2],
+                std: vec![1.0; 2]
+            }
+        );
+    }
+
+    #[test]
+    fn autotraits() {
+        fn has<T: Send + Sync + Sized + Unpin>() {}
+        has::<FeatureExtractor>();
+        has::<ChipGrid>();
+        has::<FeatureError>();
+        has::<Normalization>();
+    }
+}

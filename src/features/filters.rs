@@ -1,0 +1,543 @@
+//! Local texture filters on a single-channel plane (row-major, `w x h`): local standard
+//! deviation over `(2rx+1) x (2ry+1)` windows from f64 integral images, a window "any edge"
+//! test from an integral of an edge mask, and local Shannon entropy with a sliding histogram.
+//!
+//! Border rule (all filters): the window is clipped to the plane and the statistic is taken
+//! over the pixels inside it (so a corner pixel of a 5x5 filter uses a 3x3 window).
+//! Output is written only for an output rectangle `Rect` (plane coordinates), row-major with
+//! the rectangle's width as stride; the input plane may extend beyond it, and pixels outside
+//! the rectangle but inside the plane are used by windows that reach them.
+
+use rayon::prelude::*;
+
+/// Half-open rectangle of pixels in plane coordinates: columns `x0..x1`, rows `y0..y1`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Rect {
+    pub x0: usize,
+    pub y0: usize,
+    pub x1: usize,
+    pub y1: usize,
+}
+
+impl Rect {
+    pub fn full(w: usize, h: usize) -> Self {
+        Rect {
+            x0: 0,
+            y0: 0,
+            x1: w,
+            y1: h,
+        }
+    }
+    pub fn width(&self) -> usize {
+        self.x1.saturating_sub(self.x0)
+    }
+    pub fn height(&self) -> usize {
+        self.y1.saturating_sub(self.y0)
+    }
+    pub fn area(&self) -> usize {
+        self.width() * self.height()
+    }
+}
+
+/// Integral images of `v - c` and `(v - c)^2` (f64), where `c` is the plane's mean (centring
+/// keeps the sums small, so the variance `E[v^2] - E[v]^2` loses little precision).
+/// Layout `(h + 1, w + 1)` row-major with a zero first row and column.
+#[derive(Clone, Debug, Default)]
+pub struct Integral {
+    w: usize,
+    h: usize,
+    s1: Vec<f64>,
+    s2: Vec<f64>,
+}
+
+impl Integral {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Builds from `plane` (`w * h` values, row-major). Reuses its buffers.
+    pub fn build(&mut self, plane: &[f64], w: usize, h: usize) {
+        debug_assert_eq!(plane.len(), w * h);
+        self.w = w;
+        self.h = h;
+        let stride = w + 1;
+        self.s1.clear();
+        self.s1.resize(stride * (h + 1), 0.0);
+        self.s2.clear();
+        self.s2.resize(stride * (h + 1), 0.0);
+        if w == 0 || h == 0 {
+            return;
+        }
+        let c = plane.iter().sum::<f64>() / (w * h) as f64;
+        for y in 0..h {
+            let (prev1, cur1) = self.s1.split_at_mut((y + 1) * stride);
+            let (prev2, cur2) = self.s2.split_at_mut((y + 1) * stride);
+            let prev1 = &prev1[y * stride..];
+            let prev2 = &prev2[y * stride..];
+            let row = &plane[y * w..(y + 1) * w];
+            let (mut r1, mut r2) = (0.0f64, 0.0f64);
+            for x in 0..w {
+                let v = row[x] - c;
+                r1 += v;
+                r2 += v * v;
+                cur1[x + 1] = prev1[x + 1] + r1;
+                cur2[x + 1] = prev2[x + 1] + r2;
+            }
+        }
+    }
+
+    /// Local standard deviation (population, divisor n) over windows of half-size `(rx, ry)`
+    /// for every pixel of `rect`, into `out` (`rect.area()` values). Rows run in parallel.
+    pub fn std_into(&self, rx: usize, ry: usize, rect: Rect, out: &mut [f64]) {
+        let (w, h) = (self.w, self.h);
+        let stride = w + 1;
+        let ow = rect.width();
+        if ow == 0 {
+            return;
+        }
+        out[..rect.area()]
+            .par_chunks_mut(ow)
+            .enumerate()
+            .for_each(|(j, orow)| {
+                let y = rect.y0 + j;
+                let ya = y.saturating_sub(ry);
+                let yb = (y + ry + 1).min(h);
+                let (ra, rb) = (ya * stride, yb * stride);
+                let ny = (yb - ya) as f64;
+                for (i, o) in orow.iter_mut().enumerate() {
+                    let x = rect.x0 + i;
+                    let xa = x.saturating_sub(rx);
+                    let xb = (x + rx + 1).min(w);
+                    let n = ny * (xb - xa) as f64;
+                    let s1 =
+                        self.s1[rb + xb] - self.s1[rb + xa] - self.s1[ra + xb] + self.s1[ra + xa];
+                    let s2 =
+                        self.s2[rb + xb] - self.s2[rb + xa] - self.s2[ra + xb] + self.s2[ra + xa];
+                    let var = (s2 - s1 * s1 / n) / n;
+                    *o = var.max(0.0).sqrt();
+                }
+            });
+    }
+}
+
+/// Integral image (u32 counts) of a 0/1 mask, to ask "is any marked pixel in this window".
+#[derive(Clone, Debug, Default)]
+pub struct MaskIntegral {
+    w: usize,
+    h: usize,
+    s: Vec<u32>,
+}
+
+impl MaskIntegral {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Builds from `mask` (`w * h`, nonzero = marked).
+    pub fn build(&mut self, mask: &[u8], w: usize, h: usize) {
+        self.w = w;
+        self.h = h;
+        let stride = w + 1;
+        self.s.clear();
+        self.s.resize(stride * (h + 1), 0);
+        for y in 0..h {
+            let mut run = 0u32;
+            for x in 0..w {
+                run += (mask[y * w + x] != 0) as u32;
+                self.s[(y + 1) * stride + x + 1] = self.s[y * stride + x + 1] + run;
+            }
+        }
+    }
+
+    /// For each pixel of `rect`: true if the window of half-size `(rx, ry)` (clipped) holds a
+    /// marked pixel.
+    pub fn any_into(&self, rx: usize, ry: usize, rect: Rect, out: &mut [bool]) {
+        let (w, h) = (self.w, self.h);
+        let stride = w + 1;
+        let ow = rect.width();
+        if ow == 0 {
+            return;
+        }
+        for (j, orow) in out[..rect.area()].chunks_mut(ow).enumerate() {
+            let y = rect.y0 + j;
+            let ya = y.saturating_sub(ry) * stride;
+            let yb = (y + ry + 1).min(h) * stride;
+            for (i, o) in orow.iter_mut().enumerate() {
+                let x = rect.x0 + i;
+                let xa = x.saturating_sub(rx);
+                let xb = (x + rx + 1).min(w);
+                let s = self.s[yb + xb] + self.s[ya + xa] - self.s[yb + xa] - self.s[ya + xb];
+                *o = s > 0;
+            }
+        }
+    }
+}
+
+/// Quantises values in `[lo, hi]` to `levels` equal bins `0..levels` (values outside clamp to
+/// the end bins): `bin = floor((v - lo) / (hi - lo) * levels)`, capped at `levels - 1`.
+pub fn quantize(plane: &[f64], lo: f64, hi: f64, levels: usize, out: &mut [u8]) {
+    let scale = levels as f64 / (hi - lo);
+    let top = (levels - 1) as f64;
+    for (o, &v) in out.iter_mut().zip(plane) {
+        *o = ((v - lo) * scale).clamp(0.0, top) as u8;
+    }
+}
+
+/// Reusable buffers for [`local_entropy`].
+#[derive(Clone, Debug, Default)]
+pub struct EntropyScratch {
+    /// `c * log2(c)` for `c = 0..=max_count`.
+    clogc: Vec<f64>,
+    /// Column histograms `(w, levels)`.
+    col: Vec<u32>,
+    /// Window histogram `(levels,)`.
+    win: Vec<u32>,
+}
+
+impl EntropyScratch {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    fn prepare(&mut self, max_count: usize, w: usize, levels: usize) {
+        if self.clogc.len() < max_count + 1 {
+            let start = self.clogc.len();
+            self.clogc.extend((start..=max_count).map(|c| {
+                if c == 0 {
+                    0.0
+                } else {
+                    c as f64 * (c as f64).log2()
+                }
+            }));
+        }
+        self.col.clear();
+        self.col.resize(w * levels, 0);
+        self.win.clear();
+        self.win.resize(levels, 0);
+    }
+}
+
+/// Local Shannon entropy in bits, `-sum p log2 p` over the histogram of the quantised plane
+/// `q` (`w * h` bins in `0..levels`) in the `(2r+1) x (2r+1)` window (clipped), for every
+/// pixel of `rect`, into `out`.
+///
+/// The window histogram slides along each row and the entropy is kept incrementally through
+/// `s = sum c log2 c` (a table lookup per changed bin), with `H = log2 n - s / n`. Two update
+/// paths, picked by window height: for short windows (`2 (2r+1) <= levels`) the columns that
+/// enter and leave are added pixel by pixel (O(window height) per pixel); for tall windows
+/// per-column histograms are kept (each moves down one row per output row) and the window
+/// changes by their difference, O(levels) per pixel whatever the window size.
+pub fn local_entropy(
+    q: &[u8],
+    w: usize,
+    h: usize,
+    levels: usize,
+    r: usize,
+    rect: Rect,
+    scratch: &mut EntropyScratch,
+    out: &mut [f64],
+) {
+    let ow = rect.width();
+    if ow == 0 || rect.height() == 0 {
+        return;
+    }
+    let side = 2 * r + 1;
+    scratch.prepare(side * side, w, levels);
+    let EntropyScratch { clogc, col, win } = scratch;
+    let t = &clogc[..];
+    let use_columns = 2 * side > levels;
+    // columns that the windows of `rect` touch
+    let cx0 = rect.x0.saturating_sub(r);
+    let cx1 = (rect.x1 + r).min(w);
+    let (mut hist_ya, mut hist_yb) = (0usize, 0usize); // rows held in column histograms
+    for y in rect.y0..rect.y1 {
+        let ya = y.saturating_sub(r);
+        let yb = (y + r + 1).min(h);
+        if use_columns {
+            if y == rect.y0 {
+                for yy in ya..yb {
+                    for x in cx0..cx1 {
+                        col[x * levels + q[yy * w + x] as usize] += 1;
+                    }
+                }
+            } else {
+                for yy in hist_ya..ya {
+                    for x in cx0..cx1 {
+                        col[x * levels + q[yy * w + x] as usize] -= 1;
+                    }
+                }
+                for yy in hist_yb..yb {
+                    for x in cx0..cx1 {
+                        col[x * levels + q[yy * w + x] as usize] += 1;
+                    }
+                }
+            }
+            hist_ya = ya;
+            hist_yb = yb;
+        }
+        let hy = (yb - ya) as u32;
+        // first window of the row
+        win.iter_mut().for_each(|c| *c = 0);
+        let xa = rect.x0.saturating_sub(r);
+        let xb = (rect.x0 + r + 1).min(w);
+        for yy in ya..yb {
+            for x in xa..xb {
+                win[q[yy * w + x] as usize] += 1;
+            }
+        }
+        let mut s: f64 = win.iter().map(|&c| t[c as usize]).sum();
+        let mut ncols = (xb - xa) as u32;
+        let orow = &mut out[(y - rect.y0) * ow..(y - rect.y0 + 1) * ow];
+        for (i, o) in orow.iter_mut().enumerate() {
+            let x = rect.x0 + i;
+            if i > 0 {
+                let add = x + r; // column entering
+                let rem = x as isize - r as isize - 1; // column leaving
+                if use_columns {
+                    match (add < w, rem >= 0) {
+                        (true, true) => {
+                            let ca = &col[add * levels..(add + 1) * levels];
+                            let cr = &col[rem as usize * levels..(rem as usize + 1) * levels];
+                            for b in 0..levels {
+                                let c = win[b];
+                                let nc = c + ca[b] - cr[b];
+                                s += t[nc as usize] - t[c as usize];
+                                win[b] = nc;
+                            }
+                        }
+                        (true, false) => {
+                            let ca = &col[add * levels..(add + 1) * levels];
+                            for b in 0..levels {
+                                let c = win[b];
+                                let nc = c + ca[b];
+                                s += t[nc as usize] - t[c as usize];
+                                win[b] = nc;
+                            }
+                            ncols += 1;
+                        }
+                        (false, true) => {
+                            let cr = &col[rem as usize * levels..(rem as usize + 1) * levels];
+                            for b in 0..levels {
+                                let c = win[b];
+                                let nc = c - cr[b];
+                                s += t[nc as usize] - t[c as usize];
+                                win[b] = nc;
+                            }
+                            ncols -= 1;
+                        }
+                        (false, false) => {}
+                    }
+                } else {
+                    // remove first so counts never exceed the window area (the table size)
+                    if rem >= 0 {
+                        for yy in ya..yb {
+                            let b = q[yy * w + rem as usize] as usize;
+                            let c = win[b] as usize;
+                            s += t[c - 1] - t[c];
+                            win[b] -= 1;
+                        }
+                        ncols -= 1;
+                    }
+                    if add < w {
+                        for yy in ya..yb {
+                            let b = q[yy * w + add] as usize;
+                            let c = win[b] as usize;
+                            s += t[c + 1] - t[c];
+                            win[b] += 1;
+                        }
+                        ncols += 1;
+                    }
+                }
+            }
+            let n = (ncols * hy) as f64;
+            *o = (n.log2() - s / n).max(0.0);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_xoshiro::Xoshiro256Plus;
+
+    /// Plain window loops: population std over the clipped window, two-pass.
+    fn brute_std(p: &[f64], w: usize, h: usize, rx: usize, ry: usize, x: usize, y: usize) -> f64 {
+        let mut vals = Vec::new();
+        for yy in y.saturating_sub(ry)..=(y + ry).min(h - 1) {
+            for xx in x.saturating_sub(rx)..=(x + rx).min(w - 1) {
+                vals.push(p[yy * w + xx]);
+            }
+        }
+        let n = vals.len() as f64;
+        let m = vals.iter().sum::<f64>() / n;
+        (vals.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / n).sqrt()
+    }
+
+    fn brute_entropy(
+        q: &[u8],
+        w: usize,
+        h: usize,
+        levels: usize,
+        r: usize,
+        x: usize,
+        y: usize,
+    ) -> f64 {
+        let mut hist = vec![0usize; levels];
+        let mut n = 0usize;
+        for yy in y.saturating_sub(r)..=(y + r).min(h - 1) {
+            for xx in x.saturating_sub(r)..=(x + r).min(w - 1) {
+                hist[q[yy * w + xx] as usize] += 1;
+                n += 1;
+            }
+        }
+        hist.iter()
+            .filter(|&&c| c > 0)
+            .map(|&c| {
+                let p = c as f64 / n as f64;
+                -p * p.log2()
+            })
+            .sum()
+    }
+
+    fn random_rect(rng: &mut Xoshiro256Plus, w: usize, h: usize) -> Rect {
+        let x0 = rng.gen_range(0..w);
+        let y0 = rng.gen_range(0..h);
+        Rect {
+            x0,
+            y0,
+            x1: rng.gen_range(x0 + 1..=w),
+            y1: rng.gen_range(y0 + 1..=h),
+        }
+    }
+
+    #[test]
+    fn local_std_matches_brute_force() {
+        let mut rng = Xoshiro256Plus::seed_from_u64(11);
+        let mut ii = Integral::new();
+        for trial in 0..40 {
+            let w = rng.gen_range(1..60);
+            let h = rng.gen_range(1..50);
+            let p: Vec<f64> = (0..w * h).map(|_| rng.gen_range(0.0..100.0)).collect();
+            ii.build(&p, w, h);
+            let rx = rng.gen_range(0..12);
+            let ry = if trial % 3 == 0 {
+                0
+            } else {
+                rng.gen_range(0..12)
+            };
+            let rect = if trial % 2 == 0 {
+                Rect::full(w, h)
+            } else {
+                random_rect(&mut rng, w, h)
+            };
+            let mut out = vec![0.0; rect.area()];
+            ii.std_into(rx, ry, rect, &mut out);
+            for y in rect.y0..rect.y1 {
+                for x in rect.x0..rect.x1 {
+                    let want = brute_std(&p, w, h, rx, ry, x, y);
+                    let got = out[(y - rect.y0) * rect.width() + x - rect.x0];
+                    assert!(
+                        (got - want).abs() < 1e-9,
+                        "w{w} h{h} r({rx},{ry}) at ({x},{y}): {got} vs {want}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn mask_any_matches_brute_force() {
+        let mut rng = Xoshiro256Plus::seed_from_u64(5);
+        let mut mi = MaskIntegral::new();
+        for _ in 0..30 {
+            let w = rng.gen_range(1..40);
+            let h = rng.gen_range(1..40);
+            let m: Vec<u8> = (0..w * h)
+                .map(|_| (rng.gen_range(0..30) == 0) as u8 * 255)
+                .collect();
+            mi.build(&m, w, h);
+            let (rx, ry) = (rng.gen_range(0..6), rng.gen_range(0..6));
+            let rect = random_rect(&mut rng, w, h);
+            let mut out = vec![false; rect.area()];
+            mi.any_into(rx, ry, rect, &mut out);
+            for y in rect.y0..rect.y1 {
+                for x in rect.x0..rect.x1 {
+                    let mut want = false;
+                    for yy in y.saturating_sub(ry)..=(y + ry).min(h - 1) {
+                        for xx in x.saturating_sub(rx)..=(x + rx).min(w - 1) {
+                            want |= m[yy * w + xx] != 0;
+                        }
+                    }
+                    assert_eq!(out[(y - rect.y0) * rect.width() + x - rect.x0], want);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn local_entropy_matches_brute_force_both_paths() {
+        let mut rng = Xoshiro256Plus::seed_from_u64(7);
+        let mut sc = EntropyScratch::new();
+        for trial in 0..60 {
+            let w = rng.gen_range(1..50);
+            let h = rng.gen_range(1..45);
+            let levels = [2usize, 4, 8, 32, 64][trial % 5];
+            // few distinct values sometimes, so histograms have big counts
+            let span = if trial % 4 == 0 {
+                2.min(levels)
+            } else {
+                levels
+            };
+            let q: Vec<u8> = (0..w * h).map(|_| rng.gen_range(0..span) as u8).collect();
+            let r = rng.gen_range(0..10);
+            let rect = if trial % 2 == 0 {
+                Rect::full(w, h)
+            } else {
+                random_rect(&mut rng, w, h)
+            };
+            let mut out = vec![0.0; rect.area()];
+            local_entropy(&q, w, h, levels, r, rect, &mut sc, &mut out);
+            for y in rect.y0..rect.y1 {
+                for x in rect.x0..rect.x1 {
+                    let want = brute_entropy(&q, w, h, levels, r, x, y);
+                    let got = out[(y - rect.y0) * rect.width() + x - rect.x0];
+                    assert!(
+                        (got - want).abs() < 1e-9,
+                        "trial {trial} L{levels} r{r} ({x},{y}): {got} vs {want}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn entropy_zero_on_flat_and_near_log2_levels_on_noise() {
+        let mut sc = EntropyScratch::new();
+        let (w, h) = (120, 120);
+        let q = vec![5u8; w * h];
+        let mut out = vec![1.0; w * h];
+        local_entropy(&q, w, h, 32, 8, Rect::full(w, h), &mut sc, &mut out);
+        assert!(out.iter().all(|&v| v.abs() < 1e-12));
+        let mut rng = Xoshiro256Plus::seed_from_u64(1);
+        let q: Vec<u8> = (0..w * h).map(|_| rng.gen_range(0..32u8)).collect();
+        let rect = Rect {
+            x0: 40,
+            y0: 40,
+            x1: 80,
+            y1: 80,
+        };
+        let mut out = vec![0.0; rect.area()];
+        local_entropy(&q, w, h, 32, 30, rect, &mut sc, &mut out); // 61x61 windows
+        for v in out {
+            assert!(v > 4.95 && v <= 5.0, "{v}");
+        }
+    }
+
+    #[test]
+    fn quantize_bins() {
+        let p = [0.0, 99.99, 100.0, 150.0, -3.0, 50.0, 3.124, 3.126];
+        let mut q = [0u8; 8];
+        quantize(&p, 0.0, 100.0, 32, &mut q);
+        assert_eq!(q, [0, 31, 31, 31, 0, 16, 0, 1]);
+    }
+}

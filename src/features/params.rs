@@ -1,0 +1,500 @@
+//! Feature configuration, linfa style: `FeatureParams` (setters, documented defaults) ->
+//! `check()` -> `FeatureConfig` (validated, serde, getters), plus parsing of feature names
+//! such as `std11_mean` into a `FeatureSpec`.
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// The paper's five features (Karlson & Witus, section II.B).
+pub const DEFAULT_FEATURES: [&str; 5] =
+    ["L_mean", "std5_mean", "std11_mean", "ent5_std", "ent11_std"];
+
+/// Largest window size accepted in a feature name.
+pub const MAX_WINDOW: u32 = 255;
+
+/// The valid name patterns, for error messages.
+pub const VALID_PATTERNS: &str = "<image>_<stat> with <stat> one of mean|std|median and <image> one of \
+L | a | b (CIE L*a*b*), std<N> (NxN std of L*), stdh<N> (Nx1), stdv<N> (1xN), ent<N> (NxN entropy of L*), \
+bright (equalised blurred grey), grad (Sobel magnitude); N odd, 3..=255";
+
+/// A per-pixel feature image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum FeatureImage {
+    /// CIE L* (0..100).
+    L,
+    /// CIE a*.
+    A,
+    /// CIE b*.
+    B,
+    /// Local std of L* over a `wx x wy` window (odd sizes; `stdN` is `N x N`, `stdhN` is
+    /// `N x 1` (horizontal), `stdvN` is `1 x N`). Strong edges are suppressed in chip stats.
+    Std { wx: u32, wy: u32 },
+    /// Local Shannon entropy (bits) of quantised L* over an `N x N` window.
+    Entropy { w: u32 },
+    /// Histogram-equalised, Gaussian-blurred grey level (0..255), two-stage paper eq. (4).
+    Bright,
+    /// Sobel gradient magnitude of the grey image, two-stage paper eq. (5).
+    Grad,
+}
+
+/// Statistic of a feature image over one chip.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ChipStat {
+    Mean,
+    /// Population standard deviation (divisor n).
+    Std,
+    /// Median (mean of the two middle values for an even count).
+    Median,
+}
+
+/// One entry of the feature vector: a statistic of an image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct FeatureSpec {
+    pub image: FeatureImage,
+    pub stat: ChipStat,
+}
+
+impl FeatureSpec {
+    /// Parses `<image>_<stat>`, e.g. `L_mean`, `std17_std`, `stdh11_mean`, `ent5_median`.
+    pub fn parse(name: &str) -> Result<Self, FeatureParamsError> {
+        let unknown = || FeatureParamsError::UnknownFeature {
+            name: name.to_string(),
+            valid: VALID_PATTERNS,
+        };
+        let (img, stat) = name.rsplit_once('_').ok_or_else(unknown)?;
+        let stat = match stat {
+            "mean" => ChipStat::Mean,
+            "std" => ChipStat::Std,
+            "median" => ChipStat::Median,
+            _ => return Err(unknown()),
+        };
+        let window = |digits: &str| -> Result<u32, FeatureParamsError> {
+            if digits.is_empty() || !digits.bytes().all(|c| c.is_ascii_digit()) {
+                return Err(unknown());
+            }
+            let n: u32 = digits.parse().map_err(|_| FeatureParamsError::BadWindow {
+                name: name.to_string(),
+            })?;
+            if n < 3 || n % 2 == 0 || n > MAX_WINDOW {
+                return Err(FeatureParamsError::BadWindow {
+                    name: name.to_string(),
+                });
+            }
+            Ok(n)
+        };
+        let image = match img {
+            "L" => FeatureImage::L,
+            "a" => FeatureImage::A,
+            "b" => FeatureImage::B,
+            "bright" => FeatureImage::Bright,
+            "grad" => FeatureImage::Grad,
+            _ => {
+                if let Some(d) = img.strip_prefix("stdh") {
+                    FeatureImage::Std {
+                        wx: window(d)?,
+                        wy: 1,
+                    }
+                } else if let Some(d) = img.strip_prefix("stdv") {
+                    FeatureImage::Std {
+                        wx: 1,
+                        wy: window(d)?,
+                    }
+                } else if let Some(d) = img.strip_prefix("std") {
+                    let n = window(d)?;
+                    FeatureImage::Std { wx: n, wy: n }
+                } else if let Some(d) = img.strip_prefix("ent") {
+                    FeatureImage::Entropy { w: window(d)? }
+                } else {
+                    return Err(unknown());
+                }
+            }
+        };
+        Ok(FeatureSpec { image, stat })
+    }
+}
+
+/// Why a `FeatureParams` was refused; one variant per rule.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum FeatureParamsError {
+    #[error("feature config error: chip size must be at least 1 px")]
+    ChipSizeZero,
+    #[error("feature config error: no features configured")]
+    NoFeatures,
+    #[error("feature config error: unknown feature name {name:?}; valid names: {valid}")]
+    UnknownFeature { name: String, valid: &'static str },
+    #[error("feature config error: window size in {name:?} must be odd and in 3..=255")]
+    BadWindow { name: String },
+    #[error("feature config error: feature {name:?} listed twice")]
+    DuplicateFeature { name: String },
+    #[error("feature config error: entropy levels must be in 2..=256, got {levels}")]
+    EntropyLevels { levels: u32 },
+    #[error("feature config error: Canny thresholds must be finite with 0 <= low <= high, got low {low}, high {high}")]
+    CannyThresholds { low: f32, high: f32 },
+    #[error("feature config error: brightness blur sigma must be finite and > 0, got {sigma}")]
+    BrightSigma { sigma: f32 },
+}
+
+/// Unchecked feature settings. Defaults:
+/// - `chip_size` 24 px (the paper's 24x24 chips),
+/// - `feature_names` the paper's five: `L_mean, std5_mean, std11_mean, ent5_std, ent11_std`,
+/// - `entropy_levels` 32 (L* 0..100 cut into 32 equal bins),
+/// - `canny_low` 100, `canny_high` 200: imageproc's Canny thresholds, absolute gradient
+///   magnitudes of the 8-bit L* image (`round(2.55 L*)`, after imageproc's own sigma 1.4
+///   blur; the magnitude scale runs 0 to about 1140). Only strong object edges pass,
+/// - `suppress_edges` true (std-texture chip statistics leave out pixels whose window touches
+///   a Canny edge),
+/// - `bright_sigma` 2.0 px (Gaussian blur of the equalised grey image for `bright`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FeatureParams {
+    chip_size: u32,
+    feature_names: Vec<String>,
+    entropy_levels: u32,
+    canny_low: f32,
+    canny_high: f32,
+    suppress_edges: bool,
+    bright_sigma: f32,
+}
+
+impl Default for FeatureParams {
+    fn default() -> Self {
+        FeatureParams {
+            chip_size: 24,
+            feature_names: DEFAULT_FEATURES.iter().map(|s| s.to_string()).collect(),
+            entropy_levels: 32,
+            canny_low: 100.0,
+            canny_high: 200.0,
+            suppress_edges: true,
+            bright_sigma: 2.0,
+        }
+    }
+}
+
+impl FeatureParams {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    pub fn chip_size(mut self, px: u32) -> Self {
+        self.chip_size = px;
+        self
+    }
+    pub fn feature_names<S: AsRef<str>>(mut self, names: &[S]) -> Self {
+        self.feature_names = names.iter().map(|s| s.as_ref().to_string()).collect();
+        self
+    }
+    pub fn entropy_levels(mut self, levels: u32) -> Self {
+        self.entropy_levels = levels;
+        self
+    }
+    pub fn canny_thresholds(mut self, low: f32, high: f32) -> Self {
+        self.canny_low = low;
+        self.canny_high = high;
+        self
+    }
+    pub fn suppress_edges(mut self, on: bool) -> Self {
+        self.suppress_edges = on;
+        self
+    }
+    pub fn bright_sigma(mut self, sigma_px: f32) -> Self {
+        self.bright_sigma = sigma_px;
+        self
+    }
+
+    /// Validates into a `FeatureConfig`.
+    pub fn check(self) -> Result<FeatureConfig, FeatureParamsError> {
+        if self.chip_size == 0 {
+            return Err(FeatureParamsError::ChipSizeZero);
+        }
+        if self.feature_names.is_empty() {
+            return Err(FeatureParamsError::NoFeatures);
+        }
+        let mut specs = Vec::with_capacity(self.feature_names.len());
+        for name in &self.feature_names {
+            let s = FeatureSpec::parse(name)?;
+            if specs.contains(&s) {
+                return Err(FeatureParamsError::DuplicateFeature { name: name.clone() });
+            }
+            specs.push(s);
+        }
+        if !(2..=256).contains(&self.entropy_levels) {
+            return Err(FeatureParamsError::EntropyLevels {
+                levels: self.entropy_levels,
+            });
+        }
+        let (low, high) = (self.canny_low, self.canny_high);
+        if !(low.is_finite() && high.is_finite() && low >= 0.0 && low <= high) {
+            return Err(FeatureParamsError::CannyThresholds { low, high });
+        }
+        if !(self.bright_sigma.is_finite() && self.bright_sigma > 0.0) {
+            return Err(FeatureParamsError::BrightSigma {
+                sigma: self.bright_sigma,
+            });
+        }
+        Ok(FeatureConfig {
+            params: self,
+            specs,
+        })
+    }
+}
+
+/// Validated feature settings. Serialises as its `FeatureParams` and is re-checked when read
+/// back, so a stored config is always valid.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "FeatureParams", into = "FeatureParams")]
+pub struct FeatureConfig {
+    params: FeatureParams,
+    specs: Vec<FeatureSpec>,
+}
+
+impl TryFrom<FeatureParams> for FeatureConfig {
+    type Error = FeatureParamsError;
+    fn try_from(p: FeatureParams) -> Result<Self, Self::Error> {
+        p.check()
+    }
+}
+
+impl From<FeatureConfig> for FeatureParams {
+    fn from(c: FeatureConfig) -> Self {
+        c.params
+    }
+}
+
+impl Default for FeatureConfig {
+    fn default() -> Self {
+        FeatureConfig {
+            specs: DEFAULT_FEATURES
+                .iter()
+                .filter_map(|n| FeatureSpec::parse(n).ok())
+                .collect(),
+            params: FeatureParams::default(),
+        }
+    }
+}
+
+impl FeatureConfig {
+    pub fn chip_size(&self) -> u32 {
+        self.params.chip_size
+    }
+    /// Feature names in vector order.
+    pub fn feature_names(&self) -> &[String] {
+        &self.params.feature_names
+    }
+    /// Parsed features in vector order.
+    pub fn specs(&self) -> &[FeatureSpec] {
+        &self.specs
+    }
+    pub fn n_features(&self) -> usize {
+        self.specs.len()
+    }
+    pub fn entropy_levels(&self) -> u32 {
+        self.params.entropy_levels
+    }
+    pub fn canny_low(&self) -> f32 {
+        self.params.canny_low
+    }
+    pub fn canny_high(&self) -> f32 {
+        self.params.canny_high
+    }
+    pub fn suppress_edges(&self) -> bool {
+        self.params.suppress_edges
+    }
+    pub fn bright_sigma(&self) -> f32 {
+        self.params.bright_sigma
+    }
+    /// Back to editable params.
+    pub fn params(&self) -> &FeatureParams {
+        &self.params
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_is_the_papers_five() {
+        let c = FeatureParams::default().check().unwrap();
+        assert_eq!(c, FeatureConfig::default());
+        assert_eq!(c.n_features(), 5);
+        assert_eq!(
+            c.specs()[1],
+            FeatureSpec {
+                image: FeatureImage::Std { wx: 5, wy: 5 },
+                stat: ChipStat::Mean
+            }
+        );
+        assert_eq!(
+            c.specs()[4],
+            FeatureSpec {
+                image: FeatureImage::Entropy { w: 11 },
+                stat: ChipStat::Std
+            }
+        );
+    }
+
+    #[test]
+    fn names_parse() {
+        let cases = [
+            ("L_mean", FeatureImage::L, ChipStat::Mean),
+            ("a_median", FeatureImage::A, ChipStat::Median),
+            ("b_std", FeatureImage::B, ChipStat::Std),
+            (
+                "std17_std",
+                FeatureImage::Std { wx: 17, wy: 17 },
+                ChipStat::Std,
+            ),
+            (
+                "stdh11_mean",
+                FeatureImage::Std { wx: 11, wy: 1 },
+                ChipStat::Mean,
+            ),
+            (
+                "stdv11_mean",
+                FeatureImage::Std { wx: 1, wy: 11 },
+                ChipStat::Mean,
+            ),
+            (
+                "ent17_median",
+                FeatureImage::Entropy { w: 17 },
+                ChipStat::Median,
+            ),
+            ("ent33_std", FeatureImage::Entropy { w: 33 }, ChipStat::Std),
+            ("bright_mean", FeatureImage::Bright, ChipStat::Mean),
+            ("grad_mean", FeatureImage::Grad, ChipStat::Mean),
+        ];
+        for (name, image, stat) in cases {
+            assert_eq!(
+                FeatureSpec::parse(name).unwrap(),
+                FeatureSpec { image, stat },
+                "{name}"
+            );
+        }
+    }
+
+    #[test]
+    fn unknown_names_list_valid_patterns() {
+        for bad in [
+            "",
+            "L",
+            "L_max",
+            "foo_mean",
+            "std_mean",
+            "stdx5_mean",
+            "ent5",
+            "l_mean",
+            "std5x_mean",
+            "std+5_mean",
+        ] {
+            let e = FeatureSpec::parse(bad).unwrap_err();
+            assert!(
+                matches!(e, FeatureParamsError::UnknownFeature { .. }),
+                "{bad}: {e:?}"
+            );
+            assert!(e.to_string().contains("std<N>"), "{e}");
+        }
+    }
+
+    #[test]
+    fn window_must_be_odd_and_in_range() {
+        for bad in [
+            "std4_mean",
+            "ent1_std",
+            "stdh2_mean",
+            "std257_mean",
+            "ent99999999999_std",
+        ] {
+            assert!(
+                matches!(
+                    FeatureSpec::parse(bad),
+                    Err(FeatureParamsError::BadWindow { .. })
+                ),
+                "{bad}"
+            );
+        }
+    }
+
+    #[test]
+    fn chip_size_cannot_be_zero() {
+        assert_eq!(
+            FeatureParams::new().chip_size(0).check(),
+            Err(FeatureParamsError::ChipSizeZero)
+        );
+    }
+
+    #[test]
+    fn features_cannot_be_empty() {
+        let none: [&str; 0] = [];
+        assert_eq!(
+            FeatureParams::new().feature_names(&none).check(),
+            Err(FeatureParamsError::NoFeatures)
+        );
+    }
+
+    #[test]
+    fn features_cannot_repeat() {
+        let e = FeatureParams::new()
+            .feature_names(&["L_mean", "std5_mean", "L_mean"])
+            .check();
+        assert!(matches!(
+            e,
+            Err(FeatureParamsError::DuplicateFeature { .. })
+        ));
+    }
+
+    #[test]
+    fn entropy_levels_in_range() {
+        for l in [0, 1, 257] {
+            assert_eq!(
+                FeatureParams::new().entropy_levels(l).check(),
+                Err(FeatureParamsError::EntropyLevels { levels: l })
+            );
+        }
+        assert!(FeatureParams::new().entropy_levels(256).check().is_ok());
+    }
+
+    #[test]
+    fn canny_thresholds_ordered() {
+        for (lo, hi) in [
+            (10.0, 5.0),
+            (-1.0, 5.0),
+            (f32::NAN, 5.0),
+            (1.0, f32::INFINITY),
+        ] {
+            assert!(matches!(
+                FeatureParams::new().canny_thresholds(lo, hi).check(),
+                Err(FeatureParamsError::CannyThresholds { .. })
+            ));
+        }
+    }
+
+    #[test]
+    fn bright_sigma_positive() {
+        for s in [0.0, -1.0, f32::NAN] {
+            assert!(matches!(
+                FeatureParams::new().bright_sigma(s).check(),
+                Err(FeatureParamsError::BrightSigma { .. })
+            ));
+        }
+    }
+
+    #[test]
+    fn config_serde_round_trip_and_recheck() {
+        let c = FeatureParams::new()
+            .feature_names(&["L_mean", "stdh11_mean"])
+            .check()
+            .unwrap();
+        let s = serde_json::to_string(&c).unwrap();
+        let back: FeatureConfig = serde_json::from_str(&s).unwrap();
+        assert_eq!(back, c);
+        let bad = s.replace("stdh11_mean", "stdh12_mean");
+        assert!(serde_json::from_str::<FeatureConfig>(&bad).is_err());
+    }
+
+    #[test]
+    fn autotraits() {
+        fn has<T: Send + Sync + Sized + Unpin>() {}
+        has::<FeatureParams>();
+        has::<FeatureConfig>();
+        has::<FeatureParamsError>();
+    }
+}
