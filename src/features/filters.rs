@@ -188,6 +188,8 @@ pub fn quantize(plane: &[f64], lo: f64, hi: f64, levels: usize, out: &mut [u8]) 
 pub struct EntropyScratch {
     /// `c * log2(c)` for `c = 0..=max_count`.
     clogc: Vec<f64>,
+    /// `log2(n)` for `n = 0..=max_count` (`log2 0` stored as 0, never used).
+    log2n: Vec<f64>,
     /// Column histograms `(w, levels)`.
     col: Vec<u32>,
     /// Window histogram `(levels,)`.
@@ -208,6 +210,9 @@ impl EntropyScratch {
                     c as f64 * (c as f64).log2()
                 }
             }));
+            self.log2n.clear();
+            self.log2n
+                .extend((0..=max_count).map(|n| if n == 0 { 0.0 } else { (n as f64).log2() }));
         }
         self.col.clear();
         self.col.resize(w * levels, 0);
@@ -242,7 +247,12 @@ pub fn local_entropy(
     }
     let side = 2 * r + 1;
     scratch.prepare(side * side, w, levels);
-    let EntropyScratch { clogc, col, win } = scratch;
+    let EntropyScratch {
+        clogc,
+        log2n,
+        col,
+        win,
+    } = scratch;
     let t = &clogc[..];
     let use_columns = 2 * side > levels;
     // columns that the windows of `rect` touch
@@ -348,8 +358,8 @@ pub fn local_entropy(
                     }
                 }
             }
-            let n = (ncols * hy) as f64;
-            *o = (n.log2() - s / n).max(0.0);
+            let n = (ncols * hy) as usize;
+            *o = (log2n[n] - s / n as f64).max(0.0);
         }
     }
 }

@@ -1,0 +1,343 @@
+//! Real photos: do the chip features tell terrain kinds apart?
+//!
+//! Reads the texture photos under `$TERRAMEM_TEXTURES/<kind>/*.png` (skipped when the variable
+//! is unset). Each photo is halved twice (2x2 box averages, 512 px -> 128 px, so a close-up
+//! texture looks more like ground seen by a camera a few metres away; override with
+//! `TERRAMEM_TEXTURE_HALVINGS`) and cut into 24x24 chips over the whole photo.
+//! Extra feature sets to score can be given as `TERRAMEM_FEATURE_SETS="a_mean,L_mean;..."`. A
+//! z-scored nearest-centroid classifier is scored leave-one-photo-out: for each photo, the
+//! normalisation and the class centroids are fitted on the chips of all *other* photos and
+//! the held-out photo's chips are classified. Photos are the unit of the split, so no chip is
+//! judged by centroids that saw its own photo. A within-photo split (left-half chips train,
+//! right-half chips test) and a nearest-photo-centroid variant are printed for comparison.
+//!
+//! Measured on /work/shared/textures (76 photos, 9 kinds, 1648 chips at quarter scale):
+//! leave-one-photo-out nearest centroid, default 5 features 42.6%, default 5 + `a_mean,b_mean`
+//! 61.2%. At half scale: 35.8% / 54.1%; full scale 28.7% / 45.9%. The 60% bar is met only with
+//! colour; the test asserts >= 40% for the default 5 and >= 60% with colour added.
+
+use image::RgbImage;
+use ndarray::{Array2, Axis};
+use std::path::{Path, PathBuf};
+use terramem::features::{FeatureExtractor, FeatureParams, Normalization, Roi};
+
+struct Photo {
+    kind: usize,
+    /// per chip: true if it lies in the left half of the photo
+    left: Vec<bool>,
+    /// `(n_chips, n_features)`
+    features: Array2<f32>,
+}
+
+fn halve(img: &RgbImage) -> RgbImage {
+    let (w, h) = (img.width() / 2, img.height() / 2);
+    RgbImage::from_fn(w, h, |x, y| {
+        let mut acc = [0u32; 3];
+        for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+            let p = img.get_pixel(2 * x + dx, 2 * y + dy);
+            for c in 0..3 {
+                acc[c] += p[c] as u32;
+            }
+        }
+        image::Rgb(acc.map(|v| ((v + 2) / 4) as u8))
+    })
+}
+
+fn list_photos(root: &Path) -> (Vec<String>, Vec<(usize, PathBuf)>) {
+    let mut kinds: Vec<String> = std::fs::read_dir(root)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .filter(|n| !n.starts_with('_'))
+        .collect();
+    kinds.sort();
+    let mut photos = Vec::new();
+    for (k, kind) in kinds.iter().enumerate() {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(root.join(kind))
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")))
+            .collect();
+        files.sort();
+        photos.extend(files.into_iter().map(|f| (k, f)));
+    }
+    (kinds, photos)
+}
+
+fn features_of(photos: &[(usize, RgbImage)], names: &[&str]) -> Vec<Photo> {
+    let mut fx = FeatureExtractor::new(FeatureParams::new().feature_names(names).check().unwrap());
+    photos
+        .iter()
+        .map(|(kind, img)| {
+            let g = fx
+                .extract(img, Roi::full(img.width(), img.height()))
+                .unwrap();
+            let left = g
+                .boxes()
+                .iter()
+                .map(|b| 2 * (b.x + b.w) <= img.width())
+                .collect();
+            Photo {
+                kind: *kind,
+                left,
+                features: g.features().clone(),
+            }
+        })
+        .collect()
+}
+
+/// How the classifier represents a kind.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Protos {
+    /// one centroid per kind (nearest centroid)
+    Kind,
+    /// one centroid per training photo, labelled with its kind (nearest photo centroid; closer
+    /// to the exemplar method, where a kind is spread over several exemplars)
+    Photo,
+}
+
+/// Leave-one-photo-out nearest prototype; returns the confusion matrix `[truth][predicted]`.
+fn leave_one_photo_out(photos: &[Photo], n_kinds: usize, protos: Protos) -> Vec<Vec<usize>> {
+    let mut confusion = vec![vec![0usize; n_kinds]; n_kinds];
+    for held in 0..photos.len() {
+        let train: Vec<&Photo> = photos
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| *i != held)
+            .map(|(_, p)| p)
+            .collect();
+        let views: Vec<_> = train.iter().map(|p| p.features.view()).collect();
+        let all = ndarray::concatenate(Axis(0), &views).unwrap();
+        let norm = Normalization::fit(all.view());
+        let nf = all.ncols();
+        let n_protos = if protos == Protos::Kind {
+            n_kinds
+        } else {
+            train.len()
+        };
+        let mut sums = vec![vec![0.0f64; nf]; n_protos];
+        let mut counts = vec![0usize; n_protos];
+        let mut proto_kind = vec![0usize; n_protos];
+        for (i, p) in train.iter().enumerate() {
+            let j = if protos == Protos::Kind { p.kind } else { i };
+            proto_kind[j] = p.kind;
+            let mut z = p.features.clone();
+            norm.apply(z.view_mut()).unwrap();
+            for row in z.rows() {
+                counts[j] += 1;
+                for (s, v) in sums[j].iter_mut().zip(row) {
+                    *s += *v as f64;
+                }
+            }
+        }
+        let centroids: Vec<Option<Vec<f64>>> = sums
+            .iter()
+            .zip(&counts)
+            .map(|(s, &n)| (n > 0).then(|| s.iter().map(|v| v / n as f64).collect()))
+            .collect();
+        let mut z = photos[held].features.clone();
+        norm.apply(z.view_mut()).unwrap();
+        for row in z.rows() {
+            let pred = centroids
+                .iter()
+                .enumerate()
+                .filter_map(|(k, c)| {
+                    c.as_ref().map(|c| {
+                        (
+                            k,
+                            c.iter()
+                                .zip(row)
+                                .map(|(a, b)| (a - *b as f64).powi(2))
+                                .sum::<f64>(),
+                        )
+                    })
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(k, _)| proto_kind[k])
+                .unwrap();
+            confusion[photos[held].kind][pred] += 1;
+        }
+    }
+    confusion
+}
+
+/// Within-photo split: centroids from the left-half chips of every photo, tested on the
+/// right-half chips. Easier than leave-one-photo-out (same photo on both sides).
+fn split_halves(photos: &[Photo], n_kinds: usize) -> Vec<Vec<usize>> {
+    let nf = photos[0].features.ncols();
+    let rows = |want_left: bool| -> (Vec<usize>, Array2<f32>) {
+        let mut kinds = Vec::new();
+        let mut data = Vec::new();
+        for p in photos {
+            for (row, &l) in p.features.rows().into_iter().zip(&p.left) {
+                if l == want_left {
+                    kinds.push(p.kind);
+                    data.extend(row.iter().copied());
+                }
+            }
+        }
+        let n = kinds.len();
+        (kinds, Array2::from_shape_vec((n, nf), data).unwrap())
+    };
+    let (train_k, mut train) = rows(true);
+    let (test_k, mut test) = rows(false);
+    let norm = Normalization::fit(train.view());
+    norm.apply(train.view_mut()).unwrap();
+    norm.apply(test.view_mut()).unwrap();
+    let mut cent = vec![vec![0.0f64; nf]; n_kinds];
+    let mut cnt = vec![0usize; n_kinds];
+    for (row, &k) in train.rows().into_iter().zip(&train_k) {
+        cnt[k] += 1;
+        for (c, v) in cent[k].iter_mut().zip(row) {
+            *c += *v as f64;
+        }
+    }
+    for (c, &n) in cent.iter_mut().zip(&cnt) {
+        c.iter_mut().for_each(|v| *v /= n.max(1) as f64);
+    }
+    let mut confusion = vec![vec![0usize; n_kinds]; n_kinds];
+    for (row, &k) in test.rows().into_iter().zip(&test_k) {
+        let pred = (0..n_kinds)
+            .filter(|&j| cnt[j] > 0)
+            .min_by(|&a, &b| {
+                let d = |j: usize| {
+                    cent[j]
+                        .iter()
+                        .zip(row)
+                        .map(|(c, v)| (c - *v as f64).powi(2))
+                        .sum::<f64>()
+                };
+                d(a).total_cmp(&d(b))
+            })
+            .unwrap();
+        confusion[k][pred] += 1;
+    }
+    confusion
+}
+
+/// (chip accuracy, mean per-kind accuracy)
+fn accuracy(conf: &[Vec<usize>]) -> (f64, f64) {
+    let total: usize = conf.iter().flatten().sum();
+    let right: usize = (0..conf.len()).map(|k| conf[k][k]).sum();
+    let per: Vec<f64> = conf
+        .iter()
+        .enumerate()
+        .map(|(k, r)| r[k] as f64 / r.iter().sum::<usize>().max(1) as f64)
+        .collect();
+    (
+        right as f64 / total as f64,
+        per.iter().sum::<f64>() / per.len() as f64,
+    )
+}
+
+fn print_confusion(kinds: &[String], conf: &[Vec<usize>]) {
+    print!("{:>13}", "truth\\pred");
+    for k in kinds {
+        print!(" {:>6}", &k[..k.len().min(6)]);
+    }
+    println!();
+    for (k, row) in conf.iter().enumerate() {
+        print!("{:>13}", kinds[k]);
+        for v in row {
+            print!(" {v:>6}");
+        }
+        println!();
+    }
+}
+
+#[test]
+fn default_features_separate_real_terrain_photos() {
+    let Ok(root) = std::env::var("TERRAMEM_TEXTURES") else {
+        println!("skipped: TERRAMEM_TEXTURES is not set");
+        return;
+    };
+    let (kinds, files) = list_photos(Path::new(&root));
+    assert!(kinds.len() >= 2, "no kinds under {root}");
+    let halvings: u32 = std::env::var("TERRAMEM_TEXTURE_HALVINGS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(2);
+    let photos: Vec<(usize, RgbImage)> = files
+        .iter()
+        .map(|(k, f)| {
+            let mut img = image::open(f)
+                .unwrap_or_else(|e| panic!("{f:?}: {e}"))
+                .to_rgb8();
+            for _ in 0..halvings {
+                img = halve(&img);
+            }
+            (*k, img)
+        })
+        .collect();
+    println!("{} photos, {} kinds: {kinds:?}", photos.len(), kinds.len());
+
+    let default = terramem::features::DEFAULT_FEATURES;
+    let configs: Vec<(&str, Vec<&str>)> = vec![
+        ("default 5", default.to_vec()),
+        (
+            "default 5 + a_mean,b_mean",
+            default
+                .iter()
+                .copied()
+                .chain(["a_mean", "b_mean"])
+                .collect(),
+        ),
+    ];
+    let extra: Vec<String> = std::env::var("TERRAMEM_FEATURE_SETS")
+        .unwrap_or_default()
+        .split(';')
+        .filter(|s| !s.is_empty())
+        .map(String::from)
+        .collect();
+    let extra_names: Vec<Vec<&str>> = extra.iter().map(|s| s.split(',').collect()).collect();
+    let mut configs = configs;
+    for (s, n) in extra.iter().zip(&extra_names) {
+        configs.push((s.as_str(), n.clone()));
+    }
+    let mut results = Vec::new();
+    for (label, names) in &configs {
+        let feats = features_of(&photos, names);
+        let n_chips: usize = feats.iter().map(|p| p.features.nrows()).sum();
+        let conf_p = leave_one_photo_out(&feats, kinds.len(), Protos::Photo);
+        let (acc_p, macro_p) = accuracy(&conf_p);
+        println!("[{label}] leave-one-photo-out, nearest photo centroid: chip accuracy {:.1}%, mean per-kind {:.1}%", 100.0 * acc_p, 100.0 * macro_p);
+        let conf = leave_one_photo_out(&feats, kinds.len(), Protos::Kind);
+        let (acc, macro_acc) = accuracy(&conf);
+        println!("\n== {label}: {names:?}\n{n_chips} chips, leave-one-photo-out chip accuracy {:.1}%, mean per-kind {:.1}%", 100.0 * acc, 100.0 * macro_acc);
+        print_confusion(&kinds, &conf);
+        let conf_h = split_halves(&feats, kinds.len());
+        let (acc_h, macro_h) = accuracy(&conf_h);
+        println!(
+            "left/right halves split: chip accuracy {:.1}%, mean per-kind {:.1}%",
+            100.0 * acc_h,
+            100.0 * macro_h
+        );
+        print_confusion(&kinds, &conf_h);
+        results.push((acc, acc_h));
+    }
+    println!(
+        "\ncolour (a_mean,b_mean) {}: leave-one-photo-out {:.1}% -> {:.1}%, halves {:.1}% -> {:.1}%",
+        if results[1].0 > results[0].0 { "helps" } else { "does not help" },
+        100.0 * results[0].0,
+        100.0 * results[1].0,
+        100.0 * results[0].1,
+        100.0 * results[1].1
+    );
+    if halvings != 2 {
+        return; // the thresholds below were measured at quarter scale
+    }
+    // Measured (quarter scale, 76 photos): default 5 reach 42.6% leave-one-photo-out (chance
+    // is 11%); 60% is reached only with colour added (61.2%). See the module doc.
+    assert!(
+        results[0].0 >= 0.40,
+        "default features: leave-one-photo-out only {:.1}%",
+        100.0 * results[0].0
+    );
+    assert!(
+        results[1].0 >= 0.60,
+        "default + a,b: leave-one-photo-out only {:.1}%",
+        100.0 * results[1].0
+    );
+}
