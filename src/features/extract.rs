@@ -12,7 +12,9 @@
 
 use super::chips::{chip_grid_into, ChipBox, Roi};
 use super::color::LabLut;
-use super::filters::{local_entropy, quantize, EntropyScratch, Integral, MaskIntegral, Rect};
+use super::filters::{
+    local_entropy, quantize, EntropyScratch, Integral, MaskIntegral, QuantPlane, Rect,
+};
 use super::params::{ChipStat, FeatureConfig, FeatureImage};
 use image::{GrayImage, RgbImage};
 use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis};
@@ -307,7 +309,18 @@ impl FeatureExtractor {
                     let q = &quant[..];
                     ents.par_iter_mut().for_each(|p| {
                         p.values.resize(area, 0.0);
-                        local_entropy(q, ww, wh, levels, p.r, cw, &mut p.scratch, &mut p.values);
+                        local_entropy(
+                            QuantPlane {
+                                q,
+                                w: ww,
+                                h: wh,
+                                levels,
+                            },
+                            p.r,
+                            cw,
+                            &mut p.scratch,
+                            &mut p.values,
+                        );
                     });
                 }
             },

@@ -183,6 +183,15 @@ pub fn quantize(plane: &[f64], lo: f64, hi: f64, levels: usize, out: &mut [u8]) 
     }
 }
 
+/// A quantised plane: `q` holds `w * h` bins (row-major), each in `0..levels`.
+#[derive(Clone, Copy, Debug)]
+pub struct QuantPlane<'a> {
+    pub q: &'a [u8],
+    pub w: usize,
+    pub h: usize,
+    pub levels: usize,
+}
+
 /// Reusable buffers for [`local_entropy`].
 #[derive(Clone, Debug, Default)]
 pub struct EntropyScratch {
@@ -232,15 +241,13 @@ impl EntropyScratch {
 /// per-column histograms are kept (each moves down one row per output row) and the window
 /// changes by their difference, O(levels) per pixel whatever the window size.
 pub fn local_entropy(
-    q: &[u8],
-    w: usize,
-    h: usize,
-    levels: usize,
+    plane: QuantPlane<'_>,
     r: usize,
     rect: Rect,
     scratch: &mut EntropyScratch,
     out: &mut [f64],
 ) {
+    let QuantPlane { q, w, h, levels } = plane;
     let ow = rect.width();
     if ow == 0 || rect.height() == 0 {
         return;
@@ -506,7 +513,18 @@ mod tests {
                 random_rect(&mut rng, w, h)
             };
             let mut out = vec![0.0; rect.area()];
-            local_entropy(&q, w, h, levels, r, rect, &mut sc, &mut out);
+            local_entropy(
+                QuantPlane {
+                    q: &q,
+                    w,
+                    h,
+                    levels,
+                },
+                r,
+                rect,
+                &mut sc,
+                &mut out,
+            );
             for y in rect.y0..rect.y1 {
                 for x in rect.x0..rect.x1 {
                     let want = brute_entropy(&q, w, h, levels, r, x, y);
@@ -526,7 +544,18 @@ mod tests {
         let (w, h) = (120, 120);
         let q = vec![5u8; w * h];
         let mut out = vec![1.0; w * h];
-        local_entropy(&q, w, h, 32, 8, Rect::full(w, h), &mut sc, &mut out);
+        local_entropy(
+            QuantPlane {
+                q: &q,
+                w,
+                h,
+                levels: 32,
+            },
+            8,
+            Rect::full(w, h),
+            &mut sc,
+            &mut out,
+        );
         assert!(out.iter().all(|&v| v.abs() < 1e-12));
         let mut rng = Xoshiro256Plus::seed_from_u64(1);
         let q: Vec<u8> = (0..w * h).map(|_| rng.gen_range(0..32u8)).collect();
@@ -537,7 +566,18 @@ mod tests {
             y1: 80,
         };
         let mut out = vec![0.0; rect.area()];
-        local_entropy(&q, w, h, 32, 30, rect, &mut sc, &mut out); // 61x61 windows
+        local_entropy(
+            QuantPlane {
+                q: &q,
+                w,
+                h,
+                levels: 32,
+            },
+            30,
+            rect,
+            &mut sc,
+            &mut out,
+        ); // 61x61 windows
         for v in out {
             assert!(v > 4.95 && v <= 5.0, "{v}");
         }
