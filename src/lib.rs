@@ -13,6 +13,7 @@ pub mod bank;
 pub mod eval;
 pub mod features;
 pub mod geometry;
+pub mod labels;
 pub mod log;
 pub mod robot;
 pub mod sim;
@@ -45,4 +46,17 @@ pub fn atomic_write(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()>
         let _ = std::fs::remove_file(&tmp);
     }
     result
+}
+
+/// Any error of the library, for functions that span modules.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error(transparent)]
+    Log(#[from] log::LogError),
+    #[error(transparent)]
+    Labels(#[from] labels::LabelError),
+    #[error(transparent)]
+    Sim(#[from] sim::drive::SimError),
+    #[error("{0}")]
+    Other(String),
 }

@@ -1,0 +1,1 @@
+//! Error tables (filled by the bank issue).

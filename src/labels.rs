@@ -1,0 +1,586 @@
+//! Labels: ties what the wheels felt to what the camera saw (contract 3.4). Proprioceptive
+//! messages feed the VTI processor, the odometry trajectory and the wheel-track index; each
+//! chip of a frame gets its flat-earth ground footprint in `odom` and waits until its ground
+//! has been crossed (or has fallen behind the vehicle), then takes the VTI samples measured
+//! while a contact patch of that side lay inside it, whenever that was.
+//!
+//! One code path serves a whole log in batch and the online agent message by message: the
+//! caller pushes events as they come and collects resolved chips; at the end of input,
+//! [`Labeler::finish`] resolves whatever still waits.
+
+use crate::features::{ChipBox, Roi};
+use crate::geometry::{
+    base_from_camera_fallback, chip_footprint, contact_patches, CameraModel, Contact, Footprint,
+    GeometryError, Pose2, Trajectory, WheelGeometry, WheelTrackIndex,
+};
+use crate::log::msg::{CameraInfo, TfMessage};
+use crate::log::LogEvent;
+use crate::robot::Robot;
+use crate::vti::{Side, VtiConfig, VtiParams, VtiParamsError, VtiProcessor, VtiSample};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum LabelError {
+    #[error("robot file does not make a valid VTI configuration: {0}")]
+    Vti(#[from] VtiParamsError),
+    #[error("geometry: {0}")]
+    Geometry(#[from] GeometryError),
+    #[error("bad label setting: {0}")]
+    Setting(&'static str),
+}
+
+/// Settings of the association.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LabelParams {
+    /// Chips whose ground centre lies farther than this are not labelled (m).
+    pub max_range_m: f64,
+    pub chip_size: u32,
+    /// Grid cell of the wheel-track index (m).
+    pub cell_size_m: f64,
+    /// At most this many chips wait for their ground to be crossed; the oldest go first.
+    pub max_pending: usize,
+    /// A chip that waited this long (s of log time) is resolved with what it has.
+    pub max_wait_s: f64,
+}
+
+impl Default for LabelParams {
+    fn default() -> Self {
+        Self {
+            max_range_m: 12.0,
+            chip_size: 24,
+            cell_size_m: 0.25,
+            max_pending: 60_000,
+            max_wait_s: 30.0,
+        }
+    }
+}
+
+/// Mean, spread and count of one VTI value over a chip's samples.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Stat {
+    pub mean: f64,
+    pub std: f64,
+    pub count: u32,
+}
+
+fn stat(xs: &[f64]) -> Option<Stat> {
+    if xs.is_empty() {
+        return None;
+    }
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    Some(Stat {
+        mean,
+        std: var.sqrt(),
+        count: xs.len() as u32,
+    })
+}
+
+/// Which side's wheels crossed a chip.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Crossed {
+    Left,
+    Right,
+    Both,
+}
+
+/// The measured label of one chip.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ChipLabel {
+    pub side: Crossed,
+    pub resistance: Option<Stat>,
+    pub roughness: Option<Stat>,
+    pub friction: Option<Stat>,
+    /// Contacts between a wheel patch and the footprint.
+    pub contacts: u32,
+    /// Mean time from the frame to the contacts (s; negative when crossed before it was seen).
+    pub delay_s: f64,
+}
+
+impl ChipLabel {
+    /// Whether any VTI value is known.
+    pub fn any(&self) -> bool {
+        self.resistance.is_some() || self.roughness.is_some() || self.friction.is_some()
+    }
+}
+
+/// Where a chip was seen.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ChipSeen {
+    pub frame: u64,
+    pub stamp_ns: i64,
+    pub chip: ChipBox,
+    /// Footprint centre in `odom` (m).
+    pub centre: [f64; 2],
+    /// Horizontal range from base_footprint at frame time (m).
+    pub range_m: f64,
+}
+
+/// A chip whose label is final.
+#[derive(Debug, Clone)]
+pub struct Resolved<T> {
+    pub seen: ChipSeen,
+    /// `None` when no wheel crossed it (or no sample counted where it did).
+    pub label: Option<ChipLabel>,
+    pub payload: T,
+}
+
+struct Pending<T> {
+    seen: ChipSeen,
+    footprint: Footprint,
+    payload: T,
+}
+
+/// Counters for the summary.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct LabelStats {
+    pub frames: u64,
+    pub frames_without_camera: u64,
+    pub frames_without_pose: u64,
+    pub chips_seen: u64,
+    pub chips_out_of_range: u64,
+    pub chips_dropped_full: u64,
+    pub chips_resolved: u64,
+    pub chips_labelled: u64,
+}
+
+/// The association state machine.
+pub struct Labeler<T> {
+    params: LabelParams,
+    robot: Robot,
+    wheels: WheelGeometry,
+    vti: VtiProcessor,
+    samples: VecDeque<VtiSample>,
+    trajectory: Trajectory,
+    index: WheelTrackIndex,
+    last_patches: Option<(i64, [(Side, nalgebra::Point2<f64>); 4])>,
+    intrinsics: Option<(u32, u32, [f64; 9])>,
+    base_from_camera: Option<Isometry3<f64>>,
+    camera: Option<CameraModel>,
+    pending: VecDeque<Pending<T>>,
+    stats: LabelStats,
+    contacts_buf: Vec<Contact>,
+    latest_pose: Option<(i64, Pose2)>,
+}
+
+/// The VTI configuration of a robot.
+pub fn vti_config(robot: &Robot) -> Result<VtiConfig, LabelError> {
+    let v = &robot.vehicle;
+    let sides: Vec<Side> = v
+        .wheel_joints
+        .iter()
+        .enumerate()
+        .map(|(i, j)| {
+            Side::from_joint_name(j).unwrap_or(if i % 2 == 0 { Side::Left } else { Side::Right })
+        })
+        .collect();
+    Ok(VtiParams::new(
+        v.mass_kg,
+        v.wheel_radius_m,
+        v.track_width_m,
+        v.tire_slip_constant,
+        sides,
+    )
+    .min_speed_mps(v.min_speed_mps)
+    .max_accel_mps2(v.max_accel_mps2)
+    .check()?)
+}
+
+/// Pitch (rad, positive nose-down as in REP 103 about +y) of an x, y, z, w quaternion.
+pub fn pitch_of(q: [f64; 4]) -> f64 {
+    let [x, y, z, w] = q;
+    (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin()
+}
+
+/// The pose of base_footprint in odom from an Odometry message.
+pub fn pose_of(position: [f64; 3], orientation: [f64; 4]) -> Pose2 {
+    let q = UnitQuaternion::from_quaternion(Quaternion::new(
+        orientation[3],
+        orientation[0],
+        orientation[1],
+        orientation[2],
+    ));
+    let iso = Isometry3::from_parts(Translation3::new(position[0], position[1], position[2]), q);
+    Pose2::from_isometry3(&iso)
+}
+
+/// The camera extrinsics in a `/tf_static` message: a transform from `base_footprint` (or
+/// `base_link`, taken as coincident) to an optical frame.
+pub fn camera_extrinsics(tf: &TfMessage) -> Option<Isometry3<f64>> {
+    tf.transforms
+        .iter()
+        .filter(|t| t.header.frame_id == "base_footprint" || t.header.frame_id == "base_link")
+        .find(|t| t.child_frame_id.contains("optical") || t.child_frame_id.contains("camera"))
+        .map(|t| {
+            let [x, y, z, w] = t.rotation;
+            Isometry3::from_parts(
+                Translation3::new(t.translation[0], t.translation[1], t.translation[2]),
+                UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)),
+            )
+        })
+}
+
+impl<T> Labeler<T> {
+    pub fn new(robot: &Robot, params: LabelParams) -> Result<Self, LabelError> {
+        if !(params.max_range_m > 0.0) {
+            return Err(LabelError::Setting("max_range_m must be positive"));
+        }
+        if params.chip_size == 0 {
+            return Err(LabelError::Setting("chip_size cannot be 0"));
+        }
+        let v = &robot.vehicle;
+        let mut wheels = WheelGeometry::new(v.track_width_m, v.wheelbase_m, v.wheel_radius_m)?;
+        wheels.contact_length_m = v.contact_length_m;
+        let wheels = wheels.checked()?;
+        Ok(Self {
+            params,
+            robot: robot.clone(),
+            wheels,
+            vti: VtiProcessor::new(vti_config(robot)?),
+            samples: VecDeque::new(),
+            trajectory: Trajectory::new(),
+            index: WheelTrackIndex::new(params.cell_size_m)?.with_contact_length_m(v.contact_length_m)?,
+            last_patches: None,
+            intrinsics: None,
+            base_from_camera: None,
+            camera: None,
+            pending: VecDeque::new(),
+            stats: LabelStats::default(),
+            contacts_buf: Vec::new(),
+            latest_pose: None,
+        })
+    }
+
+    pub fn stats(&self) -> LabelStats {
+        self.stats
+    }
+    pub fn vti_stats(&self) -> crate::vti::VtiStats {
+        self.vti.stats()
+    }
+    pub fn params(&self) -> &LabelParams {
+        &self.params
+    }
+    /// The camera model, once CameraInfo has been seen.
+    pub fn camera(&self) -> Option<&CameraModel> {
+        self.camera.as_ref()
+    }
+    /// Chips waiting for their ground to be crossed.
+    pub fn pending(&self) -> usize {
+        self.pending.len()
+    }
+    /// The odometry pose at a time, if known.
+    pub fn pose_at(&self, t_ns: i64) -> Option<Pose2> {
+        self.trajectory.pose_at(t_ns)
+    }
+
+    fn rebuild_camera(&mut self) {
+        let Some((w, h, k)) = self.intrinsics else { return };
+        let b = self.base_from_camera.unwrap_or_else(|| {
+            let c = &self.robot.camera;
+            base_from_camera_fallback(c.height_m, c.pitch_deg, c.forward_m)
+        });
+        match CameraModel::from_intrinsics(w, h, k, b) {
+            Ok(cam) => self.camera = Some(cam),
+            Err(e) => tracing::warn!("camera model not usable: {e}"),
+        }
+    }
+
+    fn camera_info(&mut self, info: &CameraInfo) {
+        let key = (info.width, info.height, info.k);
+        if self.intrinsics != Some(key) {
+            self.intrinsics = Some(key);
+            self.rebuild_camera();
+        }
+    }
+
+    /// Feeds one non-image event (images go through [`Labeler::add_frame`]).
+    pub fn push(&mut self, event: &LogEvent) {
+        match event {
+            LogEvent::CameraInfo { info, .. } => self.camera_info(info),
+            LogEvent::Tf { tf, .. } => {
+                if let Some(b) = camera_extrinsics(tf) {
+                    if self.base_from_camera != Some(b) {
+                        self.base_from_camera = Some(b);
+                        self.rebuild_camera();
+                    }
+                }
+            }
+            LogEvent::Imu {
+                t_ns,
+                linear_acceleration,
+                ..
+            } => self.vti.push_imu(*t_ns, linear_acceleration[2]),
+            LogEvent::Wheels {
+                t_ns,
+                velocity,
+                effort,
+            } => self.vti.push_joints(*t_ns, velocity, effort),
+            LogEvent::Odom {
+                t_ns,
+                position,
+                orientation,
+                speed_mps,
+                yaw_rate,
+            } => {
+                self.vti.push_odom(*t_ns, *speed_mps, pitch_of(*orientation), *yaw_rate);
+                let pose = pose_of(*position, *orientation);
+                if self.trajectory.push(*t_ns, pose).is_ok() {
+                    self.latest_pose = Some((*t_ns, pose));
+                    let patches = contact_patches(&self.wheels, &pose);
+                    if let Some((t_prev, prev)) = self.last_patches {
+                        for (p, c) in prev.iter().zip(patches.iter()) {
+                            let _ = self.index.insert_span(t_prev, *t_ns, c.0, p.1, c.1);
+                        }
+                    }
+                    self.last_patches = Some((*t_ns, patches));
+                }
+            }
+            LogEvent::Image(_) => {}
+        }
+        self.samples.extend(self.vti.drain_ready());
+    }
+
+    /// The region of interest for chips: the rows below the horizon whose ground is nearer
+    /// than the labelling range, across the full width; the paper's crop without a camera.
+    pub fn roi(&self, width: u32, height: u32) -> Roi {
+        let Some(cam) = self.camera.as_ref().filter(|c| c.width() == width && c.height() == height) else {
+            return Roi::paper_crop(width, height);
+        };
+        match cam.ground_roi_rows(self.params.max_range_m) {
+            Some((y0, y1)) if y1 > y0 => Roi {
+                x0: 0,
+                y0,
+                x1: width,
+                y1: y1.min(height),
+            },
+            _ => Roi::paper_crop(width, height),
+        }
+    }
+
+    /// Adds a frame's chips; each gets its footprint or is dropped (out of range, above the
+    /// horizon, no camera or pose yet). Returns the chips kept (as indices into `chips`).
+    pub fn add_frame(
+        &mut self,
+        frame: u64,
+        t_ns: i64,
+        chips: impl IntoIterator<Item = (ChipBox, T)>,
+    ) -> Vec<usize> {
+        self.stats.frames += 1;
+        let mut kept = Vec::new();
+        let Some(camera) = self.camera.clone() else {
+            self.stats.frames_without_camera += 1;
+            return kept;
+        };
+        let Some(pose) = self.trajectory.pose_at(t_ns) else {
+            self.stats.frames_without_pose += 1;
+            return kept;
+        };
+        for (i, (chip, payload)) in chips.into_iter().enumerate() {
+            self.stats.chips_seen += 1;
+            let Some(footprint) =
+                chip_footprint(&camera, &pose, chip.x, chip.y, chip.w, chip.h, self.params.max_range_m)
+            else {
+                self.stats.chips_out_of_range += 1;
+                continue;
+            };
+            if self.pending.len() >= self.params.max_pending {
+                self.pending.pop_front();
+                self.stats.chips_dropped_full += 1;
+            }
+            self.pending.push_back(Pending {
+                seen: ChipSeen {
+                    frame,
+                    stamp_ns: t_ns,
+                    chip,
+                    centre: [footprint.centre.x, footprint.centre.y],
+                    range_m: footprint.range_m,
+                },
+                footprint,
+                payload,
+            });
+            kept.push(i);
+        }
+        kept
+    }
+
+    /// Whether a chip can no longer be crossed: its ground lies behind the rear wheels (with
+    /// a margin for its size), or it waited too long.
+    fn passed(&self, p: &Pending<T>, now_ns: i64, pose: &Pose2) -> bool {
+        if (now_ns - p.seen.stamp_ns) as f64 * 1e-9 > self.params.max_wait_s {
+            return true;
+        }
+        let inv = pose.inverse();
+        let behind = p
+            .footprint
+            .corners
+            .iter()
+            .map(|c| inv.transform_point(*c).x)
+            .fold(f64::NEG_INFINITY, f64::max);
+        behind < -(self.wheels.wheelbase_m / 2.0 + self.wheels.contact_length_m + 0.3)
+    }
+
+    /// Chips whose labels are final now: those that have passed, once the VTI samples up to
+    /// their last contact have been computed. Call it once per frame or so (it scans every
+    /// waiting chip).
+    pub fn pop_resolved(&mut self) -> Vec<Resolved<T>> {
+        let mut out = Vec::new();
+        let Some((now_ns, pose)) = self.latest_pose else {
+            return out;
+        };
+        let vti_until = self.samples.back().map_or(i64::MIN, |s| s.t_ns);
+        let max_wait_ns = (self.params.max_wait_s * 1e9) as i64;
+        let waiting = std::mem::take(&mut self.pending);
+        for p in waiting {
+            let ready = self.passed(&p, now_ns, &pose) && {
+                // Resolve only once the VTI samples of its last contact exist.
+                self.index.query_into(&p.footprint, &mut self.contacts_buf);
+                let last_contact = self.contacts_buf.last().map_or(i64::MIN, |c| c.t_ns);
+                last_contact <= vti_until || now_ns - p.seen.stamp_ns >= max_wait_ns
+            };
+            if ready {
+                out.push(self.resolve(p));
+            } else {
+                self.pending.push_back(p);
+            }
+        }
+        self.prune();
+        out
+    }
+
+    /// Ends the input: computes the last VTI samples and resolves every waiting chip.
+    pub fn finish(&mut self) -> Vec<Resolved<T>> {
+        self.samples.extend(self.vti.finish());
+        let pending = std::mem::take(&mut self.pending);
+        pending.into_iter().map(|p| self.resolve(p)).collect()
+    }
+
+    fn prune(&mut self) {
+        // Keep an hour of samples and wheel tracks: chips may be crossed long before they
+        // are seen, but memory must not grow without bound on endless drives.
+        let Some(back) = self.samples.back().map(|s| s.t_ns) else { return };
+        let horizon = back - 3_600_000_000_000;
+        while self.samples.front().is_some_and(|s| s.t_ns < horizon) {
+            self.samples.pop_front();
+        }
+        if self.samples.len() % 4096 == 0 {
+            self.index.prune_before(horizon);
+            self.trajectory.prune_before(horizon);
+        }
+    }
+
+    fn sample_at(&self, t_ns: i64) -> Option<&VtiSample> {
+        let i = self.samples.partition_point(|s| s.t_ns < t_ns);
+        let a = i.checked_sub(1).and_then(|j| self.samples.get(j));
+        let b = self.samples.get(i);
+        let best = match (a, b) {
+            (Some(a), Some(b)) => {
+                if (t_ns - a.t_ns) <= (b.t_ns - t_ns) {
+                    a
+                } else {
+                    b
+                }
+            }
+            (Some(a), None) => a,
+            (None, Some(b)) => b,
+            (None, None) => return None,
+        };
+        ((best.t_ns - t_ns).abs() <= 20_000_000).then_some(best)
+    }
+
+    fn resolve(&mut self, p: Pending<T>) -> Resolved<T> {
+        self.stats.chips_resolved += 1;
+        self.index.query_into(&p.footprint, &mut self.contacts_buf);
+        let contacts = std::mem::take(&mut self.contacts_buf);
+        let label = self.label_from(&p.seen, &contacts);
+        self.contacts_buf = contacts;
+        if label.is_some() {
+            self.stats.chips_labelled += 1;
+        }
+        Resolved {
+            seen: p.seen,
+            label,
+            payload: p.payload,
+        }
+    }
+
+    fn label_from(&self, seen: &ChipSeen, contacts: &[Contact]) -> Option<ChipLabel> {
+        if contacts.is_empty() {
+            return None;
+        }
+        let (mut res, mut rough, mut fric) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut left, mut right) = (0u32, 0u32);
+        let mut delay = 0.0;
+        let mut last_rough_t = i64::MIN;
+        for c in contacts {
+            match c.side {
+                Side::Left => left += 1,
+                Side::Right => right += 1,
+            }
+            delay += (c.t_ns - seen.stamp_ns) as f64 * 1e-9;
+            let Some(s) = self.sample_at(c.t_ns) else { continue };
+            let (r, f) = match c.side {
+                Side::Left => (s.resistance_left.or(s.resistance), s.friction_left.or(s.friction)),
+                Side::Right => (s.resistance_right.or(s.resistance), s.friction_right.or(s.friction)),
+            };
+            res.extend(r);
+            fric.extend(f);
+            // Roughness belongs to the whole vehicle: count each sample time once.
+            if s.t_ns != last_rough_t {
+                rough.extend(s.roughness);
+                last_rough_t = s.t_ns;
+            }
+        }
+        let label = ChipLabel {
+            side: match (left > 0, right > 0) {
+                (true, false) => Crossed::Left,
+                (false, true) => Crossed::Right,
+                _ => Crossed::Both,
+            },
+            resistance: stat(&res),
+            roughness: stat(&rough),
+            friction: stat(&fric),
+            contacts: contacts.len() as u32,
+            delay_s: delay / contacts.len() as f64,
+        };
+        label.any().then_some(label)
+    }
+}
+
+/// Labels a whole drive in one pass, without decoding images (chips need only the frame
+/// size, which the camera model knows). `sink` gets every resolved chip, labelled or not.
+pub fn label_drive(
+    drive: &mut crate::log::Drive,
+    params: LabelParams,
+    stop: &std::sync::atomic::AtomicBool,
+    mut sink: impl FnMut(Resolved<()>),
+) -> Result<LabelStats, crate::Error> {
+    let mut labeler: Labeler<()> = Labeler::new(drive.robot(), params)?;
+    let mut frame = 0u64;
+    while let Some(event) = drive.next_event()? {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            break;
+        }
+        match &event {
+            LogEvent::Image(img) => {
+                let Some((w, h)) = labeler.camera().map(|c| (c.width(), c.height())) else {
+                    labeler.add_frame(frame, img.t_ns, std::iter::empty());
+                    frame += 1;
+                    continue;
+                };
+                let chips = crate::features::chip_grid(labeler.roi(w, h), params.chip_size);
+                labeler.add_frame(frame, img.t_ns, chips.into_iter().map(|c| (c, ())));
+                frame += 1;
+                labeler.pop_resolved().into_iter().for_each(&mut sink);
+            }
+            other => labeler.push(other),
+        }
+    }
+    drive.check_roles()?;
+    labeler.finish().into_iter().for_each(&mut sink);
+    Ok(labeler.stats())
+}
