@@ -1,1 +1,4 @@
-//! (module under construction)
+//! The exemplar bank (under construction).
+
+pub mod fcm;
+mod fcm_params;
