@@ -268,35 +268,24 @@ impl FcmValidParams {
             kmeans_plusplus(xs, nf, w.as_deref(), c, &mut rng)
         };
 
-        let mut num = vec![0.0f64; c * nf];
-        let mut den = vec![0.0f64; c];
-        let mut d2 = vec![0.0f32; c];
-        let mut u = vec![0.0f32; c];
+        let mut pass = Pass::new(c, nf);
         let mut history = Vec::new();
         let mut converged = false;
         let mut n_iterations = 0;
         let tol = f64::from(self.tolerance());
         while n_iterations < self.max_iterations() {
-            let j = pass(
-                xs,
-                nf,
-                w.as_deref(),
-                &centres,
-                m,
-                Some((&mut num, &mut den)),
-                &mut d2,
-                &mut u,
-            );
+            let j = pass.run(xs, w.as_deref(), &centres, m, true);
             let objective_settled = history
                 .last()
                 .is_some_and(|&prev: &f64| prev - j <= tol * j.abs());
             history.push(j);
             let mut movement2 = 0.0f64;
             for k in 0..c {
-                if den[k] > 0.0 {
+                let den = pass.den[k];
+                if den > 0.0 {
                     let mut mv = 0.0f64;
                     for f in 0..nf {
-                        let new = (num[k * nf + f] / den[k]) as f32;
+                        let new = (pass.num_t[f * c + k] / den) as f32;
                         let diff = f64::from(new - centres[k * nf + f]);
                         mv += diff * diff;
                         centres[k * nf + f] = new;
@@ -310,7 +299,7 @@ impl FcmValidParams {
                 break;
             }
         }
-        let objective = pass(xs, nf, w.as_deref(), &centres, m, None, &mut d2, &mut u);
+        let objective = pass.run(xs, w.as_deref(), &centres, m, false);
         history.push(objective);
         let centres = Array2::from_shape_vec((c, nf), centres).map_err(|_| {
             FcmError::InitShape {
@@ -366,6 +355,37 @@ fn check_weights(weights: Option<&[f32]>, n: usize) -> Result<Option<Vec<f32>>, 
     Ok(Some(w.to_vec()))
 }
 
+/// `Σ a_k b_k` (or `Σ a_k` without `b`) with eight independent partial sums, so that the
+/// reduction is not one serial chain of dependent adds.
+#[inline]
+pub(crate) fn lane_dot(a: &[f32], b: Option<&[f32]>) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let ca = a.chunks_exact(8);
+    let ra = ca.remainder();
+    let mut tail = 0.0f32;
+    match b {
+        Some(b) => {
+            let cb = b.chunks_exact(8);
+            let rb = cb.remainder();
+            for (x, y) in ca.zip(cb) {
+                for l in 0..8 {
+                    acc[l] += x[l] * y[l];
+                }
+            }
+            tail = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
+        }
+        None => {
+            for x in ca {
+                for l in 0..8 {
+                    acc[l] += x[l];
+                }
+            }
+            tail += ra.iter().sum::<f32>();
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
 /// Squared L2 distance of two equally long slices.
 #[inline]
 pub(crate) fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
@@ -379,92 +399,157 @@ pub(crate) fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
 /// `powf`. A zero distance gives membership 1 to the first cluster at distance 0.
 #[inline]
 pub(crate) fn memberships_from_d2(d2: &[f32], m: f32, u: &mut [f32]) {
-    let (mut imin, mut dmin) = (0usize, f32::INFINITY);
-    for (k, &d) in d2.iter().enumerate() {
-        if d < dmin {
-            dmin = d;
-            imin = k;
-        }
-    }
+    let dmin = d2
+        .iter()
+        .fold(f32::INFINITY, |a, &b| if b < a { b } else { a });
     if !(dmin > 0.0) {
+        let imin = d2.iter().position(|&d| d <= dmin).unwrap_or(0);
         u.iter_mut().for_each(|v| *v = 0.0);
         if let Some(v) = u.get_mut(imin) {
             *v = 1.0;
         }
         return;
     }
-    let mut s = 0.0f32;
     if m == 2.0 {
         for (uk, &d) in u.iter_mut().zip(d2) {
-            let a = dmin / d;
-            *uk = a;
-            s += a;
+            *uk = dmin / d;
         }
     } else {
         let p = 1.0 / (m - 1.0);
         for (uk, &d) in u.iter_mut().zip(d2) {
-            let a = (dmin / d).powf(p);
-            *uk = a;
-            s += a;
+            *uk = (dmin / d).powf(p);
         }
     }
-    let inv = 1.0 / s;
+    let inv = 1.0 / lane_dot(u, None);
     u.iter_mut().for_each(|v| *v *= inv);
 }
 
-/// One pass over the samples: memberships for `centres` (`(n_clusters, n_features)` flat),
-/// returning `J_m`; with `acc`, also the sums `num` (`(n_clusters, n_features)`) and `den`
-/// (`(n_clusters,)`) whose ratio is the next set of centres.
-#[allow(clippy::too_many_arguments)]
-fn pass(
-    xs: &[f32],
+/// Scratch and accumulators for one pass over the samples. Centres and sums are kept
+/// feature-major, `(n_features, n_clusters)`, so the inner loops run over the clusters and
+/// vectorise; sums go through f32 blocks of [`Pass::BLOCK`] samples into f64.
+struct Pass {
+    c: usize,
     nf: usize,
-    w: Option<&[f32]>,
-    centres: &[f32],
-    m: f32,
-    mut acc: Option<(&mut [f64], &mut [f64])>,
-    d2: &mut [f32],
-    u: &mut [f32],
-) -> f64 {
-    if let Some((num, den)) = acc.as_mut() {
-        num.iter_mut().for_each(|v| *v = 0.0);
-        den.iter_mut().for_each(|v| *v = 0.0);
+    /// `(n_features, n_clusters)`
+    centres_t: Vec<f32>,
+    /// `(n_clusters,)`
+    d2: Vec<f32>,
+    /// `(n_clusters,)`
+    u: Vec<f32>,
+    /// `(n_features, n_clusters)`, block sums of `w u^m x`
+    block_num: Vec<f32>,
+    /// `(n_clusters,)`, block sums of `w u^m`
+    block_den: Vec<f32>,
+    /// `(n_features, n_clusters)`, Σ_i w_i u_ij^m x_if
+    num_t: Vec<f64>,
+    /// `(n_clusters,)`, Σ_i w_i u_ij^m
+    den: Vec<f64>,
+}
+
+impl Pass {
+    const BLOCK: usize = 256;
+
+    fn new(c: usize, nf: usize) -> Self {
+        Self {
+            c,
+            nf,
+            centres_t: vec![0.0; c * nf],
+            d2: vec![0.0; c],
+            u: vec![0.0; c],
+            block_num: vec![0.0; c * nf],
+            block_den: vec![0.0; c],
+            num_t: vec![0.0; c * nf],
+            den: vec![0.0; c],
+        }
     }
-    if nf == 0 {
-        return 0.0;
+
+    fn flush(&mut self) {
+        for (a, b) in self.num_t.iter_mut().zip(self.block_num.iter_mut()) {
+            *a += f64::from(*b);
+            *b = 0.0;
+        }
+        for (a, b) in self.den.iter_mut().zip(self.block_den.iter_mut()) {
+            *a += f64::from(*b);
+            *b = 0.0;
+        }
     }
-    let mut objective = 0.0f64;
-    for (i, x) in xs.chunks_exact(nf).enumerate() {
-        for (dk, c) in d2.iter_mut().zip(centres.chunks_exact(nf)) {
-            *dk = sq_dist(x, c);
+
+    /// Memberships of every sample of `xs` (`(n_samples, n_features)` flat) for `centres`
+    /// (`(n_clusters, n_features)` flat); returns `J_m`, and with `accumulate` leaves the sums
+    /// of the next centres in `num_t` / `den`.
+    fn run(
+        &mut self,
+        xs: &[f32],
+        w: Option<&[f32]>,
+        centres: &[f32],
+        m: f32,
+        accumulate: bool,
+    ) -> f64 {
+        let (c, nf) = (self.c, self.nf);
+        for k in 0..c {
+            for f in 0..nf {
+                self.centres_t[f * c + k] = centres[k * nf + f];
+            }
         }
-        memberships_from_d2(d2, m, u);
-        let wi = w.map_or(1.0, |w| w[i]);
-        let mut ji = 0.0f32;
-        // u^m into u
-        if m == 2.0 {
-            u.iter_mut().for_each(|v| *v *= *v);
-        } else {
-            u.iter_mut().for_each(|v| *v = v.powf(m));
+        self.num_t.iter_mut().for_each(|v| *v = 0.0);
+        self.den.iter_mut().for_each(|v| *v = 0.0);
+        if nf == 0 {
+            return 0.0;
         }
-        for (&um, &dk) in u.iter().zip(d2.iter()) {
-            ji += um * dk;
-        }
-        objective += f64::from(wi) * f64::from(ji);
-        if let Some((num, den)) = acc.as_mut() {
-            for ((&um, dn), nrow) in u.iter().zip(den.iter_mut()).zip(num.chunks_exact_mut(nf)) {
-                if um == 0.0 {
-                    continue;
+        let mut objective = 0.0f64;
+        for (i, x) in xs.chunks_exact(nf).enumerate() {
+            self.d2.iter_mut().for_each(|v| *v = 0.0);
+            for (&xf, ct) in x.iter().zip(self.centres_t.chunks_exact(c)) {
+                for (d, &cv) in self.d2.iter_mut().zip(ct) {
+                    let t = xf - cv;
+                    *d += t * t;
                 }
-                let wu = f64::from(wi * um);
-                *dn += wu;
-                for (nv, &xv) in nrow.iter_mut().zip(x) {
-                    *nv += wu * f64::from(xv);
+            }
+            let wi = w.map_or(1.0, |w| w[i]);
+            // After this block `u` holds w_i u_ij^m.
+            let dmin = self
+                .d2
+                .iter()
+                .fold(f32::INFINITY, |a, &b| if b < a { b } else { a });
+            if m == 2.0 && dmin > 0.0 {
+                // a_k = d²_min / d²_k, s = Σ a: u_k = a_k / s, and J_i = Σ u_k² d²_k = d²_min / s.
+                for (uk, &d) in self.u.iter_mut().zip(&self.d2) {
+                    *uk = dmin / d;
+                }
+                let sum = lane_dot(&self.u, None);
+                objective += f64::from(wi) * f64::from(dmin / sum);
+                let scale = wi / (sum * sum);
+                self.u.iter_mut().for_each(|v| *v = *v * *v * scale);
+            } else {
+                memberships_from_d2(&self.d2, m, &mut self.u);
+                if m == 2.0 {
+                    self.u.iter_mut().for_each(|v| *v *= *v);
+                } else {
+                    self.u.iter_mut().for_each(|v| *v = v.powf(m));
+                }
+                let ji = lane_dot(&self.u, Some(&self.d2));
+                objective += f64::from(wi) * f64::from(ji);
+                self.u.iter_mut().for_each(|v| *v *= wi);
+            }
+            if accumulate {
+                for (b, &um) in self.block_den.iter_mut().zip(&self.u) {
+                    *b += um;
+                }
+                for (&xf, bn) in x.iter().zip(self.block_num.chunks_exact_mut(c)) {
+                    for (b, &um) in bn.iter_mut().zip(&self.u) {
+                        *b += um * xf;
+                    }
+                }
+                if (i + 1) % Self::BLOCK == 0 {
+                    self.flush();
                 }
             }
         }
+        if accumulate {
+            self.flush();
+        }
+        objective
     }
-    objective
 }
 
 /// Seeded weighted k-means++: the first centre drawn by weight, each next one with probability
@@ -482,16 +567,15 @@ fn kmeans_plusplus(
         return vec![0.0; c * nf];
     }
     let weight = |i: usize| f64::from(w.map_or(1.0, |w| w[i]));
-    let draw = |rng: &mut Xoshiro256Plus, score: &dyn Fn(usize) -> f64| -> Option<usize> {
-        let total: f64 = (0..n).map(score).sum();
+    // Draw an index with probability proportional to `scores`; `None` if they are all 0.
+    let draw = |rng: &mut Xoshiro256Plus, scores: &[f64], total: f64| -> Option<usize> {
         if !(total > 0.0) {
             return None;
         }
         let r = rng.gen::<f64>() * total;
         let mut acc = 0.0;
         let mut last = None;
-        for i in 0..n {
-            let s = score(i);
+        for (i, &s) in scores.iter().enumerate() {
             if s > 0.0 {
                 acc += s;
                 last = Some(i);
@@ -502,17 +586,21 @@ fn kmeans_plusplus(
         }
         last
     };
-    let first = draw(rng, &weight).unwrap_or(0);
+    let mut scores: Vec<f64> = (0..n).map(weight).collect();
+    let total: f64 = scores.iter().sum();
+    let first = draw(rng, &scores, total).unwrap_or(0);
     centres.extend_from_slice(&xs[first * nf..(first + 1) * nf]);
     let mut mind2 = vec![f32::INFINITY; n];
     for k in 1..c {
         let last = &centres[(k - 1) * nf..k * nf];
-        for (md, x) in mind2.iter_mut().zip(xs.chunks_exact(nf)) {
+        let mut total = 0.0f64;
+        for (i, (md, x)) in mind2.iter_mut().zip(xs.chunks_exact(nf)).enumerate() {
             *md = md.min(sq_dist(x, last));
+            scores[i] = weight(i) * f64::from(*md);
+            total += scores[i];
         }
-        let score = |i: usize| weight(i) * f64::from(mind2[i]);
         // All points sit on chosen centres: any point will do.
-        let next = draw(rng, &score).unwrap_or_else(|| rng.gen_range(0..n));
+        let next = draw(rng, &scores, total).unwrap_or_else(|| rng.gen_range(0..n));
         let row = xs[next * nf..(next + 1) * nf].to_vec();
         centres.extend_from_slice(&row);
     }
