@@ -1,0 +1,297 @@
+//! The bank on disk: `DIR/bank.json` (everything but the images), `DIR/exemplars/NNN.png`
+//! (one chip per exemplar, loaded back by [`ExemplarBank::load`]) and `DIR/contact_sheet.png`
+//! (all exemplar chips in a grid, for people). Every file is written atomically: a temporary
+//! file in the same directory, fsync, rename, fsync of the directory. Nothing here reads the
+//! clock, so the same bank always gives the same bytes.
+
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use image::{ImageEncoder, Rgb, RgbImage};
+use serde::{Deserialize, Serialize};
+
+use super::levels::TreeModel;
+use super::{
+    BankError, BankMeta, BankParams, ChipSource, Exemplar, ExemplarBank, FitReport,
+    ProvenanceEntry, Tag,
+};
+
+/// Version of the `bank.json` layout; [`ExemplarBank::load`] refuses any other.
+pub const BANK_FORMAT_VERSION: u64 = 1;
+
+/// File name of the bank description inside a bank directory.
+pub const BANK_FILE: &str = "bank.json";
+/// Sub-directory holding the exemplar chips.
+pub const EXEMPLAR_DIR: &str = "exemplars";
+/// File name of the contact sheet.
+pub const CONTACT_SHEET: &str = "contact_sheet.png";
+
+#[derive(Serialize, Deserialize)]
+struct ExemplarRecord {
+    id: usize,
+    /// Relative to the bank directory.
+    png: String,
+    features: Vec<f32>,
+    resistance: Option<Tag>,
+    roughness: Option<Tag>,
+    friction: Option<Tag>,
+    source: ChipSource,
+    n_chips: u64,
+}
+
+#[derive(Serialize, Deserialize)]
+struct BankFile {
+    format_version: u64,
+    n_features: usize,
+    feature_config: serde_json::Value,
+    normalization: serde_json::Value,
+    unknown_threshold: f32,
+    params: BankParams,
+    fit: FitReport,
+    exemplars: Vec<ExemplarRecord>,
+    tree: Option<TreeModel>,
+    provenance: Vec<ProvenanceEntry>,
+}
+
+#[derive(Deserialize)]
+struct VersionProbe {
+    format_version: u64,
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> BankError + '_ {
+    move |source| BankError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// Writes `bytes` to `path` atomically (temp file beside it, fsync, rename, fsync dir).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), BankError> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp"));
+    {
+        let mut f = fs::File::create(&tmp).map_err(io_err(&tmp))?;
+        f.write_all(bytes).map_err(io_err(&tmp))?;
+        f.sync_all().map_err(io_err(&tmp))?;
+    }
+    fs::rename(&tmp, path).map_err(io_err(path))?;
+    sync_dir(dir)
+}
+
+fn sync_dir(dir: &Path) -> Result<(), BankError> {
+    #[cfg(unix)]
+    {
+        fs::File::open(dir)
+            .and_then(|d| d.sync_all())
+            .map_err(io_err(dir))?;
+    }
+    #[cfg(not(unix))]
+    let _ = dir;
+    Ok(())
+}
+
+fn png_bytes(img: &RgbImage, path: &Path) -> Result<Vec<u8>, BankError> {
+    let mut buf = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut buf)
+        .write_image(
+            img.as_raw(),
+            img.width(),
+            img.height(),
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(|source| BankError::Image {
+            path: path.display().to_string(),
+            source,
+        })?;
+    Ok(buf)
+}
+
+/// All chips in a grid of `ceil(sqrt(n))` columns, cells as large as the largest chip plus a
+/// 2-pixel grey border.
+pub fn contact_sheet(exemplars: &[Exemplar]) -> RgbImage {
+    let n = exemplars.len().max(1) as u32;
+    let cols = (f64::from(n).sqrt().ceil() as u32).max(1);
+    let rows = n.div_ceil(cols);
+    let cw = exemplars.iter().map(|e| e.chip.width()).max().unwrap_or(1) + 2;
+    let ch = exemplars.iter().map(|e| e.chip.height()).max().unwrap_or(1) + 2;
+    let mut sheet = RgbImage::from_pixel(cols * cw, rows * ch, Rgb([96, 96, 96]));
+    for (i, e) in exemplars.iter().enumerate() {
+        let (c, r) = (i as u32 % cols, i as u32 / cols);
+        image::imageops::replace(
+            &mut sheet,
+            &e.chip,
+            i64::from(c * cw + 1),
+            i64::from(r * ch + 1),
+        );
+    }
+    sheet
+}
+
+fn png_name(id: usize) -> String {
+    format!("{EXEMPLAR_DIR}/{id:03}.png")
+}
+
+impl ExemplarBank {
+    /// Writes the bank into `dir` (created if needed): `bank.json`, `exemplars/NNN.png`,
+    /// `contact_sheet.png`. Identical banks give identical bytes.
+    pub fn save(&self, dir: impl AsRef<Path>) -> Result<(), BankError> {
+        let dir = dir.as_ref();
+        let ex_dir = dir.join(EXEMPLAR_DIR);
+        fs::create_dir_all(&ex_dir).map_err(io_err(&ex_dir))?;
+        let mut records = Vec::with_capacity(self.exemplars.len());
+        for (id, e) in self.exemplars.iter().enumerate() {
+            let rel = png_name(id);
+            let path = dir.join(&rel);
+            write_atomic(&path, &png_bytes(&e.chip, &path)?)?;
+            records.push(ExemplarRecord {
+                id,
+                png: rel,
+                features: e.features.clone(),
+                resistance: e.resistance,
+                roughness: e.roughness,
+                friction: e.friction,
+                source: e.source.clone(),
+                n_chips: e.n_chips,
+            });
+        }
+        let sheet_path = dir.join(CONTACT_SHEET);
+        write_atomic(
+            &sheet_path,
+            &png_bytes(&contact_sheet(&self.exemplars), &sheet_path)?,
+        )?;
+        let file = BankFile {
+            format_version: BANK_FORMAT_VERSION,
+            n_features: self.n_features,
+            feature_config: self.feature_config.clone(),
+            normalization: self.normalization.clone(),
+            unknown_threshold: self.unknown_threshold,
+            params: self.params.clone(),
+            fit: self.report,
+            exemplars: records,
+            tree: self.tree.clone(),
+            provenance: self.provenance.clone(),
+        };
+        let json_path = dir.join(BANK_FILE);
+        let mut json = serde_json::to_vec_pretty(&file).map_err(|e| BankError::Io {
+            path: json_path.display().to_string(),
+            source: std::io::Error::other(e),
+        })?;
+        json.push(b'\n');
+        write_atomic(&json_path, &json)?;
+        tracing::info!(dir = %dir.display(), n_exemplars = self.exemplars.len(), "bank saved");
+        Ok(())
+    }
+
+    /// Reads a bank written by [`Self::save`].
+    pub fn load(dir: impl AsRef<Path>) -> Result<Self, BankError> {
+        let dir = dir.as_ref();
+        if !dir.is_dir() {
+            return Err(BankError::NotFound {
+                path: dir.display().to_string(),
+            });
+        }
+        let json_path = dir.join(BANK_FILE);
+        let shown = json_path.display().to_string();
+        let bytes = match fs::read(&json_path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(BankError::MissingFile { path: shown })
+            }
+            Err(e) => return Err(io_err(&json_path)(e)),
+        };
+        let corrupt = |e: serde_json::Error| BankError::Corrupt {
+            path: shown.clone(),
+            line: e.line(),
+            column: e.column(),
+            message: e.to_string(),
+        };
+        let probe: VersionProbe = serde_json::from_slice(&bytes).map_err(corrupt)?;
+        if probe.format_version != BANK_FORMAT_VERSION {
+            return Err(BankError::FormatVersion {
+                path: shown,
+                found: probe.format_version,
+                expected: BANK_FORMAT_VERSION,
+            });
+        }
+        let file: BankFile = serde_json::from_slice(&bytes).map_err(corrupt)?;
+        let inconsistent = |why: String| BankError::Inconsistent {
+            path: shown.clone(),
+            why,
+        };
+        let mut exemplars = Vec::with_capacity(file.exemplars.len());
+        for (i, r) in file.exemplars.into_iter().enumerate() {
+            if r.features.len() != file.n_features {
+                return Err(inconsistent(format!(
+                    "exemplar {i} has {} features, n_features is {}",
+                    r.features.len(),
+                    file.n_features
+                )));
+            }
+            if r.features.iter().any(|v| !v.is_finite()) {
+                return Err(inconsistent(format!("exemplar {i} has non-finite features")));
+            }
+            let rel = Path::new(&r.png);
+            if rel.is_absolute() || rel.components().any(|c| c.as_os_str() == "..") {
+                return Err(inconsistent(format!(
+                    "exemplar {i} image path {} leaves the bank",
+                    r.png
+                )));
+            }
+            let png: PathBuf = dir.join(rel);
+            let chip = match image::open(&png) {
+                Ok(img) => img.to_rgb8(),
+                Err(image::ImageError::IoError(e)) if e.kind() == std::io::ErrorKind::NotFound => {
+                    return Err(BankError::MissingChip {
+                        path: png.display().to_string(),
+                    })
+                }
+                Err(source) => {
+                    return Err(BankError::Image {
+                        path: png.display().to_string(),
+                        source,
+                    })
+                }
+            };
+            exemplars.push(Exemplar {
+                features: r.features,
+                chip,
+                resistance: r.resistance,
+                roughness: r.roughness,
+                friction: r.friction,
+                source: r.source,
+                n_chips: r.n_chips,
+            });
+        }
+        if let Some(t) = &file.tree {
+            if t.n_features() != file.n_features {
+                return Err(inconsistent(format!(
+                    "tree expects {} features, n_features is {}",
+                    t.n_features(),
+                    file.n_features
+                )));
+            }
+        }
+        let mut bank = ExemplarBank::assemble(
+            file.params,
+            file.n_features,
+            super::Clustered {
+                exemplars,
+                threshold: file.unknown_threshold,
+                report: file.fit,
+            },
+            BankMeta {
+                feature_config: file.feature_config,
+                normalization: file.normalization,
+                provenance: file.provenance,
+            },
+            file.tree,
+        );
+        bank.refresh();
+        Ok(bank)
+    }
+}

@@ -1,0 +1,501 @@
+//! Tests of the exemplar bank: build, predict, online updates, storage.
+
+use super::*;
+use image::Rgb;
+use ndarray::{Array1, Array2};
+use rand::{Rng, SeedableRng};
+
+const NF: usize = 5;
+const N_PER: usize = 50;
+
+/// Blob `b`'s true labels: resistance, roughness, friction (friction missing for blob 3).
+fn blob_labels(b: usize) -> (f64, f64, Option<f64>) {
+    let r = [0.01, 0.05, 0.12, 0.25][b];
+    let g = [0.3, 0.9, 1.8, 2.6][b];
+    let f = [Some(0.9), Some(0.6), Some(0.35), None][b];
+    (r, g, f)
+}
+
+/// 4 well-separated blobs in 5-D, `N_PER` chips each, labels with noise; every fifth chip of
+/// a blob lacks a roughness label.
+fn training(seed: u64) -> TrainingSet {
+    let mut rng = Xoshiro256Plus::seed_from_u64(seed);
+    let n = 4 * N_PER;
+    let mut features = Array2::<f32>::zeros((n, NF));
+    let mut chips = Vec::new();
+    let mut labels = Vec::new();
+    let mut sources = Vec::new();
+    for b in 0..4 {
+        let (r, g, f) = blob_labels(b);
+        for k in 0..N_PER {
+            let i = b * N_PER + k;
+            for d in 0..NF {
+                let centre = if d == b { 8.0 } else { 0.0 };
+                features[[i, d]] = centre + rng.gen_range(-1.0f32..1.0);
+            }
+            chips.push(RgbImage::from_fn(4, 3, |x, y| {
+                Rgb([(i % 256) as u8, (b * 60) as u8, (x * 10 + y) as u8])
+            }));
+            labels.push(ChipLabels {
+                resistance: Some(r + rng.gen_range(-0.004..0.004)),
+                roughness: (k % 5 != 0).then(|| g + rng.gen_range(-0.2..0.2)),
+                friction: f.map(|f| f + rng.gen_range(-0.05..0.05)),
+            });
+            sources.push(ChipSource {
+                log: format!("drive{b}.mcap"),
+                stamp_ns: 1_700_000_000_000_000_000 + i as i64,
+                x: (k * 24) as u32,
+                y: 240,
+            });
+        }
+    }
+    TrainingSet {
+        features,
+        chips,
+        labels,
+        sources,
+    }
+}
+
+fn meta() -> BankMeta {
+    BankMeta {
+        feature_config: serde_json::json!({"chip_px": 24, "features": ["L", "sd5", "sd11"]}),
+        normalization: serde_json::json!({"mean": [0.0, 0.0, 0.0, 0.0, 0.0], "scale": [1.0, 1.0, 1.0, 1.0, 1.0]}),
+        provenance: vec![ProvenanceEntry {
+            log: "drive0.mcap".into(),
+            added: "2026-01-01T00:00:00Z".into(),
+            n_chips: 200,
+        }],
+    }
+}
+
+/// Brute-force mean and population std of `vals`.
+fn mean_std(vals: &[f64]) -> (f64, f64) {
+    let n = vals.len() as f64;
+    let mean = vals.iter().sum::<f64>() / n;
+    let var = vals.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+fn blob_of(t: &TrainingSet, e: &Exemplar) -> usize {
+    (0..t.len())
+        .find(|&i| t.features.row(i).to_vec() == e.features)
+        .expect("exemplar is a training row")
+        / N_PER
+}
+
+fn check_tag(tag: Option<Tag>, vals: &[f64]) {
+    if vals.is_empty() {
+        assert!(tag.is_none());
+        return;
+    }
+    let t = tag.expect("tag");
+    let (mean, std) = mean_std(vals);
+    assert!((t.mean - mean).abs() < 1e-9, "{} vs {mean}", t.mean);
+    assert!((t.spread - std).abs() < 1e-9, "{} vs {std}", t.spread);
+    assert_eq!(t.count, vals.len() as u64);
+}
+
+#[test]
+fn tags_are_blob_label_means() {
+    let t = training(1);
+    let bank = ExemplarBank::build(&t, &BankParams::new(4), meta()).unwrap();
+    assert_eq!(bank.exemplars().len(), 4);
+    let mut blobs: Vec<usize> = Vec::new();
+    for e in bank.exemplars() {
+        let b = blob_of(&t, e);
+        blobs.push(b);
+        let rows = b * N_PER..(b + 1) * N_PER;
+        let pick = |f: fn(&ChipLabels) -> Option<f64>| -> Vec<f64> {
+            rows.clone().filter_map(|i| f(&t.labels[i])).collect()
+        };
+        check_tag(e.resistance, &pick(|l| l.resistance));
+        check_tag(e.roughness, &pick(|l| l.roughness));
+        check_tag(e.friction, &pick(|l| l.friction));
+        assert_eq!(e.n_chips, N_PER as u64);
+    }
+    blobs.sort();
+    assert_eq!(blobs, vec![0, 1, 2, 3]);
+    assert!(bank.fit_report().converged);
+}
+
+#[test]
+fn membership_weighting_on_separated_blobs_is_close_to_hard() {
+    let t = training(1);
+    let bank = ExemplarBank::build(
+        &t,
+        &BankParams::new(4).with_tag_weighting(TagWeighting::Membership),
+        meta(),
+    )
+    .unwrap();
+    for e in bank.exemplars() {
+        let b = blob_of(&t, e);
+        let (r, _, _) = blob_labels(b);
+        let tag = e.resistance.unwrap();
+        assert!((tag.mean - r).abs() < 0.002);
+        assert_eq!(tag.count, N_PER as u64);
+    }
+}
+
+#[test]
+fn exemplars_are_real_chips() {
+    let t = training(2);
+    let bank = ExemplarBank::build(&t, &BankParams::new(12), meta()).unwrap();
+    assert!(bank.exemplars().len() <= 12);
+    let mut seen = Vec::new();
+    for e in bank.exemplars() {
+        let i = (0..t.len())
+            .find(|&i| t.features.row(i).to_vec() == e.features)
+            .expect("exemplar vector equals a training row");
+        assert_eq!(e.chip, t.chips[i]);
+        assert_eq!(e.source, t.sources[i]);
+        assert!(!seen.contains(&i), "duplicate exemplar");
+        seen.push(i);
+    }
+    let total: u64 = bank.exemplars().iter().map(|e| e.n_chips).sum();
+    assert_eq!(total, t.len() as u64);
+}
+
+#[test]
+fn unknown_threshold_is_the_percentile() {
+    let t = training(3);
+    for p in [99.0, 90.0, 50.0] {
+        let bank = ExemplarBank::build(
+            &t,
+            &BankParams::new(8).with_unknown_percentile(p),
+            meta(),
+        )
+        .unwrap();
+        let mut d: Vec<f32> = (0..t.len())
+            .map(|i| {
+                bank.exemplars()
+                    .iter()
+                    .map(|e| {
+                        e.features
+                            .iter()
+                            .zip(t.features.row(i))
+                            .map(|(a, b)| (a - b) * (a - b))
+                            .sum::<f32>()
+                            .sqrt()
+                    })
+                    .fold(f32::INFINITY, f32::min)
+            })
+            .collect();
+        d.sort_by(f32::total_cmp);
+        let rank = ((p / 100.0) * d.len() as f64).ceil() as usize - 1;
+        assert!(
+            (bank.unknown_threshold() - d[rank]).abs() < 1e-5,
+            "p={p}: {} vs {}",
+            bank.unknown_threshold(),
+            d[rank]
+        );
+    }
+}
+
+#[test]
+fn far_vector_is_unknown_with_nearest_values_and_lower_confidence() {
+    let t = training(4);
+    let bank = ExemplarBank::build(&t, &BankParams::new(4), meta()).unwrap();
+    let near = bank.predict(t.features.row(3));
+    assert!(near.known);
+    let mut far = t.features.row(3).to_owned();
+    far[3] += 40.0; // far along blob 3's axis beyond it: nearest is blob 3's exemplar
+    let p = bank.predict(far.view());
+    assert!(!p.known);
+    assert!(p.distance > bank.unknown_threshold());
+    let e = &bank.exemplars()[p.exemplar];
+    assert_eq!(blob_of(&t, e), 3);
+    assert_eq!(p.resistance, e.resistance.map(|t| t.mean));
+    assert_eq!(p.roughness, e.roughness.map(|t| t.mean));
+    assert_eq!(p.friction, None); // blob 3 has no friction label
+    assert!(p.confidence < near.confidence * 0.5);
+    assert!((0.0..=1.0).contains(&p.confidence) && near.confidence > 0.0);
+    // wrong length: no panic, no values
+    let bad = bank.predict(Array1::<f32>::zeros(3).view());
+    assert_eq!(bad.confidence, 0.0);
+    assert!(bad.resistance.is_none() && !bad.known);
+}
+
+#[test]
+fn predict_batch_equals_predict_and_confidence_formula() {
+    let t = training(5);
+    let bank = ExemplarBank::build(&t, &BankParams::new(6), meta()).unwrap();
+    let mut out = Vec::new();
+    bank.predict_batch(t.features.view(), &mut out);
+    assert_eq!(out.len(), t.len());
+    for (i, p) in out.iter().enumerate() {
+        let q = bank.predict(t.features.row(i));
+        assert_eq!(*p, q);
+        // the confidence written out independently: u · L · K
+        let x = t.features.row(i);
+        let d2: Vec<f64> = bank
+            .exemplars()
+            .iter()
+            .map(|e| {
+                e.features
+                    .iter()
+                    .zip(x)
+                    .map(|(a, b)| f64::from(a - b).powi(2))
+                    .sum()
+            })
+            .collect();
+        let j = p.exemplar;
+        let u = if d2[j] == 0.0 {
+            1.0
+        } else {
+            1.0 / d2.iter().map(|d| d2[j] / d).sum::<f64>()
+        };
+        let e = &bank.exemplars()[j];
+        let fs: Vec<f64> = [e.resistance, e.roughness, e.friction]
+            .iter()
+            .flatten()
+            .map(|t| {
+                let n = t.count as f64;
+                n / (n + 5.0) / (1.0 + t.spread / t.mean.abs())
+            })
+            .collect();
+        let l = fs.iter().sum::<f64>() / fs.len() as f64;
+        let k = if p.known {
+            1.0
+        } else {
+            0.5 * f64::from(bank.unknown_threshold()) / f64::from(p.distance)
+        };
+        assert!((p.confidence - u * l * k).abs() < 1e-4, "{} vs {}", p.confidence, u * l * k);
+    }
+}
+
+#[test]
+fn update_tags_matches_batch_mean_and_variance() {
+    let t = training(6);
+    let mut bank = ExemplarBank::build(&t, &BankParams::new(4), meta()).unwrap();
+    let j = 0;
+    let b = blob_of(&t, &bank.exemplars()[j]);
+    let mut vals: Vec<f64> = (b * N_PER..(b + 1) * N_PER)
+        .filter_map(|i| t.labels[i].resistance)
+        .collect();
+    let mut frs: Vec<f64> = (b * N_PER..(b + 1) * N_PER)
+        .filter_map(|i| t.labels[i].friction)
+        .collect();
+    let mut rng = Xoshiro256Plus::seed_from_u64(9);
+    for _ in 0..30 {
+        let v = rng.gen_range(0.0..0.4);
+        let f = rng.gen_bool(0.5).then(|| rng.gen_range(0.1..1.0));
+        bank.update_tags(
+            j,
+            &ChipLabels {
+                resistance: Some(v),
+                roughness: None,
+                friction: f,
+            },
+        )
+        .unwrap();
+        vals.push(v);
+        frs.extend(f);
+    }
+    let e = &bank.exemplars()[j];
+    check_tag(e.resistance, &vals);
+    check_tag(e.friction, &frs);
+    assert_eq!(e.n_chips, (N_PER + 30) as u64);
+    assert!(matches!(
+        bank.update_tags(99, &ChipLabels::default()),
+        Err(BankError::NoSuchExemplar { index: 99, .. })
+    ));
+}
+
+#[test]
+fn add_exemplar_then_predict_finds_it() {
+    let t = training(7);
+    let mut bank = ExemplarBank::build(&t, &BankParams::new(4), meta()).unwrap();
+    let x = Array1::from(vec![-20.0f32; NF]);
+    let labels = ChipLabels {
+        resistance: Some(0.2),
+        roughness: None,
+        friction: None,
+    };
+    let j = bank
+        .add_exemplar(x.view(), t.chips[0].clone(), &labels, ChipSource::default())
+        .unwrap();
+    assert_eq!(j, 4);
+    let p = bank.predict(x.view());
+    assert_eq!(p.exemplar, j);
+    assert_eq!(p.distance, 0.0);
+    assert_eq!(p.resistance, Some(0.2));
+    assert!(bank
+        .add_exemplar(
+            Array1::zeros(2).view(),
+            t.chips[0].clone(),
+            &labels,
+            ChipSource::default()
+        )
+        .is_err());
+}
+
+#[test]
+fn refit_keeps_bank_small_and_counts_every_chip() {
+    let t = training(8);
+    let mut bank = ExemplarBank::build(&t, &BankParams::new(20), meta()).unwrap();
+    let recent = training(80);
+    let before: u64 = bank.exemplars().iter().map(|e| e.n_chips).sum();
+    let old_threshold = bank.unknown_threshold();
+    let mut rng = Xoshiro256Plus::seed_from_u64(5);
+    let report = bank.refit(&recent, 6, &mut rng).unwrap();
+    assert!(bank.exemplars().len() <= 6);
+    assert_eq!(report.n_exemplars, bank.exemplars().len());
+    let after: u64 = bank.exemplars().iter().map(|e| e.n_chips).sum();
+    assert_eq!(after, before + recent.len() as u64);
+    assert!(bank.unknown_threshold() >= old_threshold);
+    // every exemplar is still a real chip: an old exemplar or a recent chip
+    for e in bank.exemplars() {
+        let in_recent = (0..recent.len()).any(|i| recent.features.row(i).to_vec() == e.features);
+        let in_old = (0..t.len()).any(|i| t.features.row(i).to_vec() == e.features);
+        assert!(in_recent || in_old);
+    }
+    // labelled-chip counts are conserved through the merge
+    let res_before = t.labels.iter().filter(|l| l.resistance.is_some()).count()
+        + recent.labels.iter().filter(|l| l.resistance.is_some()).count();
+    let res_after: u64 = bank
+        .exemplars()
+        .iter()
+        .filter_map(|e| e.resistance.map(|t| t.count))
+        .sum();
+    assert_eq!(res_after, res_before as u64);
+    assert!(matches!(
+        bank.refit(&recent, 0, &mut rng),
+        Err(BankError::MaxExemplars)
+    ));
+}
+
+fn with_tree(t: &TrainingSet) -> ExemplarBank {
+    let mut bank = ExemplarBank::build(t, &BankParams::new(6), meta()).unwrap();
+    bank.fit_tree(t, &LevelTables::default(), TreeModel::DEFAULT_MAX_DEPTH)
+        .unwrap();
+    bank
+}
+
+#[test]
+fn save_load_round_trip() {
+    let t = training(9);
+    let bank = with_tree(&t);
+    let dir = tempfile::tempdir().unwrap();
+    bank.save(dir.path()).unwrap();
+    assert!(dir.path().join("contact_sheet.png").is_file());
+    assert!(dir.path().join("exemplars/000.png").is_file());
+    let back = ExemplarBank::load(dir.path()).unwrap();
+    assert_eq!(back, bank);
+    let x = t.features.row(17);
+    assert_eq!(back.predict(x), bank.predict(x));
+    let tree = back.tree().unwrap();
+    assert_eq!(tree.predict(x), bank.tree().unwrap().predict(x));
+    // the tree recovers the blob's resistance level
+    let r = tree.predict(x).resistance.unwrap();
+    assert_eq!(
+        r.level,
+        LevelTables::default().resistance.level_of(blob_labels(0).0)
+    );
+}
+
+#[test]
+fn rebuild_is_byte_identical() {
+    let t = training(10);
+    let a = tempfile::tempdir().unwrap();
+    let b = tempfile::tempdir().unwrap();
+    with_tree(&t).save(a.path()).unwrap();
+    with_tree(&t).save(b.path()).unwrap();
+    let mut files = vec!["bank.json".to_string(), "contact_sheet.png".to_string()];
+    for e in std::fs::read_dir(a.path().join("exemplars")).unwrap() {
+        files.push(format!(
+            "exemplars/{}",
+            e.unwrap().file_name().to_string_lossy()
+        ));
+    }
+    assert!(files.len() > 3);
+    for f in files {
+        let x = std::fs::read(a.path().join(&f)).unwrap();
+        let y = std::fs::read(b.path().join(&f)).unwrap();
+        assert!(x == y, "{f} differs");
+    }
+    // no temporary files left behind
+    for e in std::fs::read_dir(a.path()).unwrap() {
+        assert!(!e.unwrap().file_name().to_string_lossy().ends_with(".tmp"));
+    }
+}
+
+#[test]
+fn load_errors_are_clear() {
+    let t = training(11);
+    let bank = ExemplarBank::build(&t, &BankParams::new(4), meta()).unwrap();
+    let root = tempfile::tempdir().unwrap();
+
+    let missing = root.path().join("nope");
+    let e = ExemplarBank::load(&missing).unwrap_err();
+    assert!(matches!(e, BankError::NotFound { .. }));
+    assert!(e.to_string().contains("terramem replay LOG --bank"));
+
+    let empty = root.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    assert!(matches!(
+        ExemplarBank::load(&empty).unwrap_err(),
+        BankError::MissingFile { .. }
+    ));
+
+    let dir = root.path().join("bank");
+    bank.save(&dir).unwrap();
+    let json_path = dir.join("bank.json");
+    let good = std::fs::read_to_string(&json_path).unwrap();
+
+    std::fs::write(&json_path, &good[..good.len() / 2]).unwrap();
+    match ExemplarBank::load(&dir).unwrap_err() {
+        BankError::Corrupt { line, column, .. } => assert!(line > 1 && column > 0),
+        e => panic!("expected Corrupt, got {e}"),
+    }
+
+    std::fs::write(
+        &json_path,
+        good.replace("\"format_version\": 1", "\"format_version\": 7"),
+    )
+    .unwrap();
+    match ExemplarBank::load(&dir).unwrap_err() {
+        BankError::FormatVersion {
+            found, expected, ..
+        } => assert_eq!((found, expected), (7, 1)),
+        e => panic!("expected FormatVersion, got {e}"),
+    }
+
+    std::fs::write(&json_path, &good).unwrap();
+    std::fs::remove_file(dir.join("exemplars/002.png")).unwrap();
+    match ExemplarBank::load(&dir).unwrap_err() {
+        BankError::MissingChip { path } => assert!(path.ends_with("002.png")),
+        e => panic!("expected MissingChip, got {e}"),
+    }
+}
+
+#[test]
+fn bad_inputs_are_errors() {
+    let mut t = training(12);
+    t.labels.pop();
+    assert!(matches!(
+        ExemplarBank::build(&t, &BankParams::new(4), meta()),
+        Err(BankError::TrainingSetShape { what: "labels", .. })
+    ));
+    let t = training(12);
+    assert!(matches!(
+        ExemplarBank::build(&t, &BankParams::new(4).with_unknown_percentile(0.0), meta()),
+        Err(BankError::UnknownPercentile(_))
+    ));
+    assert!(matches!(
+        ExemplarBank::build(&t, &BankParams::new(0), meta()),
+        Err(BankError::Fcm(_))
+    ));
+    assert!(matches!(
+        ExemplarBank::build(&TrainingSet::default(), &BankParams::new(4), meta()),
+        Err(BankError::EmptyTrainingSet)
+    ));
+}
+
+#[test]
+fn autotraits() {
+    fn has_autotraits<T: Send + Sync + Sized + Unpin>() {}
+    has_autotraits::<ExemplarBank>();
+    has_autotraits::<BankError>();
+    has_autotraits::<TreeModel>();
+}
