@@ -10,6 +10,7 @@ use rand_xoshiro::Xoshiro256Plus;
 use std::hint::black_box;
 use std::time::Duration;
 use terramem::bank::fcm::FuzzyCMeans;
+use terramem::bank::{BankMeta, BankParams, ChipLabels, ChipSource, ExemplarBank, TrainingSet};
 
 /// `(n, nf)` points from `k` Gaussian-ish blobs (sum of uniforms).
 fn data(n: usize, nf: usize, k: usize, seed: u64) -> Array2<f32> {
@@ -27,7 +28,7 @@ fn fcm(c: &mut Criterion) {
     let mut g = c.benchmark_group("fcm");
     g.measurement_time(Duration::from_secs(3)).sample_size(20);
     g.throughput(Throughput::Elements(15_520));
-    for max_it in [100usize, 1] {
+    for max_it in [100usize, 20] {
         let p = FuzzyCMeans::params(40).max_iterations(max_it);
         let m = p.fit(&ds).expect("fit");
         eprintln!(
@@ -43,5 +44,42 @@ fn fcm(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, fcm);
+fn predict(c: &mut Criterion) {
+    // 200 exemplars from 4,000 chips (max 20 FCM iterations to keep setup short).
+    let n = 4_000;
+    let features = data(n, 5, n, 2);
+    let training = TrainingSet {
+        features,
+        chips: (0..n).map(|_| image::RgbImage::new(2, 2)).collect(),
+        labels: (0..n)
+            .map(|i| ChipLabels {
+                resistance: Some(0.01 + (i % 7) as f64 * 0.02),
+                roughness: Some(0.5 + (i % 3) as f64),
+                friction: None,
+            })
+            .collect(),
+        sources: vec![ChipSource::default(); n],
+    };
+    let bank = ExemplarBank::build(
+        &training,
+        &BankParams::new(200).with_max_iterations(20),
+        BankMeta::default(),
+    )
+    .expect("build");
+    eprintln!("bank: {} exemplars", bank.exemplars().len());
+    let xs = data(500, 5, 500, 3);
+    let mut out = Vec::with_capacity(500);
+    let mut g = c.benchmark_group("bank_predict");
+    g.measurement_time(Duration::from_secs(2)).sample_size(30);
+    g.throughput(Throughput::Elements(500));
+    g.bench_function(format!("500x{}x5", bank.exemplars().len()), |b| {
+        b.iter(|| {
+            bank.predict_batch(xs.view(), &mut out);
+            black_box(out.len())
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, fcm, predict);
 criterion_main!(benches);

@@ -100,7 +100,7 @@ impl FuzzyCMeans {
         &self.objective_history
     }
 
-    /// Number of centre updates done.
+    /// Number of centre updates done (the final centres are the result of this many updates).
     pub fn n_iterations(&self) -> usize {
         self.n_iterations
     }
@@ -269,16 +269,24 @@ impl FcmValidParams {
         };
 
         let mut pass = Pass::new(c, nf);
-        let mut history = Vec::new();
+        let mut history: Vec<f64> = Vec::new();
         let mut converged = false;
         let mut n_iterations = 0;
+        // Whether `history.last()` is J_m of the current centres.
+        let mut objective_current = false;
         let tol = f64::from(self.tolerance());
         while n_iterations < self.max_iterations() {
             let j = pass.run(xs, w.as_deref(), &centres, m, true);
             let objective_settled = history
                 .last()
-                .is_some_and(|&prev: &f64| prev - j <= tol * j.abs());
+                .is_some_and(|&prev| prev - j <= tol * j.abs());
             history.push(j);
+            objective_current = true;
+            if objective_settled {
+                // J_m barely moved: keep these centres, whose objective is known.
+                converged = true;
+                break;
+            }
             let mut movement2 = 0.0f64;
             for k in 0..c {
                 let den = pass.den[k];
@@ -294,21 +302,23 @@ impl FcmValidParams {
                 }
             }
             n_iterations += 1;
-            if movement2.sqrt() <= tol || objective_settled {
+            objective_current = false;
+            if movement2.sqrt() <= tol {
                 converged = true;
                 break;
             }
         }
-        let objective = pass.run(xs, w.as_deref(), &centres, m, false);
-        history.push(objective);
-        let centres = Array2::from_shape_vec((c, nf), centres).map_err(|_| {
-            FcmError::InitShape {
+        if !objective_current {
+            history.push(pass.run(xs, w.as_deref(), &centres, m, false));
+        }
+        let objective = history.last().copied().unwrap_or(0.0);
+        let centres =
+            Array2::from_shape_vec((c, nf), centres).map_err(|_| FcmError::InitShape {
                 got_rows: 0,
                 got_cols: 0,
                 n_clusters: c,
                 n_features: nf,
-            }
-        })?;
+            })?;
         tracing::debug!(
             n_samples = n,
             n_clusters = c,
@@ -402,7 +412,7 @@ pub(crate) fn memberships_from_d2(d2: &[f32], m: f32, u: &mut [f32]) {
     let dmin = d2
         .iter()
         .fold(f32::INFINITY, |a, &b| if b < a { b } else { a });
-    if !(dmin > 0.0) {
+    if dmin.is_nan() || dmin <= 0.0 {
         let imin = d2.iter().position(|&d| d <= dmin).unwrap_or(0);
         u.iter_mut().for_each(|v| *v = 0.0);
         if let Some(v) = u.get_mut(imin) {
@@ -561,7 +571,7 @@ fn kmeans_plusplus(
     c: usize,
     rng: &mut Xoshiro256Plus,
 ) -> Vec<f32> {
-    let n = if nf == 0 { 0 } else { xs.len() / nf };
+    let n = xs.len().checked_div(nf).unwrap_or(0);
     let mut centres = Vec::with_capacity(c * nf);
     if n == 0 {
         return vec![0.0; c * nf];
@@ -569,7 +579,7 @@ fn kmeans_plusplus(
     let weight = |i: usize| f64::from(w.map_or(1.0, |w| w[i]));
     // Draw an index with probability proportional to `scores`; `None` if they are all 0.
     let draw = |rng: &mut Xoshiro256Plus, scores: &[f64], total: f64| -> Option<usize> {
-        if !(total > 0.0) {
+        if total.is_nan() || total <= 0.0 {
             return None;
         }
         let r = rng.gen::<f64>() * total;
@@ -730,8 +740,14 @@ mod tests {
                 assert_eq!(model.nearest(x.row(b * 40 + i)).0, j0);
             }
             // centre close to the blob mean (FCM pulls slightly toward the other blobs)
-            let mean = x.slice(ndarray::s![b * 40..(b + 1) * 40, ..]).mean_axis(Axis(0)).unwrap();
-            let d = (&model.centres().row(j0) - &mean).mapv(|a| a * a).sum().sqrt();
+            let mean = x
+                .slice(ndarray::s![b * 40..(b + 1) * 40, ..])
+                .mean_axis(Axis(0))
+                .unwrap();
+            let d = (&model.centres().row(j0) - &mean)
+                .mapv(|a| a * a)
+                .sum()
+                .sqrt();
             assert!(d < 0.1, "blob {b}: centre off by {d}");
             seen.push(j0);
         }
@@ -791,7 +807,12 @@ mod tests {
 
     #[test]
     fn near_one_fuzzifier_approaches_kmeans() {
-        let x = blobs(&[[0.0, 0.0], [6.0, 0.0], [0.0, 6.0], [6.0, 6.0]], 40, 2.5, 7);
+        let x = blobs(
+            &[[0.0, 0.0], [6.0, 0.0], [0.0, 6.0], [6.0, 6.0]],
+            40,
+            2.5,
+            7,
+        );
         let km = KMeans::params_with_rng(4, Xoshiro256Plus::seed_from_u64(3))
             .fit(&DatasetBase::from(x.clone()))
             .unwrap();
@@ -875,7 +896,10 @@ mod tests {
     #[test]
     fn max_iterations_cannot_be_zero() {
         assert_eq!(
-            FuzzyCMeans::params(2).max_iterations(0).check().unwrap_err(),
+            FuzzyCMeans::params(2)
+                .max_iterations(0)
+                .check()
+                .unwrap_err(),
             FcmParamsError::MaxIterations
         );
     }

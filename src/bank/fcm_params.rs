@@ -113,7 +113,7 @@ impl ParamGuard for FcmParams {
             Err(FcmParamsError::NClusters)
         } else if !(p.fuzzifier > 1.0 && p.fuzzifier.is_finite()) {
             Err(FcmParamsError::Fuzzifier)
-        } else if !(p.tolerance > 0.0) {
+        } else if p.tolerance.is_nan() || p.tolerance <= 0.0 {
             Err(FcmParamsError::Tolerance)
         } else if p.max_iterations == 0 {
             Err(FcmParamsError::MaxIterations)

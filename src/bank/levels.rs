@@ -47,7 +47,12 @@ impl LevelTable {
         if self.labels.len() != self.n_levels() || self.centres.len() != self.n_levels() {
             return Err(bad("labels and centres need edges.len() + 1 entries"));
         }
-        if self.edges.iter().chain(&self.centres).any(|v| !v.is_finite()) {
+        if self
+            .edges
+            .iter()
+            .chain(&self.centres)
+            .any(|v| !v.is_finite())
+        {
             return Err(bad("edges and centres must be finite"));
         }
         if self.edges.windows(2).any(|w| w[0] >= w[1]) {
@@ -265,7 +270,10 @@ fn fix_node(
     let modal = counts
         .iter()
         .enumerate()
-        .fold((0usize, 0usize), |a, (l, &c)| if c > a.1 { (l, c) } else { a })
+        .fold(
+            (0usize, 0usize),
+            |a, (l, &c)| if c > a.1 { (l, c) } else { a },
+        )
         .0;
     node["prediction"] = serde_json::Value::from(modal);
     if node["leaf_node"].as_bool().unwrap_or(true) {
@@ -315,8 +323,8 @@ impl TreeModel {
                 expected: features.nrows(),
             });
         }
-        if let Some(row) = (0..features.nrows())
-            .find(|&i| features.row(i).iter().any(|v| !v.is_finite()))
+        if let Some(row) =
+            (0..features.nrows()).find(|&i| features.row(i).iter().any(|v| !v.is_finite()))
         {
             return Err(BankError::NonFinite { row });
         }

@@ -446,7 +446,10 @@ fn cluster_pool(pool: &Pool, params: &BankParams) -> Result<Clustered, BankError
         let best = rows()
             .enumerate()
             .map(|(i, r)| (i, sq_dist(r, &c)))
-            .fold((0usize, f32::INFINITY), |a, b| if b.1 < a.1 { b } else { a })
+            .fold(
+                (0usize, f32::INFINITY),
+                |a, b| if b.1 < a.1 { b } else { a },
+            )
             .0;
         if !chosen.contains(&best) {
             chosen.push(best);
@@ -780,7 +783,7 @@ impl ExemplarBank {
             }
         }
         let m = self.params.fuzzifier;
-        let u = if !(dmin > 0.0) {
+        let u = if dmin.is_nan() || dmin <= 0.0 {
             1.0
         } else if m == 2.0 {
             d2.iter_mut().for_each(|v| *v = dmin / *v);

@@ -233,7 +233,9 @@ impl ExemplarBank {
                 )));
             }
             if r.features.iter().any(|v| !v.is_finite()) {
-                return Err(inconsistent(format!("exemplar {i} has non-finite features")));
+                return Err(inconsistent(format!(
+                    "exemplar {i} has non-finite features"
+                )));
             }
             let rel = Path::new(&r.png);
             if rel.is_absolute() || rel.components().any(|c| c.as_os_str() == "..") {

@@ -160,12 +160,8 @@ fn exemplars_are_real_chips() {
 fn unknown_threshold_is_the_percentile() {
     let t = training(3);
     for p in [99.0, 90.0, 50.0] {
-        let bank = ExemplarBank::build(
-            &t,
-            &BankParams::new(8).with_unknown_percentile(p),
-            meta(),
-        )
-        .unwrap();
+        let bank = ExemplarBank::build(&t, &BankParams::new(8).with_unknown_percentile(p), meta())
+            .unwrap();
         let mut d: Vec<f32> = (0..t.len())
             .map(|i| {
                 bank.exemplars()
@@ -260,7 +256,12 @@ fn predict_batch_equals_predict_and_confidence_formula() {
         } else {
             0.5 * f64::from(bank.unknown_threshold()) / f64::from(p.distance)
         };
-        assert!((p.confidence - u * l * k).abs() < 1e-4, "{} vs {}", p.confidence, u * l * k);
+        assert!(
+            (p.confidence - u * l * k).abs() < 1e-4,
+            "{} vs {}",
+            p.confidence,
+            u * l * k
+        );
     }
 }
 
@@ -352,7 +353,11 @@ fn refit_keeps_bank_small_and_counts_every_chip() {
     }
     // labelled-chip counts are conserved through the merge
     let res_before = t.labels.iter().filter(|l| l.resistance.is_some()).count()
-        + recent.labels.iter().filter(|l| l.resistance.is_some()).count();
+        + recent
+            .labels
+            .iter()
+            .filter(|l| l.resistance.is_some())
+            .count();
     let res_after: u64 = bank
         .exemplars()
         .iter()
