@@ -60,12 +60,26 @@ fn predict(c: &mut Criterion) {
             .collect(),
         sources: vec![ChipSource::default(); n],
     };
-    let bank = ExemplarBank::build(
+    // FCM with m = 2 on unstructured data merges many centres, so build 40 and add the rest
+    // online to reach exactly 200 exemplars.
+    let mut bank = ExemplarBank::build(
         &training,
-        &BankParams::new(200).with_max_iterations(20),
+        &BankParams::new(40).with_max_iterations(20),
         BankMeta::default(),
     )
     .expect("build");
+    let extra = data(200, 5, 200, 4);
+    let mut i = 0;
+    while bank.exemplars().len() < 200 {
+        bank.add_exemplar(
+            extra.row(i),
+            image::RgbImage::new(2, 2),
+            &training.labels[i],
+            ChipSource::default(),
+        )
+        .expect("add");
+        i += 1;
+    }
     eprintln!("bank: {} exemplars", bank.exemplars().len());
     let xs = data(500, 5, 500, 3);
     let mut out = Vec::with_capacity(500);
