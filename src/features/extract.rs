@@ -6,17 +6,19 @@
 //! are suppressed, clipped to the frame), the texture images over the chips' area, then
 //! chip statistics. Because windows are clipped to the frame (not to the ROI) and the work
 //! rectangle holds every pixel a chip pixel's window reaches, the texture values equal those
-//! of the filter run on the whole frame. The one exception is Canny: it runs on the work
-//! rectangle, so a weak edge whose hysteresis link to a strong edge lies outside it is lost.
+//! of the filter run on the whole frame. The one exception is Canny ([`super::filters::canny`],
+//! a buffer-reusing copy of imageproc's): it runs on the work rectangle, so a weak edge whose
+//! hysteresis link to a strong edge lies outside it is lost.
 //! `bright` and `grad` are computed on the whole frame (equalisation is a whole-frame step).
 
 use super::chips::{chip_grid_into, ChipBox, Roi};
 use super::color::LabLut;
 use super::filters::{
-    local_entropy, quantize, EntropyScratch, Integral, MaskIntegral, QuantPlane, Rect,
+    canny, local_entropy, quantize, CannyScratch, EntropyScratch, Integral, MaskIntegral,
+    QuantPlane, Rect,
 };
 use super::params::{ChipStat, FeatureConfig, FeatureImage};
-use image::{GrayImage, RgbImage};
+use image::RgbImage;
 use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -113,7 +115,11 @@ pub struct FeatureExtractor {
     lab: [Vec<f64>; 3],
     integral: Integral,
     edges: MaskIntegral,
-    l8: Vec<u8>,
+    /// 8-bit L* (`round(2.55 L*)`) as f32, work rectangle
+    l8: Vec<f32>,
+    /// Canny edges (1 = edge), work rectangle
+    edge_px: Vec<u8>,
+    canny_sc: CannyScratch,
     quant: Vec<u8>,
 }
 
@@ -199,6 +205,8 @@ impl FeatureExtractor {
             integral: Integral::new(),
             edges: MaskIntegral::new(),
             l8: Vec::new(),
+            edge_px: Vec::new(),
+            canny_sc: CannyScratch::new(),
             quant: Vec::new(),
             config,
         }
@@ -264,6 +272,8 @@ impl FeatureExtractor {
             integral,
             edges,
             l8,
+            edge_px,
+            canny_sc,
             quant,
             stds,
             ents,
@@ -282,14 +292,11 @@ impl FeatureExtractor {
                     l8.extend(
                         lplane
                             .iter()
-                            .map(|&v| (v * 2.55).round().clamp(0.0, 255.0) as u8),
+                            .map(|&v| (v * 2.55).round().clamp(0.0, 255.0) as f32),
                     );
-                    let img = GrayImage::from_raw(ww as u32, wh as u32, std::mem::take(l8));
-                    if let Some(img) = img {
-                        let e = imageproc::edges::canny(&img, low, high);
-                        edges.build(e.as_raw(), ww, wh);
-                        *l8 = img.into_raw();
-                    }
+                    edge_px.resize(ww * wh, 0);
+                    canny(l8, ww, wh, low, high, canny_sc, edge_px);
+                    edges.build(edge_px, ww, wh);
                 }
                 stds.par_iter_mut().for_each(|p| {
                     p.values.resize(area, 0.0);
@@ -554,6 +561,7 @@ impl Normalization {
 mod tests {
     use super::super::params::FeatureParams;
     use super::*;
+    use image::GrayImage;
     use rand::{Rng, SeedableRng};
     use rand_xoshiro::Xoshiro256Plus;
 

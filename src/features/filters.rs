@@ -371,6 +371,181 @@ pub fn local_entropy(
     }
 }
 
+/// Reusable buffers for [`canny`].
+#[derive(Clone, Debug, Default)]
+pub struct CannyScratch {
+    tmp: Vec<f32>,
+    blur: Vec<f32>,
+    mag: Vec<f32>,
+    thin: Vec<f32>,
+    stack: Vec<usize>,
+}
+
+impl CannyScratch {
+    pub fn new() -> Self {
+        Self::default()
+    }
+}
+
+/// Canny edges of `img` (`w * h` grey values on the 0..255 scale) into `out` (1 = edge).
+///
+/// A re-implementation of `imageproc::edges::canny` 0.27 that reuses its buffers and runs
+/// several times faster, step by step the same: Gaussian blur sigma 1.4 (imageproc's 7-tap
+/// kernel, borders clamped, each pass truncated to u8 as imageproc does), 3x3 Sobel (borders
+/// clamped), magnitude `hypot(gx, gy)`, non-maximum suppression across the gradient direction
+/// quantised to 0/45/90/135 degrees (one-pixel frame left at 0), hysteresis from pixels
+/// `>= high` into neighbours `>= low` with imageproc's six-neighbour set. Thresholds are on
+/// imageproc's scale (absolute gradient magnitude, 0 to about 1140). The one difference:
+/// direction sectors come from tangent comparisons instead of `atan2` in degrees, which can
+/// disagree for gradients within float rounding of a sector boundary. Input values should be
+/// integers in 0..=255 (an 8-bit image as f32) for the result to match imageproc.
+pub fn canny(
+    img: &[f32],
+    w: usize,
+    h: usize,
+    low: f32,
+    high: f32,
+    sc: &mut CannyScratch,
+    out: &mut [u8],
+) {
+    out[..w * h].iter_mut().for_each(|v| *v = 0);
+    if w < 3 || h < 3 {
+        return;
+    }
+    const SIGMA: f32 = 1.4;
+    const R: usize = 3; // ceil(2 sigma)
+                        // imageproc's kernel, computed the same way
+    let mut k = [0.0f32; 2 * R + 1];
+    for i in 0..=R {
+        let x = i as f32;
+        let v = (SIGMA * (2.0 * std::f32::consts::PI).sqrt()).recip()
+            * (-x.powi(2) / (2.0 * SIGMA.powi(2))).exp();
+        k[R + i] = v;
+        k[R - i] = v;
+    }
+    let ks: f32 = k.iter().sum();
+    k.iter_mut().for_each(|v| *v /= ks);
+    // imageproc's f32 -> u8 clamp: truncation
+    let to_u8 = |v: f32| {
+        if v < 255.0 {
+            if v > 0.0 {
+                (v as u8) as f32
+            } else {
+                0.0
+            }
+        } else {
+            255.0
+        }
+    };
+    let n = w * h;
+    for b in [&mut sc.tmp, &mut sc.blur, &mut sc.mag, &mut sc.thin] {
+        b.clear();
+        b.resize(n, 0.0);
+    }
+    // horizontal blur
+    for y in 0..h {
+        let row = &img[y * w..(y + 1) * w];
+        let o = &mut sc.tmp[y * w..(y + 1) * w];
+        for x in 0..w {
+            let mut acc = 0.0f32;
+            if x >= R && x + R < w {
+                for (j, kv) in k.iter().enumerate() {
+                    acc += kv * row[x + j - R];
+                }
+            } else {
+                for (j, kv) in k.iter().enumerate() {
+                    let xx = (x + j).saturating_sub(R).min(w - 1);
+                    acc += kv * row[xx];
+                }
+            }
+            o[x] = to_u8(acc);
+        }
+    }
+    // vertical blur
+    for y in 0..h {
+        let o = &mut sc.blur[y * w..(y + 1) * w];
+        o.iter_mut().for_each(|v| *v = 0.0);
+        for (j, kv) in k.iter().enumerate() {
+            let yy = (y + j).saturating_sub(R).min(h - 1);
+            let src = &sc.tmp[yy * w..(yy + 1) * w];
+            for (ov, sv) in o.iter_mut().zip(src) {
+                *ov += sv * kv;
+            }
+        }
+        o.iter_mut().for_each(|v| *v = to_u8(*v));
+    }
+    // Sobel magnitude; gx, gy recomputed in NMS from `blur` (cheap) to save two buffers
+    let b = &sc.blur;
+    let sobel = |x: usize, y: usize| -> (f32, f32) {
+        let xm = x.saturating_sub(1);
+        let xp = (x + 1).min(w - 1);
+        let ym = y.saturating_sub(1) * w;
+        let yc = y * w;
+        let yp = (y + 1).min(h - 1) * w;
+        let gx =
+            (b[ym + xp] - b[ym + xm]) + 2.0 * (b[yc + xp] - b[yc + xm]) + (b[yp + xp] - b[yp + xm]);
+        let gy =
+            (b[yp + xm] - b[ym + xm]) + 2.0 * (b[yp + x] - b[ym + x]) + (b[yp + xp] - b[ym + xp]);
+        (gx, gy)
+    };
+    for y in 0..h {
+        for x in 0..w {
+            let (gx, gy) = sobel(x, y);
+            sc.mag[y * w + x] = gx.hypot(gy);
+        }
+    }
+    // non-maximum suppression
+    const TAN_22_5: f32 = 0.414_213_57;
+    const TAN_67_5: f32 = 2.414_213_6;
+    let m = &sc.mag;
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let i = y * w + x;
+            let g = m[i];
+            if g < low {
+                continue; // can never become an edge
+            }
+            let (gx, gy) = sobel(x, y);
+            let (ax, ay) = (gx.abs(), gy.abs());
+            let (c1, c2) = if ay < TAN_22_5 * ax {
+                (m[i - 1], m[i + 1])
+            } else if ay >= TAN_67_5 * ax {
+                (m[i - w], m[i + w])
+            } else if (gx > 0.0) == (gy > 0.0) {
+                (m[i + w + 1], m[i - w - 1])
+            } else {
+                (m[i + w - 1], m[i - w + 1])
+            };
+            if g >= c1 && g >= c2 {
+                sc.thin[i] = g;
+            }
+        }
+    }
+    // hysteresis
+    let t = &sc.thin;
+    let stack = &mut sc.stack;
+    stack.clear();
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let i = y * w + x;
+            if t[i] >= high && out[i] == 0 {
+                out[i] = 1;
+                stack.push(i);
+                while let Some(j) = stack.pop() {
+                    // imageproc's neighbour set (it leaves out the pixels above and above-right)
+                    for nb in [j + 1, j + w + 1, j + w, j - w - 1, j - 1, j + w - 1] {
+                        // the one-pixel frame of `thin` is 0, so neighbours stay in the image
+                        if t[nb] >= low && t[nb] > 0.0 && out[nb] == 0 {
+                            out[nb] = 1;
+                            stack.push(nb);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -580,6 +755,69 @@ mod tests {
         ); // 61x61 windows
         for v in out {
             assert!(v > 4.95 && v <= 5.0, "{v}");
+        }
+    }
+
+    #[test]
+    fn canny_agrees_with_imageproc() {
+        let mut rng = Xoshiro256Plus::seed_from_u64(9);
+        let mut sc = CannyScratch::new();
+        let (mut both, mut either) = (0usize, 0usize);
+        for trial in 0..12 {
+            let (w, h) = (rng.gen_range(20..120), rng.gen_range(20..100));
+            // blobs + steps + noise, on the 0..255 scale
+            let (fx, fy) = (rng.gen_range(0.05..0.4), rng.gen_range(0.05..0.4));
+            let img: Vec<u8> = (0..w * h)
+                .map(|i| {
+                    let (x, y) = ((i % w) as f32, (i / w) as f32);
+                    let v = 128.0
+                        + 60.0 * (x * fx).sin() * (y * fy).cos()
+                        + if (x as usize / 17 + y as usize / 13) % 2 == 0 {
+                            50.0
+                        } else {
+                            -50.0
+                        }
+                        + rng.gen_range(-10.0..10.0);
+                    v.clamp(0.0, 255.0) as u8
+                })
+                .collect();
+            let (lo, hi) = [(50.0, 100.0), (100.0, 200.0), (20.0, 60.0)][trial % 3];
+            let want = imageproc::edges::canny(
+                &image::GrayImage::from_raw(w as u32, h as u32, img.clone()).unwrap(),
+                lo,
+                hi,
+            );
+            let f: Vec<f32> = img.iter().map(|&v| v as f32).collect();
+            let mut got = vec![0u8; w * h];
+            canny(&f, w, h, lo, hi, &mut sc, &mut got);
+            for (g, wv) in got.iter().zip(want.as_raw()) {
+                let (g, wv) = (*g != 0, *wv != 0);
+                both += (g && wv) as usize;
+                either += (g || wv) as usize;
+            }
+        }
+        let jaccard = both as f64 / either as f64;
+        assert!(either > 500, "test images must have edges");
+        assert!(jaccard > 0.995, "edge sets overlap only {jaccard:.4}");
+    }
+
+    #[test]
+    fn canny_finds_a_step_and_nothing_on_flat() {
+        let (w, h) = (40, 30);
+        let mut sc = CannyScratch::new();
+        let mut out = vec![0u8; w * h];
+        canny(&vec![77.0; w * h], w, h, 10.0, 20.0, &mut sc, &mut out);
+        assert!(out.iter().all(|&v| v == 0));
+        let step: Vec<f32> = (0..w * h)
+            .map(|i| if i % w < 20 { 20.0 } else { 220.0 })
+            .collect();
+        canny(&step, w, h, 100.0, 200.0, &mut sc, &mut out);
+        for y in 1..h - 1 {
+            let cols: Vec<usize> = (0..w).filter(|&x| out[y * w + x] != 0).collect();
+            assert!(
+                !cols.is_empty() && cols.iter().all(|&x| x == 19 || x == 20),
+                "row {y}: {cols:?}"
+            );
         }
     }
 
