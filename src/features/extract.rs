@@ -292,7 +292,9 @@ impl FeatureExtractor {
                     l8.extend(
                         lplane
                             .iter()
-                            .map(|&v| (v * 2.55).round().clamp(0.0, 255.0) as f32),
+                            // round half up by truncation (values >= 0): f64::round is a
+                            // libm call on baseline x86-64
+                            .map(|&v| ((v * 2.55).clamp(0.0, 255.0) + 0.5) as u8 as f32),
                     );
                     edge_px.resize(ww * wh, 0);
                     canny(l8, ww, wh, low, high, canny_sc, edge_px);

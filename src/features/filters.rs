@@ -192,13 +192,22 @@ pub struct QuantPlane<'a> {
     pub levels: usize,
 }
 
+/// Fixed-point scale of the `c log2 c` table: sums of table entries are exact integers, so the
+/// running sum never drifts and its add chain is a 1-cycle integer add. Each entry is rounded
+/// to 2^-33, so `sum c log2 c / n` is off by at most 2^-33 (a window has at most n nonzero bins).
+const CLOGC_SCALE: f64 = 4_294_967_296.0; // 2^32
+
 /// Reusable buffers for [`local_entropy`].
 #[derive(Clone, Debug, Default)]
 pub struct EntropyScratch {
-    /// `c * log2(c)` for `c = 0..=max_count`.
-    clogc: Vec<f64>,
+    /// `round(c log2(c) 2^32)` for `c = 0..=max_count`.
+    clogc: Vec<i64>,
+    /// `clogc[c + 1] - clogc[c]` (one load per pixel added).
+    up: Vec<i64>,
     /// `log2(n)` for `n = 0..=max_count` (`log2 0` stored as 0, never used).
     log2n: Vec<f64>,
+    /// `1 / (n 2^32)` for `n = 0..=max_count`.
+    inv_n: Vec<f64>,
     /// Column histograms `(w, levels)`.
     col: Vec<u32>,
     /// Window histogram `(levels,)`.
@@ -210,18 +219,32 @@ impl EntropyScratch {
         Self::default()
     }
     fn prepare(&mut self, max_count: usize, w: usize, levels: usize) {
-        if self.clogc.len() < max_count + 1 {
-            let start = self.clogc.len();
-            self.clogc.extend((start..=max_count).map(|c| {
-                if c == 0 {
-                    0.0
-                } else {
-                    c as f64 * (c as f64).log2()
-                }
-            }));
-            self.log2n.clear();
-            self.log2n
-                .extend((0..=max_count).map(|n| if n == 0 { 0.0 } else { (n as f64).log2() }));
+        if self.clogc.len() < max_count + 2 {
+            let m = max_count + 2;
+            self.clogc = (0..m)
+                .map(|c| {
+                    if c == 0 {
+                        0
+                    } else {
+                        (c as f64 * (c as f64).log2() * CLOGC_SCALE).round() as i64
+                    }
+                })
+                .collect();
+            self.up = (0..m - 1)
+                .map(|c| self.clogc[c + 1] - self.clogc[c])
+                .collect();
+            self.log2n = (0..m)
+                .map(|n| if n == 0 { 0.0 } else { (n as f64).log2() })
+                .collect();
+            self.inv_n = (0..m)
+                .map(|n| {
+                    if n == 0 {
+                        0.0
+                    } else {
+                        1.0 / (n as f64 * CLOGC_SCALE)
+                    }
+                })
+                .collect();
         }
         self.col.clear();
         self.col.resize(w * levels, 0);
@@ -235,7 +258,7 @@ impl EntropyScratch {
 /// pixel of `rect`, into `out`.
 ///
 /// The window histogram slides along each row and the entropy is kept incrementally through
-/// `s = sum c log2 c` (a table lookup per changed bin), with `H = log2 n - s / n`. Two update
+/// `s = sum c log2 c` (a fixed-point table lookup per changed bin), with `H = log2 n - s / n`. Two update
 /// paths, picked by window height: for short windows (`2 (2r+1) <= levels`) the columns that
 /// enter and leave are added pixel by pixel (O(window height) per pixel); for tall windows
 /// per-column histograms are kept (each moves down one row per output row) and the window
@@ -256,11 +279,14 @@ pub fn local_entropy(
     scratch.prepare(side * side, w, levels);
     let EntropyScratch {
         clogc,
+        up,
         log2n,
+        inv_n,
         col,
         win,
     } = scratch;
     let t = &clogc[..];
+    let up = &up[..];
     let use_columns = 2 * side > levels;
     // columns that the windows of `rect` touch
     let cx0 = rect.x0.saturating_sub(r);
@@ -301,7 +327,7 @@ pub fn local_entropy(
                 win[q[yy * w + x] as usize] += 1;
             }
         }
-        let mut s: f64 = win.iter().map(|&c| t[c as usize]).sum();
+        let mut s: i64 = win.iter().map(|&c| t[c as usize]).sum();
         let mut ncols = (xb - xa) as u32;
         let orow = &mut out[(y - rect.y0) * ow..(y - rect.y0 + 1) * ow];
         for (i, o) in orow.iter_mut().enumerate() {
@@ -349,7 +375,7 @@ pub fn local_entropy(
                         for yy in ya..yb {
                             let b = q[yy * w + rem as usize] as usize;
                             let c = win[b] as usize;
-                            s += t[c - 1] - t[c];
+                            s -= up[c - 1];
                             win[b] -= 1;
                         }
                         ncols -= 1;
@@ -358,7 +384,7 @@ pub fn local_entropy(
                         for yy in ya..yb {
                             let b = q[yy * w + add] as usize;
                             let c = win[b] as usize;
-                            s += t[c + 1] - t[c];
+                            s += up[c];
                             win[b] += 1;
                         }
                         ncols += 1;
@@ -366,7 +392,7 @@ pub fn local_entropy(
                 }
             }
             let n = (ncols * hy) as usize;
-            *o = (log2n[n] - s / n as f64).max(0.0);
+            *o = (log2n[n] - s as f64 * inv_n[n]).max(0.0);
         }
     }
 }
@@ -378,6 +404,8 @@ pub struct CannyScratch {
     blur: Vec<f32>,
     mag: Vec<f32>,
     thin: Vec<f32>,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
     stack: Vec<usize>,
 }
 
@@ -438,27 +466,52 @@ pub fn canny(
         }
     };
     let n = w * h;
-    for b in [&mut sc.tmp, &mut sc.blur, &mut sc.mag, &mut sc.thin] {
-        b.clear();
+    // every element of these is overwritten below (thin: interior by NMS, frame zeroed here)
+    for b in [
+        &mut sc.tmp,
+        &mut sc.blur,
+        &mut sc.mag,
+        &mut sc.thin,
+        &mut sc.gx,
+        &mut sc.gy,
+    ] {
         b.resize(n, 0.0);
+    }
+    sc.thin[..w].iter_mut().for_each(|v| *v = 0.0);
+    sc.thin[n - w..].iter_mut().for_each(|v| *v = 0.0);
+    for y in 1..h - 1 {
+        sc.thin[y * w] = 0.0;
+        sc.thin[y * w + w - 1] = 0.0;
     }
     // horizontal blur
     for y in 0..h {
         let row = &img[y * w..(y + 1) * w];
         let o = &mut sc.tmp[y * w..(y + 1) * w];
-        for x in 0..w {
+        let edge = |x: usize| {
             let mut acc = 0.0f32;
-            if x >= R && x + R < w {
-                for (j, kv) in k.iter().enumerate() {
-                    acc += kv * row[x + j - R];
-                }
-            } else {
-                for (j, kv) in k.iter().enumerate() {
-                    let xx = (x + j).saturating_sub(R).min(w - 1);
-                    acc += kv * row[xx];
-                }
+            for (j, kv) in k.iter().enumerate() {
+                acc += kv * row[(x + j).saturating_sub(R).min(w - 1)];
             }
-            o[x] = to_u8(acc);
+            to_u8(acc)
+        };
+        if w > 2 * R {
+            for x in 0..R {
+                o[x] = edge(x);
+            }
+            for (x, win) in row.windows(2 * R + 1).enumerate() {
+                let mut acc = 0.0f32;
+                for (kv, v) in k.iter().zip(win) {
+                    acc += kv * v;
+                }
+                o[x + R] = to_u8(acc);
+            }
+            for x in w - R..w {
+                o[x] = edge(x);
+            }
+        } else {
+            for x in 0..w {
+                o[x] = edge(x);
+            }
         }
     }
     // vertical blur
@@ -474,24 +527,25 @@ pub fn canny(
         }
         o.iter_mut().for_each(|v| *v = to_u8(*v));
     }
-    // Sobel magnitude; gx, gy recomputed in NMS from `blur` (cheap) to save two buffers
+    // Sobel (borders clamped) and magnitude. gx, gy are integers <= 1020 in magnitude, so
+    // sqrt(gx^2 + gy^2) is exact to f32 rounding, as imageproc's hypot.
     let b = &sc.blur;
-    let sobel = |x: usize, y: usize| -> (f32, f32) {
-        let xm = x.saturating_sub(1);
-        let xp = (x + 1).min(w - 1);
+    for y in 0..h {
         let ym = y.saturating_sub(1) * w;
         let yc = y * w;
         let yp = (y + 1).min(h - 1) * w;
-        let gx =
-            (b[ym + xp] - b[ym + xm]) + 2.0 * (b[yc + xp] - b[yc + xm]) + (b[yp + xp] - b[yp + xm]);
-        let gy =
-            (b[yp + xm] - b[ym + xm]) + 2.0 * (b[yp + x] - b[ym + x]) + (b[yp + xp] - b[ym + xp]);
-        (gx, gy)
-    };
-    for y in 0..h {
         for x in 0..w {
-            let (gx, gy) = sobel(x, y);
-            sc.mag[y * w + x] = gx.hypot(gy);
+            let xm = x.saturating_sub(1);
+            let xp = (x + 1).min(w - 1);
+            let gx = (b[ym + xp] - b[ym + xm])
+                + 2.0 * (b[yc + xp] - b[yc + xm])
+                + (b[yp + xp] - b[yp + xm]);
+            let gy = (b[yp + xm] - b[ym + xm])
+                + 2.0 * (b[yp + x] - b[ym + x])
+                + (b[yp + xp] - b[ym + xp]);
+            sc.gx[yc + x] = gx;
+            sc.gy[yc + x] = gy;
+            sc.mag[yc + x] = (gx * gx + gy * gy).sqrt();
         }
     }
     // non-maximum suppression
@@ -502,10 +556,11 @@ pub fn canny(
         for x in 1..w - 1 {
             let i = y * w + x;
             let g = m[i];
+            sc.thin[i] = 0.0;
             if g < low {
                 continue; // can never become an edge
             }
-            let (gx, gy) = sobel(x, y);
+            let (gx, gy) = (sc.gx[i], sc.gy[i]);
             let (ax, ay) = (gx.abs(), gy.abs());
             let (c1, c2) = if ay < TAN_22_5 * ax {
                 (m[i - 1], m[i + 1])
