@@ -495,22 +495,22 @@ pub fn canny(
             to_u8(acc)
         };
         if w > 2 * R {
-            for x in 0..R {
-                o[x] = edge(x);
+            for (x, ov) in o.iter_mut().enumerate().take(R) {
+                *ov = edge(x);
             }
-            for (x, win) in row.windows(2 * R + 1).enumerate() {
+            for (ov, win) in o[R..].iter_mut().zip(row.windows(2 * R + 1)) {
                 let mut acc = 0.0f32;
                 for (kv, v) in k.iter().zip(win) {
                     acc += kv * v;
                 }
-                o[x + R] = to_u8(acc);
+                *ov = to_u8(acc);
             }
-            for x in w - R..w {
-                o[x] = edge(x);
+            for (x, ov) in o.iter_mut().enumerate().skip(w - R) {
+                *ov = edge(x);
             }
         } else {
-            for x in 0..w {
-                o[x] = edge(x);
+            for (x, ov) in o.iter_mut().enumerate() {
+                *ov = edge(x);
             }
         }
     }
