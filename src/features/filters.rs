@@ -192,13 +192,22 @@ pub struct QuantPlane<'a> {
     pub levels: usize,
 }
 
+/// Fixed-point scale of the `c log2 c` table: sums of table entries are exact integers, so the
+/// running sum never drifts and its add chain is a 1-cycle integer add. Each entry is rounded
+/// to 2^-33, so `sum c log2 c / n` is off by at most 2^-33 (a window has at most n nonzero bins).
+const CLOGC_SCALE: f64 = 4_294_967_296.0; // 2^32
+
 /// Reusable buffers for [`local_entropy`].
 #[derive(Clone, Debug, Default)]
 pub struct EntropyScratch {
-    /// `c * log2(c)` for `c = 0..=max_count`.
-    clogc: Vec<f64>,
+    /// `round(c log2(c) 2^32)` for `c = 0..=max_count`.
+    clogc: Vec<i64>,
+    /// `clogc[c + 1] - clogc[c]` (one load per pixel added).
+    up: Vec<i64>,
     /// `log2(n)` for `n = 0..=max_count` (`log2 0` stored as 0, never used).
     log2n: Vec<f64>,
+    /// `1 / (n 2^32)` for `n = 0..=max_count`.
+    inv_n: Vec<f64>,
     /// Column histograms `(w, levels)`.
     col: Vec<u32>,
     /// Window histogram `(levels,)`.
@@ -210,18 +219,32 @@ impl EntropyScratch {
         Self::default()
     }
     fn prepare(&mut self, max_count: usize, w: usize, levels: usize) {
-        if self.clogc.len() < max_count + 1 {
-            let start = self.clogc.len();
-            self.clogc.extend((start..=max_count).map(|c| {
-                if c == 0 {
-                    0.0
-                } else {
-                    c as f64 * (c as f64).log2()
-                }
-            }));
-            self.log2n.clear();
-            self.log2n
-                .extend((0..=max_count).map(|n| if n == 0 { 0.0 } else { (n as f64).log2() }));
+        if self.clogc.len() < max_count + 2 {
+            let m = max_count + 2;
+            self.clogc = (0..m)
+                .map(|c| {
+                    if c == 0 {
+                        0
+                    } else {
+                        (c as f64 * (c as f64).log2() * CLOGC_SCALE).round() as i64
+                    }
+                })
+                .collect();
+            self.up = (0..m - 1)
+                .map(|c| self.clogc[c + 1] - self.clogc[c])
+                .collect();
+            self.log2n = (0..m)
+                .map(|n| if n == 0 { 0.0 } else { (n as f64).log2() })
+                .collect();
+            self.inv_n = (0..m)
+                .map(|n| {
+                    if n == 0 {
+                        0.0
+                    } else {
+                        1.0 / (n as f64 * CLOGC_SCALE)
+                    }
+                })
+                .collect();
         }
         self.col.clear();
         self.col.resize(w * levels, 0);
@@ -235,7 +258,7 @@ impl EntropyScratch {
 /// pixel of `rect`, into `out`.
 ///
 /// The window histogram slides along each row and the entropy is kept incrementally through
-/// `s = sum c log2 c` (a table lookup per changed bin), with `H = log2 n - s / n`. Two update
+/// `s = sum c log2 c` (a fixed-point table lookup per changed bin), with `H = log2 n - s / n`. Two update
 /// paths, picked by window height: for short windows (`2 (2r+1) <= levels`) the columns that
 /// enter and leave are added pixel by pixel (O(window height) per pixel); for tall windows
 /// per-column histograms are kept (each moves down one row per output row) and the window
@@ -256,11 +279,14 @@ pub fn local_entropy(
     scratch.prepare(side * side, w, levels);
     let EntropyScratch {
         clogc,
+        up,
         log2n,
+        inv_n,
         col,
         win,
     } = scratch;
     let t = &clogc[..];
+    let up = &up[..];
     let use_columns = 2 * side > levels;
     // columns that the windows of `rect` touch
     let cx0 = rect.x0.saturating_sub(r);
@@ -301,7 +327,7 @@ pub fn local_entropy(
                 win[q[yy * w + x] as usize] += 1;
             }
         }
-        let mut s: f64 = win.iter().map(|&c| t[c as usize]).sum();
+        let mut s: i64 = win.iter().map(|&c| t[c as usize]).sum();
         let mut ncols = (xb - xa) as u32;
         let orow = &mut out[(y - rect.y0) * ow..(y - rect.y0 + 1) * ow];
         for (i, o) in orow.iter_mut().enumerate() {
@@ -349,7 +375,7 @@ pub fn local_entropy(
                         for yy in ya..yb {
                             let b = q[yy * w + rem as usize] as usize;
                             let c = win[b] as usize;
-                            s += t[c - 1] - t[c];
+                            s -= up[c - 1];
                             win[b] -= 1;
                         }
                         ncols -= 1;
@@ -358,7 +384,7 @@ pub fn local_entropy(
                         for yy in ya..yb {
                             let b = q[yy * w + add] as usize;
                             let c = win[b] as usize;
-                            s += t[c + 1] - t[c];
+                            s += up[c];
                             win[b] += 1;
                         }
                         ncols += 1;
@@ -366,7 +392,211 @@ pub fn local_entropy(
                 }
             }
             let n = (ncols * hy) as usize;
-            *o = (log2n[n] - s / n as f64).max(0.0);
+            *o = (log2n[n] - s as f64 * inv_n[n]).max(0.0);
+        }
+    }
+}
+
+/// Reusable buffers for [`canny`].
+#[derive(Clone, Debug, Default)]
+pub struct CannyScratch {
+    tmp: Vec<f32>,
+    blur: Vec<f32>,
+    mag: Vec<f32>,
+    thin: Vec<f32>,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+    stack: Vec<usize>,
+}
+
+impl CannyScratch {
+    pub fn new() -> Self {
+        Self::default()
+    }
+}
+
+/// Canny edges of `img` (`w * h` grey values on the 0..255 scale) into `out` (1 = edge).
+///
+/// A re-implementation of `imageproc::edges::canny` 0.27 that reuses its buffers and runs
+/// several times faster, step by step the same: Gaussian blur sigma 1.4 (imageproc's 7-tap
+/// kernel, borders clamped, each pass truncated to u8 as imageproc does), 3x3 Sobel (borders
+/// clamped), magnitude `hypot(gx, gy)`, non-maximum suppression across the gradient direction
+/// quantised to 0/45/90/135 degrees (one-pixel frame left at 0), hysteresis from pixels
+/// `>= high` into neighbours `>= low` with imageproc's six-neighbour set. Thresholds are on
+/// imageproc's scale (absolute gradient magnitude, 0 to about 1140). The one difference:
+/// direction sectors come from tangent comparisons instead of `atan2` in degrees, which can
+/// disagree for gradients within float rounding of a sector boundary. Input values should be
+/// integers in 0..=255 (an 8-bit image as f32) for the result to match imageproc.
+pub fn canny(
+    img: &[f32],
+    w: usize,
+    h: usize,
+    low: f32,
+    high: f32,
+    sc: &mut CannyScratch,
+    out: &mut [u8],
+) {
+    out[..w * h].iter_mut().for_each(|v| *v = 0);
+    if w < 3 || h < 3 {
+        return;
+    }
+    const SIGMA: f32 = 1.4;
+    const R: usize = 3; // ceil(2 sigma)
+                        // imageproc's kernel, computed the same way
+    let mut k = [0.0f32; 2 * R + 1];
+    for i in 0..=R {
+        let x = i as f32;
+        let v = (SIGMA * (2.0 * std::f32::consts::PI).sqrt()).recip()
+            * (-x.powi(2) / (2.0 * SIGMA.powi(2))).exp();
+        k[R + i] = v;
+        k[R - i] = v;
+    }
+    let ks: f32 = k.iter().sum();
+    k.iter_mut().for_each(|v| *v /= ks);
+    // imageproc's f32 -> u8 clamp: truncation
+    let to_u8 = |v: f32| {
+        if v < 255.0 {
+            if v > 0.0 {
+                (v as u8) as f32
+            } else {
+                0.0
+            }
+        } else {
+            255.0
+        }
+    };
+    let n = w * h;
+    // every element of these is overwritten below (thin: interior by NMS, frame zeroed here)
+    for b in [
+        &mut sc.tmp,
+        &mut sc.blur,
+        &mut sc.mag,
+        &mut sc.thin,
+        &mut sc.gx,
+        &mut sc.gy,
+    ] {
+        b.resize(n, 0.0);
+    }
+    sc.thin[..w].iter_mut().for_each(|v| *v = 0.0);
+    sc.thin[n - w..].iter_mut().for_each(|v| *v = 0.0);
+    for y in 1..h - 1 {
+        sc.thin[y * w] = 0.0;
+        sc.thin[y * w + w - 1] = 0.0;
+    }
+    // horizontal blur
+    for y in 0..h {
+        let row = &img[y * w..(y + 1) * w];
+        let o = &mut sc.tmp[y * w..(y + 1) * w];
+        let edge = |x: usize| {
+            let mut acc = 0.0f32;
+            for (j, kv) in k.iter().enumerate() {
+                acc += kv * row[(x + j).saturating_sub(R).min(w - 1)];
+            }
+            to_u8(acc)
+        };
+        if w > 2 * R {
+            for (x, ov) in o.iter_mut().enumerate().take(R) {
+                *ov = edge(x);
+            }
+            for (ov, win) in o[R..].iter_mut().zip(row.windows(2 * R + 1)) {
+                let mut acc = 0.0f32;
+                for (kv, v) in k.iter().zip(win) {
+                    acc += kv * v;
+                }
+                *ov = to_u8(acc);
+            }
+            for (x, ov) in o.iter_mut().enumerate().skip(w - R) {
+                *ov = edge(x);
+            }
+        } else {
+            for (x, ov) in o.iter_mut().enumerate() {
+                *ov = edge(x);
+            }
+        }
+    }
+    // vertical blur
+    for y in 0..h {
+        let o = &mut sc.blur[y * w..(y + 1) * w];
+        o.iter_mut().for_each(|v| *v = 0.0);
+        for (j, kv) in k.iter().enumerate() {
+            let yy = (y + j).saturating_sub(R).min(h - 1);
+            let src = &sc.tmp[yy * w..(yy + 1) * w];
+            for (ov, sv) in o.iter_mut().zip(src) {
+                *ov += sv * kv;
+            }
+        }
+        o.iter_mut().for_each(|v| *v = to_u8(*v));
+    }
+    // Sobel (borders clamped) and magnitude. gx, gy are integers <= 1020 in magnitude, so
+    // sqrt(gx^2 + gy^2) is exact to f32 rounding, as imageproc's hypot.
+    let b = &sc.blur;
+    for y in 0..h {
+        let ym = y.saturating_sub(1) * w;
+        let yc = y * w;
+        let yp = (y + 1).min(h - 1) * w;
+        for x in 0..w {
+            let xm = x.saturating_sub(1);
+            let xp = (x + 1).min(w - 1);
+            let gx = (b[ym + xp] - b[ym + xm])
+                + 2.0 * (b[yc + xp] - b[yc + xm])
+                + (b[yp + xp] - b[yp + xm]);
+            let gy = (b[yp + xm] - b[ym + xm])
+                + 2.0 * (b[yp + x] - b[ym + x])
+                + (b[yp + xp] - b[ym + xp]);
+            sc.gx[yc + x] = gx;
+            sc.gy[yc + x] = gy;
+            sc.mag[yc + x] = (gx * gx + gy * gy).sqrt();
+        }
+    }
+    // non-maximum suppression
+    const TAN_22_5: f32 = 0.414_213_57;
+    const TAN_67_5: f32 = 2.414_213_6;
+    let m = &sc.mag;
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let i = y * w + x;
+            let g = m[i];
+            sc.thin[i] = 0.0;
+            if g < low {
+                continue; // can never become an edge
+            }
+            let (gx, gy) = (sc.gx[i], sc.gy[i]);
+            let (ax, ay) = (gx.abs(), gy.abs());
+            let (c1, c2) = if ay < TAN_22_5 * ax {
+                (m[i - 1], m[i + 1])
+            } else if ay >= TAN_67_5 * ax {
+                (m[i - w], m[i + w])
+            } else if (gx > 0.0) == (gy > 0.0) {
+                (m[i + w + 1], m[i - w - 1])
+            } else {
+                (m[i + w - 1], m[i - w + 1])
+            };
+            if g >= c1 && g >= c2 {
+                sc.thin[i] = g;
+            }
+        }
+    }
+    // hysteresis
+    let t = &sc.thin;
+    let stack = &mut sc.stack;
+    stack.clear();
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let i = y * w + x;
+            if t[i] >= high && out[i] == 0 {
+                out[i] = 1;
+                stack.push(i);
+                while let Some(j) = stack.pop() {
+                    // imageproc's neighbour set (it leaves out the pixels above and above-right)
+                    for nb in [j + 1, j + w + 1, j + w, j - w - 1, j - 1, j + w - 1] {
+                        // the one-pixel frame of `thin` is 0, so neighbours stay in the image
+                        if t[nb] >= low && t[nb] > 0.0 && out[nb] == 0 {
+                            out[nb] = 1;
+                            stack.push(nb);
+                        }
+                    }
+                }
+            }
         }
     }
 }
@@ -580,6 +810,69 @@ mod tests {
         ); // 61x61 windows
         for v in out {
             assert!(v > 4.95 && v <= 5.0, "{v}");
+        }
+    }
+
+    #[test]
+    fn canny_agrees_with_imageproc() {
+        let mut rng = Xoshiro256Plus::seed_from_u64(9);
+        let mut sc = CannyScratch::new();
+        let (mut both, mut either) = (0usize, 0usize);
+        for trial in 0..12 {
+            let (w, h) = (rng.gen_range(20..120), rng.gen_range(20..100));
+            // blobs + steps + noise, on the 0..255 scale
+            let (fx, fy) = (rng.gen_range(0.05..0.4), rng.gen_range(0.05..0.4));
+            let img: Vec<u8> = (0..w * h)
+                .map(|i| {
+                    let (x, y) = ((i % w) as f32, (i / w) as f32);
+                    let v = 128.0
+                        + 60.0 * (x * fx).sin() * (y * fy).cos()
+                        + if (x as usize / 17 + y as usize / 13) % 2 == 0 {
+                            50.0
+                        } else {
+                            -50.0
+                        }
+                        + rng.gen_range(-10.0..10.0);
+                    v.clamp(0.0, 255.0) as u8
+                })
+                .collect();
+            let (lo, hi) = [(50.0, 100.0), (100.0, 200.0), (20.0, 60.0)][trial % 3];
+            let want = imageproc::edges::canny(
+                &image::GrayImage::from_raw(w as u32, h as u32, img.clone()).unwrap(),
+                lo,
+                hi,
+            );
+            let f: Vec<f32> = img.iter().map(|&v| v as f32).collect();
+            let mut got = vec![0u8; w * h];
+            canny(&f, w, h, lo, hi, &mut sc, &mut got);
+            for (g, wv) in got.iter().zip(want.as_raw()) {
+                let (g, wv) = (*g != 0, *wv != 0);
+                both += (g && wv) as usize;
+                either += (g || wv) as usize;
+            }
+        }
+        let jaccard = both as f64 / either as f64;
+        assert!(either > 500, "test images must have edges");
+        assert!(jaccard > 0.995, "edge sets overlap only {jaccard:.4}");
+    }
+
+    #[test]
+    fn canny_finds_a_step_and_nothing_on_flat() {
+        let (w, h) = (40, 30);
+        let mut sc = CannyScratch::new();
+        let mut out = vec![0u8; w * h];
+        canny(&vec![77.0; w * h], w, h, 10.0, 20.0, &mut sc, &mut out);
+        assert!(out.iter().all(|&v| v == 0));
+        let step: Vec<f32> = (0..w * h)
+            .map(|i| if i % w < 20 { 20.0 } else { 220.0 })
+            .collect();
+        canny(&step, w, h, 100.0, 200.0, &mut sc, &mut out);
+        for y in 1..h - 1 {
+            let cols: Vec<usize> = (0..w).filter(|&x| out[y * w + x] != 0).collect();
+            assert!(
+                !cols.is_empty() && cols.iter().all(|&x| x == 19 || x == 20),
+                "row {y}: {cols:?}"
+            );
         }
     }
 
