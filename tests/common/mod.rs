@@ -1,0 +1,26 @@
+//! Shared test helpers: short simulated drives made on the fly in a temp folder.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use terramem::sim::drive::{simulate, SimParams, Truth};
+
+/// Simulates a drive into `dir/name.mcap` and loads its truth.
+pub fn drive(dir: &Path, name: &str, params: SimParams) -> (PathBuf, Truth) {
+    let out = dir.join(format!("{name}.mcap"));
+    let stop = AtomicBool::new(false);
+    let outcome = simulate(&params, &out, &stop, &mut |_| {}).expect("simulate");
+    let truth = Truth::load(&outcome.truth).expect("truth");
+    (outcome.log, truth)
+}
+
+/// Small, fast defaults for tests: 320×240 frames.
+pub fn small(seconds: f64, seed: u64) -> SimParams {
+    SimParams {
+        seconds,
+        seed,
+        width: 320,
+        height: 240,
+        ..SimParams::default()
+    }
+}

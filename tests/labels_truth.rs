@@ -1,0 +1,176 @@
+//! Labels against the simulator's truth (issue: "What the wheels felt").
+
+mod common;
+
+use std::sync::atomic::AtomicBool;
+use terramem::eval::{median, relative_error};
+use terramem::labels::{label_drive, Crossed, LabelParams, Resolved};
+use terramem::log::{Drive, DriveOptions};
+use terramem::sim::vehicle::RouteKind;
+use terramem::sim::world::{TerrainKind, World};
+
+fn labels_of(log: &std::path::Path) -> Vec<Resolved<()>> {
+    let mut drive = Drive::open(log.to_str().unwrap(), &DriveOptions::default()).unwrap();
+    let mut out = Vec::new();
+    label_drive(&mut drive, LabelParams::default(), &AtomicBool::new(false), |r| {
+        if r.label.is_some() {
+            out.push(r)
+        }
+    })
+    .unwrap();
+    out
+}
+
+struct Errors {
+    resistance: f64,
+    roughness: f64,
+    friction_low_grip: Option<f64>,
+    n: usize,
+}
+
+fn errors(labels: &[Resolved<()>], world: &World) -> Errors {
+    let (mut er, mut eh, mut ef) = (vec![], vec![], vec![]);
+    for r in labels {
+        let l = r.label.unwrap();
+        let t = world.vti_at(r.seen.centre[0], r.seen.centre[1]);
+        if let Some(s) = l.resistance {
+            er.push(relative_error(s.mean, t.resistance));
+        }
+        if let Some(s) = l.roughness {
+            eh.push(relative_error(s.mean, t.roughness));
+        }
+        if let (Some(s), true) = (l.friction, t.friction < 0.5) {
+            ef.push(relative_error(s.mean, t.friction));
+        }
+    }
+    Errors {
+        resistance: median(&er).unwrap(),
+        roughness: median(&eh).unwrap(),
+        friction_low_grip: median(&ef),
+        n: labels.len(),
+    }
+}
+
+#[test]
+fn labels_match_truth_on_a_mixed_drive() {
+    let dir = tempfile::tempdir().unwrap();
+    let (log, truth) = common::drive(dir.path(), "mixed", common::small(60.0, 3));
+    let labels = labels_of(&log);
+    let e = errors(&labels, &truth.world);
+    eprintln!(
+        "mixed drive: {} labelled chips; median error resistance {:.3}, roughness {:.3}, friction (low grip) {:?}",
+        e.n, e.resistance, e.roughness, e.friction_low_grip
+    );
+    assert!(e.n > 1000, "{}", e.n);
+    assert!(e.resistance <= 0.05, "resistance {}", e.resistance);
+    assert!(e.roughness <= 0.15, "roughness {}", e.roughness);
+}
+
+#[test]
+fn friction_is_measured_on_low_grip_ground() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut p = common::small(30.0, 4);
+    p.world = Some(World::uniform(TerrainKind::SnowIce));
+    let (log, truth) = common::drive(dir.path(), "ice", p);
+    let labels = labels_of(&log);
+    let e = errors(&labels, &truth.world);
+    eprintln!("ice: {} chips, friction error {:?}", e.n, e.friction_low_grip);
+    assert!(e.friction_low_grip.unwrap() <= 0.10, "{:?}", e.friction_low_grip);
+    let mut p = common::small(30.0, 5);
+    p.world = Some(World::uniform(TerrainKind::DirtMud));
+    let (log, truth) = common::drive(dir.path(), "mud", p);
+    let e = errors(&labels_of(&log), &truth.world);
+    eprintln!("mud: {} chips, friction error {:?}", e.n, e.friction_low_grip);
+    assert!(e.friction_low_grip.unwrap() <= 0.10, "{:?}", e.friction_low_grip);
+}
+
+#[test]
+fn each_side_is_labelled_from_its_own_wheels() {
+    // Left wheels on sand, right wheels on asphalt, driving straight along y = 0.
+    let dir = tempfile::tempdir().unwrap();
+    let mut p = common::small(30.0, 6);
+    p.world = Some(World::split(TerrainKind::Sand, TerrainKind::Asphalt));
+    p.route = RouteKind::Straight { speed_mps: 1.5 };
+    let (log, truth) = common::drive(dir.path(), "split", p);
+    let labels = labels_of(&log);
+    let one_sided: Vec<_> = labels
+        .iter()
+        .filter(|r| r.label.unwrap().side != Crossed::Both)
+        .collect();
+    let correct = one_sided
+        .iter()
+        .filter(|r| {
+            let left_ground = r.seen.centre[1] > 0.0;
+            (r.label.unwrap().side == Crossed::Left) == left_ground
+        })
+        .count();
+    let share = correct as f64 / one_sided.len().max(1) as f64;
+    let e = errors(&labels, &truth.world);
+    eprintln!(
+        "split: {} chips, {} one-sided, {:.1} % correct side; resistance error {:.3}",
+        labels.len(),
+        one_sided.len(),
+        100.0 * share,
+        e.resistance
+    );
+    assert!(one_sided.len() > 100);
+    assert!(share >= 0.8, "{share}");
+    assert!(e.resistance <= 0.05, "{}", e.resistance);
+}
+
+#[test]
+fn turning_in_circles_labels_as_well_as_driving_straight() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut p = common::small(40.0, 7);
+    p.route = RouteKind::Circle {
+        radius_m: 6.0,
+        speed_mps: 1.2,
+    };
+    let (log, truth) = common::drive(dir.path(), "circle", p);
+    let circle = errors(&labels_of(&log), &truth.world);
+    let mut p = common::small(40.0, 7);
+    p.route = RouteKind::Straight { speed_mps: 1.2 };
+    let (log, truth) = common::drive(dir.path(), "straight", p);
+    let straight = errors(&labels_of(&log), &truth.world);
+    eprintln!(
+        "circle: {} chips res {:.3} rough {:.3}; straight: {} chips res {:.3} rough {:.3}",
+        circle.n, circle.resistance, circle.roughness, straight.n, straight.resistance, straight.roughness
+    );
+    assert!(circle.n > 500);
+    assert!(circle.resistance <= 0.05 && circle.roughness <= 0.15);
+    assert!(circle.resistance <= straight.resistance.max(0.02) * 1.5);
+}
+
+#[test]
+fn a_chip_seen_ahead_takes_the_samples_from_when_the_wheels_got_there() {
+    // Asphalt until x = 12 m, sand after. From x ≈ 4 m the camera sees the sand 8 m ahead
+    // while the wheels are still on asphalt.
+    let dir = tempfile::tempdir().unwrap();
+    let mut p = common::small(20.0, 8);
+    p.world = Some(World::step(TerrainKind::Asphalt, TerrainKind::Sand, 12.0));
+    p.route = RouteKind::Straight { speed_mps: 1.5 };
+    let (log, truth) = common::drive(dir.path(), "step", p);
+    let labels = labels_of(&log);
+    let sand = truth.world.vti_at(20.0, 0.0).resistance;
+    let asphalt = truth.world.vti_at(0.0, 0.0).resistance;
+    // Chips on the sand seen far ahead, at frames when the vehicle was still on asphalt.
+    let ahead: Vec<f64> = labels
+        .iter()
+        .filter(|r| {
+            // Seen from at least 6 m away, while the vehicle stood before x = 10 m.
+            r.seen.range_m > 6.0 && r.seen.centre[0] - r.seen.range_m < 10.0 && r.seen.centre[0] > 12.5
+        })
+        .filter_map(|r| r.label.unwrap().resistance.map(|s| s.mean))
+        .collect();
+    let before: Vec<f64> = labels
+        .iter()
+        .filter(|r| r.seen.centre[0] < 11.5)
+        .filter_map(|r| r.label.unwrap().resistance.map(|s| s.mean))
+        .collect();
+    let m_ahead = median(&ahead).unwrap();
+    let m_before = median(&before).unwrap();
+    eprintln!("sand ahead {m_ahead:.3} (true {sand:.3}), asphalt {m_before:.3} (true {asphalt:.3}), {} chips", ahead.len());
+    assert!(ahead.len() > 20);
+    assert!(relative_error(m_ahead, sand) < 0.05, "{m_ahead} vs {sand}");
+    assert!(relative_error(m_before, asphalt) < 0.1, "{m_before} vs {asphalt}");
+}
