@@ -20,7 +20,7 @@ use super::world::World;
 /// Sensor noise standard deviation, in 8-bit counts.
 pub const NOISE_SIGMA_COUNTS: f32 = 2.0;
 
-/// Rays this close to horizontal (|dz| ≤ this fraction of the ray length) are sky.
+/// Rays (a, b, 1) rotated to odom whose downward component −d_z is at most this are sky.
 const HORIZON_EPS: f64 = 1e-9;
 
 /// Ground points further than this (metres) are drawn with the coarsest mip level.
@@ -45,7 +45,13 @@ pub struct Renderer {
     /// (height * width) rays (u − cx)/fx, (v − cy)/fy, 1 in the optical frame, pixel centres
     /// at integer (u, v) (the ROS/OpenCV convention).
     rays: Vec<[f64; 2]>,
+    /// (NOISE_TABLE_LEN) Gaussian sensor-noise samples in counts, σ = NOISE_SIGMA_COUNTS;
+    /// each image row reads a window at a random (seeded) offset.
+    noise: Vec<f32>,
 }
+
+/// Length of the noise table (a power of two, ≥ 3 × the widest row we expect).
+const NOISE_TABLE_LEN: usize = 1 << 16;
 
 /// Per-frame constants: the camera pose and the ray-differential directions in odom.
 struct Frame {
@@ -99,27 +105,37 @@ impl Frame {
     /// sky (ray not going down) or a camera at or below the ground.
     ///
     /// P = C + t·d with t = h / (−d_z); differentiating, ∂P = t·(∂d + d·∂d_z / (−d_z)).
-    #[inline]
-    fn hit(&self, d: [f64; 3]) -> Option<GroundHit> {
+    ///
+    /// Rays are (a, b, 1) rotated, so |d| ≥ 1 and an absolute horizon threshold suffices.
+    /// `range_m` is filled by [`Frame::hit`]; this hot version leaves it at `t` (≤ range).
+    #[inline(always)]
+    fn hit_fast(&self, d: [f64; 3]) -> Option<GroundHit> {
         let h = self.c[2];
-        let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-        if h <= 0.0 || -d[2] <= HORIZON_EPS * len {
+        if h <= 0.0 || -d[2] <= HORIZON_EPS {
             return None;
         }
         let inv = 1.0 / -d[2];
         let t = h * inv;
-        let diff = |e: [f64; 3]| {
+        let diff2 = |e: [f64; 3]| {
             let k = e[2] * inv;
             let px = e[0] + d[0] * k;
             let py = e[1] + d[1] * k;
-            t * (px * px + py * py).sqrt()
+            px * px + py * py
         };
-        let footprint_m = diff(self.du).max(diff(self.dv));
+        let footprint_m = t * diff2(self.du).max(diff2(self.dv)).sqrt();
         Some(GroundHit {
             x_m: self.c[0] + t * d[0],
             y_m: self.c[1] + t * d[1],
-            range_m: t * len,
+            range_m: t,
             footprint_m,
+        })
+    }
+
+    fn hit(&self, d: [f64; 3]) -> Option<GroundHit> {
+        let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        self.hit_fast(d).map(|h| GroundHit {
+            range_m: h.range_m * len,
+            ..h
         })
     }
 }
@@ -134,6 +150,7 @@ fn mix64(mut z: u64) -> u64 {
 
 /// Approximately Gaussian noise, unit standard deviation, from 32 random bits: the sum of
 /// four uniform bytes (Irwin–Hall, mean 510, σ = √(4·(256² − 1)/12) ≈ 147.8).
+/// The renderer tabulates it once (see `Renderer::noise`).
 #[inline]
 fn gauss_from_bits(bits: u32) -> f32 {
     let s = (bits & 0xFF) + ((bits >> 8) & 0xFF) + ((bits >> 16) & 0xFF) + (bits >> 24);
@@ -163,6 +180,13 @@ impl Renderer {
                 rays.push([(f64::from(u) - cx) / fx, (f64::from(v) - cy) / fy]);
             }
         }
+        // Irwin–Hall sums of four uniform bytes from a fixed hash stream: mean 510,
+        // σ = √(4·(256² − 1)/12) ≈ 147.8.
+        let mut noise: Vec<f32> = (0..NOISE_TABLE_LEN as u64)
+            .map(|k| NOISE_SIGMA_COUNTS * gauss_from_bits(mix64(k ^ 0xA5A5_5A5A_0F0F_F0F0) as u32))
+            .collect();
+        let mean = noise.iter().sum::<f32>() / NOISE_TABLE_LEN as f32;
+        noise.iter_mut().for_each(|n| *n -= mean);
         Renderer {
             width,
             height,
@@ -171,6 +195,7 @@ impl Renderer {
             cx,
             cy,
             rays,
+            noise,
         }
     }
 
@@ -236,12 +261,17 @@ impl Renderer {
             .zip(self.rays.par_chunks(width))
             .enumerate()
             .for_each(|(v, (row, rays))| {
+                // Each row reads 3·width consecutive noise values from a seeded offset.
+                let offset = (mix64(noise_seed ^ (v as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
+                    as usize)
+                    & (NOISE_TABLE_LEN - 1);
+                let noise = &self.noise;
                 let mut last_region = usize::MAX;
                 let mut tex = None;
                 let mut tint = [1.0f32; 3];
                 for (u, (px, ray)) in row.chunks_exact_mut(3).zip(rays).enumerate() {
                     let d = frame.ray(ray[0], ray[1]);
-                    let rgb = match frame.hit(d) {
+                    let rgb = match frame.hit_fast(d) {
                         Some(hit) => {
                             let ri = world.region_index_at(hit.x_m, hit.y_m);
                             if ri != last_region {
@@ -251,6 +281,7 @@ impl Renderer {
                                 tint = region.map_or([1.0; 3], |r| r.tint);
                                 last_region = ri;
                             }
+                            // range_m is t here, a lower bound on the range.
                             let footprint = if hit.range_m > MAX_RANGE_M {
                                 1e6
                             } else {
@@ -264,16 +295,10 @@ impl Renderer {
                             sky_rgb(d[2] / len)
                         }
                     };
-                    let idx = (v * width + u) as u64;
-                    let h1 = mix64(noise_seed ^ idx.wrapping_mul(0x9E37_79B9_7F4A_7C15));
-                    let h2 = mix64(h1);
-                    let n = [
-                        gauss_from_bits(h1 as u32),
-                        gauss_from_bits((h1 >> 32) as u32),
-                        gauss_from_bits(h2 as u32),
-                    ];
+                    let k = offset + 3 * u;
+                    let n = |c: usize| noise.get((k + c) & (NOISE_TABLE_LEN - 1)).copied();
                     for ch in 0..3 {
-                        let val = rgb[ch] * gain + NOISE_SIGMA_COUNTS * n[ch];
+                        let val = rgb[ch] * gain + n(ch).unwrap_or(0.0);
                         px[ch] = (val + 0.5).clamp(0.0, 255.0) as u8;
                     }
                 }
@@ -571,6 +596,47 @@ mod tests {
         let lbr = mean_lum(&bright, 0, 160, 70, 120);
         assert!((ld / lb - 0.8).abs() < 0.01, "{ld} {lb}");
         assert!((lbr / lb - 1.2).abs() < 0.01, "{lbr} {lb}");
+    }
+
+    /// Manual timing (not a check): `cargo test --release --lib timing_report -- --ignored
+    /// --nocapture`; the criterion bench `sim_render` is the real measurement.
+    #[test]
+    #[ignore]
+    fn timing_report() {
+        let world = World::generate(1, &[], 150.0);
+        let tex = TextureSet::procedural(1);
+        let mut r = Renderer::new(W, H, F, F, CX, CY);
+        let p = camera_pose(Point3::new(3.0, 1.0, 0.8), 0.3, 20f64.to_radians());
+        let n: u64 = std::env::var("TIMING_N")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(30);
+        let t0 = std::time::Instant::now();
+        for k in 0..n {
+            std::hint::black_box(r.render(&world, &tex, &p, 1.0, k));
+        }
+        let dt = t0.elapsed().as_secs_f64() / n as f64;
+        let uni = World::uniform(TerrainKind::Grass);
+        let t1 = std::time::Instant::now();
+        for k in 0..n {
+            std::hint::black_box(r.render(&uni, &tex, &p, 1.0, k));
+        }
+        let sky = camera_pose(Point3::new(3.0, 1.0, 0.8), 0.3, -60f64.to_radians());
+        let t2 = std::time::Instant::now();
+        for k in 0..n {
+            std::hint::black_box(r.render(&uni, &tex, &sky, 1.0, k));
+        }
+        let t3 = std::time::Instant::now();
+        eprintln!(
+            "uniform {:.2} ms, sky {:.2} ms",
+            (t2 - t1).as_secs_f64() * 1e3 / n as f64,
+            (t3 - t2).as_secs_f64() * 1e3 / n as f64
+        );
+        eprintln!(
+            "render {:.2} ms/frame, {:.1} ns/pixel·thread",
+            dt * 1e3,
+            dt * 1e9 / f64::from(W * H) * rayon::current_num_threads() as f64
+        );
     }
 
     #[test]

@@ -75,7 +75,8 @@ pub struct MipTexture {
     /// levels[0] is full resolution, the last is 1×1.
     levels: Vec<Level>,
     tile_m: f64,
-    inv_tile_m: f64,
+    /// Metres to level-0 texel coordinates in 1/256 texel units: size · 256 / tile_m.
+    fx_per_m: f64,
     /// log2 of the level-0 texel size in metres.
     log2_texel_m: f32,
 }
@@ -126,7 +127,7 @@ impl MipTexture {
         MipTexture {
             levels,
             tile_m,
-            inv_tile_m: 1.0 / tile_m,
+            fx_per_m: (size0 * 256) as f64 / tile_m,
             log2_texel_m: (tile_m / size0 as f64).log2() as f32,
         }
     }
@@ -150,7 +151,7 @@ impl MipTexture {
     /// log2(footprint / texel size), clamped to [0, n_levels − 1].
     pub fn mip_level(&self, footprint_m: f64) -> f32 {
         let max = (self.levels.len() - 1) as f32;
-        let lod = (footprint_m.max(1e-12) as f32).log2() - self.log2_texel_m;
+        let lod = fast_log2(footprint_m.max(1e-12) as f32) - self.log2_texel_m;
         if lod.is_nan() {
             0.0
         } else {
@@ -164,37 +165,60 @@ impl MipTexture {
         [t[0], t[1], t[2]].map(|v| f32::from(v) / 255.0)
     }
 
-    /// Bilinear sample of level `l` at tile coordinates (u, v) in tiles (wrapped).
-    #[inline]
-    fn bilinear(&self, l: usize, u_tiles: f64, v_tiles: f64) -> [f32; 3] {
-        let level = &self.levels[l];
+    /// Bilinear sample of level `l` at level-0 texel coordinates in 1/256 texel units
+    /// (`u_fx = floor(u_tiles · size · 256)`), wrapped, as packed RGBA u32 (R in the low
+    /// byte). Level l halves the coordinate (an arithmetic shift); texel centres sit at
+    /// +0.5 texel. Fixed point: 8-bit weights, rounded, two channels per multiply
+    /// (0x00FF00FF lanes).
+    #[inline(always)]
+    fn bilinear_packed(&self, l: usize, u_fx: i64, v_fx: i64) -> u32 {
+        let Some(level) = self.levels.get(l) else {
+            return 0;
+        };
         let s = level.size;
         let mask = (s - 1) as i64;
-        let uf = u_tiles * s as f64 - 0.5;
-        let vf = v_tiles * s as f64 - 0.5;
-        let u0 = uf.floor();
-        let v0 = vf.floor();
-        let fu = (uf - u0) as f32;
-        let fv = (vf - v0) as f32;
-        let (u0, v0) = (u0 as i64, v0 as i64);
+        let ul = (u_fx >> l) - 128;
+        let vl = (v_fx >> l) - 128;
+        let (u0, v0) = (ul >> 8, vl >> 8);
+        let wu = (ul & 0xFF) as u32;
+        let wv = (vl & 0xFF) as u32;
+        // Four weights summing to exactly 256, so every 16-bit lane sum stays ≤ 255·256.
+        let w11 = (wu * wv) >> 8;
+        let w10 = wu - w11;
+        let w01 = wv - w11;
+        let w00 = 256 - wu - wv + w11;
         let i0 = (u0 & mask) as usize;
         let i1 = ((u0 + 1) & mask) as usize;
         let j0 = ((v0 & mask) as usize) * s;
         let j1 = (((v0 + 1) & mask) as usize) * s;
         let t = &level.texels;
-        let (a, b, c, d) = (t[j0 + i0], t[j0 + i1], t[j1 + i0], t[j1 + i1]);
-        let w00 = (1.0 - fu) * (1.0 - fv);
-        let w10 = fu * (1.0 - fv);
-        let w01 = (1.0 - fu) * fv;
-        let w11 = fu * fv;
-        let mut out = [0.0f32; 3];
-        for ch in 0..3 {
-            out[ch] = w00 * f32::from(a[ch])
-                + w10 * f32::from(b[ch])
-                + w01 * f32::from(c[ch])
-                + w11 * f32::from(d[ch]);
-        }
-        out
+        let texel = |k: usize| t.get(k).map_or(0, |p| u32::from_le_bytes(*p));
+        let (a, b, c, d) = (
+            texel(j0 + i0),
+            texel(j0 + i1),
+            texel(j1 + i0),
+            texel(j1 + i1),
+        );
+        const M: u32 = 0x00FF_00FF;
+        let rb = ((a & M) * w00 + (b & M) * w10 + (c & M) * w01 + (d & M) * w11 + 0x0080_0080) >> 8;
+        let ga = (((a >> 8) & M) * w00
+            + ((b >> 8) & M) * w10
+            + ((c >> 8) & M) * w01
+            + ((d >> 8) & M) * w11
+            + 0x0080_0080)
+            >> 8;
+        (rb & M) | ((ga & M) << 8)
+    }
+
+    /// Bilinear sample of level `l`, RGB in counts (0–255).
+    #[inline(always)]
+    fn bilinear(&self, l: usize, u_fx: i64, v_fx: i64) -> [f32; 3] {
+        let p = self.bilinear_packed(l, u_fx, v_fx);
+        [
+            (p & 0xFF) as f32,
+            ((p >> 8) & 0xFF) as f32,
+            ((p >> 16) & 0xFF) as f32,
+        ]
     }
 
     /// Trilinear sample at ground point (x, y) in metres for a pixel footprint of
@@ -202,8 +226,8 @@ impl MipTexture {
     #[inline]
     pub fn sample(&self, x_m: f64, y_m: f64, footprint_m: f64) -> [f32; 3] {
         let lod = self.mip_level(footprint_m);
-        let u = x_m * self.inv_tile_m;
-        let v = y_m * self.inv_tile_m;
+        let u = floor_i64(x_m * self.fx_per_m);
+        let v = floor_i64(y_m * self.fx_per_m);
         let l0 = lod as usize;
         let frac = lod - l0 as f32;
         let a = self.bilinear(l0, u, v);
@@ -219,6 +243,24 @@ impl MipTexture {
         };
         out.map(|c| c * (1.0 / 255.0))
     }
+}
+
+/// floor() as an integer without a libm call (baseline x86-64 has no SSE4.1 `roundsd`).
+/// Values beyond the i64 range saturate (they only pick a wrapped texel).
+#[inline]
+fn floor_i64(x: f64) -> i64 {
+    let i = x as i64;
+    i - i64::from((i as f64) > x)
+}
+
+/// log2 for positive finite x with a cubic mantissa fit (|error| < 0.0011), enough to pick
+/// a mip level; exact at powers of two.
+#[inline]
+fn fast_log2(x: f32) -> f32 {
+    let bits = x.to_bits();
+    let e = ((bits >> 23) & 0xFF) as i32 - 127;
+    let t = f32::from_bits((bits & 0x007F_FFFF) | 0x3F80_0000) - 1.0; // [0, 1)
+    e as f32 + t + t * (1.0 - t) * (0.420_864_5 - 0.156_386_1 * t)
 }
 
 /// Textures for every terrain kind.
@@ -622,6 +664,17 @@ mod tests {
     }
 
     #[test]
+    fn fast_helpers_match_std() {
+        for k in 0..2000 {
+            let x = 1e-6f32 * 1.013f32.powi(k);
+            assert!((fast_log2(x) - x.log2()).abs() < 0.0012, "{x}");
+        }
+        for x in [-3.5, -3.0, -0.2, 0.0, 0.7, 2.0, 1e9, -1e9 - 0.5] {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+        }
+    }
+
+    #[test]
     fn pyramid_is_box_filtered_to_one_texel() {
         let set = TextureSet::procedural(3);
         let t = set.texture(TerrainKind::Gravel, 1).unwrap();
@@ -649,7 +702,7 @@ mod tests {
         let texel = 1.0 / 256.0;
         assert_eq!(set.mip_level(k, 0, texel * 0.5), 0.0);
         assert!((set.mip_level(k, 0, texel * 4.0) - 2.0).abs() < 1e-4);
-        assert!((set.mip_level(k, 0, texel * 8.0 * 2f64.sqrt()) - 3.5).abs() < 1e-4);
+        assert!((set.mip_level(k, 0, texel * 8.0 * 2f64.sqrt()) - 3.5).abs() < 2e-3);
         assert_eq!(set.mip_level(k, 0, 1e6), 8.0);
         // A huge footprint gives the mean colour everywhere.
         let mean = set.texture(k, 0).unwrap().mean_rgb();
@@ -671,14 +724,20 @@ mod tests {
         let x = (i as f64 + 0.5) / s * tile;
         let y = (j as f64 + 0.5) / s * tile;
         let got = t.sample(x, y, 1e-6);
-        for c in 0..3 {
-            assert!((got[c] * 255.0 - f32::from(texel(i, j)[c])).abs() < 1e-3);
+        for (c, g) in got.iter().enumerate() {
+            assert!((g * 255.0 - f32::from(texel(i, j)[c])).abs() < 1e-3);
         }
-        // Halfway between two texel centres: their mean.
-        let got = t.sample(x + 0.5 / s * tile, y, 1e-6);
-        for c in 0..3 {
-            let want = (f32::from(texel(i, j)[c]) + f32::from(texel(i + 1, j)[c])) / 2.0;
-            assert!((got[c] * 255.0 - want).abs() < 1e-3);
+        // Between texel centres: the bilinear mix (8-bit fixed point, so within 1 count).
+        for (fu, fv) in [(0.5, 0.0), (0.25, 0.75), (0.9, 0.3)] {
+            let got = t.sample(x + fu / s * tile, y + fv / s * tile, 1e-6);
+            for (c, g) in got.iter().enumerate() {
+                let v = |i: usize, j: usize| f64::from(texel(i, j)[c]);
+                let want = (1.0 - fu) * (1.0 - fv) * v(i, j)
+                    + fu * (1.0 - fv) * v(i + 1, j)
+                    + (1.0 - fu) * fv * v(i, j + 1)
+                    + fu * fv * v(i + 1, j + 1);
+                assert!((f64::from(*g) * 255.0 - want).abs() <= 1.0, "{fu} {fv}");
+            }
         }
         // Wrapping: one tile away (positive and negative) samples the same.
         let a = t.sample(x, y, 1e-6);

@@ -339,12 +339,17 @@ struct Bucket {
 #[derive(Debug, Clone, Default)]
 struct LookupIndex {
     half_extent_m: f64,
-    bucket_m: f64,
+    inv_bucket_m: f64,
     n_side: usize,
+    /// (n_side * n_side): the region of a bucket that one seed owns entirely with no strip
+    /// touching it, else `u32::MAX` (the fast path of the lookup).
+    pure_region: Vec<u32>,
     /// (n_side * n_side), row-major with y as row.
     buckets: Vec<Bucket>,
     seed_ids: Vec<u32>,
     strip_ids: Vec<u32>,
+    /// (cos, sin) of each strip's angle, by strip index.
+    strip_cos_sin: Vec<[f64; 2]>,
 }
 
 /// Serialized form of [`World`].
@@ -641,6 +646,7 @@ impl World {
     }
 
     /// Index into [`World::regions`] of the region at ground point (x, y) in odom.
+    #[inline]
     pub fn region_index_at(&self, x_m: f64, y_m: f64) -> usize {
         match &self.layout {
             Layout::Uniform => 0,
@@ -672,9 +678,15 @@ impl World {
         let x = if x_m.is_nan() { 0.0 } else { x_m.clamp(-h, h) };
         let y = if y_m.is_nan() { 0.0 } else { y_m.clamp(-h, h) };
         let last = ix.n_side - 1;
-        let bi = (((x + h) / ix.bucket_m) as usize).min(last);
-        let bj = (((y + h) / ix.bucket_m) as usize).min(last);
-        let Some(b) = ix.buckets.get(bj * ix.n_side + bi) else {
+        let bi = (((x + h) * ix.inv_bucket_m) as usize).min(last);
+        let bj = (((y + h) * ix.inv_bucket_m) as usize).min(last);
+        let k = bj * ix.n_side + bi;
+        if let Some(&r) = ix.pure_region.get(k) {
+            if r != u32::MAX {
+                return r as usize;
+            }
+        }
+        let Some(b) = ix.buckets.get(k) else {
             return brute_force_lookup(seeds, strips, x, y);
         };
         let st = b.strips_start as usize;
@@ -683,8 +695,14 @@ impl World {
             .get(st..st + b.strips_len as usize)
             .unwrap_or(&[]);
         for &s in strip_ids.iter().rev() {
-            if let Some(strip) = strips.get(s as usize) {
-                if strip.contains(x, y) {
+            if let (Some(strip), Some(&[c, sn])) =
+                (strips.get(s as usize), ix.strip_cos_sin.get(s as usize))
+            {
+                let dx = x - strip.cx_m;
+                let dy = y - strip.cy_m;
+                if (dx * c + dy * sn).abs() <= strip.half_length_m
+                    && (dy * c - dx * sn).abs() <= strip.half_width_m
+                {
                     return strip.region as usize;
                 }
             }
@@ -776,13 +794,26 @@ fn build_index(half_extent_m: f64, seeds: &[Seed], strips: &[Strip]) -> LookupIn
         .collect();
     let mut ix = LookupIndex {
         half_extent_m,
-        bucket_m,
+        inv_bucket_m: 1.0 / bucket_m,
         n_side,
+        pure_region: Vec::with_capacity(n_side * n_side),
         buckets: Vec::with_capacity(n_side * n_side),
         seed_ids: Vec::new(),
         strip_ids: Vec::new(),
+        strip_cos_sin: strips
+            .iter()
+            .map(|s| {
+                let (sn, c) = s.angle_rad.sin_cos();
+                [c, sn]
+            })
+            .collect(),
     };
     for (seed_ids, strip_ids) in rows.into_iter().flatten() {
+        let pure = match (seed_ids.as_slice(), strip_ids.is_empty()) {
+            ([only], true) => seeds.get(*only as usize).map_or(u32::MAX, |s| s.region),
+            _ => u32::MAX,
+        };
+        ix.pure_region.push(pure);
         ix.buckets.push(Bucket {
             seeds_start: ix.seed_ids.len() as u32,
             seeds_len: seed_ids.len() as u32,
@@ -794,6 +825,7 @@ fn build_index(half_extent_m: f64, seeds: &[Seed], strips: &[Strip]) -> LookupIn
     }
     tracing::debug!(
         n_side,
+        n_pure = ix.pure_region.iter().filter(|&&r| r != u32::MAX).count(),
         bucket_m,
         n_seed_refs = ix.seed_ids.len(),
         n_strip_refs = ix.strip_ids.len(),
