@@ -16,9 +16,10 @@
 //! [`World::rebuild`], which deserialization calls automatically (`serde(from = ...)`), so a
 //! world read back from a truth JSON file answers [`World::region_at`] exactly as before.
 //!
-//! Lookup: the generated area is covered by square buckets (2 m, or coarser for very large
-//! worlds so there are at most 200 × 200); each bucket lists the seeds that can be nearest
-//! to some point inside it and the strips that can touch it. [`World::region_at`] is
+//! Lookup: the generated area is covered by square buckets (1 m, or coarser for very large
+//! worlds so there are at most 400 × 400); each bucket lists the seeds that can be nearest
+//! to some point inside it and the strips that can touch it, and a bucket owned by one seed
+//! and no strip answers with a single load. [`World::region_at`] is
 //! therefore exact (same answer as a brute-force nearest-seed search) and O(1). Points
 //! outside the generated square are clamped onto its border.
 
@@ -342,7 +343,8 @@ struct LookupIndex {
     inv_bucket_m: f64,
     n_side: usize,
     /// (n_side * n_side): the region of a bucket that one seed owns entirely with no strip
-    /// touching it, else `u32::MAX` (the fast path of the lookup).
+    /// touching it, or that lies entirely inside its last (winning) strip, else `u32::MAX`
+    /// (the fast path of the lookup).
     pure_region: Vec<u32>,
     /// (n_side * n_side), row-major with y as row.
     buckets: Vec<Bucket>,
@@ -748,50 +750,148 @@ fn brute_force_lookup(seeds: &[Seed], strips: &[Strip], x_m: f64, y_m: f64) -> u
     best_region
 }
 
-/// Builds the bucket grid. For a bucket with centre c and half-diagonal r, the seed nearest
-/// to any point p of the bucket is within d_min(c) + 2r of c (d_min(c) is the distance from
-/// c to its nearest seed), so those seeds are the exact candidate list. A strip is listed
-/// when the bucket centre is within r of its rectangle (conservative).
+/// Buckets per block side in [`build_index`].
+const BLOCK: usize = 8;
+
+/// Indices of `seeds` that can be nearest to some point of the axis-aligned box with centre
+/// (cx, cy) and half side `half`, chosen among `pool`. For the box's half-diagonal r, the
+/// seed nearest to any point p of the box is within d_min(c) + 2r of the centre c
+/// (d_min(c) = distance from c to its nearest seed); of those, a seed s is dropped when
+/// another candidate is strictly closer than s at all four corners (the box then lies in
+/// the open half-plane where the other one wins, so s is never nearest). `prune` enables
+/// that second step.
+fn seed_candidates(
+    seeds: &[Seed],
+    pool: &[u32],
+    cx: f64,
+    cy: f64,
+    half: f64,
+    prune: bool,
+) -> Vec<u32> {
+    let r = half * std::f64::consts::SQRT_2;
+    let d2 = |k: u32, x: f64, y: f64| {
+        seeds
+            .get(k as usize)
+            .map_or(f64::INFINITY, |s| (s.x_m - x).powi(2) + (s.y_m - y).powi(2))
+    };
+    let d_min = pool
+        .iter()
+        .map(|&k| d2(k, cx, cy))
+        .fold(f64::INFINITY, f64::min)
+        .sqrt();
+    let limit = (d_min + 2.0 * r) * (1.0 + 1e-9) + 1e-9;
+    let near: Vec<u32> = pool
+        .iter()
+        .copied()
+        .filter(|&k| d2(k, cx, cy) <= limit * limit)
+        .collect();
+    if !prune || near.len() <= 1 {
+        return near;
+    }
+    let corners = [
+        (cx - half, cy - half),
+        (cx + half, cy - half),
+        (cx - half, cy + half),
+        (cx + half, cy + half),
+    ];
+    near.iter()
+        .copied()
+        .filter(|&k| {
+            !near.iter().any(|&o| {
+                o != k
+                    && corners
+                        .iter()
+                        .all(|&(x, y)| d2(o, x, y) < d2(k, x, y) * (1.0 - 1e-12) - 1e-12)
+            })
+        })
+        .collect()
+}
+
+/// Indices of `strips` (among `pool`) that may touch the box with centre (cx, cy) and half
+/// diagonal r: the centre is within r of the rectangle along both its axes (conservative).
+fn strip_candidates(strips: &[Strip], pool: &[u32], cx: f64, cy: f64, r: f64) -> Vec<u32> {
+    pool.iter()
+        .copied()
+        .filter(|&k| {
+            strips.get(k as usize).is_some_and(|s| {
+                let (along, across) = s.local(cx, cy);
+                along.abs() <= s.half_length_m + r + 1e-9
+                    && across.abs() <= s.half_width_m + r + 1e-9
+            })
+        })
+        .collect()
+}
+
+/// Builds the bucket grid (1 m buckets, at most 400 × 400). Buckets are processed in
+/// blocks of [`BLOCK`] × [`BLOCK`]: a block's candidate seeds and strips are found among
+/// all of them, each bucket's among its block's (see [`seed_candidates`]), so the cost is
+/// O(n_blocks · n_seeds + n_buckets · block candidates).
 fn build_index(half_extent_m: f64, seeds: &[Seed], strips: &[Strip]) -> LookupIndex {
-    let n_side = ((2.0 * half_extent_m / 2.0).ceil() as usize).clamp(1, 200);
+    let n_side = ((2.0 * half_extent_m).ceil() as usize).clamp(1, 400);
     let bucket_m = 2.0 * half_extent_m / n_side as f64;
-    let r = bucket_m * std::f64::consts::FRAC_1_SQRT_2;
-    // One (seed list, strip list) per bucket, computed in parallel over rows.
-    let rows: Vec<Vec<(Vec<u32>, Vec<u32>)>> = (0..n_side)
+    let half_bucket = bucket_m / 2.0;
+    let n_blocks = n_side.div_ceil(BLOCK);
+    let all_seeds: Vec<u32> = (0..seeds.len() as u32).collect();
+    let all_strips: Vec<u32> = (0..strips.len() as u32).collect();
+    let centre = |i: usize| -half_extent_m + (i as f64 + 0.5) * bucket_m;
+    // Per block row: per bucket (row-major within the row of blocks) its candidate lists.
+    // ((row, column), (pure region, seed candidates, strip candidates)) per bucket.
+    type Entry = ((usize, usize), (u32, Vec<u32>, Vec<u32>));
+    type Lists = Vec<Entry>;
+    let block_rows: Vec<Lists> = (0..n_blocks)
         .into_par_iter()
-        .map(|j| {
-            let cy = -half_extent_m + (j as f64 + 0.5) * bucket_m;
-            (0..n_side)
-                .map(|i| {
-                    let cx = -half_extent_m + (i as f64 + 0.5) * bucket_m;
-                    let d2: Vec<f64> = seeds
-                        .iter()
-                        .map(|s| (s.x_m - cx).powi(2) + (s.y_m - cy).powi(2))
-                        .collect();
-                    let d_min = d2.iter().copied().fold(f64::INFINITY, f64::min).sqrt();
-                    let limit = (d_min + 2.0 * r) * (1.0 + 1e-9) + 1e-9;
-                    let limit2 = limit * limit;
-                    let seed_ids: Vec<u32> = d2
-                        .iter()
-                        .enumerate()
-                        .filter(|(_, &d)| d <= limit2)
-                        .map(|(k, _)| k as u32)
-                        .collect();
-                    let strip_ids: Vec<u32> = strips
-                        .iter()
-                        .enumerate()
-                        .filter(|(_, s)| {
-                            let (along, across) = s.local(cx, cy);
-                            along.abs() <= s.half_length_m + r + 1e-9
-                                && across.abs() <= s.half_width_m + r + 1e-9
-                        })
-                        .map(|(k, _)| k as u32)
-                        .collect();
-                    (seed_ids, strip_ids)
-                })
-                .collect()
+        .map(|bj| {
+            let mut out = Vec::new();
+            for bi in 0..n_blocks {
+                let (i0, j0) = (bi * BLOCK, bj * BLOCK);
+                let (i1, j1) = ((i0 + BLOCK).min(n_side), (j0 + BLOCK).min(n_side));
+                let bcx = -half_extent_m + (i0 + i1) as f64 * half_bucket;
+                let bcy = -half_extent_m + (j0 + j1) as f64 * half_bucket;
+                let bhalf = (i1 - i0).max(j1 - j0) as f64 * half_bucket;
+                let block_seeds = seed_candidates(seeds, &all_seeds, bcx, bcy, bhalf, false);
+                let block_strips = strip_candidates(
+                    strips,
+                    &all_strips,
+                    bcx,
+                    bcy,
+                    bhalf * std::f64::consts::SQRT_2,
+                );
+                for j in j0..j1 {
+                    for i in i0..i1 {
+                        let (cx, cy) = (centre(i), centre(j));
+                        let s = seed_candidates(seeds, &block_seeds, cx, cy, half_bucket, true);
+                        let t = strip_candidates(
+                            strips,
+                            &block_strips,
+                            cx,
+                            cy,
+                            half_bucket * std::f64::consts::SQRT_2,
+                        );
+                        // A bucket entirely inside its last (winning) strip belongs to it.
+                        let inside_last =
+                            t.last().and_then(|&k| strips.get(k as usize)).filter(|st| {
+                                [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)]
+                                    .iter()
+                                    .all(|(sx, sy)| {
+                                        st.contains(cx + sx * half_bucket, cy + sy * half_bucket)
+                                    })
+                            });
+                        let pure = match (inside_last, s.as_slice(), t.is_empty()) {
+                            (Some(st), _, _) => st.region,
+                            (None, [only], true) => {
+                                seeds.get(*only as usize).map_or(u32::MAX, |sd| sd.region)
+                            }
+                            _ => u32::MAX,
+                        };
+                        out.push(((j, i), (pure, s, t)));
+                    }
+                }
+            }
+            out
         })
         .collect();
+    let mut lists: Vec<Entry> = block_rows.into_iter().flatten().collect();
+    lists.sort_by_key(|(k, _)| *k);
     let mut ix = LookupIndex {
         half_extent_m,
         inv_bucket_m: 1.0 / bucket_m,
@@ -808,11 +908,7 @@ fn build_index(half_extent_m: f64, seeds: &[Seed], strips: &[Strip]) -> LookupIn
             })
             .collect(),
     };
-    for (seed_ids, strip_ids) in rows.into_iter().flatten() {
-        let pure = match (seed_ids.as_slice(), strip_ids.is_empty()) {
-            ([only], true) => seeds.get(*only as usize).map_or(u32::MAX, |s| s.region),
-            _ => u32::MAX,
-        };
+    for (_, (pure, seed_ids, strip_ids)) in lists {
         ix.pure_region.push(pure);
         ix.buckets.push(Bucket {
             seeds_start: ix.seed_ids.len() as u32,
@@ -904,6 +1000,40 @@ mod tests {
         assert!(n_strip_hits > 100, "strips should cover some ground");
         // Region size: ~8 m cells, so ~ (120/8)^2 seeds.
         assert_eq!(seeds.len(), 15 * 15);
+        // Most buckets answer without a search.
+        let pure = w
+            .index
+            .pure_region
+            .iter()
+            .filter(|&&r| r != u32::MAX)
+            .count();
+        assert!(pure * 2 > w.index.pure_region.len(), "pure {pure}");
+    }
+
+    #[test]
+    fn region_at_matches_brute_force_on_bucket_edges_and_other_sizes() {
+        for (seed, half) in [(1, 1.0), (2, 3.3), (3, 17.25), (4, 230.0)] {
+            let w = World::generate(seed, &[], half);
+            let Layout::Patches { seeds, strips, .. } = w.layout() else {
+                panic!("generate must make patches")
+            };
+            let bucket = 1.0 / w.index.inv_bucket_m;
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+            for _ in 0..4000 {
+                // Points on bucket edges and corners, and just beside them.
+                let i = rng.gen_range(0..=w.index.n_side) as f64;
+                let j = rng.gen_range(0..=w.index.n_side) as f64;
+                let jitter = [0.0, 1e-9, -1e-9, 0.5 * bucket][rng.gen_range(0..4)];
+                let x = (-half + i * bucket + jitter).clamp(-half, half);
+                let y = (-half + j * bucket + rng.gen_range(0.0..bucket)).clamp(-half, half);
+                let (x, y) = if rng.gen() { (x, y) } else { (y, x) };
+                assert_eq!(
+                    w.region_at(x, y).id,
+                    reference(seeds, strips, x, y),
+                    "({x}, {y})"
+                );
+            }
+        }
     }
 
     #[test]
