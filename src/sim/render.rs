@@ -616,6 +616,16 @@ mod tests {
             std::hint::black_box(r.render(&world, &tex, &p, 1.0, k));
         }
         let dt = t0.elapsed().as_secs_f64() / n as f64;
+        if let Ok(path) = std::env::var("TIMING_PNG") {
+            let img = r.render(&world, &tex, &p, 1.0, 0);
+            img.save(&path).unwrap();
+            if let Ok(photos) =
+                TextureSet::from_dir(std::path::Path::new("/work/shared/textures"), 2)
+            {
+                let img = r.render(&world, &photos, &p, 1.0, 0);
+                img.save(format!("{path}.photos.png")).unwrap();
+            }
+        }
         let uni = World::uniform(TerrainKind::Grass);
         let t1 = std::time::Instant::now();
         for k in 0..n {
