@@ -33,7 +33,8 @@ pub enum RenderError {
     Jpeg(#[from] image::ImageError),
 }
 
-/// A pinhole camera renderer with precomputed per-pixel rays.
+/// A pinhole camera renderer with precomputed rays (one per row; rays are affine along a
+/// row) and a tabulated sensor-noise stream.
 #[derive(Debug, Clone)]
 pub struct Renderer {
     width: u32,
@@ -42,9 +43,10 @@ pub struct Renderer {
     fy: f64,
     cx: f64,
     cy: f64,
-    /// (height * width) rays (u − cx)/fx, (v − cy)/fy, 1 in the optical frame, pixel centres
-    /// at integer (u, v) (the ROS/OpenCV convention).
-    rays: Vec<[f64; 2]>,
+    /// (height) optical-frame rays ((0 − cx)/fx, (v − cy)/fy, 1) of the first pixel of each
+    /// row; pixel centres at integer (u, v) (the ROS/OpenCV convention). Along a row the ray
+    /// is affine in u (+1/fx in optical x per pixel), so one ray per row is exact.
+    row_rays: Vec<[f64; 2]>,
     /// (NOISE_TABLE_LEN) Gaussian sensor-noise samples in counts, σ = NOISE_SIGMA_COUNTS;
     /// each image row reads a window at a random (seeded) offset.
     noise: Vec<f32>,
@@ -174,12 +176,9 @@ fn sky_rgb(s: f64) -> [f32; 3] {
 impl Renderer {
     /// A renderer for `width × height` images with pinhole intrinsics (pixels).
     pub fn new(width: u32, height: u32, fx: f64, fy: f64, cx: f64, cy: f64) -> Renderer {
-        let mut rays = Vec::with_capacity(width as usize * height as usize);
-        for v in 0..height {
-            for u in 0..width {
-                rays.push([(f64::from(u) - cx) / fx, (f64::from(v) - cy) / fy]);
-            }
-        }
+        let row_rays = (0..height)
+            .map(|v| [-cx / fx, (f64::from(v) - cy) / fy])
+            .collect();
         // Irwin–Hall sums of four uniform bytes from a fixed hash stream: mean 510,
         // σ = √(4·(256² − 1)/12) ≈ 147.8.
         let mut noise: Vec<f32> = (0..NOISE_TABLE_LEN as u64)
@@ -194,7 +193,7 @@ impl Renderer {
             fy,
             cx,
             cy,
-            rays,
+            row_rays,
             noise,
         }
     }
@@ -258,9 +257,9 @@ impl Renderer {
             return RgbImage::new(self.width, self.height);
         }
         buf.par_chunks_mut(width * 3)
-            .zip(self.rays.par_chunks(width))
+            .zip(self.row_rays.par_iter())
             .enumerate()
-            .for_each(|(v, (row, rays))| {
+            .for_each(|(v, (row, row_ray))| {
                 // Each row reads 3·width consecutive noise values from a seeded offset.
                 let offset = (mix64(noise_seed ^ (v as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
                     as usize)
@@ -269,8 +268,15 @@ impl Renderer {
                 let mut last_region = usize::MAX;
                 let mut tex = None;
                 let mut tint = [1.0f32; 3];
-                for (u, (px, ray)) in row.chunks_exact_mut(3).zip(rays).enumerate() {
-                    let d = frame.ray(ray[0], ray[1]);
+                // Along a row the odom ray is affine in u: d(u) = d(0) + u·∂d/∂u.
+                let d0 = frame.ray(row_ray[0], row_ray[1]);
+                for (u, px) in row.chunks_exact_mut(3).enumerate() {
+                    let uf = u as f64;
+                    let d = [
+                        d0[0] + uf * frame.du[0],
+                        d0[1] + uf * frame.du[1],
+                        d0[2] + uf * frame.du[2],
+                    ];
                     let rgb = match frame.hit_fast(d) {
                         Some(hit) => {
                             let ri = world.region_index_at(hit.x_m, hit.y_m);

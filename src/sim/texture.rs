@@ -152,11 +152,8 @@ impl MipTexture {
     pub fn mip_level(&self, footprint_m: f64) -> f32 {
         let max = (self.levels.len() - 1) as f32;
         let lod = fast_log2(footprint_m.max(1e-12) as f32) - self.log2_texel_m;
-        if lod.is_nan() {
-            0.0
-        } else {
-            lod.clamp(0.0, max)
-        }
+        // max/min: NaN becomes 0.
+        lod.max(0.0).min(max)
     }
 
     /// Mean colour of the whole texture (the 1×1 level), in [0, 1].

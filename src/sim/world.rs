@@ -677,8 +677,9 @@ impl World {
             return brute_force_lookup(seeds, strips, x_m, y_m);
         }
         let h = ix.half_extent_m;
-        let x = if x_m.is_nan() { 0.0 } else { x_m.clamp(-h, h) };
-        let y = if y_m.is_nan() { 0.0 } else { y_m.clamp(-h, h) };
+        // max/min (not clamp) so that NaN maps onto the border instead of panicking.
+        let x = x_m.max(-h).min(h);
+        let y = y_m.max(-h).min(h);
         let last = ix.n_side - 1;
         let bi = (((x + h) * ix.inv_bucket_m) as usize).min(last);
         let bj = (((y + h) * ix.inv_bucket_m) as usize).min(last);
