@@ -14,6 +14,12 @@ pub fn drive(dir: &Path, name: &str, params: SimParams) -> (PathBuf, Truth) {
     (outcome.log, truth)
 }
 
+/// Real photos for the simulator when `TERRAMEM_TEXTURES` names a folder (CI sets it to
+/// `../shared/textures`); procedural textures otherwise.
+pub fn textures() -> Option<PathBuf> {
+    std::env::var_os("TERRAMEM_TEXTURES").map(PathBuf::from)
+}
+
 /// Small, fast defaults for tests: 320×240 frames.
 pub fn small(seconds: f64, seed: u64) -> SimParams {
     SimParams {
@@ -21,6 +27,7 @@ pub fn small(seconds: f64, seed: u64) -> SimParams {
         seed,
         width: 320,
         height: 240,
+        textures: textures(),
         ..SimParams::default()
     }
 }
