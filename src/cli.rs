@@ -7,7 +7,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use terramem::eval::run::{evaluate_drive, render_table, EvalParams};
 use terramem::log::inspect;
+use terramem::predict::Learner;
+use terramem::replay::{replay, save_bank, ReplayParams};
 use terramem::sim::drive::{simulate, SimParams};
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -108,6 +111,52 @@ enum Command {
         #[arg(long, default_value_t = 12.0)]
         max_range: f64,
     },
+    /// Build (or extend) an exemplar bank from logged drives.
+    Replay {
+        /// MCAP files or rosbag2 folders.
+        #[arg(required = true)]
+        logs: Vec<String>,
+        /// The bank folder, e.g. exemplars/NAME.
+        #[arg(long)]
+        bank: PathBuf,
+        #[arg(long)]
+        robot: Option<PathBuf>,
+        /// Number of fuzzy c-means clusters (exemplars).
+        #[arg(long, default_value_t = 40)]
+        clusters: usize,
+        #[arg(long, value_enum, default_value_t = Learner::Fcm)]
+        learner: Learner,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Use every n-th camera frame (the paper used every fifth).
+        #[arg(long, default_value_t = 5)]
+        every: u64,
+        /// At most this many labelled chips are sampled for the fit.
+        #[arg(long, default_value_t = 40_000)]
+        max_chips: usize,
+        /// Chip features by name (default: the paper's five).
+        #[arg(long, value_delimiter = ',')]
+        features: Option<Vec<String>>,
+    },
+    /// Predict every chip of held-out drives with a bank and score it (contract section 5).
+    Eval {
+        #[arg(long)]
+        bank: PathBuf,
+        #[arg(required = true)]
+        logs: Vec<String>,
+        #[arg(long)]
+        robot: Option<PathBuf>,
+        #[arg(long, value_enum, default_value_t = Learner::Fcm)]
+        learner: Learner,
+        /// Write every frame's predictions here (JSON Lines, contract section 4).
+        #[arg(long)]
+        predictions: Option<PathBuf>,
+        /// Predict every n-th frame only.
+        #[arg(long, default_value_t = 1)]
+        every: u64,
+        #[arg(long)]
+        json: bool,
+    },
     /// Record a simulated drive (MCAP, as `ros2 bag record` writes it) and its truth file.
     Simulate {
         /// Output MCAP file; the truth goes beside it as NAME.truth.json.
@@ -142,6 +191,51 @@ pub fn run() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
         Command::Inspect { log, robot, json } => cmd_inspect(&log, robot, json),
+        Command::Replay {
+            logs,
+            bank,
+            robot,
+            clusters,
+            learner,
+            seed,
+            every,
+            max_chips,
+            features,
+        } => {
+            let mut params = ReplayParams {
+                clusters,
+                learner,
+                seed,
+                every,
+                max_chips,
+                robot,
+                ..ReplayParams::default()
+            };
+            if let Some(names) = features {
+                params.features = terramem::features::FeatureParams::default()
+                    .feature_names(&names)
+                    .check()
+                    .context("--features")?;
+            }
+            cmd_replay(&logs, &bank, &params)
+        }
+        Command::Eval {
+            bank,
+            logs,
+            robot,
+            learner,
+            predictions,
+            every,
+            json,
+        } => {
+            let params = EvalParams {
+                learner,
+                every,
+                robot,
+                ..EvalParams::default()
+            };
+            cmd_eval(&bank, &logs, &params, predictions.as_deref(), json)
+        }
         Command::Labels {
             log,
             robot,
@@ -187,17 +281,29 @@ fn cmd_inspect(log: &str, robot: Option<PathBuf>, json: bool) -> Result<ExitCode
     })
 }
 
-fn cmd_labels(log: &str, robot: Option<PathBuf>, out: &std::path::Path, max_range: f64) -> Result<ExitCode> {
+fn cmd_labels(
+    log: &str,
+    robot: Option<PathBuf>,
+    out: &std::path::Path,
+    max_range: f64,
+) -> Result<ExitCode> {
     use std::io::Write;
     use terramem::labels::{label_drive, LabelParams};
-    let mut drive = terramem::log::Drive::open(log, &terramem::log::DriveOptions { robot, ..Default::default() })
-        .with_context(|| format!("opening {log}"))?;
+    let mut drive = terramem::log::Drive::open(
+        log,
+        &terramem::log::DriveOptions {
+            robot,
+            ..Default::default()
+        },
+    )
+    .with_context(|| format!("opening {log}"))?;
     let params = LabelParams {
         max_range_m: max_range,
         ..LabelParams::default()
     };
     let tmp = out.with_extension("jsonl.part");
-    let file = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    let file =
+        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     let mut w = std::io::BufWriter::new(file);
     let (mut n, mut n_res, mut n_rough, mut n_fric) = (0u64, 0u64, 0u64, 0u64);
     let mut delays = Vec::new();
@@ -247,11 +353,135 @@ fn cmd_labels(log: &str, robot: Option<PathBuf>, out: &std::path::Path, max_rang
     let q = |p| terramem::eval::quantile(&delays, p).unwrap_or(f64::NAN);
     eprintln!(
         "sight-to-contact delay (s): min {:.2}, p10 {:.2}, median {:.2}, p90 {:.2}, max {:.2}",
-        q(0.0), q(0.1), q(0.5), q(0.9), q(1.0)
+        q(0.0),
+        q(0.1),
+        q(0.5),
+        q(0.9),
+        q(1.0)
     );
     if drive.problems() > 0 {
-        eprintln!("skipped {} bad messages (see `terramem inspect {log}`)", drive.problems());
+        eprintln!(
+            "skipped {} bad messages (see `terramem inspect {log}`)",
+            drive.problems()
+        );
     }
     eprintln!("wrote {}", out.display());
-    Ok(if drive.problems() > 0 || stop.load(Ordering::Relaxed) { ExitCode::from(3) } else { ExitCode::SUCCESS })
+    Ok(if drive.problems() > 0 || stop.load(Ordering::Relaxed) {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+fn cmd_replay(
+    logs: &[String],
+    bank_dir: &std::path::Path,
+    params: &ReplayParams,
+) -> Result<ExitCode> {
+    let stop = stop_flag();
+    let started = std::time::Instant::now();
+    let pb = ProgressBar::new_spinner();
+    pb.set_style(
+        ProgressStyle::with_template("{spinner} replay {msg} ({elapsed})")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
+    let (bank, report) = replay(logs, bank_dir, params, &stop, &mut |i, s| {
+        pb.set_message(format!(
+            "{} [{}/{}]: {:.0} s of log",
+            logs[i],
+            i + 1,
+            logs.len(),
+            s
+        ));
+        pb.tick();
+    })
+    .with_context(|| format!("building the bank {}", bank_dir.display()))?;
+    pb.finish_and_clear();
+    let Some(bank) = bank else {
+        eprintln!(
+            "stopped: the bank {} was left as it was",
+            bank_dir.display()
+        );
+        return Ok(ExitCode::from(3));
+    };
+    save_bank(&bank, bank_dir)
+        .with_context(|| format!("saving the bank {}", bank_dir.display()))?;
+    let wall = started.elapsed().as_secs_f64();
+    let log_s: f64 = report.logs.iter().map(|(_, s)| s.log_seconds).sum();
+    eprintln!(
+        "{} bank {}: {} exemplars from {} labelled chips (sample of {}; {} FCM iterations)\nreplayed {:.1} s of log in {:.1} s ({:.1}x real time)",
+        if report.extended { "extended" } else { "built" },
+        bank_dir.display(),
+        report.exemplars,
+        report.chips_used,
+        report.chips_labelled,
+        report.fcm_iterations,
+        log_s,
+        wall,
+        log_s / wall.max(1e-9)
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_eval(
+    bank_dir: &std::path::Path,
+    logs: &[String],
+    params: &EvalParams,
+    predictions: Option<&std::path::Path>,
+    json: bool,
+) -> Result<ExitCode> {
+    use std::io::Write;
+    let bank = terramem::bank::ExemplarBank::load(bank_dir)
+        .with_context(|| format!("loading the bank {}", bank_dir.display()))?;
+    let stop = stop_flag();
+    let mut out = match predictions {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        )),
+        None => None,
+    };
+    let mut scores = Vec::new();
+    let pb = ProgressBar::new_spinner();
+    for log in logs {
+        pb.set_message(format!("eval {log}"));
+        let score = evaluate_drive(
+            &bank,
+            log,
+            params,
+            &stop,
+            &mut |frame| {
+                if let Some(w) = out.as_mut() {
+                    serde_json::to_writer(&mut *w, frame)
+                        .map_err(|e| terramem::Error::Other(e.to_string()))?;
+                    writeln!(w).map_err(|e| terramem::Error::Other(e.to_string()))?;
+                }
+                Ok(())
+            },
+            &mut |s| {
+                pb.set_message(format!("eval {log}: {s:.0} s"));
+                pb.tick();
+            },
+        )
+        .with_context(|| format!("evaluating {log}"))?;
+        scores.push(score);
+    }
+    pb.finish_and_clear();
+    if let Some(w) = out {
+        w.into_inner().map_err(|e| e.into_error())?.sync_all()?;
+    }
+    if json {
+        let total = terramem::eval::run::total(&scores);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({"drives": scores, "all": total}))?
+        );
+    } else {
+        println!(
+            "learner: {:?}, bank: {}",
+            params.learner,
+            bank_dir.display()
+        );
+        print!("{}", render_table(&scores));
+    }
+    Ok(ExitCode::SUCCESS)
 }

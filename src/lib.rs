@@ -12,9 +12,12 @@
 pub mod bank;
 pub mod eval;
 pub mod features;
+pub mod frames;
 pub mod geometry;
 pub mod labels;
 pub mod log;
+pub mod predict;
+pub mod replay;
 pub mod robot;
 pub mod sim;
 pub mod vti;

@@ -1,1 +1,0 @@
-//! Error tables (filled by the bank issue).

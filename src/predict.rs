@@ -1,0 +1,177 @@
+//! The per-frame prediction path, shared by `eval`, `run` and `show` (one code path): a
+//! decoded frame → chips over the region of interest → features → the bank's normalisation →
+//! each chip's VTI from its exemplar (or from the decision tree), with confidence and a
+//! known/unknown flag.
+
+use crate::bank::{ChipPrediction, ExemplarBank};
+use crate::features::{ChipBox, FeatureConfig, FeatureExtractor, Normalization, Roi};
+use image::RgbImage;
+use ndarray::Array2;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum PredictError {
+    #[error("bank's feature configuration is unreadable: {0}")]
+    FeatureConfig(String),
+    #[error("bank's normalisation is unreadable: {0}")]
+    Normalization(String),
+    #[error("features: {0}")]
+    Features(#[from] crate::features::FeatureError),
+    #[error("the bank was built without a decision tree: rebuild it with `terramem replay --learner tree`")]
+    NoTree,
+}
+
+/// Which model gives the VTI values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Learner {
+    /// Fuzzy c-means exemplars (the paper's method).
+    #[default]
+    Fcm,
+    /// A decision tree over the chip features predicting VTI levels.
+    Tree,
+}
+
+/// One chip's prediction, in the contract's section 4 form.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ChipOut {
+    pub x: u32,
+    pub y: u32,
+    pub w: u32,
+    pub h: u32,
+    pub resistance: Option<f64>,
+    pub roughness: Option<f64>,
+    pub friction: Option<f64>,
+    pub confidence: f64,
+    pub exemplar: usize,
+    pub known: bool,
+}
+
+impl ChipOut {
+    pub fn chip(&self) -> ChipBox {
+        ChipBox {
+            x: self.x,
+            y: self.y,
+            w: self.w,
+            h: self.h,
+        }
+    }
+}
+
+/// One frame's predictions: a line of the contract's JSON Lines output.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FramePrediction {
+    pub stamp_ns: i64,
+    pub frame: u64,
+    pub width: u32,
+    pub height: u32,
+    pub chips: Vec<ChipOut>,
+}
+
+/// The feature configuration and normalisation stored in a bank.
+pub fn bank_features(bank: &ExemplarBank) -> Result<(FeatureConfig, Normalization), PredictError> {
+    let config: FeatureConfig = serde_json::from_value(bank.feature_config().clone())
+        .map_err(|e| PredictError::FeatureConfig(e.to_string()))?;
+    let norm: Normalization = serde_json::from_value(bank.normalization().clone())
+        .map_err(|e| PredictError::Normalization(e.to_string()))?;
+    Ok((config, norm))
+}
+
+/// Predicts frames with a bank, reusing its buffers from frame to frame.
+pub struct FramePredictor {
+    extractor: FeatureExtractor,
+    norm: Normalization,
+    learner: Learner,
+    features: Array2<f32>,
+    preds: Vec<ChipPrediction>,
+    tree_preds: Vec<crate::bank::levels::TreePrediction>,
+}
+
+impl FramePredictor {
+    pub fn new(bank: &ExemplarBank, learner: Learner) -> Result<Self, PredictError> {
+        let (config, norm) = bank_features(bank)?;
+        if learner == Learner::Tree && bank.tree().is_none() {
+            return Err(PredictError::NoTree);
+        }
+        Ok(Self {
+            extractor: FeatureExtractor::new(config),
+            norm,
+            learner,
+            features: Array2::zeros((0, 0)),
+            preds: Vec::new(),
+            tree_preds: Vec::new(),
+        })
+    }
+
+    /// The normalised features of the last frame, `(n_chips, n_features)`.
+    pub fn features(&self) -> &Array2<f32> {
+        &self.features
+    }
+
+    /// The raw bank predictions of the last frame (one per chip).
+    pub fn bank_predictions(&self) -> &[ChipPrediction] {
+        &self.preds
+    }
+
+    pub fn learner(&self) -> Learner {
+        self.learner
+    }
+
+    /// Predicts every chip of `frame` inside `roi`.
+    pub fn predict(
+        &mut self,
+        bank: &ExemplarBank,
+        frame: &RgbImage,
+        roi: Roi,
+        stamp_ns: i64,
+        index: u64,
+    ) -> Result<FramePrediction, PredictError> {
+        let grid = self.extractor.extract(frame, roi)?;
+        let boxes = grid.boxes().to_vec();
+        self.features.clone_from(grid.features());
+        self.norm.apply(self.features.view_mut())?;
+        bank.predict_batch(self.features.view(), &mut self.preds);
+        if self.learner == Learner::Tree {
+            if let Some(tree) = bank.tree() {
+                tree.predict_batch(self.features.view(), &mut self.tree_preds);
+            }
+        }
+        let chips = boxes
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
+                let p = self.preds.get(i);
+                let (mut r, mut h, mut f) = p.map_or((None, None, None), |p| {
+                    (p.resistance, p.roughness, p.friction)
+                });
+                if self.learner == Learner::Tree {
+                    if let Some(t) = self.tree_preds.get(i) {
+                        r = t.resistance.map(|l| l.value);
+                        h = t.roughness.map(|l| l.value);
+                        f = t.friction.map(|l| l.value);
+                    }
+                }
+                ChipOut {
+                    x: b.x,
+                    y: b.y,
+                    w: b.w,
+                    h: b.h,
+                    resistance: r,
+                    roughness: h,
+                    friction: f,
+                    confidence: p.map_or(0.0, |p| p.confidence),
+                    exemplar: p.map_or(0, |p| p.exemplar),
+                    known: p.is_some_and(|p| p.known),
+                }
+            })
+            .collect();
+        Ok(FramePrediction {
+            stamp_ns,
+            frame: index,
+            width: frame.width(),
+            height: frame.height(),
+            chips,
+        })
+    }
+}
