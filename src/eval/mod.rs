@@ -1,5 +1,6 @@
 //! Scoring: the contract's error measure (section 5) and its summaries, as pure functions.
 
+pub mod protocol;
 pub mod run;
 
 /// The contract's error of a prediction `p` against a measurement or truth `q`:
