@@ -3,6 +3,7 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -152,18 +153,30 @@ pub fn run() -> Result<ExitCode> {
 fn cmd_inspect(log: &str, robot: Option<PathBuf>, json: bool) -> Result<ExitCode> {
     let report =
         inspect::inspect(log, robot.as_deref()).with_context(|| format!("inspecting {log}"))?;
+    // `writeln!`, not `println!`: a closed pipe (`| head`) is an error main handles, not a
+    // panic.
+    let mut stdout = std::io::stdout().lock();
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        writeln!(stdout, "{}", serde_json::to_string_pretty(&report)?)?;
     } else {
-        print!("{}", inspect::render_text(&report));
+        write!(stdout, "{}", inspect::render_text(&report))?;
     }
+    stdout.flush()?;
     if let Some(e) = &report.error {
         anyhow::bail!("{log}: {e}");
     }
-    let bad = report.roles.iter().any(|r| r.required && !r.ok);
-    Ok(if bad {
-        ExitCode::from(3)
-    } else {
-        ExitCode::SUCCESS
-    })
+    let bad: Vec<String> = report
+        .roles
+        .iter()
+        .filter(|r| r.required && !r.ok)
+        .map(|r| format!("{}: {}", r.role.name(), r.detail))
+        .collect();
+    if bad.is_empty() {
+        return Ok(ExitCode::SUCCESS);
+    }
+    eprintln!(
+        "terramem: {log} cannot be used as a drive:\n  {}",
+        bad.join("\n  ")
+    );
+    Ok(ExitCode::from(3))
 }

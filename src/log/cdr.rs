@@ -139,6 +139,7 @@ impl<'a> CdrReader<'a> {
         field: &'static str,
         min_elem_size: usize,
     ) -> Result<usize, CdrError> {
+        self.align(4);
         let offset = self.pos + 4;
         let count = self.u32(field)? as usize;
         let need = count.saturating_mul(min_elem_size.max(1));
@@ -167,6 +168,7 @@ impl<'a> CdrReader<'a> {
 
     /// A `string`, borrowed from the payload (its NUL terminator is dropped).
     pub fn string(&mut self, field: &'static str) -> Result<&'a str, CdrError> {
+        self.align(4);
         let offset = self.pos + 4;
         let n = self.seq_len(field, 1)?;
         let raw = self.take(n, field)?;
@@ -309,6 +311,21 @@ mod tests {
         let mut r = CdrReader::new(&buf).unwrap();
         assert_eq!(r.u32("x").unwrap(), 0x0102_0304);
         assert_eq!(r.string("s").unwrap(), "hi");
+    }
+
+    #[test]
+    fn errors_give_the_aligned_offset_of_the_count() {
+        // u8 at body 0, then a sequence count aligned to body offset 4 = payload offset 8.
+        let mut w = CdrWriter::new(true);
+        w.u8(1);
+        w.u32(1000);
+        let buf = w.finish();
+        let mut r = CdrReader::new(&buf).unwrap();
+        r.u8("a").unwrap();
+        assert!(matches!(
+            r.f64_seq("d"),
+            Err(CdrError::AbsurdLength { offset: 8, count: 1000, .. })
+        ));
     }
 
     #[test]

@@ -51,6 +51,13 @@ pub enum LogError {
         hint: &'static str,
         available: String,
     },
+    #[error("{path}: every message on the {role} topic `{topic}` was skipped ({problems}), so the log has no usable {role} data")]
+    UnusableTopic {
+        path: String,
+        role: &'static str,
+        topic: String,
+        problems: String,
+    },
     #[error("image on {topic} at {t_ns} ns: {why}")]
     Image {
         topic: String,
@@ -243,17 +250,16 @@ fn compressed_format(format: &str) -> Option<image::ImageFormat> {
     }
 }
 
+/// The raw image encodings this crate reads.
+pub const RAW_ENCODINGS: &str = "rgb8, bgr8, rgba8, bgra8 and mono8";
+
 /// Checks a raw image's size and converts it to RGB.
 pub fn raw_to_rgb(raw: &Image<'_>) -> Result<image::RgbImage, String> {
     let channels: usize = match raw.encoding.as_str() {
         "rgb8" | "bgr8" => 3,
         "rgba8" | "bgra8" => 4,
         "mono8" => 1,
-        other => {
-            return Err(format!(
-                "unknown encoding `{other}`: rgb8, bgr8, rgba8, bgra8 and mono8 are read"
-            ))
-        }
+        other => return Err(format!("unknown encoding `{other}`: {RAW_ENCODINGS} are read")),
     };
     let (w, h, step) = (raw.width as usize, raw.height as usize, raw.step as usize);
     let expected = h.checked_mul(step).ok_or("height × step overflows")?;
@@ -337,6 +343,43 @@ fn finite(xs: &[f64]) -> bool {
 
 /// Decodes one raw message for its role. `Ok(None)` for topics without a role.
 pub fn decode_event(raw: &RawMessage, robot: &Robot) -> Result<Option<LogEvent>, Problem> {
+    Ok(match decode_parts(raw, robot)? {
+        None => None,
+        Some(Decoded::Event(e)) => Some(e),
+        Some(Decoded::Image(kind)) => Some(image_event(raw, kind, raw.data.clone())),
+    })
+}
+
+/// [`decode_event`] for a message the caller is done with: an image keeps the payload
+/// without copying it.
+pub fn decode_event_owned(raw: RawMessage, robot: &Robot) -> Result<Option<LogEvent>, Problem> {
+    Ok(match decode_parts(&raw, robot)? {
+        None => None,
+        Some(Decoded::Event(e)) => Some(e),
+        Some(Decoded::Image(kind)) => {
+            let mut raw = raw;
+            let data = std::mem::take(&mut raw.data);
+            Some(image_event(&raw, kind, data))
+        }
+    })
+}
+
+fn image_event(raw: &RawMessage, kind: ImageKind, payload: Vec<u8>) -> LogEvent {
+    LogEvent::Image(ImageMsg {
+        t_ns: raw.log_time_ns as i64,
+        topic: raw.channel.topic.clone(),
+        kind,
+        payload,
+    })
+}
+
+/// A decoded message, or a checked image whose payload the caller attaches.
+enum Decoded {
+    Event(LogEvent),
+    Image(ImageKind),
+}
+
+fn decode_parts(raw: &RawMessage, robot: &Robot) -> Result<Option<Decoded>, Problem> {
     let Some(role) = role_of(&raw.channel.topic, robot) else {
         return Ok(None);
     };
@@ -366,7 +409,11 @@ pub fn decode_event(raw: &RawMessage, robot: &Robot) -> Result<Option<LogEvent>,
                     "rgb8" | "bgr8" => 3u64,
                     "rgba8" | "bgra8" => 4,
                     "mono8" => 1,
-                    other => return Err(Problem::BadImage(format!("unknown encoding `{other}`"))),
+                    other => {
+                        return Err(Problem::BadImage(format!(
+                            "unknown encoding `{other}` ({RAW_ENCODINGS} are read)"
+                        )))
+                    }
                 };
                 let expected = u64::from(img.height) * u64::from(img.step);
                 if img.data.len() as u64 != expected
@@ -381,16 +428,14 @@ pub fn decode_event(raw: &RawMessage, robot: &Robot) -> Result<Option<LogEvent>,
             } else {
                 let c = CompressedImage::decode(&raw.data).map_err(d)?;
                 if compressed_format(&c.format).is_none() {
-                    return Err(Problem::BadImage(format!("unknown format `{}`", c.format)));
+                    return Err(Problem::BadImage(format!(
+                        "unknown compressed format `{}` (jpeg and png are read)",
+                        c.format
+                    )));
                 }
                 ImageKind::Compressed
             };
-            LogEvent::Image(ImageMsg {
-                t_ns,
-                topic: raw.channel.topic.clone(),
-                kind,
-                payload: raw.data.clone(),
-            })
+            return Ok(Some(Decoded::Image(kind)));
         }
         MsgType::CameraInfo => LogEvent::CameraInfo {
             t_ns,
@@ -457,7 +502,7 @@ pub fn decode_event(raw: &RawMessage, robot: &Robot) -> Result<Option<LogEvent>,
             }
         }
     };
-    Ok(Some(event))
+    Ok(Some(Decoded::Event(event)))
 }
 
 /// Counts of what was read and skipped, per topic.
@@ -597,7 +642,9 @@ impl Drive {
                 continue;
             }
             counts.last_time_ns = Some(raw.log_time_ns);
-            match decode_event(&raw, &self.robot) {
+            let topic = raw.channel.clone();
+            let t_ns = raw.log_time_ns;
+            match decode_event_owned(raw, &self.robot) {
                 Ok(Some(LogEvent::Image(img))) => {
                     // Prefer the compressed topic when both are logged (contract section 1).
                     if img.kind == ImageKind::Compressed {
@@ -610,7 +657,7 @@ impl Drive {
                 Ok(Some(event)) => return Ok(Some(event)),
                 Ok(None) => {}
                 Err(problem) => {
-                    tracing::debug!(topic = %raw.channel.topic, t_ns = raw.log_time_ns, %problem, "message skipped");
+                    tracing::debug!(topic = %topic.topic, t_ns, %problem, "message skipped");
                     *counts.problems.entry(problem.to_string()).or_default() += 1;
                 }
             }
@@ -628,6 +675,29 @@ impl Drive {
                 .any(|t| role_of(t, &self.robot) == Some(role));
             if !has {
                 return Err(missing_topic(&self.name, role, &self.robot, &seen));
+            }
+            // Present but nothing usable (wrong type or encoding, every message bad).
+            let mine: Vec<(&String, &TopicCounts)> = self
+                .counts
+                .iter()
+                .filter(|(t, _)| role_of(t, &self.robot) == Some(role))
+                .collect();
+            let usable = mine
+                .iter()
+                .any(|(_, c)| c.problems.values().sum::<u64>() < c.messages);
+            if let (false, Some(&(topic, c))) = (usable, mine.first()) {
+                let problems = c
+                    .problems
+                    .iter()
+                    .map(|(p, n)| format!("{n} × {p}"))
+                    .collect::<Vec<_>>()
+                    .join(", ");
+                return Err(LogError::UnusableTopic {
+                    path: self.name.clone(),
+                    role: role.name(),
+                    topic: topic.clone(),
+                    problems,
+                });
             }
         }
         Ok(())

@@ -73,8 +73,13 @@ impl<'a> CompressedImage<'a> {
             data: r.bytes("data")?,
         })
     }
+    /// The little-endian CDR payload (what ROS 2 writes on x86 and ARM).
     pub fn encode(&self) -> Vec<u8> {
-        let mut w = CdrWriter::default();
+        self.encode_endian(true)
+    }
+    /// The CDR payload in either byte order.
+    pub fn encode_endian(&self, little_endian: bool) -> Vec<u8> {
+        let mut w = CdrWriter::new(little_endian);
         write_header(&mut w, &self.header);
         w.string(&self.format);
         w.bytes(self.data);
@@ -107,8 +112,13 @@ impl<'a> Image<'a> {
             data: r.bytes("data")?,
         })
     }
+    /// The little-endian CDR payload (what ROS 2 writes on x86 and ARM).
     pub fn encode(&self) -> Vec<u8> {
-        let mut w = CdrWriter::default();
+        self.encode_endian(true)
+    }
+    /// The CDR payload in either byte order.
+    pub fn encode_endian(&self, little_endian: bool) -> Vec<u8> {
+        let mut w = CdrWriter::new(little_endian);
         write_header(&mut w, &self.header);
         w.u32(self.height);
         w.u32(self.width);
@@ -170,8 +180,13 @@ impl CameraInfo {
             },
         })
     }
+    /// The little-endian CDR payload (what ROS 2 writes on x86 and ARM).
     pub fn encode(&self) -> Vec<u8> {
-        let mut w = CdrWriter::default();
+        self.encode_endian(true)
+    }
+    /// The CDR payload in either byte order.
+    pub fn encode_endian(&self, little_endian: bool) -> Vec<u8> {
+        let mut w = CdrWriter::new(little_endian);
         write_header(&mut w, &self.header);
         w.u32(self.height);
         w.u32(self.width);
@@ -223,8 +238,13 @@ impl TfMessage {
         }
         Ok(Self { transforms })
     }
+    /// The little-endian CDR payload (what ROS 2 writes on x86 and ARM).
     pub fn encode(&self) -> Vec<u8> {
-        let mut w = CdrWriter::default();
+        self.encode_endian(true)
+    }
+    /// The CDR payload in either byte order.
+    pub fn encode_endian(&self, little_endian: bool) -> Vec<u8> {
+        let mut w = CdrWriter::new(little_endian);
         w.u32(self.transforms.len() as u32);
         for t in &self.transforms {
             write_header(&mut w, &t.header);
@@ -262,8 +282,13 @@ impl Imu {
             linear_acceleration_covariance: r.f64_array::<9>("linear_acceleration_covariance")?,
         })
     }
+    /// The little-endian CDR payload (what ROS 2 writes on x86 and ARM).
     pub fn encode(&self) -> Vec<u8> {
-        let mut w = CdrWriter::default();
+        self.encode_endian(true)
+    }
+    /// The CDR payload in either byte order.
+    pub fn encode_endian(&self, little_endian: bool) -> Vec<u8> {
+        let mut w = CdrWriter::new(little_endian);
         write_header(&mut w, &self.header);
         w.f64_array(&self.orientation);
         w.f64_array(&self.orientation_covariance);
@@ -302,8 +327,13 @@ impl JointState {
             effort: r.f64_seq("effort")?,
         })
     }
+    /// The little-endian CDR payload (what ROS 2 writes on x86 and ARM).
     pub fn encode(&self) -> Vec<u8> {
-        let mut w = CdrWriter::default();
+        self.encode_endian(true)
+    }
+    /// The CDR payload in either byte order.
+    pub fn encode_endian(&self, little_endian: bool) -> Vec<u8> {
+        let mut w = CdrWriter::new(little_endian);
         write_header(&mut w, &self.header);
         w.string_seq(&self.name);
         w.f64_seq(&self.position);
@@ -357,8 +387,13 @@ impl Odometry {
             twist_covariance: r.f64_array::<36>("twist.covariance")?,
         })
     }
+    /// The little-endian CDR payload (what ROS 2 writes on x86 and ARM).
     pub fn encode(&self) -> Vec<u8> {
-        let mut w = CdrWriter::default();
+        self.encode_endian(true)
+    }
+    /// The CDR payload in either byte order.
+    pub fn encode_endian(&self, little_endian: bool) -> Vec<u8> {
+        let mut w = CdrWriter::new(little_endian);
         write_header(&mut w, &self.header);
         w.string(&self.child_frame_id);
         w.f64_array(&self.position);

@@ -289,11 +289,8 @@ pub fn rosbag2_files(dir: &Path) -> Result<Vec<PathBuf>, LogError> {
         source: e,
     };
     let listed: Vec<PathBuf> = match std::fs::read_to_string(&meta) {
-        Ok(text) => text
-            .lines()
-            .map(str::trim)
-            .filter_map(|l| l.strip_prefix("- "))
-            .map(|l| l.trim().trim_matches(['"', '\'']))
+        Ok(text) => metadata_files(&text)
+            .into_iter()
             .filter(|l| l.ends_with(".mcap"))
             .map(|l| dir.join(l))
             .collect(),
@@ -316,7 +313,8 @@ pub fn rosbag2_files(dir: &Path) -> Result<Vec<PathBuf>, LogError> {
     } else {
         listed
     };
-    files.dedup();
+    let mut seen = std::collections::HashSet::new();
+    files.retain(|f| seen.insert(f.clone()));
     if files.is_empty() {
         return Err(LogError::NotADrive {
             path: dir.display().to_string(),
@@ -324,6 +322,39 @@ pub fn rosbag2_files(dir: &Path) -> Result<Vec<PathBuf>, LogError> {
         });
     }
     Ok(files)
+}
+
+/// The storage files a rosbag2 `metadata.yaml` names: the `relative_file_paths` list (block
+/// or flow style), else the `path:` of each `files` entry. Only this much YAML is read.
+pub fn metadata_files(text: &str) -> Vec<String> {
+    let unquote = |s: &str| s.trim().trim_matches(['"', '\'']).to_string();
+    let mut out = Vec::new();
+    let mut lines = text.lines().peekable();
+    while let Some(line) = lines.next() {
+        let Some(rest) = line.trim().strip_prefix("relative_file_paths:") else {
+            continue;
+        };
+        let rest = rest.trim();
+        if let Some(flow) = rest.strip_prefix('[') {
+            let flow = flow.trim_end().trim_end_matches(']');
+            out.extend(flow.split(',').map(unquote).filter(|s| !s.is_empty()));
+        } else {
+            while let Some(item) = lines.peek().and_then(|l| l.trim().strip_prefix("- ")) {
+                out.push(unquote(item));
+                lines.next();
+            }
+        }
+        break;
+    }
+    if out.is_empty() {
+        // `files: - path: NAME` entries (rosbag2 metadata version 5 and later).
+        out = text
+            .lines()
+            .filter_map(|l| l.trim().strip_prefix("- path:"))
+            .map(unquote)
+            .collect();
+    }
+    out
 }
 
 /// Finds an attachment by name through the summary section of a seekable MCAP file,
@@ -402,11 +433,17 @@ pub fn find_attachment(path: &Path, name: &str) -> Result<Option<Vec<u8>>, LogEr
 
 /// Every input of a drive, merged in log-time order (a k-way merge with one pending message
 /// per input). Attachments are passed through as they come.
+///
+/// When an input breaks (truncated, corrupt), the messages already read from every input
+/// are still returned, the other inputs are read to their end, and then the first error
+/// ends the stream.
 pub struct MergedReader {
     inputs: Vec<StreamReader>,
     pending: Vec<Option<RawMessage>>,
     primed: bool,
     attachments: Vec<(String, Vec<u8>)>,
+    /// The first error of any input, returned once every readable message is out.
+    error: Option<LogError>,
 }
 
 impl MergedReader {
@@ -417,6 +454,7 @@ impl MergedReader {
             pending: (0..n).map(|_| None).collect(),
             primed: false,
             attachments: Vec::new(),
+            error: None,
         }
     }
 
@@ -430,25 +468,39 @@ impl MergedReader {
         &self.attachments
     }
 
-    fn refill(&mut self, i: usize) -> Result<(), LogError> {
+    /// Reads input `i` up to its next message. An error is kept for later, so the message
+    /// that was just taken from this input is not lost with it.
+    fn refill(&mut self, i: usize) {
         while self.pending[i].is_none() {
-            match self.inputs[i].next_event()? {
-                None => break,
-                Some(DecodeEvent::Message(m)) => self.pending[i] = Some(m),
-                Some(DecodeEvent::Attachment { name, data }) => self.attachments.push((name, data)),
-                Some(DecodeEvent::NeedData(_)) => {}
+            match self.inputs[i].next_event() {
+                Ok(None) => break,
+                Ok(Some(DecodeEvent::Message(m))) => self.pending[i] = Some(m),
+                Ok(Some(DecodeEvent::Attachment { name, data })) => {
+                    self.attachments.push((name, data))
+                }
+                Ok(Some(DecodeEvent::NeedData(_))) => {}
+                Err(e) => {
+                    if self.error.is_none() {
+                        self.error = Some(e);
+                    }
+                    break;
+                }
             }
         }
-        Ok(())
     }
 
     /// Reads until the first message of every input is known (so attachments written at the
-    /// start are seen).
+    /// start are seen). Fails only when an input broke before any message could be read.
     pub fn prime(&mut self) -> Result<(), LogError> {
         if !self.primed {
             self.primed = true;
             for i in 0..self.inputs.len() {
-                self.refill(i)?;
+                self.refill(i);
+            }
+        }
+        if self.pending.iter().all(Option::is_none) {
+            if let Some(e) = self.error.take() {
+                return Err(e);
             }
         }
         Ok(())
@@ -464,10 +516,13 @@ impl MergedReader {
             .filter_map(|(i, m)| m.as_ref().map(|m| (m.log_time_ns, i)))
             .min();
         let Some((_, i)) = next else {
-            return Ok(None);
+            return match self.error.take() {
+                Some(e) => Err(e),
+                None => Ok(None),
+            };
         };
         let out = self.pending[i].take();
-        self.refill(i)?;
+        self.refill(i);
         Ok(out)
     }
 }
