@@ -64,7 +64,13 @@ fn simulate_then_inspect() {
     let o = terramem(&["inspect", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", text(&o));
     let t = String::from_utf8_lossy(&o.stdout);
-    for needle in ["/imu/data", "/odom", "/joint_states", "sensor_msgs/msg/CompressedImage", "160×120"] {
+    for needle in [
+        "/imu/data",
+        "/odom",
+        "/joint_states",
+        "sensor_msgs/msg/CompressedImage",
+        "160×120",
+    ] {
         assert!(t.contains(needle), "`{needle}` not in:\n{t}");
     }
     assert!(!t.contains("MISSING"), "{t}");
@@ -87,9 +93,16 @@ fn simulate_then_inspect() {
 
 #[test]
 fn inspect_refuses_a_log_without_odom() {
-    let msgs: Vec<Msg> = drive(0.5).into_iter().filter(|m| m.topic != "/odom").collect();
+    let msgs: Vec<Msg> = drive(0.5)
+        .into_iter()
+        .filter(|m| m.topic != "/odom")
+        .collect();
     let dir = tempfile::tempdir().unwrap();
-    let p = save(dir.path(), "noodom.mcap", &mcap_bytes(&msgs, &Layout::default()));
+    let p = save(
+        dir.path(),
+        "noodom.mcap",
+        &mcap_bytes(&msgs, &Layout::default()),
+    );
     let o = terramem(&["inspect", p.to_str().unwrap()]);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);

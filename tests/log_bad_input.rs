@@ -8,7 +8,9 @@ use std::sync::Arc;
 use terramem::log::cdr::CdrWriter;
 use terramem::log::inspect::{inspect, InspectReport};
 use terramem::log::msg::{CompressedImage, Header, Image, Imu, JointState, MsgType, Odometry};
-use terramem::log::{raw_to_rgb, Drive, DriveOptions, ImageKind, ImageMsg, LogError, LogEvent, Role};
+use terramem::log::{
+    raw_to_rgb, Drive, DriveOptions, ImageKind, ImageMsg, LogError, LogEvent, Role,
+};
 use terramem::robot::RobotError;
 
 /// Reads a drive to its end: (events by kind name, the error that ended it).
@@ -42,7 +44,7 @@ fn count(events: &[LogEvent], k: &str) -> usize {
     events.iter().filter(|e| kind(e) == k).count()
 }
 
-fn role<'a>(r: &'a InspectReport, role: Role) -> &'a terramem::log::inspect::RoleReport {
+fn role(r: &InspectReport, role: Role) -> &terramem::log::inspect::RoleReport {
     r.roles.iter().find(|x| x.role == role).unwrap()
 }
 
@@ -51,7 +53,12 @@ fn topic<'a>(r: &'a InspectReport, t: &str) -> &'a terramem::log::inspect::Topic
 }
 
 /// A fixture drive written to a temp file.
-fn fixture(dir: &tempfile::TempDir, name: &str, msgs: &[Msg], layout: &Layout) -> std::path::PathBuf {
+fn fixture(
+    dir: &tempfile::TempDir,
+    name: &str,
+    msgs: &[Msg],
+    layout: &Layout,
+) -> std::path::PathBuf {
     save(dir.path(), name, &mcap_bytes(msgs, layout))
 }
 
@@ -89,7 +96,12 @@ fn truncated_file_reads_up_to_the_cut_then_says_so() {
     assert_eq!(*messages_read, events.len() as u64);
     assert!(*offset <= (full.len() * 6 / 10) as u64 && *offset > 0);
     let msg = err.to_string();
-    for needle in ["cut.mcap", "truncated", "cut short", &format!("after {messages_read} messages")] {
+    for needle in [
+        "cut.mcap",
+        "truncated",
+        "cut short",
+        &format!("after {messages_read} messages"),
+    ] {
         assert!(msg.contains(needle), "`{needle}` not in: {msg}");
     }
 
@@ -187,7 +199,11 @@ fn message_encoding_we_do_not_read_is_skipped_and_reported() {
     let report = inspect(path.to_str().unwrap(), None).unwrap();
     let imu = role(&report, Role::Imu);
     assert!(!imu.ok);
-    assert!(imu.detail.contains("wrong encoding") && imu.detail.contains("protobuf"), "{}", imu.detail);
+    assert!(
+        imu.detail.contains("wrong encoding") && imu.detail.contains("protobuf"),
+        "{}",
+        imu.detail
+    );
     assert!(role(&report, Role::Odom).ok);
 }
 
@@ -207,11 +223,18 @@ fn schema_we_do_not_read_is_skipped_and_reported() {
     let c = &drive.counts()["/imu/data"];
     let (problem, n) = c.problems.iter().next().unwrap();
     assert_eq!(*n, 100);
-    assert!(problem.contains("std_msgs/msg/String") && problem.contains("imu"), "{problem}");
+    assert!(
+        problem.contains("std_msgs/msg/String") && problem.contains("imu"),
+        "{problem}"
+    );
     let report = inspect(path.to_str().unwrap(), None).unwrap();
     let imu = role(&report, Role::Imu);
     assert!(!imu.ok);
-    assert!(imu.detail.contains("wrong type") && imu.detail.contains("std_msgs/msg/String"), "{}", imu.detail);
+    assert!(
+        imu.detail.contains("wrong type") && imu.detail.contains("std_msgs/msg/String"),
+        "{}",
+        imu.detail
+    );
 }
 
 #[test]
@@ -246,7 +269,10 @@ fn short_and_absurd_joint_states_are_counted_not_fatal() {
     assert_eq!(c.messages, 50);
     assert_eq!(c.problems.values().sum::<u64>(), 3);
     let keys: Vec<&String> = c.problems.keys().collect();
-    assert!(keys.iter().all(|k| k.starts_with("undecodable CDR")), "{keys:?}");
+    assert!(
+        keys.iter().all(|k| k.starts_with("undecodable CDR")),
+        "{keys:?}"
+    );
     // The count of `name` sits at payload offset 20: header 4 + stamp 8 + frame_id 5,
     // aligned to 4.
     assert!(
@@ -254,14 +280,24 @@ fn short_and_absurd_joint_states_are_counted_not_fatal() {
             .any(|k| k.contains("4294967295") && k.contains("`name` at offset 20")),
         "{keys:?}"
     );
-    assert!(keys.iter().any(|k| k.contains("shorter than the 4-byte encapsulation header")), "{keys:?}");
+    assert!(
+        keys.iter()
+            .any(|k| k.contains("shorter than the 4-byte encapsulation header")),
+        "{keys:?}"
+    );
     assert!(keys.iter().any(|k| k.contains("`effort`")), "{keys:?}");
     drive.check_roles().unwrap();
     let report = inspect(path.to_str().unwrap(), None).unwrap();
     let w = role(&report, Role::Wheels);
     assert!(w.ok, "{}", w.detail);
     assert!(w.detail.contains("skipped"), "{}", w.detail);
-    assert_eq!(topic(&report, "/joint_states").problems.values().sum::<u64>(), 3);
+    assert_eq!(
+        topic(&report, "/joint_states")
+            .problems
+            .values()
+            .sum::<u64>(),
+        3
+    );
 }
 
 fn raw_image(encoding: &str, width: u32, height: u32, step: u32, data: &[u8]) -> Vec<u8> {
@@ -310,10 +346,22 @@ fn raw_image_with_wrong_size_or_encoding_is_counted() {
     }
     let c = &drive.counts()["/camera/image_raw"];
     assert_eq!(c.problems.len(), 2, "{:?}", c.problems);
-    assert!(c.problems.keys().any(|k| k.starts_with("bad image") && k.contains("95") && k.contains("96")));
-    assert!(c.problems.keys().any(|k| k.contains("yuv422") && k.contains("mono8")));
+    assert!(c
+        .problems
+        .keys()
+        .any(|k| k.starts_with("bad image") && k.contains("95") && k.contains("96")));
+    assert!(c
+        .problems
+        .keys()
+        .any(|k| k.contains("yuv422") && k.contains("mono8")));
     let report = inspect(path.to_str().unwrap(), None).unwrap();
-    assert_eq!(topic(&report, "/camera/image_raw").problems.values().sum::<u64>(), 2);
+    assert_eq!(
+        topic(&report, "/camera/image_raw")
+            .problems
+            .values()
+            .sum::<u64>(),
+        2
+    );
     assert!(role(&report, Role::Camera).ok);
 }
 
@@ -338,7 +386,10 @@ fn image_decoders_name_what_is_wrong() {
         payload: raw.encode(),
     };
     let e = msg.decode().unwrap_err().to_string();
-    assert!(e.contains("95") && e.contains("96") && e.contains("/camera/image_raw") && e.contains("42"), "{e}");
+    assert!(
+        e.contains("95") && e.contains("96") && e.contains("/camera/image_raw") && e.contains("42"),
+        "{e}"
+    );
 
     let yuv = Image {
         encoding: "yuv422".into(),
@@ -370,7 +421,10 @@ fn image_decoders_name_what_is_wrong() {
         payload: tiff.encode(),
     };
     let e = msg.decode().unwrap_err().to_string();
-    assert!(e.contains("tiff") && e.contains("jpeg") && e.contains("/cam"), "{e}");
+    assert!(
+        e.contains("tiff") && e.contains("jpeg") && e.contains("/cam"),
+        "{e}"
+    );
     // A JPEG label on bytes that are not a JPEG.
     let junk = CompressedImage {
         header: Header::default(),
@@ -388,7 +442,11 @@ fn image_decoders_name_what_is_wrong() {
 fn compressed_image_with_unknown_format_is_counted() {
     let mut msgs = drive(1.0);
     let mut n = 0;
-    for m in msgs.iter_mut().filter(|m| m.topic == "/camera/image_raw/compressed").take(2) {
+    for m in msgs
+        .iter_mut()
+        .filter(|m| m.topic == "/camera/image_raw/compressed")
+        .take(2)
+    {
         *m = camera(m.t_ns, "tiff");
         n += 1;
     }
@@ -399,7 +457,13 @@ fn compressed_image_with_unknown_format_is_counted() {
     let (events, _) = read_all(&mut drive);
     assert_eq!(count(&events, "image"), 8);
     let c = &drive.counts()["/camera/image_raw/compressed"];
-    assert_eq!(c.problems.iter().map(|(k, v)| (k.contains("tiff"), *v)).collect::<Vec<_>>(), vec![(true, 2)]);
+    assert_eq!(
+        c.problems
+            .iter()
+            .map(|(k, v)| (k.contains("tiff"), *v))
+            .collect::<Vec<_>>(),
+        vec![(true, 2)]
+    );
 }
 
 #[test]
@@ -448,8 +512,13 @@ fn non_finite_readings_are_counted_and_skipped() {
                 linear_acceleration,
                 angular_velocity,
                 ..
-            } => assert!(linear_acceleration.iter().chain(angular_velocity).all(|x| x.is_finite())),
-            LogEvent::Wheels { velocity, effort, .. } => {
+            } => assert!(linear_acceleration
+                .iter()
+                .chain(angular_velocity)
+                .all(|x| x.is_finite())),
+            LogEvent::Wheels {
+                velocity, effort, ..
+            } => {
                 assert!(velocity.iter().chain(effort).all(|x| x.is_finite()))
             }
             _ => {}
@@ -490,14 +559,23 @@ fn timestamps_going_backwards_are_skipped() {
         assert!(e.t_ns() > last);
         last = e.t_ns();
     }
-    assert_eq!(drive.counts()["/imu/data"].problems["timestamp goes backwards"], 2);
+    assert_eq!(
+        drive.counts()["/imu/data"].problems["timestamp goes backwards"],
+        2
+    );
     let report = inspect(path.to_str().unwrap(), None).unwrap();
-    assert_eq!(topic(&report, "/imu/data").problems["timestamp goes backwards"], 2);
+    assert_eq!(
+        topic(&report, "/imu/data").problems["timestamp goes backwards"],
+        2
+    );
 }
 
 #[test]
 fn log_without_imu_is_refused_naming_it() {
-    let msgs: Vec<Msg> = drive(1.0).into_iter().filter(|m| m.topic != "/imu/data").collect();
+    let msgs: Vec<Msg> = drive(1.0)
+        .into_iter()
+        .filter(|m| m.topic != "/imu/data")
+        .collect();
     let dir = tempfile::tempdir().unwrap();
     let path = fixture(&dir, "noimu.mcap", &msgs, &Layout::default());
     let mut drive = open(&path);
@@ -506,7 +584,14 @@ fn log_without_imu_is_refused_naming_it() {
     let e = drive.check_roles().unwrap_err();
     assert!(matches!(e, LogError::MissingTopic { role: "imu", .. }));
     let msg = e.to_string();
-    for needle in ["/imu/data", "noimu.mcap", "/odom", "/joint_states", "/camera/image_raw/compressed", "/tf_static"] {
+    for needle in [
+        "/imu/data",
+        "noimu.mcap",
+        "/odom",
+        "/joint_states",
+        "/camera/image_raw/compressed",
+        "/tf_static",
+    ] {
         assert!(msg.contains(needle), "`{needle}` not in: {msg}");
     }
     let report = inspect(path.to_str().unwrap(), None).unwrap();
@@ -527,12 +612,18 @@ fn no_robot_anywhere_asks_for_robot_flag() {
         .unwrap();
     assert!(matches!(e, LogError::NoRobot { .. }));
     let msg = e.to_string();
-    assert!(msg.contains("--robot") && msg.contains("norobot.mcap"), "{msg}");
+    assert!(
+        msg.contains("--robot") && msg.contains("norobot.mcap"),
+        "{msg}"
+    );
     // inspect still lists the topics, and says the roles are unknown.
     let report = inspect(path.to_str().unwrap(), None).unwrap();
     assert!(report.robot.is_none());
     assert_eq!(report.topics.len(), 6);
-    assert!(report.roles.iter().all(|r| !r.ok && r.detail.contains("--robot")));
+    assert!(report
+        .roles
+        .iter()
+        .all(|r| !r.ok && r.detail.contains("--robot")));
 }
 
 const ROBOT: &str = r#"
@@ -571,7 +662,9 @@ fn wrong_robot_files_name_field_and_file() {
         assert!(matches!(e, LogError::Robot(_)), "{e:?}");
         let msg = e.to_string();
         assert!(msg.contains(field) && msg.contains(name), "{name}: {msg}");
-        let e = inspect(log.to_str().unwrap(), Some(&robot)).unwrap_err().to_string();
+        let e = inspect(log.to_str().unwrap(), Some(&robot))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains(field) && e.contains(name), "{name}: {e}");
     }
     // A robot file that does not exist.
@@ -617,7 +710,12 @@ fn wrong_attached_robot_names_the_field() {
         .unwrap();
     assert!(matches!(e, LogError::AttachedRobot { .. }));
     let msg = e.to_string();
-    assert!(msg.contains("tire_slip_constant") && msg.contains("badatt.mcap") && msg.contains("attachment"), "{msg}");
+    assert!(
+        msg.contains("tire_slip_constant")
+            && msg.contains("badatt.mcap")
+            && msg.contains("attachment"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -639,27 +737,44 @@ fn missing_wheel_joint_is_named() {
     let (events, _) = read_all(&mut drive);
     assert_eq!(count(&events, "wheels"), 0);
     let c = &drive.counts()["/joint_states"];
-    assert_eq!(c.problems["wheel joint `rear_left_wheel` missing from JointState"], 50);
+    assert_eq!(
+        c.problems["wheel joint `rear_left_wheel` missing from JointState"],
+        50
+    );
     let report = inspect(path.to_str().unwrap(), None).unwrap();
     let w = role(&report, Role::Wheels);
     assert!(!w.ok);
-    assert!(w.detail.contains("`rear_left_wheel`") && w.detail.contains("missing"), "{}", w.detail);
+    assert!(
+        w.detail.contains("`rear_left_wheel`") && w.detail.contains("missing"),
+        "{}",
+        w.detail
+    );
     assert!(w.detail.contains("rear_right_wheel"), "{}", w.detail);
 }
 
 #[test]
 fn not_an_mcap_at_all() {
     let dir = tempfile::tempdir().unwrap();
-    let path = save(dir.path(), "notes.mcap", b"these are not the bytes you are looking for");
+    let path = save(
+        dir.path(),
+        "notes.mcap",
+        b"these are not the bytes you are looking for",
+    );
     let e = Drive::open(path.to_str().unwrap(), &DriveOptions::default())
         .err()
         .unwrap();
     let msg = e.to_string();
     assert!(matches!(e, LogError::Mcap { .. }), "{e:?}");
-    assert!(msg.contains("notes.mcap") && msg.contains("not an MCAP"), "{msg}");
-    let e = Drive::open(dir.path().join("absent.mcap").to_str().unwrap(), &DriveOptions::default())
-        .err()
-        .unwrap();
+    assert!(
+        msg.contains("notes.mcap") && msg.contains("not an MCAP"),
+        "{msg}"
+    );
+    let e = Drive::open(
+        dir.path().join("absent.mcap").to_str().unwrap(),
+        &DriveOptions::default(),
+    )
+    .err()
+    .unwrap();
     assert!(matches!(e, LogError::Io { .. }) && e.to_string().contains("absent.mcap"));
     // A folder without metadata.yaml is not a drive.
     let e = Drive::open(dir.path().to_str().unwrap(), &DriveOptions::default())

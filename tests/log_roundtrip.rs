@@ -151,26 +151,24 @@ fn camera_info() -> impl Strategy<Value = CameraInfo> {
         ),
     )
         .prop_map(
-            |((header, height, width, distortion_model, d), (k, r, p), (bx, by), roi)| {
-                CameraInfo {
-                    header,
-                    height,
-                    width,
-                    distortion_model,
-                    d,
-                    k,
-                    r,
-                    p,
-                    binning_x: bx,
-                    binning_y: by,
-                    roi: RegionOfInterest {
-                        x_offset: roi.0,
-                        y_offset: roi.1,
-                        height: roi.2,
-                        width: roi.3,
-                        do_rectify: roi.4,
-                    },
-                }
+            |((header, height, width, distortion_model, d), (k, r, p), (bx, by), roi)| CameraInfo {
+                header,
+                height,
+                width,
+                distortion_model,
+                d,
+                k,
+                r,
+                p,
+                binning_x: bx,
+                binning_y: by,
+                roi: RegionOfInterest {
+                    x_offset: roi.0,
+                    y_offset: roi.1,
+                    height: roi.2,
+                    width: roi.3,
+                    do_rectify: roi.4,
+                },
             },
         )
 }
@@ -569,7 +567,8 @@ fn header_fields(w: &mut CdrWriter) {
 #[test]
 fn huge_sequence_lengths_are_refused_without_allocating() {
     type Decoder = fn(&[u8]) -> Result<(), CdrError>;
-    let cases: Vec<(&str, Decoder, Box<dyn Fn(&mut CdrWriter)>)> = vec![
+    type Prefix = Box<dyn Fn(&mut CdrWriter)>;
+    let cases: Vec<(&str, Decoder, Prefix)> = vec![
         (
             "header.frame_id",
             |b| Imu::decode(b).map(|_| ()),

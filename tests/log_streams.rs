@@ -48,7 +48,11 @@ fn inspect_reads_a_pipe() {
     });
     let out = child.wait_with_output().unwrap();
     writer.join().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["path"], "-");
     assert!(report["error"].is_null());
@@ -97,10 +101,11 @@ fn follow(compression: Option<mcap::Compression>) {
     let path = growing.to_str().unwrap().to_string();
     let reader = std::thread::spawn(move || events_of(&path, &options));
     // Pieces of odd sizes, so records and chunks are split anywhere.
+    let base = bytes.len() / 25;
     let mut at = 0;
     let mut k = 0;
     while at < bytes.len() {
-        let n = [1, 7, 3000, 11_111, 20_000][k % 5].min(bytes.len() - at);
+        let n = [1, 7, base / 2, base, 2 * base][k % 5].min(bytes.len() - at);
         f.write_all(&bytes[at..at + n]).unwrap();
         f.flush().unwrap();
         at += n;
@@ -139,7 +144,10 @@ fn follow_gives_up_after_idle_time_with_a_truncation_error() {
     assert!(n > 0);
     assert!(err.to_string().contains("truncated"), "{err}");
     let waited = started.elapsed();
-    assert!(waited >= Duration::from_millis(300) && waited < Duration::from_secs(5), "{waited:?}");
+    assert!(
+        waited >= Duration::from_millis(300) && waited < Duration::from_secs(5),
+        "{waited:?}"
+    );
 }
 
 const METADATA: &str = "rosbag2_bagfile_information:
@@ -198,10 +206,8 @@ fn metadata_yaml_lists_storage_files() {
 fn rosbag2_folder_is_merged_in_log_time_order() {
     let msgs = drive(2.0);
     // Interleaved: every other message in each file, so times alternate between files.
-    let (a, b): (Vec<(usize, Msg)>, Vec<(usize, Msg)>) =
-        msgs.iter().cloned().enumerate().partition(|(i, _)| i % 2 == 0);
-    let a: Vec<Msg> = a.into_iter().map(|(_, m)| m).collect();
-    let b: Vec<Msg> = b.into_iter().map(|(_, m)| m).collect();
+    let a: Vec<Msg> = msgs.iter().step_by(2).cloned().collect();
+    let b: Vec<Msg> = msgs.iter().skip(1).step_by(2).cloned().collect();
     let dir = tempfile::tempdir().unwrap();
     save(dir.path(), "a.mcap", &mcap_bytes(&a, &Layout::default()));
     let layout_b = Layout {
@@ -217,14 +223,20 @@ fn rosbag2_folder_is_merged_in_log_time_order() {
         std::fs::write(dir.path().join("metadata.yaml"), meta).unwrap();
         let got = events_of(dir.path().to_str().unwrap(), &DriveOptions::default());
         assert_eq!(got.len(), msgs.len(), "{name}");
-        assert!(got.windows(2).all(|w| w[0].0 <= w[1].0), "{name}: not in log-time order");
+        assert!(
+            got.windows(2).all(|w| w[0].0 <= w[1].0),
+            "{name}: not in log-time order"
+        );
         let mut expect: Vec<i64> = msgs.iter().map(|m| m.t_ns as i64).collect();
         expect.sort();
-        assert_eq!(got.iter().map(|g| g.0).collect::<Vec<_>>(), expect, "{name}");
+        assert_eq!(
+            got.iter().map(|g| g.0).collect::<Vec<_>>(),
+            expect,
+            "{name}"
+        );
     }
     // The same folder read through inspect counts every message once.
-    let report =
-        terramem::log::inspect::inspect(dir.path().to_str().unwrap(), None).unwrap();
+    let report = terramem::log::inspect::inspect(dir.path().to_str().unwrap(), None).unwrap();
     let total: u64 = report.topics.iter().map(|t| t.messages).sum();
     assert_eq!(total, msgs.len() as u64);
     assert!(report.roles.iter().all(|r| r.ok), "{:?}", report.roles);

@@ -324,7 +324,11 @@ mod tests {
         r.u8("a").unwrap();
         assert!(matches!(
             r.f64_seq("d"),
-            Err(CdrError::AbsurdLength { offset: 8, count: 1000, .. })
+            Err(CdrError::AbsurdLength {
+                offset: 8,
+                count: 1000,
+                ..
+            })
         ));
     }
 

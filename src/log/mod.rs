@@ -259,7 +259,11 @@ pub fn raw_to_rgb(raw: &Image<'_>) -> Result<image::RgbImage, String> {
         "rgb8" | "bgr8" => 3,
         "rgba8" | "bgra8" => 4,
         "mono8" => 1,
-        other => return Err(format!("unknown encoding `{other}`: {RAW_ENCODINGS} are read")),
+        other => {
+            return Err(format!(
+                "unknown encoding `{other}`: {RAW_ENCODINGS} are read"
+            ))
+        }
     };
     let (w, h, step) = (raw.width as usize, raw.height as usize, raw.step as usize);
     let expected = h.checked_mul(step).ok_or("height × step overflows")?;
@@ -288,6 +292,8 @@ pub fn raw_to_rgb(raw: &Image<'_>) -> Result<image::RgbImage, String> {
 }
 
 /// A decoded message, by role. Times are the log time in nanoseconds.
+// CameraInfo is stored inline: events are moved once each, and boxing would change the API.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum LogEvent {
     Image(ImageMsg),
@@ -374,6 +380,7 @@ fn image_event(raw: &RawMessage, kind: ImageKind, payload: Vec<u8>) -> LogEvent 
 }
 
 /// A decoded message, or a checked image whose payload the caller attaches.
+#[allow(clippy::large_enum_variant)] // returned once per message, never stored
 enum Decoded {
     Event(LogEvent),
     Image(ImageKind),

@@ -86,8 +86,7 @@ pub fn mcap_bytes(msgs: &[Msg], layout: &Layout) -> Vec<u8> {
         .unwrap();
     }
     let mut channels: HashMap<(String, String, String), u16> = HashMap::new();
-    let mut seq = 0u32;
-    for m in msgs {
+    for (seq, m) in (1u32..).zip(msgs) {
         let key = (m.topic.clone(), m.schema.clone(), m.encoding.clone());
         let id = match channels.get(&key) {
             Some(id) => *id,
@@ -102,7 +101,6 @@ pub fn mcap_bytes(msgs: &[Msg], layout: &Layout) -> Vec<u8> {
                 id
             }
         };
-        seq += 1;
         w.write_to_known_channel(
             &mcap::records::MessageHeader {
                 channel_id: id,
@@ -168,7 +166,8 @@ pub fn odom(t_ns: u64, x: f64, speed: f64) -> Msg {
 pub fn jpeg() -> &'static [u8] {
     static JPEG: OnceLock<Vec<u8>> = OnceLock::new();
     JPEG.get_or_init(|| {
-        let img = image::RgbImage::from_fn(32, 24, |x, y| image::Rgb([x as u8 * 8, y as u8 * 10, 90]));
+        let img =
+            image::RgbImage::from_fn(32, 24, |x, y| image::Rgb([x as u8 * 8, y as u8 * 10, 90]));
         let mut out = Cursor::new(Vec::new());
         img.write_to(&mut out, image::ImageFormat::Jpeg).unwrap();
         out.into_inner()
