@@ -30,7 +30,7 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
 }
 
 /// A flag set by Ctrl-C: long work checks it and stops after saving what it has.
-fn stop_flag() -> Arc<AtomicBool> {
+pub(crate) fn stop_flag() -> Arc<AtomicBool> {
     static FLAG: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
     FLAG.get_or_init(|| {
         let flag = Arc::new(AtomicBool::new(false));
@@ -59,7 +59,7 @@ fn progress_bar(len: u64, what: &str) -> ProgressBar {
     pb
 }
 
-fn cmd_simulate(params: &SimParams, out: &std::path::Path) -> Result<ExitCode> {
+pub(crate) fn cmd_simulate(params: &SimParams, out: &std::path::Path) -> Result<ExitCode> {
     let stop = stop_flag();
     let pb = progress_bar(1000, "simulate");
     let started = std::time::Instant::now();
@@ -158,6 +158,41 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// On a fresh machine: simulate a training and a test drive (if logs/ lacks them), build a
+    /// bank from the first, predict and score the second, and say where the results are.
+    Demo {
+        /// Where the drives go.
+        #[arg(long, default_value = "logs")]
+        logs: PathBuf,
+        /// Where the bank goes.
+        #[arg(long, default_value = "exemplars/demo")]
+        bank: PathBuf,
+        /// Where predictions and pictures go.
+        #[arg(long, default_value = "out/demo")]
+        out: PathBuf,
+        /// Length of each simulated drive (s).
+        #[arg(long, default_value_t = 40.0)]
+        seconds: f64,
+        /// Real terrain photos for the simulator (DIR/<kind>/*.png).
+        #[arg(long)]
+        textures: Option<PathBuf>,
+    },
+    /// Reproduce the paper's protocol on simulated drives: train on 5 drives, test on 5
+    /// companion drives, for each cluster count and learner.
+    Paper {
+        /// Work folder for the drives and banks.
+        #[arg(long, default_value = "out/paper")]
+        dir: PathBuf,
+        #[arg(long)]
+        textures: Option<PathBuf>,
+        #[arg(long, value_delimiter = ',', default_value = "40")]
+        clusters: Vec<usize>,
+        /// Seconds per drive.
+        #[arg(long, default_value_t = 30.0)]
+        seconds: f64,
+        #[arg(long)]
+        json: bool,
+    },
     /// Record a simulated drive (MCAP, as `ros2 bag record` writes it) and its truth file.
     Simulate {
         /// Output MCAP file; the truth goes beside it as NAME.truth.json.
@@ -192,6 +227,20 @@ pub fn run() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
         Command::Inspect { log, robot, json } => cmd_inspect(&log, robot, json),
+        Command::Demo {
+            logs,
+            bank,
+            out,
+            seconds,
+            textures,
+        } => crate::demo::run(&logs, &bank, &out, seconds, textures),
+        Command::Paper {
+            dir,
+            textures,
+            clusters,
+            seconds,
+            json,
+        } => cmd_paper(&dir, textures, clusters, seconds, json),
         Command::Replay {
             logs,
             bank,
@@ -263,7 +312,7 @@ pub fn run() -> Result<ExitCode> {
     }
 }
 
-fn cmd_inspect(log: &str, robot: Option<PathBuf>, json: bool) -> Result<ExitCode> {
+pub(crate) fn cmd_inspect(log: &str, robot: Option<PathBuf>, json: bool) -> Result<ExitCode> {
     let report =
         inspect::inspect(log, robot.as_deref()).with_context(|| format!("inspecting {log}"))?;
     // `writeln!`, not `println!`: a closed pipe (`| head`) is an error main handles, not a
@@ -386,7 +435,7 @@ fn cmd_labels(
     })
 }
 
-fn cmd_replay(
+pub(crate) fn cmd_replay(
     logs: &[String],
     bank_dir: &std::path::Path,
     params: &ReplayParams,
@@ -436,7 +485,7 @@ fn cmd_replay(
     Ok(ExitCode::SUCCESS)
 }
 
-fn cmd_eval(
+pub(crate) fn cmd_eval(
     bank_dir: &std::path::Path,
     logs: &[String],
     params: &EvalParams,
@@ -496,5 +545,35 @@ fn cmd_eval(
         );
         print!("{}", render_table(&scores));
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_paper(
+    dir: &std::path::Path,
+    textures: Option<PathBuf>,
+    clusters: Vec<usize>,
+    seconds: f64,
+    json: bool,
+) -> Result<ExitCode> {
+    use terramem::eval::protocol;
+    let p = protocol::ProtocolParams {
+        seconds,
+        textures,
+        clusters,
+        ..Default::default()
+    };
+    let stop = stop_flag();
+    let started = std::time::Instant::now();
+    eprintln!(
+        "paper protocol in {} (drives are made once and reused)",
+        dir.display()
+    );
+    let rows = protocol::run(dir, &p, &stop).context("running the paper's protocol")?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    } else {
+        print!("{}", protocol::render_markdown(&rows));
+    }
+    eprintln!("done in {:.0} s", started.elapsed().as_secs_f64());
     Ok(ExitCode::SUCCESS)
 }

@@ -23,7 +23,9 @@ fn text(o: &Output) -> String {
 }
 
 /// Every command that `--help` lists; each is exercised by a test.
-const WORKING: [&str; 6] = ["demo", "eval", "inspect", "labels", "replay", "simulate"];
+const WORKING: [&str; 7] = [
+    "demo", "eval", "inspect", "labels", "paper", "replay", "simulate",
+];
 
 #[test]
 fn help_lists_only_working_commands() {

@@ -62,11 +62,18 @@ pub struct ProtocolRow {
 }
 
 /// Makes the ten drives (if missing) under `dir`: `train-K.mcap` and `test-K.mcap`.
-pub fn make_drives(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<(Vec<String>, Vec<String>), Error> {
+pub fn make_drives(
+    dir: &Path,
+    p: &ProtocolParams,
+    stop: &AtomicBool,
+) -> Result<(Vec<String>, Vec<String>), Error> {
     let mut train = Vec::new();
     let mut test = Vec::new();
     for (k, kinds) in paper_terrains().iter().enumerate() {
-        for (role, list, offset, lighting) in [("train", &mut train, 0u64, 1.0f32), ("test", &mut test, 100, 0.85)] {
+        for (role, list, offset, lighting) in [
+            ("train", &mut train, 0u64, 1.0f32),
+            ("test", &mut test, 100, 0.85),
+        ] {
             let seed = p.seed * 1000 + k as u64 + offset;
             let out = dir.join(format!("{role}-{}.mcap", k + 1));
             if !out.exists() {
@@ -90,11 +97,16 @@ pub fn make_drives(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<
 
 /// Runs the protocol for every learner and cluster count.
 pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Vec<ProtocolRow>, Error> {
-    std::fs::create_dir_all(dir).map_err(|e| Error::Other(format!("creating {}: {e}", dir.display())))?;
+    std::fs::create_dir_all(dir)
+        .map_err(|e| Error::Other(format!("creating {}: {e}", dir.display())))?;
     let (train, test) = make_drives(dir, p, stop)?;
     let mut rows = Vec::new();
     for &clusters in &p.clusters {
-        let learner_bank = if p.learners.contains(&Learner::Tree) { Learner::Tree } else { Learner::Fcm };
+        let learner_bank = if p.learners.contains(&Learner::Tree) {
+            Learner::Tree
+        } else {
+            Learner::Fcm
+        };
         let params = ReplayParams {
             clusters,
             learner: learner_bank,
@@ -115,7 +127,14 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Vec<Prot
             let score = |logs: &[String]| -> Result<DriveScore, Error> {
                 let mut all = Vec::new();
                 for log in logs {
-                    all.push(evaluate_drive(&bank, log, &eval, stop, &mut |_| Ok(()), &mut |_| {})?);
+                    all.push(evaluate_drive(
+                        &bank,
+                        log,
+                        &eval,
+                        stop,
+                        &mut |_| Ok(()),
+                        &mut |_| {},
+                    )?);
                 }
                 Ok(total(&all))
             };
@@ -139,7 +158,12 @@ pub fn render_markdown(rows: &[ProtocolRow]) -> String {
     for r in rows {
         let t = &r.test;
         let truth = t.truth.as_ref().map_or("–".into(), |tr| {
-            format!("{} / {} / {}", pct(tr[0].error), pct(tr[1].error), pct(tr[2].error))
+            format!(
+                "{} / {} / {}",
+                pct(tr[0].error),
+                pct(tr[1].error),
+                pct(tr[2].error)
+            )
         });
         s.push_str(&format!(
             "| {:?} | {} | {} | {} | {} | {} | {} | {} / {} / {} | {} |\n",
