@@ -190,6 +190,9 @@ enum Command {
         /// Seconds per drive.
         #[arg(long, default_value_t = 30.0)]
         seconds: f64,
+        /// Chip features by name (default: the paper's five).
+        #[arg(long, value_delimiter = ',')]
+        features: Option<Vec<String>>,
         #[arg(long)]
         json: bool,
     },
@@ -239,8 +242,9 @@ pub fn run() -> Result<ExitCode> {
             textures,
             clusters,
             seconds,
+            features,
             json,
-        } => cmd_paper(&dir, textures, clusters, seconds, json),
+        } => cmd_paper(&dir, textures, clusters, seconds, features, json),
         Command::Replay {
             logs,
             bank,
@@ -553,13 +557,24 @@ fn cmd_paper(
     textures: Option<PathBuf>,
     clusters: Vec<usize>,
     seconds: f64,
+    features: Option<Vec<String>>,
     json: bool,
 ) -> Result<ExitCode> {
     use terramem::eval::protocol;
+    let features = match features {
+        Some(names) => Some(
+            terramem::features::FeatureParams::default()
+                .feature_names(&names)
+                .check()
+                .context("--features")?,
+        ),
+        None => None,
+    };
     let p = protocol::ProtocolParams {
         seconds,
         textures,
         clusters,
+        features,
         ..Default::default()
     };
     let stop = stop_flag();

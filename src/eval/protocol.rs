@@ -35,6 +35,8 @@ pub struct ProtocolParams {
     pub clusters: Vec<usize>,
     pub learners: Vec<Learner>,
     pub seed: u64,
+    /// Chip features; the paper's five when `None`.
+    pub features: Option<crate::features::FeatureConfig>,
 }
 
 impl Default for ProtocolParams {
@@ -48,6 +50,7 @@ impl Default for ProtocolParams {
             clusters: vec![40],
             learners: vec![Learner::Fcm, Learner::Tree],
             seed: 1,
+            features: None,
         }
     }
 }
@@ -107,12 +110,15 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Vec<Prot
         } else {
             Learner::Fcm
         };
-        let params = ReplayParams {
+        let mut params = ReplayParams {
             clusters,
             learner: learner_bank,
             seed: p.seed,
             ..ReplayParams::default()
         };
+        if let Some(f) = &p.features {
+            params.features = f.clone();
+        }
         let bank_dir = dir.join(format!("bank-{clusters}"));
         let _ = std::fs::remove_dir_all(&bank_dir);
         let (bank, _) = replay(&train, &bank_dir, &params, stop, &mut |_, _| {})?;
