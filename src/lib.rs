@@ -17,6 +17,7 @@ pub mod labels;
 pub mod log;
 pub mod robot;
 pub mod sim;
+pub mod viz;
 pub mod vti;
 
 /// Writes a file atomically: a temp file in the same folder, fsync, rename over the target,
