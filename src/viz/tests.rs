@@ -23,8 +23,8 @@ fn centre(c: usize) -> [f32; 2] {
     [[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]][c]
 }
 
-/// Three tight clusters of 8 chips each (cluster c has 8 - 2c... no: 4 + 4c chips, so their
-/// coverage differs), each chip a solid 24x24 image of its cluster colour.
+/// Three tight clusters, cluster c with 4 + 4c chips (so their coverage differs), each chip a
+/// solid 24x24 image of its cluster colour.
 fn training() -> TrainingSet {
     let mut rows = Vec::new();
     let mut chips = Vec::new();
@@ -468,14 +468,9 @@ fn plots_have_their_size_and_content() {
     let bank = bank();
     let d = plot_vti_distribution(&bank).unwrap();
     assert_eq!(d.dimensions(), VTI_DISTRIBUTION_SIZE);
-    // Resistance bins of clusters 0 and 2 in their colours.
-    let red_bar = colour(VtiKind::Resistance, Some(0.2395), true).0;
-    assert!(
-        d.pixels().any(|p| p.0 == red_bar) || {
-            // the bar's centre colour depends on the bin; any strongly red pixel will do
-            d.pixels().any(|p| p[0] > 240 && p[1] < 60 && p[2] < 30)
-        }
-    );
+    // Bars in the colour code: resistance 0.02 (green end) and 0.24 (red end) exist as fills.
+    assert!(d.pixels().any(|p| p[0] > 230 && p[1] < 60 && p[2] == 0));
+    assert!(d.pixels().any(|p| p[0] < 60 && p[1] > 230 && p[2] == 0));
     let c = plot_coverage(&bank).unwrap();
     assert_eq!(c.dimensions(), COVERAGE_SIZE);
     let bar = c.pixels().filter(|p| p.0 == [70, 110, 180]).count();
