@@ -20,6 +20,7 @@ pub mod predict;
 pub mod replay;
 pub mod robot;
 pub mod sim;
+pub mod viz;
 pub mod vti;
 
 /// Writes a file atomically: a temp file in the same folder, fsync, rename over the target,
