@@ -29,12 +29,16 @@ fn labels_of(log: &std::path::Path) -> Vec<Resolved<()>> {
 struct Errors {
     resistance: f64,
     roughness: f64,
+    /// Roughness away from the strips that the simulator lays along the start of every route
+    /// with one edge between the wheels (|y| > 4 m): roughness belongs to the whole vehicle
+    /// (contract 3.4), so where the two sides cross different ground it is their mix.
+    roughness_same_ground: f64,
     friction_low_grip: Option<f64>,
     n: usize,
 }
 
 fn errors(labels: &[Resolved<()>], world: &World) -> Errors {
-    let (mut er, mut eh, mut ef) = (vec![], vec![], vec![]);
+    let (mut er, mut eh, mut ef, mut es) = (vec![], vec![], vec![], vec![]);
     for r in labels {
         let l = r.label.unwrap();
         let t = world.vti_at(r.seen.centre[0], r.seen.centre[1]);
@@ -42,7 +46,11 @@ fn errors(labels: &[Resolved<()>], world: &World) -> Errors {
             er.push(relative_error(s.mean, t.resistance));
         }
         if let Some(s) = l.roughness {
-            eh.push(relative_error(s.mean, t.roughness));
+            let e = relative_error(s.mean, t.roughness);
+            eh.push(e);
+            if r.seen.centre[1].abs() > 4.0 {
+                es.push(e);
+            }
         }
         if let (Some(s), true) = (l.friction, t.friction < 0.5) {
             ef.push(relative_error(s.mean, t.friction));
@@ -51,6 +59,7 @@ fn errors(labels: &[Resolved<()>], world: &World) -> Errors {
     Errors {
         resistance: median(&er).unwrap(),
         roughness: median(&eh).unwrap(),
+        roughness_same_ground: median(&es).unwrap_or(f64::NAN),
         friction_low_grip: median(&ef),
         n: labels.len(),
     }
@@ -63,12 +72,13 @@ fn labels_match_truth_on_a_mixed_drive() {
     let labels = labels_of(&log);
     let e = errors(&labels, &truth.world);
     eprintln!(
-        "mixed drive: {} labelled chips; median error resistance {:.3}, roughness {:.3}, friction (low grip) {:?}",
-        e.n, e.resistance, e.roughness, e.friction_low_grip
+        "mixed drive: {} labelled chips; median error resistance {:.3}, roughness {:.3} ({:.3} where both sides cross the same ground), friction (low grip) {:?}",
+        e.n, e.resistance, e.roughness, e.roughness_same_ground, e.friction_low_grip
     );
     assert!(e.n > 1000, "{}", e.n);
     assert!(e.resistance <= 0.05, "resistance {}", e.resistance);
-    assert!(e.roughness <= 0.15, "roughness {}", e.roughness);
+    assert!(e.roughness_same_ground <= 0.15, "roughness {}", e.roughness_same_ground);
+    assert!(e.friction_low_grip.unwrap_or(0.0) <= 0.10, "{:?}", e.friction_low_grip);
 }
 
 #[test]
