@@ -1,5 +1,10 @@
-//! Feature extraction benchmarks: the default five features on one frame (1 and 2 threads),
-//! cost against window size, and cost against frame size.
+//! Feature extraction benchmarks: the default five features on one 640x480 frame (realistic
+//! below-horizon ROI rows 108..480 with 26x15 = 390 chips, and the paper crop, 1 and 2
+//! threads), cost against window size (std and entropy, 5/11/17/33, 1 thread), and cost
+//! against frame size (320x240, 640x480, 1280x720, 1 thread, rows below 22.5% of the height).
+//!
+//! Throughput is in pixels of the frame. Run with `cargo bench --bench features`; set
+//! `TERRAMEM_BENCH_QUICK=1` for shorter measurement.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use image::RgbImage;
@@ -30,18 +35,118 @@ fn pool(n: usize) -> rayon::ThreadPool {
         .unwrap()
 }
 
+/// The ground band of a `w x h` frame: rows from 22.5% of the height (108 of 480) down.
+fn ground_roi(w: u32, h: u32) -> Roi {
+    Roi {
+        x0: 0,
+        y0: h * 9 / 40,
+        x1: w,
+        y1: h,
+    }
+}
+
+fn configure(g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>) {
+    let quick = std::env::var("TERRAMEM_BENCH_QUICK").is_ok();
+    g.measurement_time(Duration::from_millis(if quick { 700 } else { 2000 }))
+        .sample_size(if quick { 10 } else { 20 })
+        .warm_up_time(Duration::from_millis(if quick { 200 } else { 500 }));
+}
+
+/// On-CPU time of the calling thread in ns (`/proc/thread-self/schedstat`, Linux), so the
+/// figures below do not count time the thread waited while other processes ran.
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
+/// Mean thread CPU ms of `run` over `n` calls (inside `pool`, whose worker does the work when
+/// it has one thread). The clock ticks coarsely on some kernels, so the calls are timed
+/// together.
+fn cpu_ms(pool: &rayon::ThreadPool, n: usize, mut run: impl FnMut() + Send) -> f64 {
+    pool.install(|| {
+        run();
+        let Some(t0) = thread_cpu_ns() else {
+            return f64::NAN;
+        };
+        for _ in 0..n {
+            run();
+        }
+        thread_cpu_ns().map_or(f64::NAN, |t1| (t1 - t0) as f64 * 1e-6 / n as f64)
+    })
+}
+
+/// Thread-CPU-time table (1 thread), printed before the criterion groups.
+fn cpu_table() {
+    let p1 = pool(1);
+    let n = 30;
+    let f = frame(640, 480);
+    println!("thread CPU ms per frame, 1 thread, mean of {n}:");
+    for (name, roi) in [
+        (
+            "default5 640x480 ground rows 108..480 (390 chips)",
+            ground_roi(640, 480),
+        ),
+        (
+            "default5 640x480 paper crop (208 chips)",
+            Roi::paper_crop(640, 480),
+        ),
+        (
+            "default5 640x480 full frame (520 chips)",
+            Roi::full(640, 480),
+        ),
+    ] {
+        let mut fx = FeatureExtractor::new(FeatureParams::new().check().unwrap());
+        let ms = cpu_ms(&p1, n, || {
+            fx.extract(&f, roi).unwrap();
+        });
+        println!("  {name}: {ms:.2} ms");
+    }
+    for kind in ["std", "ent"] {
+        print!("  {kind}N_mean alone, ground ROI:");
+        for win in [5u32, 11, 17, 33] {
+            let name = format!("{kind}{win}_mean");
+            let mut fx = FeatureExtractor::new(
+                FeatureParams::new()
+                    .feature_names(&[name.as_str()])
+                    .check()
+                    .unwrap(),
+            );
+            let ms = cpu_ms(&p1, n, || {
+                fx.extract(&f, ground_roi(640, 480)).unwrap();
+            });
+            print!(" {win}: {ms:.2} ms");
+        }
+        println!();
+    }
+    print!("  default5 by frame size, ground ROI:");
+    for (w, h) in [(320u32, 240u32), (640, 480), (1280, 720)] {
+        let f = frame(w, h);
+        let mut fx = FeatureExtractor::new(FeatureParams::new().check().unwrap());
+        let ms = cpu_ms(&p1, n, || {
+            fx.extract(&f, ground_roi(w, h)).unwrap();
+        });
+        print!(
+            " {w}x{h}: {ms:.2} ms ({:.1} ns/px)",
+            ms * 1e6 / (w * h) as f64
+        );
+    }
+    println!();
+}
+
 fn bench(c: &mut Criterion) {
+    cpu_table();
+    if std::env::var("TERRAMEM_BENCH_CPU_ONLY").is_ok() {
+        return;
+    }
     let f = frame(640, 480);
     let mut g = c.benchmark_group("default5_640x480");
-    g.measurement_time(Duration::from_secs(2))
-        .sample_size(20)
-        .warm_up_time(Duration::from_millis(500));
+    configure(&mut g);
     g.throughput(Throughput::Elements(640 * 480));
     for threads in [1usize, 2] {
         let p = pool(threads);
         for (name, roi) in [
-            ("full_frame_520_chips", Roi::full(640, 480)),
-            ("paper_crop_208_chips", Roi::paper_crop(640, 480)),
+            ("ground_rows108_390chips", ground_roi(640, 480)),
+            ("paper_crop_208chips", Roi::paper_crop(640, 480)),
         ] {
             let mut fx = FeatureExtractor::new(FeatureParams::new().check().unwrap());
             g.bench_function(BenchmarkId::new(name, format!("{threads}_threads")), |b| {
@@ -52,10 +157,8 @@ fn bench(c: &mut Criterion) {
     g.finish();
 
     let p1 = pool(1);
-    let mut g = c.benchmark_group("window_size_640x480_1thread");
-    g.measurement_time(Duration::from_secs(2))
-        .sample_size(20)
-        .warm_up_time(Duration::from_millis(500));
+    let mut g = c.benchmark_group("window_size_640x480_ground_1thread");
+    configure(&mut g);
     g.throughput(Throughput::Elements(640 * 480));
     for win in [5u32, 11, 17, 33] {
         for kind in ["std", "ent"] {
@@ -69,7 +172,7 @@ fn bench(c: &mut Criterion) {
             g.bench_function(BenchmarkId::new(kind, win), |b| {
                 p1.install(|| {
                     b.iter(|| {
-                        fx.extract(&f, Roi::full(640, 480))
+                        fx.extract(&f, ground_roi(640, 480))
                             .map(|g| g.len())
                             .unwrap()
                     })
@@ -79,16 +182,14 @@ fn bench(c: &mut Criterion) {
     }
     g.finish();
 
-    let mut g = c.benchmark_group("frame_size_default5_1thread");
-    g.measurement_time(Duration::from_secs(2))
-        .sample_size(20)
-        .warm_up_time(Duration::from_millis(500));
+    let mut g = c.benchmark_group("frame_size_default5_ground_1thread");
+    configure(&mut g);
     for (w, h) in [(320u32, 240u32), (640, 480), (1280, 720)] {
         let f = frame(w, h);
         g.throughput(Throughput::Elements((w * h) as u64));
         let mut fx = FeatureExtractor::new(FeatureParams::new().check().unwrap());
         g.bench_function(BenchmarkId::from_parameter(format!("{w}x{h}")), |b| {
-            p1.install(|| b.iter(|| fx.extract(&f, Roi::full(w, h)).map(|g| g.len()).unwrap()))
+            p1.install(|| b.iter(|| fx.extract(&f, ground_roi(w, h)).map(|g| g.len()).unwrap()))
         });
     }
     g.finish();

@@ -100,13 +100,42 @@ enum Protos {
 
 /// Leave-one-photo-out nearest prototype; returns the confusion matrix `[truth][predicted]`.
 fn leave_one_photo_out(photos: &[Photo], n_kinds: usize, protos: Protos) -> Vec<Vec<usize>> {
+    let folds: Vec<usize> = (0..photos.len()).collect();
+    by_photo_folds(photos, n_kinds, protos, &folds)
+}
+
+/// Two folds of whole photos: within each kind (photos in file-name order) the 1st, 3rd, ...
+/// photo form fold 0 and the 2nd, 4th, ... fold 1; each fold is classified by prototypes
+/// fitted on the other ("trained on some photos of each kind, tested on the other photos").
+fn alternate_photos(photos: &[Photo], n_kinds: usize, protos: Protos) -> Vec<Vec<usize>> {
+    let mut seen = vec![0usize; n_kinds];
+    let folds: Vec<usize> = photos
+        .iter()
+        .map(|p| {
+            seen[p.kind] += 1;
+            (seen[p.kind] - 1) % 2
+        })
+        .collect();
+    by_photo_folds(photos, n_kinds, protos, &folds)
+}
+
+/// Nearest prototype with whole photos as the unit of the split: photo `i` is in fold
+/// `folds[i]`, and each fold's chips are classified by the normalisation and prototypes fitted
+/// on all other folds. Returns the confusion matrix `[truth][predicted]`.
+fn by_photo_folds(
+    photos: &[Photo],
+    n_kinds: usize,
+    protos: Protos,
+    folds: &[usize],
+) -> Vec<Vec<usize>> {
     let mut confusion = vec![vec![0usize; n_kinds]; n_kinds];
-    for held in 0..photos.len() {
+    let n_folds = folds.iter().max().map_or(0, |m| m + 1);
+    for fold in 0..n_folds {
         let train: Vec<&Photo> = photos
             .iter()
-            .enumerate()
-            .filter(|(i, _)| *i != held)
-            .map(|(_, p)| p)
+            .zip(folds)
+            .filter(|(_, &f)| f != fold)
+            .map(|(p, _)| p)
             .collect();
         let views: Vec<_> = train.iter().map(|p| p.features.view()).collect();
         let all = ndarray::concatenate(Axis(0), &views).unwrap();
@@ -137,27 +166,29 @@ fn leave_one_photo_out(photos: &[Photo], n_kinds: usize, protos: Protos) -> Vec<
             .zip(&counts)
             .map(|(s, &n)| (n > 0).then(|| s.iter().map(|v| v / n as f64).collect()))
             .collect();
-        let mut z = photos[held].features.clone();
-        norm.apply(z.view_mut()).unwrap();
-        for row in z.rows() {
-            let pred = centroids
-                .iter()
-                .enumerate()
-                .filter_map(|(k, c)| {
-                    c.as_ref().map(|c| {
-                        (
-                            k,
-                            c.iter()
-                                .zip(row)
-                                .map(|(a, b)| (a - *b as f64).powi(2))
-                                .sum::<f64>(),
-                        )
+        for held in (0..photos.len()).filter(|&i| folds[i] == fold) {
+            let mut z = photos[held].features.clone();
+            norm.apply(z.view_mut()).unwrap();
+            for row in z.rows() {
+                let pred = centroids
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(k, c)| {
+                        c.as_ref().map(|c| {
+                            (
+                                k,
+                                c.iter()
+                                    .zip(row)
+                                    .map(|(a, b)| (a - *b as f64).powi(2))
+                                    .sum::<f64>(),
+                            )
+                        })
                     })
-                })
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .map(|(k, _)| proto_kind[k])
-                .unwrap();
-            confusion[photos[held].kind][pred] += 1;
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .map(|(k, _)| proto_kind[k])
+                    .unwrap();
+                confusion[photos[held].kind][pred] += 1;
+            }
         }
     }
     confusion
@@ -307,6 +338,14 @@ fn default_features_separate_real_terrain_photos() {
         let (acc, macro_acc) = accuracy(&conf);
         println!("\n== {label}: {names:?}\n{n_chips} chips, leave-one-photo-out chip accuracy {:.1}%, mean per-kind {:.1}%", 100.0 * acc, 100.0 * macro_acc);
         print_confusion(&kinds, &conf);
+        let conf_a = alternate_photos(&feats, kinds.len(), Protos::Kind);
+        let (acc_a, macro_a) = accuracy(&conf_a);
+        println!(
+            "alternate photos (2 folds of whole photos per kind): chip accuracy {:.1}%, mean per-kind {:.1}%",
+            100.0 * acc_a,
+            100.0 * macro_a
+        );
+        print_confusion(&kinds, &conf_a);
         let conf_h = split_halves(&feats, kinds.len());
         let (acc_h, macro_h) = accuracy(&conf_h);
         println!(
@@ -315,7 +354,7 @@ fn default_features_separate_real_terrain_photos() {
             100.0 * macro_h
         );
         print_confusion(&kinds, &conf_h);
-        results.push((acc, acc_h));
+        results.push((acc, acc_h, acc_a));
     }
     println!(
         "\ncolour (a_mean,b_mean) {}: leave-one-photo-out {:.1}% -> {:.1}%, halves {:.1}% -> {:.1}%",

@@ -367,9 +367,10 @@ impl FeatureExtractor {
                 p.resize(ww * wh, 0.0);
             }
         }
-        let pix = |y: usize, x: usize| {
-            let i = 3 * ((wr.y0 + y) * fw + wr.x0 + x);
-            [raw[i], raw[i + 1], raw[i + 2]]
+        // the work rectangle's pixels of frame row `y` (work-rectangle row), as RGB triples
+        let row_px = |y: usize| {
+            let s = 3 * ((wr.y0 + y) * fw + wr.x0);
+            raw[s..s + 3 * ww].chunks_exact(3)
         };
         if need[1] || need[2] {
             for p in [&mut *lp, &mut *ap, &mut *bp] {
@@ -380,17 +381,17 @@ impl FeatureExtractor {
                 .zip(bp.par_chunks_mut(ww))
                 .enumerate()
                 .for_each(|(y, ((lr, ar), br))| {
-                    for x in 0..ww {
-                        let [l, a, b] = lut.lab(pix(y, x));
-                        lr[x] = l as f64;
-                        ar[x] = a as f64;
-                        br[x] = b as f64;
+                    for (((px, l), a), b) in row_px(y).zip(lr).zip(ar).zip(br) {
+                        let [lv, av, bv] = lut.lab([px[0], px[1], px[2]]);
+                        *l = lv as f64;
+                        *a = av as f64;
+                        *b = bv as f64;
                     }
                 });
         } else if need[0] {
             lp.par_chunks_mut(ww).enumerate().for_each(|(y, lr)| {
-                for (x, v) in lr.iter_mut().enumerate() {
-                    *v = lut.l(pix(y, x)) as f64;
+                for (v, px) in lr.iter_mut().zip(row_px(y)) {
+                    *v = lut.l([px[0], px[1], px[2]]) as f64;
                 }
             });
         }
@@ -450,31 +451,98 @@ impl FeatureExtractor {
                         PlaneRef::Std(i) => (&stds[i].values, Some(&stds[i].suppressed)),
                         PlaneRef::Ent(i) => (&ents[i].values, None),
                     };
+                    let rows = (oy..oy + bh).map(|y| y * cw + ox..y * cw + ox + bw);
+                    if spec.stat != ChipStat::Median {
+                        // mean / std straight from the planes, no copy
+                        if let Some(v) = moments(values, mask, rows.clone(), spec.stat) {
+                            row[k] = v as f32;
+                            continue;
+                        }
+                        // every pixel suppressed: fall back to all pixels
+                        if let Some(v) = moments(values, None, rows, spec.stat) {
+                            row[k] = v as f32;
+                        }
+                        continue;
+                    }
                     buf.clear();
-                    for y in oy..oy + bh {
-                        let s = y * cw + ox;
+                    for rr in rows.clone() {
                         match mask {
                             Some(mk) => buf.extend(
-                                values[s..s + bw]
+                                values[rr.clone()]
                                     .iter()
-                                    .zip(&mk[s..s + bw])
+                                    .zip(&mk[rr])
                                     .filter(|(_, &m)| !m)
                                     .map(|(v, _)| *v),
                             ),
-                            None => buf.extend_from_slice(&values[s..s + bw]),
+                            None => buf.extend_from_slice(&values[rr]),
                         }
                     }
                     if buf.is_empty() {
                         // every pixel suppressed: fall back to all pixels
-                        for y in oy..oy + bh {
-                            let s = y * cw + ox;
-                            buf.extend_from_slice(&values[s..s + bw]);
+                        for rr in rows {
+                            buf.extend_from_slice(&values[rr]);
                         }
                     }
                     row[k] = stat(buf, spec.stat) as f32;
                 }
             },
         );
+    }
+}
+
+/// Mean or population std (two passes) of the values of `values` in the index ranges `rows`,
+/// leaving out those whose `mask` entry is true; `None` if no value is left (or for median).
+fn moments(
+    values: &[f64],
+    mask: Option<&[bool]>,
+    rows: impl Iterator<Item = std::ops::Range<usize>> + Clone,
+    s: ChipStat,
+) -> Option<f64> {
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for rr in rows.clone() {
+        match mask {
+            Some(mk) => {
+                for (v, &m) in values[rr.clone()].iter().zip(&mk[rr]) {
+                    if !m {
+                        sum += v;
+                        n += 1;
+                    }
+                }
+            }
+            None => {
+                sum += values[rr.clone()].iter().sum::<f64>();
+                n += rr.len();
+            }
+        }
+    }
+    if n == 0 {
+        return None;
+    }
+    let mean = sum / n as f64;
+    match s {
+        ChipStat::Mean => Some(mean),
+        ChipStat::Std => {
+            let mut ss = 0.0f64;
+            for rr in rows {
+                match mask {
+                    Some(mk) => {
+                        for (v, &m) in values[rr.clone()].iter().zip(&mk[rr]) {
+                            if !m {
+                                ss += (v - mean) * (v - mean);
+                            }
+                        }
+                    }
+                    None => {
+                        ss += values[rr]
+                            .iter()
+                            .map(|v| (v - mean) * (v - mean))
+                            .sum::<f64>();
+                    }
+                }
+            }
+            Some((ss / n as f64).sqrt())
+        }
+        ChipStat::Median => None,
     }
 }
 
