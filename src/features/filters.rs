@@ -197,72 +197,85 @@ pub struct QuantPlane<'a> {
 /// to 2^-33, so `sum c log2 c / n` is off by at most 2^-33 (a window has at most n nonzero bins).
 const CLOGC_SCALE: f64 = 4_294_967_296.0; // 2^32
 
+/// Size of the fixed-point tables: counts are at most `255 * 255 < 2^16` (windows up to 255),
+/// so a table index masked to 16 bits never leaves the table and needs no bounds check.
+const TABLE: usize = 1 << 16;
+
 /// Reusable buffers for [`local_entropy`].
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct EntropyScratch {
-    /// `round(c log2(c) 2^32)` for `c = 0..=max_count`.
-    clogc: Vec<i64>,
-    /// `clogc[c + 1] - clogc[c]` (one load per pixel added).
-    up: Vec<i64>,
-    /// `log2(n)` for `n = 0..=max_count` (`log2 0` stored as 0, never used).
-    log2n: Vec<f64>,
-    /// `1 / (n 2^32)` for `n = 0..=max_count`.
-    inv_n: Vec<f64>,
+    /// `round(c log2(c) 2^32)` for `c = 0..filled` (zero beyond), `(TABLE,)`.
+    clogc: Box<[i64; TABLE]>,
+    /// `clogc[c + 1] - clogc[c]` (one load per pixel added), `(TABLE,)`.
+    up: Box<[i64; TABLE]>,
+    /// `log2(n)` for `n = 0..filled` (`log2 0` stored as 0, never used), `(TABLE,)`.
+    log2n: Box<[f64; TABLE]>,
+    /// `1 / (n 2^32)` for `n = 0..filled`, `(TABLE,)`.
+    inv_n: Box<[f64; TABLE]>,
+    /// Entries of the tables filled so far.
+    filled: usize,
     /// Column histograms `(w, levels)`.
     col: Vec<u32>,
-    /// Window histogram `(levels,)`.
-    win: Vec<u32>,
+    /// The quantised plane transposed, `(w, h)`: a column's pixels are contiguous.
+    qt: Vec<u8>,
+}
+
+impl Default for EntropyScratch {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 impl EntropyScratch {
     pub fn new() -> Self {
-        Self::default()
+        EntropyScratch {
+            clogc: Box::new([0; TABLE]),
+            up: Box::new([0; TABLE]),
+            log2n: Box::new([0.0; TABLE]),
+            inv_n: Box::new([0.0; TABLE]),
+            filled: 0,
+            col: Vec::new(),
+            qt: Vec::new(),
+        }
     }
     fn prepare(&mut self, max_count: usize, w: usize, levels: usize) {
-        if self.clogc.len() < max_count + 2 {
-            let m = max_count + 2;
-            self.clogc = (0..m)
-                .map(|c| {
-                    if c == 0 {
-                        0
-                    } else {
-                        (c as f64 * (c as f64).log2() * CLOGC_SCALE).round() as i64
-                    }
-                })
-                .collect();
-            self.up = (0..m - 1)
-                .map(|c| self.clogc[c + 1] - self.clogc[c])
-                .collect();
-            self.log2n = (0..m)
-                .map(|n| if n == 0 { 0.0 } else { (n as f64).log2() })
-                .collect();
-            self.inv_n = (0..m)
-                .map(|n| {
-                    if n == 0 {
-                        0.0
-                    } else {
-                        1.0 / (n as f64 * CLOGC_SCALE)
-                    }
-                })
-                .collect();
+        let m = (max_count + 2).min(TABLE);
+        if self.filled < m {
+            let clogc = |c: usize| {
+                if c == 0 {
+                    0
+                } else {
+                    (c as f64 * (c as f64).log2() * CLOGC_SCALE).round() as i64
+                }
+            };
+            for c in self.filled..m {
+                self.clogc[c] = clogc(c);
+                self.up[c] = clogc(c + 1) - clogc(c);
+                self.log2n[c] = if c == 0 { 0.0 } else { (c as f64).log2() };
+                self.inv_n[c] = if c == 0 {
+                    0.0
+                } else {
+                    1.0 / (c as f64 * CLOGC_SCALE)
+                };
+            }
+            self.filled = m;
         }
         self.col.clear();
         self.col.resize(w * levels, 0);
-        self.win.clear();
-        self.win.resize(levels, 0);
     }
 }
 
 /// Local Shannon entropy in bits, `-sum p log2 p` over the histogram of the quantised plane
 /// `q` (`w * h` bins in `0..levels`) in the `(2r+1) x (2r+1)` window (clipped), for every
-/// pixel of `rect`, into `out`.
+/// pixel of `rect`, into `out`. Windows up to 255 pixels (`r <= 127`; larger `r` is clamped).
 ///
 /// The window histogram slides along each row and the entropy is kept incrementally through
-/// `s = sum c log2 c` (a fixed-point table lookup per changed bin), with `H = log2 n - s / n`. Two update
-/// paths, picked by window height: for short windows (`2 (2r+1) <= levels`) the columns that
-/// enter and leave are added pixel by pixel (O(window height) per pixel); for tall windows
-/// per-column histograms are kept (each moves down one row per output row) and the window
-/// changes by their difference, O(levels) per pixel whatever the window size.
+/// `s = sum c log2 c` (a fixed-point table lookup per changed bin), with `H = log2 n - s / n`.
+/// Two update paths, picked by window height: for short windows (`2 (2r+1) <= levels`) the
+/// columns that enter and leave are added pixel by pixel from a transposed copy of the plane
+/// (O(window height) per pixel); for tall windows per-column histograms are kept (each moves
+/// down one row per output row) and the window changes by their difference, O(levels) per
+/// pixel whatever the window size.
 pub fn local_entropy(
     plane: QuantPlane<'_>,
     r: usize,
@@ -275,43 +288,53 @@ pub fn local_entropy(
     if ow == 0 || rect.height() == 0 {
         return;
     }
+    let r = r.min(127);
     let side = 2 * r + 1;
-    scratch.prepare(side * side, w, levels);
+    let use_columns = 2 * side > levels;
+    scratch.prepare(side * side, if use_columns { w } else { 0 }, levels);
     let EntropyScratch {
         clogc,
         up,
         log2n,
         inv_n,
         col,
-        win,
+        qt,
+        ..
     } = scratch;
-    let t = &clogc[..];
-    let up = &up[..];
-    let use_columns = 2 * side > levels;
+    let (t, up, log2n, inv_n) = (&**clogc, &**up, &**log2n, &**inv_n);
+    let ix = |c: u32| (c as usize) & (TABLE - 1);
+    let mut win = [0u32; 256];
     // columns that the windows of `rect` touch
     let cx0 = rect.x0.saturating_sub(r);
     let cx1 = (rect.x1 + r).min(w);
+    if !use_columns {
+        qt.resize(w * h, 0);
+        for (y, qrow) in q.chunks_exact(w).enumerate().take(h) {
+            for (x, &b) in qrow.iter().enumerate().take(cx1).skip(cx0) {
+                qt[x * h + y] = b;
+            }
+        }
+    }
     let (mut hist_ya, mut hist_yb) = (0usize, 0usize); // rows held in column histograms
     for y in rect.y0..rect.y1 {
         let ya = y.saturating_sub(r);
         let yb = (y + r + 1).min(h);
         if use_columns {
-            if y == rect.y0 {
-                for yy in ya..yb {
-                    for x in cx0..cx1 {
-                        col[x * levels + q[yy * w + x] as usize] += 1;
-                    }
-                }
+            let (from_a, from_b) = if y == rect.y0 {
+                (ya, ya)
             } else {
-                for yy in hist_ya..ya {
-                    for x in cx0..cx1 {
-                        col[x * levels + q[yy * w + x] as usize] -= 1;
-                    }
+                (hist_ya, hist_yb)
+            };
+            for yy in from_a..ya {
+                let qrow = &q[yy * w + cx0..yy * w + cx1];
+                for (cs, &b) in col[cx0 * levels..].chunks_exact_mut(levels).zip(qrow) {
+                    cs[b as usize] -= 1;
                 }
-                for yy in hist_yb..yb {
-                    for x in cx0..cx1 {
-                        col[x * levels + q[yy * w + x] as usize] += 1;
-                    }
+            }
+            for yy in from_b..yb {
+                let qrow = &q[yy * w + cx0..yy * w + cx1];
+                for (cs, &b) in col[cx0 * levels..].chunks_exact_mut(levels).zip(qrow) {
+                    cs[b as usize] += 1;
                 }
             }
             hist_ya = ya;
@@ -323,11 +346,11 @@ pub fn local_entropy(
         let xa = rect.x0.saturating_sub(r);
         let xb = (rect.x0 + r + 1).min(w);
         for yy in ya..yb {
-            for x in xa..xb {
-                win[q[yy * w + x] as usize] += 1;
+            for &b in &q[yy * w + xa..yy * w + xb] {
+                win[b as usize] += 1;
             }
         }
-        let mut s: i64 = win.iter().map(|&c| t[c as usize]).sum();
+        let mut s: i64 = win.iter().map(|&c| t[ix(c)]).sum();
         let mut ncols = (xb - xa) as u32;
         let orow = &mut out[(y - rect.y0) * ow..(y - rect.y0 + 1) * ow];
         for (i, o) in orow.iter_mut().enumerate() {
@@ -336,62 +359,80 @@ pub fn local_entropy(
                 let add = x + r; // column entering
                 let rem = x as isize - r as isize - 1; // column leaving
                 if use_columns {
-                    match (add < w, rem >= 0) {
-                        (true, true) => {
-                            let ca = &col[add * levels..(add + 1) * levels];
-                            let cr = &col[rem as usize * levels..(rem as usize + 1) * levels];
-                            for b in 0..levels {
-                                let c = win[b];
-                                let nc = c + ca[b] - cr[b];
-                                s += t[nc as usize] - t[c as usize];
-                                win[b] = nc;
+                    let wl = &mut win[..levels];
+                    let ca = (add < w).then(|| &col[add * levels..(add + 1) * levels]);
+                    let cr = (rem >= 0)
+                        .then(|| &col[rem as usize * levels..(rem as usize + 1) * levels]);
+                    // the window histogram moves by whole columns (a vectorisable loop),
+                    // then `s` is summed afresh over the bins (integer sum: exact)
+                    match (ca, cr) {
+                        (Some(ca), Some(cr)) => {
+                            for ((wc, &a), &b) in wl.iter_mut().zip(ca).zip(cr) {
+                                *wc = *wc + a - b;
                             }
                         }
-                        (true, false) => {
-                            let ca = &col[add * levels..(add + 1) * levels];
-                            for b in 0..levels {
-                                let c = win[b];
-                                let nc = c + ca[b];
-                                s += t[nc as usize] - t[c as usize];
-                                win[b] = nc;
+                        (Some(ca), None) => {
+                            for (wc, &a) in wl.iter_mut().zip(ca) {
+                                *wc += a;
                             }
                             ncols += 1;
                         }
-                        (false, true) => {
-                            let cr = &col[rem as usize * levels..(rem as usize + 1) * levels];
-                            for b in 0..levels {
-                                let c = win[b];
-                                let nc = c - cr[b];
-                                s += t[nc as usize] - t[c as usize];
-                                win[b] = nc;
+                        (None, Some(cr)) => {
+                            for (wc, &b) in wl.iter_mut().zip(cr) {
+                                *wc -= b;
                             }
                             ncols -= 1;
                         }
-                        (false, false) => {}
+                        (None, None) => {}
                     }
+                    let mut acc = [0i64; 4];
+                    let mut quads = wl.chunks_exact(4);
+                    for c4 in &mut quads {
+                        for (a, &c) in acc.iter_mut().zip(c4) {
+                            *a += t[ix(c)];
+                        }
+                    }
+                    s = acc.iter().sum::<i64>()
+                        + quads.remainder().iter().map(|&c| t[ix(c)]).sum::<i64>();
                 } else {
-                    // remove first so counts never exceed the window area (the table size)
-                    if rem >= 0 {
-                        for yy in ya..yb {
-                            let b = q[yy * w + rem as usize] as usize;
-                            let c = win[b] as usize;
-                            s -= up[c - 1];
-                            win[b] -= 1;
+                    let cr = (rem >= 0).then(|| {
+                        let s0 = rem as usize * h;
+                        &qt[s0 + ya..s0 + yb]
+                    });
+                    let ca = (add < w).then(|| &qt[add * h + ya..add * h + yb]);
+                    match (ca, cr) {
+                        (Some(ca), Some(cr)) => {
+                            // remove before add, so counts never exceed the window area
+                            for (&ba, &br) in ca.iter().zip(cr) {
+                                let c = win[br as usize];
+                                s -= up[ix(c.wrapping_sub(1))];
+                                win[br as usize] = c - 1;
+                                let c = win[ba as usize];
+                                s += up[ix(c)];
+                                win[ba as usize] = c + 1;
+                            }
                         }
-                        ncols -= 1;
-                    }
-                    if add < w {
-                        for yy in ya..yb {
-                            let b = q[yy * w + add] as usize;
-                            let c = win[b] as usize;
-                            s += up[c];
-                            win[b] += 1;
+                        (Some(ca), None) => {
+                            for &ba in ca {
+                                let c = win[ba as usize];
+                                s += up[ix(c)];
+                                win[ba as usize] = c + 1;
+                            }
+                            ncols += 1;
                         }
-                        ncols += 1;
+                        (None, Some(cr)) => {
+                            for &br in cr {
+                                let c = win[br as usize];
+                                s -= up[ix(c.wrapping_sub(1))];
+                                win[br as usize] = c - 1;
+                            }
+                            ncols -= 1;
+                        }
+                        (None, None) => {}
                     }
                 }
             }
-            let n = (ncols * hy) as usize;
+            let n = ix(ncols * hy);
             *o = (log2n[n] - s as f64 * inv_n[n]).max(0.0);
         }
     }
