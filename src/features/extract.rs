@@ -502,11 +502,11 @@ fn moments(
     for rr in rows.clone() {
         match mask {
             Some(mk) => {
+                // branch-free: a suppressed value adds exactly 0 (values are finite)
                 for (v, &m) in values[rr.clone()].iter().zip(&mk[rr]) {
-                    if !m {
-                        sum += v;
-                        n += 1;
-                    }
+                    let keep = !m as u8;
+                    sum += v * keep as f64;
+                    n += keep as usize;
                 }
             }
             None => {
@@ -527,9 +527,7 @@ fn moments(
                 match mask {
                     Some(mk) => {
                         for (v, &m) in values[rr.clone()].iter().zip(&mk[rr]) {
-                            if !m {
-                                ss += (v - mean) * (v - mean);
-                            }
+                            ss += (v - mean) * (v - mean) * (!m as u8) as f64;
                         }
                     }
                     None => {

@@ -95,6 +95,15 @@ impl Integral {
         if ow == 0 {
             return;
         }
+        // window width and its inverse per output column
+        let cols: Vec<(usize, usize, f64)> = (rect.x0..rect.x1)
+            .map(|x| {
+                let xa = x.saturating_sub(rx);
+                let xb = (x + rx + 1).min(w);
+                (xa, xb, 1.0 / (xb - xa) as f64)
+            })
+            .collect();
+        let (s1, s2) = (&self.s1[..], &self.s2[..]);
         out[..rect.area()]
             .par_chunks_mut(ow)
             .enumerate()
@@ -103,17 +112,14 @@ impl Integral {
                 let ya = y.saturating_sub(ry);
                 let yb = (y + ry + 1).min(h);
                 let (ra, rb) = (ya * stride, yb * stride);
-                let ny = (yb - ya) as f64;
-                for (i, o) in orow.iter_mut().enumerate() {
-                    let x = rect.x0 + i;
-                    let xa = x.saturating_sub(rx);
-                    let xb = (x + rx + 1).min(w);
-                    let n = ny * (xb - xa) as f64;
-                    let s1 =
-                        self.s1[rb + xb] - self.s1[rb + xa] - self.s1[ra + xb] + self.s1[ra + xa];
-                    let s2 =
-                        self.s2[rb + xb] - self.s2[rb + xa] - self.s2[ra + xb] + self.s2[ra + xa];
-                    let var = (s2 - s1 * s1 / n) / n;
+                let inv_ny = 1.0 / (yb - ya) as f64;
+                let (a1, b1) = (&s1[ra..ra + stride], &s1[rb..rb + stride]);
+                let (a2, b2) = (&s2[ra..ra + stride], &s2[rb..rb + stride]);
+                for (o, &(xa, xb, inv_nx)) in orow.iter_mut().zip(&cols) {
+                    let inv_n = inv_nx * inv_ny;
+                    let t1 = b1[xb] - b1[xa] - a1[xb] + a1[xa];
+                    let t2 = b2[xb] - b2[xa] - a2[xb] + a2[xa];
+                    let var = (t2 - t1 * t1 * inv_n) * inv_n;
                     *o = var.max(0.0).sqrt();
                 }
             });
