@@ -11,10 +11,28 @@
 //! judged by centroids that saw its own photo. A within-photo split (left-half chips train,
 //! right-half chips test) and a nearest-photo-centroid variant are printed for comparison.
 //!
-//! Measured on /work/shared/textures (76 photos, 9 kinds, 1648 chips at quarter scale):
-//! leave-one-photo-out nearest centroid, default 5 features 42.6%, default 5 + `a_mean,b_mean`
-//! 61.2%. At half scale: 35.8% / 54.1%; full scale 28.7% / 45.9%. The 60% bar is met only with
-//! colour; the test asserts >= 40% for the default 5 and >= 60% with colour added.
+//! Also scored: "alternate photos", two folds of whole photos per kind (the 1st, 3rd, ...
+//! photo of each kind against the 2nd, 4th, ...), the split the project issue words as
+//! "trained on some photos of each kind and tested on the other photos".
+//!
+//! Measured on /work/shared/textures (76 photos, 9 kinds), nearest kind centroid, chip accuracy:
+//!
+//! | scale (halvings)        | split               | default 5 | + a_mean,b_mean |
+//! |-------------------------|---------------------|-----------|-----------------|
+//! | 1/4 (2), 1648 chips     | leave-one-photo-out | 42.6%     | 61.2%           |
+//! | 1/4 (2)                 | alternate photos    | 34.4%     | 53.3%           |
+//! | 1/4 (2)                 | left/right halves   | 47.5%     | 65.4%           |
+//! | 1/8 (3), 268 chips      | leave-one-photo-out | 40.7%     | 54.9%           |
+//! | 1/8 (3)                 | alternate photos    | 31.7%     | 49.3%           |
+//! | 1/2 (1) / 1 (0)         | leave-one-photo-out | 35.8% / 28.7% | 54.1% / 45.9% |
+//!
+//! No principled variant reaches 60% with the default five: the photos of one kind come from
+//! different sources and exposures, so the mean L* of a kind is broad, and grey-level texture
+//! alone confuses asphalt/grass, concrete/dirt/snow and sand/brick (see the printed confusion
+//! matrices). Alternate photos is harder than leave-one-photo-out because each fold trains on
+//! only half the photos. Colour (a*, b*) adds about 19 points. The test asserts the measured
+//! level at quarter scale: >= 40% leave-one-photo-out and >= 30% alternate photos for the
+//! default 5, >= 60% leave-one-photo-out with colour added.
 
 use image::RgbImage;
 use ndarray::{Array2, Axis};
@@ -367,12 +385,18 @@ fn default_features_separate_real_terrain_photos() {
     if halvings != 2 {
         return; // the thresholds below were measured at quarter scale
     }
-    // Measured (quarter scale, 76 photos): default 5 reach 42.6% leave-one-photo-out (chance
-    // is 11%); 60% is reached only with colour added (61.2%). See the module doc.
+    // Measured (quarter scale, 76 photos): default 5 reach 42.6% leave-one-photo-out and 34.4%
+    // on alternate photos (chance is 11%); 60% is reached only with colour added (61.2%).
+    // See the module doc.
     assert!(
         results[0].0 >= 0.40,
         "default features: leave-one-photo-out only {:.1}%",
         100.0 * results[0].0
+    );
+    assert!(
+        results[0].2 >= 0.30,
+        "default features: alternate photos only {:.1}%",
+        100.0 * results[0].2
     );
     assert!(
         results[1].0 >= 0.60,

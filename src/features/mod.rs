@@ -9,9 +9,11 @@
 //! area plus the window margin. Filters (`filters`) are plain functions on planes, each
 //! checked against a direct window-loop implementation in the tests.
 //!
-//! Cost (measured on the shared 2-core box while other builds ran, thread CPU time, 1 thread):
-//! default five features, 640x480 frame, whole-frame ROI (520 chips) about 30 ms, paper crop
-//! (400x320, 208 chips) about 12 ms; see `benches/features.rs`.
+//! Cost (thread CPU time, 1 thread, on the shared 2-core box while other builds ran; see
+//! `benches/features.rs`): default five features, 640x480 frame, ground ROI rows 108..480
+//! (390 chips) about 19 ms (was 25 ms), paper crop (208 chips) about 10 ms, whole frame (520
+//! chips) about 27 ms. Entropy alone costs the same for windows 11..33 and about 0.7x that
+//! for 5; the 4 ms target of the project issue is not met.
 
 mod chips;
 mod color;
