@@ -78,7 +78,10 @@ fn cpu_ms(pool: &rayon::ThreadPool, n: usize, mut run: impl FnMut() + Send) -> f
 /// Thread-CPU-time table (1 thread), printed before the criterion groups.
 fn cpu_table() {
     let p1 = pool(1);
-    let n = 30;
+    let n: usize = std::env::var("TERRAMEM_BENCH_N")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(30);
     let f = frame(640, 480);
     println!("thread CPU ms per frame, 1 thread, mean of {n}:");
     for (name, roi) in [

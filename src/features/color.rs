@@ -92,6 +92,38 @@ impl LabLut {
         116.0 * lab_f(y) - 16.0
     }
 
+    /// L* of a row of packed RGB pixels (`rgb.len() == 3 * out.len()`), as f64; the same
+    /// values as [`LabLut::l`], in blocks of 8 with the cube root taken branch-free (so the
+    /// compiler can vectorise it).
+    pub fn l_row(&self, rgb: &[u8], out: &mut [f64]) {
+        let t = &self.tab[1];
+        let (t0, t1, t2) = (&t[0], &t[1], &t[2]);
+        let mut px = rgb.chunks_exact(24);
+        let mut blocks = out.chunks_exact_mut(8);
+        for (p8, o8) in (&mut px).zip(&mut blocks) {
+            let mut y = [0.0f32; 8];
+            for (yk, p) in y.iter_mut().zip(p8.chunks_exact(3)) {
+                *yk = t0[p[0] as usize] + t1[p[1] as usize] + t2[p[2] as usize];
+            }
+            let mut f = [0.0f32; 8];
+            for (fk, &yk) in f.iter_mut().zip(&y) {
+                let c = fast_cbrt(yk.max(EPSILON));
+                let lin = KAPPA * yk + DELTA;
+                *fk = if yk > EPSILON { c } else { lin };
+            }
+            for (o, &fk) in o8.iter_mut().zip(&f) {
+                *o = (116.0 * fk - 16.0) as f64;
+            }
+        }
+        for (o, p) in blocks
+            .into_remainder()
+            .iter_mut()
+            .zip(px.remainder().chunks_exact(3))
+        {
+            *o = self.l([p[0], p[1], p[2]]) as f64;
+        }
+    }
+
     /// `[L*, a*, b*]` of one sRGB pixel.
     #[inline]
     pub fn lab(&self, p: [u8; 3]) -> [f32; 3] {
@@ -132,6 +164,24 @@ mod tests {
                 );
             }
             assert!((lut.l(rgb) - got[0]).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn l_row_equals_l() {
+        let lut = LabLut::new();
+        let mut rng = rand_xoshiro::Xoshiro256Plus::seed_from_u64(4);
+        for n in [0usize, 1, 7, 8, 9, 61] {
+            let mut rgb: Vec<u8> = (0..3 * n).map(|_| rng.gen()).collect();
+            if n > 1 {
+                rgb[..3].copy_from_slice(&[0, 0, 0]); // the linear branch
+                rgb[3..6].copy_from_slice(&[3, 2, 1]);
+            }
+            let mut out = vec![-1.0; n];
+            lut.l_row(&rgb, &mut out);
+            for (o, p) in out.iter().zip(rgb.chunks_exact(3)) {
+                assert_eq!(*o, lut.l([p[0], p[1], p[2]]) as f64, "{p:?}");
+            }
         }
     }
 

@@ -390,9 +390,8 @@ impl FeatureExtractor {
                 });
         } else if need[0] {
             lp.par_chunks_mut(ww).enumerate().for_each(|(y, lr)| {
-                for (v, px) in lr.iter_mut().zip(row_px(y)) {
-                    *v = lut.l([px[0], px[1], px[2]]) as f64;
-                }
+                let s = 3 * ((wr.y0 + y) * fw + wr.x0);
+                lut.l_row(&raw[s..s + 3 * ww], lr);
             });
         }
     }
