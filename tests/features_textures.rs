@@ -11,10 +11,28 @@
 //! judged by centroids that saw its own photo. A within-photo split (left-half chips train,
 //! right-half chips test) and a nearest-photo-centroid variant are printed for comparison.
 //!
-//! Measured on /work/shared/textures (76 photos, 9 kinds, 1648 chips at quarter scale):
-//! leave-one-photo-out nearest centroid, default 5 features 42.6%, default 5 + `a_mean,b_mean`
-//! 61.2%. At half scale: 35.8% / 54.1%; full scale 28.7% / 45.9%. The 60% bar is met only with
-//! colour; the test asserts >= 40% for the default 5 and >= 60% with colour added.
+//! Also scored: "alternate photos", two folds of whole photos per kind (the 1st, 3rd, ...
+//! photo of each kind against the 2nd, 4th, ...), the split the project issue words as
+//! "trained on some photos of each kind and tested on the other photos".
+//!
+//! Measured on /work/shared/textures (76 photos, 9 kinds), nearest kind centroid, chip accuracy:
+//!
+//! | scale (halvings)        | split               | default 5 | + a_mean,b_mean |
+//! |-------------------------|---------------------|-----------|-----------------|
+//! | 1/4 (2), 1648 chips     | leave-one-photo-out | 42.6%     | 61.2%           |
+//! | 1/4 (2)                 | alternate photos    | 34.4%     | 53.3%           |
+//! | 1/4 (2)                 | left/right halves   | 47.5%     | 65.4%           |
+//! | 1/8 (3), 268 chips      | leave-one-photo-out | 40.7%     | 54.9%           |
+//! | 1/8 (3)                 | alternate photos    | 31.7%     | 49.3%           |
+//! | 1/2 (1) / 1 (0)         | leave-one-photo-out | 35.8% / 28.7% | 54.1% / 45.9% |
+//!
+//! No principled variant reaches 60% with the default five: the photos of one kind come from
+//! different sources and exposures, so the mean L* of a kind is broad, and grey-level texture
+//! alone confuses asphalt/grass, concrete/dirt/snow and sand/brick (see the printed confusion
+//! matrices). Alternate photos is harder than leave-one-photo-out because each fold trains on
+//! only half the photos. Colour (a*, b*) adds about 19 points. The test asserts the measured
+//! level at quarter scale: >= 40% leave-one-photo-out and >= 30% alternate photos for the
+//! default 5, >= 60% leave-one-photo-out with colour added.
 
 use image::RgbImage;
 use ndarray::{Array2, Axis};
@@ -100,13 +118,42 @@ enum Protos {
 
 /// Leave-one-photo-out nearest prototype; returns the confusion matrix `[truth][predicted]`.
 fn leave_one_photo_out(photos: &[Photo], n_kinds: usize, protos: Protos) -> Vec<Vec<usize>> {
+    let folds: Vec<usize> = (0..photos.len()).collect();
+    by_photo_folds(photos, n_kinds, protos, &folds)
+}
+
+/// Two folds of whole photos: within each kind (photos in file-name order) the 1st, 3rd, ...
+/// photo form fold 0 and the 2nd, 4th, ... fold 1; each fold is classified by prototypes
+/// fitted on the other ("trained on some photos of each kind, tested on the other photos").
+fn alternate_photos(photos: &[Photo], n_kinds: usize, protos: Protos) -> Vec<Vec<usize>> {
+    let mut seen = vec![0usize; n_kinds];
+    let folds: Vec<usize> = photos
+        .iter()
+        .map(|p| {
+            seen[p.kind] += 1;
+            (seen[p.kind] - 1) % 2
+        })
+        .collect();
+    by_photo_folds(photos, n_kinds, protos, &folds)
+}
+
+/// Nearest prototype with whole photos as the unit of the split: photo `i` is in fold
+/// `folds[i]`, and each fold's chips are classified by the normalisation and prototypes fitted
+/// on all other folds. Returns the confusion matrix `[truth][predicted]`.
+fn by_photo_folds(
+    photos: &[Photo],
+    n_kinds: usize,
+    protos: Protos,
+    folds: &[usize],
+) -> Vec<Vec<usize>> {
     let mut confusion = vec![vec![0usize; n_kinds]; n_kinds];
-    for held in 0..photos.len() {
+    let n_folds = folds.iter().max().map_or(0, |m| m + 1);
+    for fold in 0..n_folds {
         let train: Vec<&Photo> = photos
             .iter()
-            .enumerate()
-            .filter(|(i, _)| *i != held)
-            .map(|(_, p)| p)
+            .zip(folds)
+            .filter(|(_, &f)| f != fold)
+            .map(|(p, _)| p)
             .collect();
         let views: Vec<_> = train.iter().map(|p| p.features.view()).collect();
         let all = ndarray::concatenate(Axis(0), &views).unwrap();
@@ -137,27 +184,29 @@ fn leave_one_photo_out(photos: &[Photo], n_kinds: usize, protos: Protos) -> Vec<
             .zip(&counts)
             .map(|(s, &n)| (n > 0).then(|| s.iter().map(|v| v / n as f64).collect()))
             .collect();
-        let mut z = photos[held].features.clone();
-        norm.apply(z.view_mut()).unwrap();
-        for row in z.rows() {
-            let pred = centroids
-                .iter()
-                .enumerate()
-                .filter_map(|(k, c)| {
-                    c.as_ref().map(|c| {
-                        (
-                            k,
-                            c.iter()
-                                .zip(row)
-                                .map(|(a, b)| (a - *b as f64).powi(2))
-                                .sum::<f64>(),
-                        )
+        for held in (0..photos.len()).filter(|&i| folds[i] == fold) {
+            let mut z = photos[held].features.clone();
+            norm.apply(z.view_mut()).unwrap();
+            for row in z.rows() {
+                let pred = centroids
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(k, c)| {
+                        c.as_ref().map(|c| {
+                            (
+                                k,
+                                c.iter()
+                                    .zip(row)
+                                    .map(|(a, b)| (a - *b as f64).powi(2))
+                                    .sum::<f64>(),
+                            )
+                        })
                     })
-                })
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .map(|(k, _)| proto_kind[k])
-                .unwrap();
-            confusion[photos[held].kind][pred] += 1;
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .map(|(k, _)| proto_kind[k])
+                    .unwrap();
+                confusion[photos[held].kind][pred] += 1;
+            }
         }
     }
     confusion
@@ -307,6 +356,14 @@ fn default_features_separate_real_terrain_photos() {
         let (acc, macro_acc) = accuracy(&conf);
         println!("\n== {label}: {names:?}\n{n_chips} chips, leave-one-photo-out chip accuracy {:.1}%, mean per-kind {:.1}%", 100.0 * acc, 100.0 * macro_acc);
         print_confusion(&kinds, &conf);
+        let conf_a = alternate_photos(&feats, kinds.len(), Protos::Kind);
+        let (acc_a, macro_a) = accuracy(&conf_a);
+        println!(
+            "alternate photos (2 folds of whole photos per kind): chip accuracy {:.1}%, mean per-kind {:.1}%",
+            100.0 * acc_a,
+            100.0 * macro_a
+        );
+        print_confusion(&kinds, &conf_a);
         let conf_h = split_halves(&feats, kinds.len());
         let (acc_h, macro_h) = accuracy(&conf_h);
         println!(
@@ -315,7 +372,7 @@ fn default_features_separate_real_terrain_photos() {
             100.0 * macro_h
         );
         print_confusion(&kinds, &conf_h);
-        results.push((acc, acc_h));
+        results.push((acc, acc_h, acc_a));
     }
     println!(
         "\ncolour (a_mean,b_mean) {}: leave-one-photo-out {:.1}% -> {:.1}%, halves {:.1}% -> {:.1}%",
@@ -328,12 +385,18 @@ fn default_features_separate_real_terrain_photos() {
     if halvings != 2 {
         return; // the thresholds below were measured at quarter scale
     }
-    // Measured (quarter scale, 76 photos): default 5 reach 42.6% leave-one-photo-out (chance
-    // is 11%); 60% is reached only with colour added (61.2%). See the module doc.
+    // Measured (quarter scale, 76 photos): default 5 reach 42.6% leave-one-photo-out and 34.4%
+    // on alternate photos (chance is 11%); 60% is reached only with colour added (61.2%).
+    // See the module doc.
     assert!(
         results[0].0 >= 0.40,
         "default features: leave-one-photo-out only {:.1}%",
         100.0 * results[0].0
+    );
+    assert!(
+        results[0].2 >= 0.30,
+        "default features: alternate photos only {:.1}%",
+        100.0 * results[0].2
     );
     assert!(
         results[1].0 >= 0.60,
