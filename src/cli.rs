@@ -97,6 +97,12 @@ struct Cli {
     command: Command,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum OnOff {
+    On,
+    Off,
+}
+
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Label chips with what the wheels felt when they crossed that ground (JSON Lines).
@@ -210,6 +216,41 @@ enum Command {
         #[arg(long, default_value = "640x480", value_parser = parse_size)]
         size: (u32, u32),
     },
+    /// Learn while driving: predict every frame of a drive (file, rosbag2 folder, `-` for
+    /// stdin, or a file still being written with --follow) and learn from what the wheels
+    /// feel, checkpointing the bank as it goes.
+    Run {
+        /// An MCAP file, a rosbag2 folder, or `-` for stdin.
+        log: String,
+        /// The bank folder to start from; started cold (empty) when it does not exist.
+        #[arg(long)]
+        bank: PathBuf,
+        #[arg(long)]
+        robot: Option<PathBuf>,
+        /// Keep reading a log that is still being written.
+        #[arg(long)]
+        follow: bool,
+        /// `off` freezes the bank: prediction only.
+        #[arg(long, value_enum, default_value_t = OnOff::On)]
+        learn: OnOff,
+        /// Where the learnt bank goes (default: --bank, updated in place atomically).
+        #[arg(long)]
+        out_bank: Option<PathBuf>,
+        #[arg(long, default_value_t = 200)]
+        max_exemplars: usize,
+        /// Checkpoint the bank every this many seconds of log time.
+        #[arg(long, default_value_t = 30.0)]
+        checkpoint_every: f64,
+        /// Every frame's predictions (JSON Lines, contract section 4).
+        #[arg(long)]
+        predictions: Option<PathBuf>,
+        /// An MCAP for Foxglove: overlays, ground grids and predictions.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the summary as JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Show each topic of a log and whether the log satisfies every role of the contract.
     Inspect {
         /// An MCAP file, a rosbag2 folder, or `-` for stdin.
@@ -227,6 +268,36 @@ pub fn run() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
         Command::Inspect { log, robot, json } => cmd_inspect(&log, robot, json),
+        Command::Run {
+            log,
+            bank,
+            robot,
+            follow,
+            learn,
+            out_bank,
+            max_exemplars,
+            checkpoint_every,
+            predictions,
+            out,
+            json,
+        } => {
+            let params = terramem::agent::run::RunParams {
+                log,
+                robot,
+                follow,
+                bank,
+                out_bank,
+                checkpoint_every_s: checkpoint_every,
+                predictions,
+                out_mcap: out,
+                agent: terramem::agent::AgentParams {
+                    learn: learn == OnOff::On,
+                    max_exemplars,
+                    ..Default::default()
+                },
+            };
+            cmd_run(&params, json)
+        }
         Command::Demo {
             logs,
             bank,
@@ -546,6 +617,34 @@ pub(crate) fn cmd_eval(
         print!("{}", render_table(&scores));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_run(params: &terramem::agent::run::RunParams, json: bool) -> Result<ExitCode> {
+    let stop = stop_flag();
+    let spinner = ProgressBar::new_spinner();
+    spinner.set_style(
+        ProgressStyle::with_template("{spinner} run {msg} ({elapsed})")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
+    let summary = terramem::agent::run::run(params, &stop, &mut |s, log_s| {
+        spinner.set_message(format!(
+            "{}: {:.0} s of log, {} frames, {} labels learned, {} exemplars",
+            params.log, log_s, s.frames, s.labels_learned, s.exemplars
+        ));
+        spinner.tick();
+    })
+    .with_context(|| format!("running on {}", params.log))?;
+    spinner.finish_and_clear();
+    if json {
+        let mut stdout = std::io::stdout().lock();
+        writeln!(stdout, "{}", serde_json::to_string_pretty(&summary)?)?;
+    }
+    eprintln!("{}", summary.render());
+    Ok(if summary.interrupted || summary.problems > 0 {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 fn cmd_paper(

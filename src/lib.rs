@@ -9,6 +9,7 @@
 //! `features` (chip appearance) → `bank` (fuzzy c-means, exemplars) → `eval` (scores), with
 //! `sim` making drives whose truth is known.
 
+pub mod agent;
 pub mod bank;
 pub mod eval;
 pub mod features;

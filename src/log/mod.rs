@@ -508,6 +508,14 @@ fn decode_parts(raw: &RawMessage, robot: &Robot) -> Result<Option<Decoded>, Prob
                 yaw_rate: m.angular[2],
             }
         }
+        // Written by `run`, never accepted by a role (filtered above).
+        MsgType::OccupancyGrid => {
+            return Err(Problem::Unsupported(format!(
+                "schema `{}` for the {} role",
+                raw.channel.schema_name,
+                role.name()
+            )))
+        }
     };
     Ok(Some(Decoded::Event(event)))
 }

@@ -1,6 +1,7 @@
 //! The seven ROS 2 message types of the contract (section 1), as plain structs with a
 //! length-checked CDR decoder and an encoder, plus the `ros2msg` schema text that
-//! `ros2 bag record` stores beside them. Byte arrays (image data) are borrowed from the
+//! `ros2 bag record` stores beside them; and `nav_msgs/msg/OccupancyGrid`, which terramem
+//! only writes (the predicted VTI map of `terramem run`). Byte arrays (image data) are borrowed from the
 //! payload, not copied.
 
 use super::cdr::{CdrError, CdrReader, CdrWriter};
@@ -406,6 +407,91 @@ impl Odometry {
     }
 }
 
+/// `nav_msgs/msg/MapMetaData`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MapMetaData {
+    pub map_load_time: Time,
+    /// Cell size (m).
+    pub resolution: f32,
+    /// Cells along x.
+    pub width: u32,
+    /// Cells along y.
+    pub height: u32,
+    /// Pose of cell (0, 0)'s corner in the header's frame.
+    pub origin_position: [f64; 3],
+    /// Quaternion x, y, z, w.
+    pub origin_orientation: [f64; 4],
+}
+
+impl Default for MapMetaData {
+    fn default() -> Self {
+        Self {
+            map_load_time: Time::default(),
+            resolution: 0.0,
+            width: 0,
+            height: 0,
+            origin_position: [0.0; 3],
+            origin_orientation: [0.0, 0.0, 0.0, 1.0],
+        }
+    }
+}
+
+/// `nav_msgs/msg/OccupancyGrid`: row-major cells (row = y), 0–100, −1 unknown.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct OccupancyGrid {
+    pub header: Header,
+    pub info: MapMetaData,
+    /// `(height, width)` row-major.
+    pub data: Vec<i8>,
+}
+
+impl OccupancyGrid {
+    pub fn decode(payload: &[u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(payload)?;
+        let header = read_header(&mut r)?;
+        let sec = r.i32("info.map_load_time.sec")?;
+        let nanosec = r.u32("info.map_load_time.nanosec")?;
+        // float32 has the size and alignment of uint32.
+        let resolution = f32::from_bits(r.u32("info.resolution")?);
+        let width = r.u32("info.width")?;
+        let height = r.u32("info.height")?;
+        let origin_position = read_vec3(&mut r, "info.origin.position")?;
+        let origin_orientation = read_quat(&mut r, "info.origin.orientation")?;
+        let data = r.bytes("data")?.iter().map(|&b| b as i8).collect();
+        Ok(Self {
+            header,
+            info: MapMetaData {
+                map_load_time: Time { sec, nanosec },
+                resolution,
+                width,
+                height,
+                origin_position,
+                origin_orientation,
+            },
+            data,
+        })
+    }
+    /// The little-endian CDR payload (what ROS 2 writes on x86 and ARM).
+    pub fn encode(&self) -> Vec<u8> {
+        self.encode_endian(true)
+    }
+    /// The CDR payload in either byte order.
+    pub fn encode_endian(&self, little_endian: bool) -> Vec<u8> {
+        let mut w = CdrWriter::new(little_endian);
+        write_header(&mut w, &self.header);
+        w.i32(self.info.map_load_time.sec);
+        w.u32(self.info.map_load_time.nanosec);
+        w.u32(self.info.resolution.to_bits());
+        w.u32(self.info.width);
+        w.u32(self.info.height);
+        w.f64_array(&self.info.origin_position);
+        w.f64_array(&self.info.origin_orientation);
+        let bytes: Vec<u8> = self.data.iter().map(|&v| v as u8).collect();
+        w.bytes(&bytes);
+        w.finish()
+    }
+}
+
 /// The message types this crate reads, by their ROS 2 name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -417,6 +503,8 @@ pub enum MsgType {
     Imu,
     JointState,
     Odometry,
+    /// Written only (not in [`MsgType::ALL`], which lists what is read).
+    OccupancyGrid,
 }
 
 impl MsgType {
@@ -440,6 +528,7 @@ impl MsgType {
             MsgType::Imu => "sensor_msgs/msg/Imu",
             MsgType::JointState => "sensor_msgs/msg/JointState",
             MsgType::Odometry => "nav_msgs/msg/Odometry",
+            MsgType::OccupancyGrid => "nav_msgs/msg/OccupancyGrid",
         }
     }
 
@@ -494,6 +583,10 @@ impl MsgType {
                     VECTOR3,
                 ],
             ),
+            MsgType::OccupancyGrid => (
+                OCCUPANCY_GRID,
+                &[HEADER, TIME, MAP_META_DATA, POSE, POINT, QUATERNION],
+            ),
         };
         let mut text = main.to_owned();
         for dep in deps {
@@ -529,6 +622,8 @@ const TF_MESSAGE: &str = "geometry_msgs/TransformStamped[] transforms\n";
 const IMU: &str = "std_msgs/Header header\ngeometry_msgs/Quaternion orientation\nfloat64[9] orientation_covariance\ngeometry_msgs/Vector3 angular_velocity\nfloat64[9] angular_velocity_covariance\ngeometry_msgs/Vector3 linear_acceleration\nfloat64[9] linear_acceleration_covariance\n";
 const JOINT_STATE: &str =
     "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n";
+const OCCUPANCY_GRID: &str = "std_msgs/Header header\nnav_msgs/MapMetaData info\nint8[] data\n";
+const MAP_META_DATA: &str = "MSG: nav_msgs/MapMetaData\nbuiltin_interfaces/Time map_load_time\nfloat32 resolution\nuint32 width\nuint32 height\ngeometry_msgs/Pose origin\n";
 const ODOMETRY: &str = "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist\n";
 
 #[cfg(test)]
@@ -552,6 +647,39 @@ mod tests {
         assert_eq!(MsgType::from_schema_name("sensor_msgs/srv/Imu"), None);
         assert_eq!(MsgType::from_schema_name("std_msgs/msg/String"), None);
         assert_eq!(MsgType::from_schema_name("Imu"), None);
+    }
+
+    #[test]
+    fn occupancy_grid_round_trip_and_layout() {
+        let g = OccupancyGrid {
+            header: Header {
+                stamp: Time { sec: 3, nanosec: 4 },
+                frame_id: "odom".into(),
+            },
+            info: MapMetaData {
+                map_load_time: Time { sec: 3, nanosec: 4 },
+                resolution: 0.25,
+                width: 2,
+                height: 1,
+                origin_position: [1.0, -2.0, 0.0],
+                origin_orientation: [0.0, 0.0, 0.0, 1.0],
+            },
+            data: vec![-1, 100],
+        };
+        for le in [true, false] {
+            let bytes = g.encode_endian(le);
+            assert_eq!(OccupancyGrid::decode(&bytes).unwrap(), g);
+        }
+        let b = g.encode();
+        // Body offsets: stamp 0..8, frame_id length 8, "odom\0" 12..17, pad to 20, map load
+        // time 20..28, resolution 28 (file offset 32, after the 4-byte encapsulation).
+        assert_eq!(&b[32..36], &0.25f32.to_le_bytes());
+        // data: length 2 then the two bytes, at the very end.
+        assert_eq!(&b[b.len() - 2..], &[0xff, 100]);
+        assert!(MsgType::from_schema_name("nav_msgs/msg/OccupancyGrid").is_none());
+        assert!(MsgType::OccupancyGrid
+            .schema_text()
+            .contains("MSG: nav_msgs/MapMetaData"));
     }
 
     #[test]

@@ -1,0 +1,110 @@
+//! Benchmark of the agent's per-frame prediction (the shared `FramePredictor` path): one
+//! decoded 640×480 frame → chips → features → normalisation → VTI from a bank of 200
+//! exemplars, on one thread. Target: ≤ 5 ms median.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use image::{Rgb, RgbImage};
+use ndarray::Array2;
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256Plus;
+use std::hint::black_box;
+use std::time::Duration;
+use terramem::bank::{BankMeta, BankParams, ChipLabels, ChipSource, ExemplarBank, TrainingSet};
+use terramem::features::{Normalization, Roi};
+use terramem::predict::{FramePredictor, Learner};
+use terramem::replay::ReplayParams;
+
+/// A bank of 200 exemplars from random (already normalised) features.
+fn bank() -> ExemplarBank {
+    let config = ReplayParams::default().features;
+    let nf = config.n_features();
+    let n = 2000;
+    let mut rng = Xoshiro256Plus::seed_from_u64(7);
+    let features = Array2::from_shape_fn((n, nf), |_| rng.gen_range(-2.0f32..2.0));
+    let training = TrainingSet {
+        features,
+        chips: vec![RgbImage::new(1, 1); n],
+        labels: (0..n)
+            .map(|_| ChipLabels {
+                resistance: Some(rng.gen_range(0.01..0.3)),
+                roughness: Some(rng.gen_range(0.2..2.5)),
+                friction: Some(rng.gen_range(0.1..0.9)),
+            })
+            .collect(),
+        sources: vec![ChipSource::default(); n],
+    };
+    // Identity normalisation over the raw features would leave them unscaled; take the
+    // frame's own statistics instead so chips land among the exemplars.
+    let frame = frame();
+    let mut fx = terramem::features::FeatureExtractor::new(config.clone());
+    let grid = fx.extract(&frame, Roi::full(640, 480)).expect("features");
+    let norm = Normalization::fit(grid.features().view());
+    let meta = BankMeta {
+        feature_config: serde_json::to_value(&config).expect("config"),
+        normalization: serde_json::to_value(&norm).expect("norm"),
+        provenance: Vec::new(),
+    };
+    let params = BankParams::new(200).with_max_iterations(20);
+    let b = ExemplarBank::build(&training, &params, meta).expect("bank");
+    assert!(
+        b.exemplars().len() > 150,
+        "{} exemplars",
+        b.exemplars().len()
+    );
+    b
+}
+
+/// A deterministic textured 640×480 frame: smooth colour fields plus noise.
+fn frame() -> RgbImage {
+    let mut rng = Xoshiro256Plus::seed_from_u64(3);
+    RgbImage::from_fn(640, 480, |x, y| {
+        let (fx, fy) = (x as f32 / 640.0, y as f32 / 480.0);
+        let n: f32 = rng.gen_range(-30.0..30.0);
+        let r = 90.0 + 60.0 * (fx * 7.0).sin() + n;
+        let g = 110.0 + 50.0 * (fy * 5.0).cos() + n;
+        let b = 70.0 + 40.0 * ((fx + fy) * 9.0).sin() + n;
+        Rgb([
+            r.clamp(0.0, 255.0) as u8,
+            g.clamp(0.0, 255.0) as u8,
+            b.clamp(0.0, 255.0) as u8,
+        ])
+    })
+}
+
+fn predict(c: &mut Criterion) {
+    let bank = bank();
+    eprintln!("bank: {} exemplars", bank.exemplars().len());
+    let img = frame();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+    let mut p = FramePredictor::new(&bank, Learner::Fcm).expect("predictor");
+    let mut g = c.benchmark_group("agent_predict_640x480_200ex");
+    g.measurement_time(Duration::from_secs(4)).sample_size(20);
+    for (name, roi) in [
+        ("paper_crop", Roi::paper_crop(640, 480)),
+        ("full_frame", Roi::full(640, 480)),
+    ] {
+        let n = p
+            .predict(&bank, &img, roi, 0, 0)
+            .expect("predict")
+            .chips
+            .len();
+        eprintln!("{name}: {n} chips");
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                pool.install(|| {
+                    black_box(
+                        p.predict(&bank, black_box(&img), roi, 0, 0)
+                            .expect("predict"),
+                    )
+                })
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, predict);
+criterion_main!(benches);

@@ -1,0 +1,365 @@
+//! What `run` writes for each predicted frame: the contract's JSON Lines, and an MCAP for
+//! Foxglove with per-VTI overlays (`sensor_msgs/msg/Image`, rgb8, coloured as the paper's
+//! Fig. 7: red least desirable, green most, unknown chips magenta..cyan), a ground grid per
+//! VTI (`nav_msgs/msg/OccupancyGrid` in `odom` around the vehicle: 0 most desirable, 100
+//! least, −1 unknown) and the predictions as JSON messages.
+
+use super::{AgentError, FrameOutcome};
+use crate::log::msg::{Header, Image, MapMetaData, MsgType, OccupancyGrid, Time};
+use crate::log::write::RosWriter;
+use crate::predict::{ChipOut, FramePrediction};
+use image::RgbImage;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// The three VTI values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Vti {
+    Resistance,
+    Roughness,
+    Friction,
+}
+
+impl Vti {
+    pub const ALL: [Vti; 3] = [Vti::Resistance, Vti::Roughness, Vti::Friction];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Vti::Resistance => "resistance",
+            Vti::Roughness => "roughness",
+            Vti::Friction => "friction",
+        }
+    }
+
+    /// The documented display range: (most desirable, least desirable).
+    pub fn range(self) -> (f64, f64) {
+        match self {
+            Vti::Resistance => (0.01, 0.25),
+            Vti::Roughness => (0.2, 2.5),
+            Vti::Friction => (0.9, 0.1),
+        }
+    }
+
+    pub fn value(self, c: &ChipOut) -> Option<f64> {
+        match self {
+            Vti::Resistance => c.resistance,
+            Vti::Roughness => c.roughness,
+            Vti::Friction => c.friction,
+        }
+    }
+}
+
+/// How undesirable a value is, in [0, 1] (0 at the desirable end of [`Vti::range`]).
+pub fn badness(kind: Vti, value: f64) -> f64 {
+    let (good, bad) = kind.range();
+    ((value - good) / (bad - good)).clamp(0.0, 1.0)
+}
+
+fn lerp(a: [f64; 3], b: [f64; 3], t: f64) -> [u8; 3] {
+    let mut out = [0u8; 3];
+    for (o, (x, y)) in out.iter_mut().zip(a.iter().zip(b)) {
+        *o = (x + (y - x) * t).round().clamp(0.0, 255.0) as u8;
+    }
+    out
+}
+
+/// The colour of a value: known chips go green (desirable) → yellow → red (least
+/// desirable); unknown chips go cyan (desirable) → magenta.
+pub fn colour(kind: Vti, value: f64, known: bool) -> [u8; 3] {
+    let b = badness(kind, value);
+    if !known {
+        return lerp([0.0, 255.0, 255.0], [255.0, 0.0, 255.0], b);
+    }
+    if b < 0.5 {
+        lerp([0.0, 200.0, 0.0], [255.0, 220.0, 0.0], b * 2.0)
+    } else {
+        lerp([255.0, 220.0, 0.0], [220.0, 0.0, 0.0], (b - 0.5) * 2.0)
+    }
+}
+
+/// The frame with each predicted chip blended (50 %) with its colour; chips without a value
+/// are left as they are.
+pub fn overlay(frame: &RgbImage, prediction: &FramePrediction, kind: Vti) -> RgbImage {
+    let mut out = frame.clone();
+    for c in &prediction.chips {
+        let Some(v) = kind.value(c) else { continue };
+        let col = colour(kind, v, c.known);
+        for y in c.y..c.y.saturating_add(c.h).min(out.height()) {
+            for x in c.x..c.x.saturating_add(c.w).min(out.width()) {
+                let p = out.get_pixel_mut(x, y);
+                for (ch, k) in p.0.iter_mut().zip(col) {
+                    *ch = ((u16::from(*ch) + u16::from(k)) / 2) as u8;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Size of the ground grid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GridParams {
+    /// Side of the square grid (m).
+    pub size_m: f64,
+    /// Cell side (m).
+    pub cell_m: f64,
+}
+
+impl Default for GridParams {
+    fn default() -> Self {
+        Self {
+            size_m: 20.0,
+            cell_m: 0.25,
+        }
+    }
+}
+
+/// The predicted VTI on the ground: an axis-aligned grid in `odom` centred on the vehicle,
+/// each cell the mean badness (0–100) of the known chips whose centre falls in it, −1 where
+/// there is none. `None` without a pose.
+pub fn grid(
+    outcome: &FrameOutcome,
+    kind: Vti,
+    params: GridParams,
+    stamp_ns: i64,
+) -> Option<OccupancyGrid> {
+    let pose = outcome.pose?;
+    let n = ((params.size_m / params.cell_m).round() as usize).max(1);
+    let (x0, y0) = (pose.x - params.size_m / 2.0, pose.y - params.size_m / 2.0);
+    let mut sum = vec![0.0f64; n * n];
+    let mut cnt = vec![0u32; n * n];
+    for (c, g) in outcome.prediction.chips.iter().zip(&outcome.ground) {
+        let (Some(g), Some(v)) = (g, kind.value(c)) else {
+            continue;
+        };
+        if !c.known {
+            continue;
+        }
+        let ix = ((g[0] - x0) / params.cell_m).floor();
+        let iy = ((g[1] - y0) / params.cell_m).floor();
+        if ix < 0.0 || iy < 0.0 || ix >= n as f64 || iy >= n as f64 {
+            continue;
+        }
+        let i = iy as usize * n + ix as usize;
+        sum[i] += badness(kind, v);
+        cnt[i] += 1;
+    }
+    let data = sum
+        .iter()
+        .zip(&cnt)
+        .map(|(&s, &k)| {
+            if k == 0 {
+                -1
+            } else {
+                (100.0 * s / f64::from(k)).round().clamp(0.0, 100.0) as i8
+            }
+        })
+        .collect();
+    let stamp = Time::from_nanos(stamp_ns);
+    Some(OccupancyGrid {
+        header: Header {
+            stamp,
+            frame_id: "odom".into(),
+        },
+        info: MapMetaData {
+            map_load_time: stamp,
+            resolution: params.cell_m as f32,
+            width: n as u32,
+            height: n as u32,
+            origin_position: [x0, y0, 0.0],
+            origin_orientation: [0.0, 0.0, 0.0, 1.0],
+        },
+        data,
+    })
+}
+
+/// Topic of the overlay of one VTI.
+pub fn overlay_topic(kind: Vti) -> String {
+    format!("/terramem/overlay/{}", kind.name())
+}
+/// Topic of the ground grid of one VTI.
+pub fn grid_topic(kind: Vti) -> String {
+    format!("/terramem/grid/{}", kind.name())
+}
+/// Topic of the JSON predictions.
+pub const PREDICTIONS_TOPIC: &str = "/terramem/predictions";
+
+/// The optional outputs of a run. Each file is written under a temporary name and moved into
+/// place by [`Outputs::finish`].
+pub struct Outputs {
+    jsonl: Option<(std::io::BufWriter<std::fs::File>, PathBuf, PathBuf)>,
+    mcap: Option<RosWriter>,
+    grid: GridParams,
+    frames: u64,
+}
+
+fn out_err(what: &Path, e: impl std::fmt::Display) -> AgentError {
+    AgentError::Output {
+        what: what.display().to_string(),
+        why: e.to_string(),
+    }
+}
+
+impl Outputs {
+    pub fn create(predictions: Option<&Path>, mcap: Option<&Path>) -> Result<Self, AgentError> {
+        let jsonl = match predictions {
+            Some(p) => {
+                let tmp = p.with_extension("jsonl.part");
+                let f = std::fs::File::create(&tmp).map_err(|e| out_err(&tmp, e))?;
+                Some((std::io::BufWriter::new(f), tmp, p.to_path_buf()))
+            }
+            None => None,
+        };
+        let mcap = match mcap {
+            Some(p) => {
+                let mut w = RosWriter::create(p)?;
+                for k in Vti::ALL {
+                    w.add_topic(&overlay_topic(k), MsgType::Image)?;
+                    w.add_topic(&grid_topic(k), MsgType::OccupancyGrid)?;
+                }
+                w.add_json_topic(PREDICTIONS_TOPIC, "terramem/FramePrediction")?;
+                Some(w)
+            }
+            None => None,
+        };
+        Ok(Self {
+            jsonl,
+            mcap,
+            grid: GridParams::default(),
+            frames: 0,
+        })
+    }
+
+    /// Frames written.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// Writes one frame to every output.
+    pub fn write(&mut self, outcome: &FrameOutcome) -> Result<(), AgentError> {
+        self.frames += 1;
+        let pred = &outcome.prediction;
+        if let Some((w, tmp, _)) = self.jsonl.as_mut() {
+            serde_json::to_writer(&mut *w, pred).map_err(|e| out_err(tmp, e))?;
+            writeln!(w).map_err(|e| out_err(tmp, e))?;
+        }
+        let Some(w) = self.mcap.as_mut() else {
+            return Ok(());
+        };
+        let t = pred.stamp_ns;
+        let header = Header {
+            stamp: Time::from_nanos(t),
+            frame_id: "camera_optical_frame".into(),
+        };
+        for k in Vti::ALL {
+            let img = overlay(&outcome.image, pred, k);
+            let msg = Image {
+                header: header.clone(),
+                height: img.height(),
+                width: img.width(),
+                encoding: "rgb8".into(),
+                is_bigendian: 0,
+                step: img.width() * 3,
+                data: img.as_raw(),
+            };
+            w.write(&overlay_topic(k), t, &msg.encode())?;
+            if let Some(g) = grid(outcome, k, self.grid, t) {
+                w.write(&grid_topic(k), t, &g.encode())?;
+            }
+        }
+        let json = serde_json::to_vec(pred).map_err(|e| out_err(Path::new("mcap"), e))?;
+        w.write(PREDICTIONS_TOPIC, t, &json)?;
+        Ok(())
+    }
+
+    /// Flushes and moves every file into place.
+    pub fn finish(self) -> Result<(), AgentError> {
+        if let Some((w, tmp, path)) = self.jsonl {
+            let f = w.into_inner().map_err(|e| out_err(&tmp, e.error()))?;
+            f.sync_all().map_err(|e| out_err(&tmp, e))?;
+            std::fs::rename(&tmp, &path).map_err(|e| out_err(&path, e))?;
+        }
+        if let Some(w) = self.mcap {
+            w.finish()?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn colours_follow_desirability() {
+        // Desirable ends are green, undesirable ends red, for every VTI (friction reversed).
+        assert_eq!(colour(Vti::Resistance, 0.01, true), [0, 200, 0]);
+        assert_eq!(colour(Vti::Resistance, 0.25, true), [220, 0, 0]);
+        assert_eq!(colour(Vti::Roughness, 0.2, true), [0, 200, 0]);
+        assert_eq!(colour(Vti::Roughness, 9.0, true), [220, 0, 0]);
+        assert_eq!(colour(Vti::Friction, 0.9, true), [0, 200, 0]);
+        assert_eq!(colour(Vti::Friction, 0.1, true), [220, 0, 0]);
+        assert_eq!(colour(Vti::Friction, 0.5, true), [255, 220, 0]);
+        // Unknown: cyan (desirable) .. magenta (least desirable), always blue-heavy.
+        assert_eq!(colour(Vti::Resistance, 0.01, false), [0, 255, 255]);
+        assert_eq!(colour(Vti::Resistance, 0.25, false), [255, 0, 255]);
+        assert!((badness(Vti::Friction, 0.7) - 0.25).abs() < 1e-12);
+        assert!((badness(Vti::Resistance, 0.13) - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn grid_places_chips_in_odom_cells() {
+        let chip = |x, r: Option<f64>, known| ChipOut {
+            x,
+            y: 0,
+            w: 8,
+            h: 8,
+            resistance: r,
+            roughness: None,
+            friction: None,
+            confidence: 0.5,
+            exemplar: 0,
+            known,
+        };
+        let outcome = FrameOutcome {
+            prediction: FramePrediction {
+                stamp_ns: 5,
+                frame: 0,
+                width: 32,
+                height: 8,
+                chips: vec![
+                    chip(0, Some(0.13), true),
+                    chip(8, Some(0.25), true),
+                    chip(16, Some(0.01), false),
+                    chip(24, None, true),
+                ],
+            },
+            image: RgbImage::new(32, 8),
+            ground: vec![
+                Some([11.1, 20.1]),
+                Some([11.15, 20.2]),
+                Some([12.0, 20.0]),
+                Some([13.0, 20.0]),
+            ],
+            pose: Some(crate::geometry::Pose2::new(10.0, 20.0, 1.0)),
+        };
+        let g = grid(
+            &outcome,
+            Vti::Resistance,
+            GridParams {
+                size_m: 4.0,
+                cell_m: 0.5,
+            },
+            5,
+        )
+        .unwrap();
+        assert_eq!((g.info.width, g.info.height), (8, 8));
+        assert_eq!(g.info.origin_position, [8.0, 18.0, 0.0]);
+        // Chips 0 and 1 share cell (ix = floor(3.1 / 0.5) = 6, iy = floor(2.1 / 0.5) = 4):
+        // mean badness (0.5 + 1.0) / 2 = 75. The unknown chip and the one without a value
+        // leave their cells unknown.
+        let mut expect = vec![-1i8; 64];
+        expect[4 * 8 + 6] = 75;
+        assert_eq!(g.data, expect);
+    }
+}

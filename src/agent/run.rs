@@ -1,0 +1,202 @@
+//! The I/O around the [`Agent`]: opens the drive (file, rosbag2 folder, stdin or a file still
+//! being written), feeds every event to [`Agent::step`], times each image step, writes the
+//! outputs, checkpoints the bank, and stops cleanly on Ctrl-C (`stop`).
+
+use super::checkpoint::{load_checkpoint, Checkpointer};
+use super::output::Outputs;
+use super::{Agent, AgentError, AgentParams, AgentStats, StepOutcome};
+use crate::log::reader::ReadOptions;
+use crate::log::{Drive, DriveOptions};
+use serde::Serialize;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// Settings of `terramem run`.
+#[derive(Debug, Clone)]
+pub struct RunParams {
+    /// An MCAP file, a rosbag2 folder, or `-` for stdin.
+    pub log: String,
+    pub robot: Option<PathBuf>,
+    /// Keep reading a file that is still being written.
+    pub follow: bool,
+    /// The bank to start from; started cold when it does not exist.
+    pub bank: PathBuf,
+    /// Where the learnt bank goes (default: `bank`).
+    pub out_bank: Option<PathBuf>,
+    /// Checkpoint every this many seconds of log time.
+    pub checkpoint_every_s: f64,
+    pub predictions: Option<PathBuf>,
+    pub out_mcap: Option<PathBuf>,
+    pub agent: AgentParams,
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunSummary {
+    pub frames: u64,
+    /// Wall time of the image steps (ms): median and 99th percentile.
+    pub latency_median_ms: Option<f64>,
+    pub latency_p99_ms: Option<f64>,
+    pub log_seconds: f64,
+    pub wall_seconds: f64,
+    pub started_cold: bool,
+    pub checkpoints: u64,
+    pub interrupted: bool,
+    /// Messages skipped by the reader.
+    pub problems: u64,
+    pub out_bank: PathBuf,
+    pub agent: AgentStats,
+}
+
+impl RunSummary {
+    /// The summary as text, for people.
+    pub fn render(&self) -> String {
+        let ms = |x: Option<f64>| x.map_or("–".into(), |v| format!("{v:.2} ms"));
+        let pct = |x: Option<f64>| x.map_or("–".into(), |v| format!("{:.1} %", 100.0 * v));
+        let a = &self.agent;
+        format!(
+            "frames: {} ({} undecodable, {} before the first bank), {:.1} s of log in {:.1} s\n\
+             prediction latency: median {}, p99 {}\n\
+             labels: {} received, {} learned ({} tag updates, {} candidates)\n\
+             exemplars: {} now; {} added, {} merged, {} retired in {} refits\n\
+             learning work dropped: {} ({} labels, {} candidates, {} refits deferred)\n\
+             online error before learning: resistance {}, roughness {}, friction {}\n\
+             checkpoints: {} to {}{}",
+            self.frames,
+            a.frames_undecodable,
+            a.frames_without_bank,
+            self.log_seconds,
+            self.wall_seconds,
+            ms(self.latency_median_ms),
+            ms(self.latency_p99_ms),
+            a.labels_received,
+            a.labels_learned,
+            a.tags_updated,
+            a.candidates,
+            a.exemplars,
+            a.exemplars_added,
+            a.exemplars_merged,
+            a.exemplars_retired,
+            a.refits,
+            a.dropped(),
+            a.dropped_labels,
+            a.dropped_candidates,
+            a.refits_deferred,
+            pct(a.online_error[0]),
+            pct(a.online_error[1]),
+            pct(a.online_error[2]),
+            self.checkpoints,
+            self.out_bank.display(),
+            if self.interrupted {
+                " (interrupted)"
+            } else {
+                ""
+            }
+        )
+    }
+}
+
+fn quantile_ms(sorted: &[f64], q: f64) -> Option<f64> {
+    if sorted.is_empty() {
+        return None;
+    }
+    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted.get(i).copied()
+}
+
+/// Runs the agent over a drive. `progress` gets the stats and the log seconds now and then.
+pub fn run(
+    params: &RunParams,
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(&AgentStats, f64),
+) -> Result<RunSummary, AgentError> {
+    let started = Instant::now();
+    let mut drive = Drive::open(
+        &params.log,
+        &DriveOptions {
+            robot: params.robot.clone(),
+            read: ReadOptions {
+                follow: params.follow,
+                ..Default::default()
+            },
+        },
+    )?;
+    let bank = load_checkpoint(&params.bank)?;
+    let started_cold = bank.is_none();
+    if started_cold && !params.agent.learn {
+        return Err(AgentError::NoBank(params.bank.display().to_string()));
+    }
+    let mut agent_params = params.agent.clone();
+    if agent_params.log_name.is_empty() {
+        agent_params.log_name = params.log.clone();
+    }
+    let mut agent = Agent::new(bank, drive.robot(), agent_params)?;
+    let out_bank = params
+        .out_bank
+        .clone()
+        .unwrap_or_else(|| params.bank.clone());
+    let mut checkpoints = Checkpointer::new(&out_bank, params.checkpoint_every_s, 0);
+    let mut outputs = Outputs::create(params.predictions.as_deref(), params.out_mcap.as_deref())?;
+    let mut latencies_ms: Vec<f64> = Vec::new();
+    let (mut first_ns, mut last_ns) = (None::<i64>, 0i64);
+    let mut interrupted = false;
+    let mut last_progress = Instant::now();
+    while let Some(event) = drive.next_event()? {
+        let t = event.t_ns();
+        first_ns.get_or_insert(t);
+        last_ns = last_ns.max(t);
+        let is_image = matches!(event, crate::log::LogEvent::Image(_));
+        let t0 = Instant::now();
+        let outcome = agent.step(event);
+        if is_image {
+            latencies_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+        match outcome {
+            StepOutcome::Frame(f) => outputs.write(&f)?,
+            StepOutcome::Skipped { why } => tracing::warn!("{why}: frame skipped"),
+            StepOutcome::Consumed => {}
+        }
+        if agent.params().learn {
+            checkpoints.maybe_save(agent.bank(), agent.bank_version(), agent.now_ns())?;
+        }
+        if last_progress.elapsed().as_millis() >= 200 {
+            last_progress = Instant::now();
+            progress(
+                agent.stats(),
+                (last_ns - first_ns.unwrap_or(last_ns)) as f64 * 1e-9,
+            );
+        }
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
+    }
+    if !interrupted {
+        drive.check_roles()?;
+        agent.finish();
+    }
+    let saved = if agent.params().learn {
+        checkpoints.finish(agent.bank(), agent.bank_version(), agent.now_ns())?
+    } else {
+        false
+    };
+    outputs.finish()?;
+    latencies_ms.sort_by(|a, b| a.total_cmp(b));
+    if saved || checkpoints.saves() > 0 {
+        tracing::info!("bank saved to {}", out_bank.display());
+    }
+    Ok(RunSummary {
+        frames: agent.stats().frames,
+        latency_median_ms: quantile_ms(&latencies_ms, 0.5),
+        latency_p99_ms: quantile_ms(&latencies_ms, 0.99),
+        log_seconds: (last_ns - first_ns.unwrap_or(last_ns)) as f64 * 1e-9,
+        wall_seconds: started.elapsed().as_secs_f64(),
+        started_cold,
+        checkpoints: checkpoints.saves(),
+        interrupted,
+        problems: drive.problems(),
+        out_bank,
+        agent: agent.stats().clone(),
+    })
+}

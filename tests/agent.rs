@@ -1,0 +1,338 @@
+//! `terramem run`: the online agent on short simulated drives (320×240).
+//!
+//! * equivalence: with learning off, the agent's JSON Lines equal `eval`'s, line for line;
+//! * kill: SIGKILL of the real binary after its first checkpoint leaves a loadable bank;
+//! * cold start: from a folder that does not exist, a bank is learnt;
+//! * learning helps: a bank learnt over a whole drive beats one learnt over its first part
+//!   on a held-out drive;
+//! * bounds: exemplars ≤ max_exemplars and pending chips ≤ max_pending at every step; a
+//!   starved learner drops learning work, never a frame.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::OnceLock;
+use terramem::agent::checkpoint::load_checkpoint;
+use terramem::agent::run::{run, RunParams};
+use terramem::agent::{Agent, AgentParams, StepOutcome};
+use terramem::bank::ExemplarBank;
+use terramem::eval::run::{evaluate_drive, DriveScore, EvalParams};
+use terramem::log::{Drive, DriveOptions};
+use terramem::replay::{replay, save_bank, ReplayParams};
+
+struct Fixture {
+    _dir: tempfile::TempDir,
+    dir: PathBuf,
+    /// 30 s drive.
+    a: String,
+    /// The first 12 s of the same drive.
+    a_part: String,
+    /// A companion drive (other seed: other world and route, same terrain kinds).
+    b: String,
+    /// A bank replayed from `a_part` (10 clusters).
+    bank: PathBuf,
+}
+
+fn fixture() -> &'static Fixture {
+    static F: OnceLock<Fixture> = OnceLock::new();
+    F.get_or_init(|| {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().to_path_buf();
+        let (a, _) = common::drive(&path, "a", common::small(30.0, 11));
+        let (a_part, _) = common::drive(&path, "a_part", common::small(12.0, 11));
+        let (b, _) = common::drive(&path, "b", common::small(20.0, 12));
+        let bank = path.join("bank-part");
+        let params = ReplayParams {
+            clusters: 10,
+            ..ReplayParams::default()
+        };
+        let stop = AtomicBool::new(false);
+        let (built, _) = replay(
+            &[a_part.display().to_string()],
+            &bank,
+            &params,
+            &stop,
+            &mut |_, _| {},
+        )
+        .expect("replay");
+        save_bank(&built.expect("bank"), &bank).expect("save");
+        Fixture {
+            dir: path,
+            a: a.display().to_string(),
+            a_part: a_part.display().to_string(),
+            b: b.display().to_string(),
+            bank,
+            _dir: dir,
+        }
+    })
+}
+
+fn run_params(log: &str, bank: &Path) -> RunParams {
+    RunParams {
+        log: log.to_string(),
+        robot: None,
+        follow: false,
+        bank: bank.to_path_buf(),
+        out_bank: None,
+        checkpoint_every_s: 30.0,
+        predictions: None,
+        out_mcap: None,
+        agent: AgentParams::default(),
+    }
+}
+
+fn mean_error(s: &DriveScore) -> f64 {
+    let errs: Vec<f64> = s.measured.iter().filter_map(|m| m.error).collect();
+    assert!(!errs.is_empty(), "nothing scored on {}", s.log);
+    errs.iter().sum::<f64>() / errs.len() as f64
+}
+
+fn eval(bank: &ExemplarBank, log: &str) -> DriveScore {
+    let params = EvalParams {
+        threads: 1,
+        ..EvalParams::default()
+    };
+    let stop = AtomicBool::new(false);
+    evaluate_drive(bank, log, &params, &stop, &mut |_| Ok(()), &mut |_| {}).expect("eval")
+}
+
+#[test]
+fn learning_off_predicts_exactly_as_eval() {
+    let f = fixture();
+    let bank = ExemplarBank::load(&f.bank).expect("load");
+    // eval's path, one worker so frames are handled one by one in log order.
+    let mut eval_lines = Vec::new();
+    let params = EvalParams {
+        threads: 1,
+        ..EvalParams::default()
+    };
+    let stop = AtomicBool::new(false);
+    evaluate_drive(
+        &bank,
+        &f.a,
+        &params,
+        &stop,
+        &mut |p| {
+            eval_lines.push(serde_json::to_string(p).expect("json"));
+            Ok(())
+        },
+        &mut |_| {},
+    )
+    .expect("eval");
+    let out = f.dir.join("equiv.jsonl");
+    let mcap = f.dir.join("equiv.mcap");
+    let mut p = run_params(&f.a, &f.bank);
+    p.agent.learn = false;
+    p.predictions = Some(out.clone());
+    p.out_mcap = Some(mcap.clone());
+    let summary = run(&p, &stop, &mut |_, _| {}).expect("run");
+    let text = std::fs::read_to_string(&out).expect("read predictions");
+    let run_lines: Vec<&str> = text.lines().collect();
+    assert!(eval_lines.len() > 100, "only {} frames", eval_lines.len());
+    assert_eq!(run_lines.len(), eval_lines.len());
+    for (i, (a, b)) in run_lines.iter().zip(&eval_lines).enumerate() {
+        assert_eq!(a, b, "frame {i} differs");
+    }
+    // Frozen: no learning, no checkpoint, the bank on disk untouched.
+    assert_eq!(summary.agent.labels_learned, 0);
+    assert_eq!(summary.checkpoints, 0);
+    assert_eq!(ExemplarBank::load(&f.bank).expect("load"), bank);
+    // The MCAP holds 3 overlays and 1 JSON message per frame, and 3 grids per frame that has
+    // a pose (all but the first few).
+    let bytes = std::fs::read(&mcap).expect("mcap");
+    let n = eval_lines.len();
+    let mut per_topic = std::collections::BTreeMap::<String, usize>::new();
+    let mut grids = 0;
+    for m in mcap::MessageStream::new(&bytes).expect("stream") {
+        let m = m.expect("message");
+        *per_topic.entry(m.channel.topic.clone()).or_default() += 1;
+        if m.channel.topic == "/terramem/grid/resistance" {
+            let g = terramem::log::msg::OccupancyGrid::decode(&m.data).expect("grid");
+            assert_eq!(g.data.len(), 80 * 80);
+            assert_eq!(g.header.frame_id, "odom");
+            assert!(g.data.iter().all(|&v| v == -1 || (0..=100).contains(&v)));
+            grids += usize::from(g.data.iter().any(|&v| v >= 0));
+        }
+        if m.channel.topic == "/terramem/predictions" {
+            let p: serde_json::Value = serde_json::from_slice(&m.data).expect("json");
+            assert!(p["chips"].is_array());
+        }
+    }
+    for k in ["resistance", "roughness", "friction"] {
+        assert_eq!(per_topic[&format!("/terramem/overlay/{k}")], n);
+        let g = per_topic[&format!("/terramem/grid/{k}")];
+        assert!(g <= n && g + 5 >= n, "{g} grids for {n} frames");
+    }
+    assert_eq!(per_topic["/terramem/predictions"], n);
+    assert!(
+        grids > eval_lines.len() / 2,
+        "{grids} grids with a known cell"
+    );
+}
+
+#[test]
+fn kill_after_first_checkpoint_leaves_a_loadable_bank() {
+    use std::io::Write;
+    use std::process::{Command, Stdio};
+    let f = fixture();
+    let out_bank = f.dir.join("killed-bank");
+    let bytes = std::fs::read(&f.a).expect("read drive");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_terramem"))
+        .args(["run", "-", "--bank"])
+        .arg(&f.bank)
+        .arg("--out-bank")
+        .arg(&out_bank)
+        .args(["--checkpoint-every", "1"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn");
+    // Feed the first 70 % of the drive and keep the pipe open: the run cannot end by itself.
+    let mut stdin = child.stdin.take().expect("stdin");
+    stdin
+        .write_all(&bytes[..bytes.len() * 7 / 10])
+        .expect("feed");
+    stdin.flush().expect("flush");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while !out_bank.join("bank.json").exists() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no checkpoint within 120 s"
+        );
+        assert!(
+            child.try_wait().expect("wait").is_none(),
+            "run ended before it was killed"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().expect("SIGKILL");
+    child.wait().expect("reap");
+    drop(stdin);
+    let bank = load_checkpoint(&out_bank)
+        .expect("load")
+        .expect("a checkpoint");
+    let start = ExemplarBank::load(&f.bank).expect("load");
+    assert!(!bank.exemplars().is_empty());
+    assert_eq!(bank.n_features(), start.n_features());
+    // The checkpoint holds learnt tags: more chips behind the exemplars than at the start.
+    let chips = |b: &ExemplarBank| b.exemplars().iter().map(|e| e.n_chips).sum::<u64>();
+    assert!(chips(&bank) > chips(&start));
+}
+
+#[test]
+fn cold_start_learns_a_bank() {
+    let f = fixture();
+    let dir = f.dir.join("cold-bank");
+    assert!(!dir.exists());
+    let preds = f.dir.join("cold.jsonl");
+    let mut p = run_params(&f.a, &dir);
+    p.predictions = Some(preds.clone());
+    let stop = AtomicBool::new(false);
+    let s = run(&p, &stop, &mut |_, _| {}).expect("run");
+    assert!(s.started_cold);
+    assert!(s.agent.labels_learned > 0);
+    assert!(s.agent.exemplars > 0);
+    assert!(s.agent.bank_built_ns.is_some(), "{:?}", s.agent);
+    assert!(s.checkpoints >= 1);
+    let bank = ExemplarBank::load(&dir).expect("learnt bank");
+    assert_eq!(bank.exemplars().len(), s.agent.exemplars);
+    assert!(bank.exemplars().len() <= 200);
+    // Before the first bank: null values and unknown chips; after it, values.
+    let text = std::fs::read_to_string(&preds).expect("predictions");
+    let frames: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("json"))
+        .collect();
+    assert_eq!(frames.len() as u64, s.frames);
+    let first = &frames[0]["chips"][0];
+    assert!(first["resistance"].is_null() && first["known"] == false);
+    let last = frames.last().expect("frames");
+    assert!(last["chips"]
+        .as_array()
+        .expect("chips")
+        .iter()
+        .any(|c| !c["roughness"].is_null()));
+}
+
+#[test]
+fn learning_over_the_whole_drive_beats_its_first_part() {
+    let f = fixture();
+    let stop = AtomicBool::new(false);
+    let learn = |log: &str, name: &str| {
+        let dir = f.dir.join(name);
+        run(&run_params(log, &dir), &stop, &mut |_, _| {}).expect("run");
+        ExemplarBank::load(&dir).expect("bank")
+    };
+    let part = learn(&f.a_part, "learn-part");
+    let whole = learn(&f.a, "learn-whole");
+    let (e_part, e_whole) = (
+        mean_error(&eval(&part, &f.b)),
+        mean_error(&eval(&whole, &f.b)),
+    );
+    eprintln!("held-out error: first part {e_part:.3}, whole drive {e_whole:.3}");
+    assert!(
+        e_whole < e_part,
+        "whole {e_whole:.3} is not better than part {e_part:.3}"
+    );
+}
+
+#[test]
+fn bank_and_pending_chips_stay_bounded() {
+    let f = fixture();
+    let bank = ExemplarBank::load(&f.bank).expect("load");
+    let mut drive = Drive::open(&f.a, &DriveOptions::default()).expect("open");
+    let mut params = AgentParams {
+        max_exemplars: 12,
+        refit_every_s: 5.0,
+        promote_count: 2,
+        ..AgentParams::default()
+    };
+    params.labels.max_pending = 300;
+    let mut agent = Agent::new(Some(bank), drive.robot(), params).expect("agent");
+    let mut frames = 0u64;
+    while let Some(ev) = drive.next_event().expect("event") {
+        if let StepOutcome::Frame(_) = agent.step(ev) {
+            frames += 1;
+        }
+        assert!(agent.pending() <= 300, "pending {}", agent.pending());
+        let n = agent.bank().map_or(0, |b| b.exemplars().len());
+        assert!(n <= 12, "{n} exemplars");
+    }
+    agent.finish();
+    let s = agent.stats();
+    assert_eq!(s.frames, frames);
+    assert!(s.max_pending <= 300 && s.max_pending > 0);
+    assert!(agent.label_stats().chips_dropped_full > 0);
+    assert!(s.labels_learned > 0 && s.refits > 0, "{s:?}");
+    assert!(agent.bank().expect("bank").exemplars().len() <= 12);
+}
+
+#[test]
+fn a_starved_learner_drops_learning_not_frames() {
+    let f = fixture();
+    let bank = ExemplarBank::load(&f.bank).expect("load");
+    let mut drive = Drive::open(&f.a_part, &DriveOptions::default()).expect("open");
+    let params = AgentParams {
+        learn_per_step: 1,
+        learn_queue: 8,
+        ..AgentParams::default()
+    };
+    let mut agent = Agent::new(Some(bank), drive.robot(), params).expect("agent");
+    let (mut images, mut frames) = (0u64, 0u64);
+    while let Some(ev) = drive.next_event().expect("event") {
+        images += u64::from(matches!(ev, terramem::log::LogEvent::Image(_)));
+        if let StepOutcome::Frame(_) = agent.step(ev) {
+            frames += 1;
+        }
+        assert!(agent.queued() <= 8);
+    }
+    let s = agent.stats();
+    assert_eq!(frames, images, "every frame is predicted");
+    assert!(s.dropped_labels > 0, "{s:?}");
+    assert_eq!(
+        s.labels_received,
+        s.labels_learned + s.dropped_labels + agent.queued() as u64
+    );
+}
