@@ -155,7 +155,8 @@ fn learning_off_predicts_exactly_as_eval() {
             grids += usize::from(g.data.iter().any(|&v| v >= 0));
         }
         if m.channel.topic == "/terramem/predictions" {
-            let p: serde_json::Value = serde_json::from_slice(&m.data).expect("json");
+            let text = terramem::log::msg::StringMsg::decode(&m.data).expect("string");
+            let p: serde_json::Value = serde_json::from_str(&text.data).expect("json");
             assert!(p["chips"].is_array());
         }
     }
@@ -262,7 +263,9 @@ fn learning_over_the_whole_drive_beats_its_first_part() {
     let stop = AtomicBool::new(false);
     let learn = |log: &str, name: &str| {
         let dir = f.dir.join(name);
-        run(&run_params(log, &dir), &stop, &mut |_, _| {}).expect("run");
+        let mut p = run_params(log, &dir);
+        p.agent.background_refit = false;
+        run(&p, &stop, &mut |_, _| {}).expect("run");
         ExemplarBank::load(&dir).expect("bank")
     };
     let part = learn(&f.a_part, "learn-part");
@@ -284,6 +287,7 @@ fn bank_and_pending_chips_stay_bounded() {
     let bank = ExemplarBank::load(&f.bank).expect("load");
     let mut drive = Drive::open(&f.a, &DriveOptions::default()).expect("open");
     let mut params = AgentParams {
+        background_refit: false,
         max_exemplars: 12,
         refit_every_s: 5.0,
         promote_count: 2,

@@ -184,3 +184,76 @@ pub fn load_checkpoint(dir: &Path) -> Result<Option<ExemplarBank>, CheckpointErr
     }
     Ok(None)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bank::{BankMeta, BankParams, ChipLabels, ChipSource, TrainingSet};
+
+    fn bank() -> ExemplarBank {
+        let n = 6;
+        let training = TrainingSet {
+            features: ndarray::Array2::from_shape_fn((n, 2), |(i, j)| (i * 2 + j) as f32),
+            chips: vec![image::RgbImage::new(2, 2); n],
+            labels: vec![
+                ChipLabels {
+                    resistance: Some(0.1),
+                    ..Default::default()
+                };
+                n
+            ],
+            sources: vec![ChipSource::default(); n],
+        };
+        ExemplarBank::build(&training, &BankParams::new(2), BankMeta::default()).unwrap()
+    }
+
+    #[test]
+    fn saves_only_when_due_and_changed() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("b");
+        let b = bank();
+        let mut c = Checkpointer::new(&dir, 1.0, 0);
+        assert!(!c.maybe_save(Some(&b), 1, 0).unwrap()); // starts the clock
+        assert!(!c.maybe_save(Some(&b), 1, 999_999_999).unwrap()); // not due
+        assert!(c.maybe_save(Some(&b), 1, 1_000_000_000).unwrap());
+        assert!(!c.maybe_save(Some(&b), 1, 3_000_000_000).unwrap()); // unchanged
+        assert_eq!(c.saves(), 1);
+        assert_eq!(ExemplarBank::load(&dir).unwrap(), b);
+        assert!(c.finish(Some(&b), 2, 3_000_000_001).unwrap());
+        assert!(!c.finish(Some(&b), 3, 4_000_000_000).unwrap()); // idempotent
+        assert_eq!(c.saves(), 2);
+    }
+
+    #[test]
+    fn a_failed_save_poisons() {
+        let tmp = tempfile::tempdir().unwrap();
+        // The parent "folder" is a file: the save cannot succeed.
+        let file = tmp.path().join("f");
+        std::fs::write(&file, b"x").unwrap();
+        let mut c = Checkpointer::new(&file.join("bank"), 0.0, 0);
+        let b = bank();
+        assert!(matches!(
+            c.save(Some(&b), 1, 0),
+            Err(CheckpointError::Save { .. })
+        ));
+        assert!(c.is_poisoned());
+        assert!(matches!(
+            c.save(Some(&b), 2, 1),
+            Err(CheckpointError::Poisoned { .. })
+        ));
+    }
+
+    #[test]
+    fn an_interrupted_swap_is_recovered() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("bank");
+        assert!(load_checkpoint(&dir).unwrap().is_none());
+        // As a kill between save_bank's two renames leaves it: only the old folder.
+        let b = bank();
+        b.save(tmp.path().join(".bank.old-4242")).unwrap();
+        let got = load_checkpoint(&dir).unwrap().expect("recovered");
+        assert_eq!(got, b);
+        assert!(dir.join("bank.json").exists());
+        assert!(!tmp.path().join(".bank.old-4242").exists());
+    }
+}

@@ -32,7 +32,7 @@ use crate::log::{ImageMsg, LogEvent};
 use crate::predict::{bank_features, ChipOut, FramePrediction, FramePredictor, Learner};
 use image::RgbImage;
 use ndarray::{Array2, ArrayView1};
-use rand::SeedableRng;
+use rand::{RngCore, SeedableRng};
 use rand_xoshiro::Xoshiro256Plus;
 use serde::Serialize;
 use std::collections::VecDeque;
@@ -88,6 +88,12 @@ pub struct AgentParams {
     pub refit_every_s: f64,
     /// ... or this many learnt labels (1000), whichever comes first.
     pub refit_every_labels: u64,
+    /// A full bank with candidates to promote asks for a refit, at most this often (10 s).
+    pub min_refit_interval_s: f64,
+    /// Refit in a worker thread (true): prediction goes on with the old bank and the
+    /// learning queue waits until the new one is swapped in. Off: refits run inside `step`
+    /// (deterministic, for tests).
+    pub background_refit: bool,
     /// Association settings; `max_pending` bounds the chips waiting for labels (20 000).
     pub labels: LabelParams,
     /// Feature configuration for a cold start (the paper's five); a loaded bank brings its own.
@@ -113,6 +119,8 @@ impl Default for AgentParams {
             recent_chips: 400,
             refit_every_s: 60.0,
             refit_every_labels: 1000,
+            min_refit_interval_s: 10.0,
+            background_refit: true,
             labels: LabelParams {
                 max_pending: 20_000,
                 ..LabelParams::default()
@@ -173,8 +181,10 @@ pub struct AgentStats {
     pub dropped_labels: u64,
     /// ... candidates pushed out of their bound ...
     pub dropped_candidates: u64,
-    /// ... refits put off because the learning queue was backlogged.
+    /// ... refits put off because the learning queue was backlogged ...
     pub refits_deferred: u64,
+    /// ... and refits skipped because the previous one was still running.
+    pub refits_skipped: u64,
     /// Learning steps that failed (logged; prediction goes on).
     pub learn_errors: u64,
     /// Log time at which the cold-start bank was built.
@@ -192,7 +202,7 @@ pub struct AgentStats {
 impl AgentStats {
     /// All learning work that was dropped.
     pub fn dropped(&self) -> u64 {
-        self.dropped_labels + self.dropped_candidates + self.refits_deferred
+        self.dropped_labels + self.dropped_candidates + self.refits_deferred + self.refits_skipped
     }
 }
 
@@ -241,6 +251,12 @@ struct Labelled {
     source: ChipSource,
 }
 
+/// A refit running in a worker thread, with the exemplars it started from.
+struct RefitJob {
+    handle: std::thread::JoinHandle<Result<(ExemplarBank, crate::bank::FitReport), BankError>>,
+    old: Vec<Vec<f32>>,
+}
+
 /// The agent state machine.
 pub struct Agent {
     params: AgentParams,
@@ -259,6 +275,7 @@ pub struct Agent {
     last_refit_ns: Option<i64>,
     labels_since_refit: u64,
     refit_forced: bool,
+    job: Option<RefitJob>,
     now_ns: i64,
     version: u64,
     online_sum: [f64; 3],
@@ -325,6 +342,7 @@ impl Agent {
             last_refit_ns: None,
             labels_since_refit: 0,
             refit_forced: false,
+            job: None,
             now_ns: i64::MIN,
             version: 0,
             online_sum: [0.0; 3],
@@ -510,13 +528,17 @@ impl Agent {
         }
     }
 
-    /// Learns from at most `budget` queued chips, then refits if due.
+    /// Learns from at most `budget` queued chips, then refits if due. While a background
+    /// refit runs, the queue waits (the refit would overwrite what is learnt meanwhile).
     fn learn(&mut self, budget: usize) {
-        for _ in 0..budget {
-            let Some(r) = self.queue.pop_front() else {
-                break;
-            };
-            self.learn_one(r);
+        self.poll_refit(false);
+        if self.job.is_none() {
+            for _ in 0..budget {
+                let Some(r) = self.queue.pop_front() else {
+                    break;
+                };
+                self.learn_one(r);
+            }
         }
         self.maybe_refit();
     }
@@ -752,10 +774,17 @@ impl Agent {
             return;
         }
         let last = *self.last_refit_ns.get_or_insert(self.now_ns);
-        let due = self.refit_forced
-            || (self.now_ns - last) as f64 * 1e-9 >= self.params.refit_every_s
+        let since_s = (self.now_ns - last) as f64 * 1e-9;
+        let due = (self.refit_forced && since_s >= self.params.min_refit_interval_s)
+            || since_s >= self.params.refit_every_s
             || self.labels_since_refit >= self.params.refit_every_labels;
         if !due {
+            return;
+        }
+        if self.job.is_some() {
+            // The previous refit is still running: this one is skipped.
+            self.stats.refits_skipped += 1;
+            self.last_refit_ns = Some(self.now_ns);
             return;
         }
         if self.queue.len() > self.params.learn_per_step {
@@ -763,12 +792,13 @@ impl Agent {
             self.stats.refits_deferred += 1;
             return;
         }
-        self.refit();
+        self.start_refit();
     }
 
-    /// Re-clusters the exemplars and the recent chips now.
-    fn refit(&mut self) {
-        let Some(bank) = self.bank.as_mut() else {
+    /// Re-clusters the exemplars and the recent chips: in a worker thread with
+    /// `background_refit` (swapped in by a later step once done), else right now.
+    fn start_refit(&mut self) {
+        let Some(bank) = self.bank.as_ref() else {
             return;
         };
         let recent: Vec<Labelled> = self.recent.drain(..).collect();
@@ -792,8 +822,58 @@ impl Agent {
             .params
             .max_exemplars
             .min(old.len().max(self.params.cold_start_clusters));
-        match bank.refit(&training, target, &mut self.rng) {
-            Ok(report) => {
+        let mut next = bank.clone();
+        let mut rng = Xoshiro256Plus::seed_from_u64(self.rng.next_u64());
+        let work = move || {
+            next.refit(&training, target, &mut rng)
+                .map(|report| (next, report))
+        };
+        self.last_refit_ns = Some(self.now_ns);
+        self.labels_since_refit = 0;
+        self.refit_forced = false;
+        if self.params.background_refit {
+            match std::thread::Builder::new()
+                .name("terramem-refit".into())
+                .spawn(work)
+            {
+                Ok(handle) => self.job = Some(RefitJob { handle, old }),
+                Err(e) => {
+                    tracing::warn!("cannot start a refit thread: {e}");
+                    self.stats.learn_errors += 1;
+                }
+            }
+        } else {
+            let result = work();
+            self.apply_refit(old, result);
+        }
+    }
+
+    /// Swaps in a finished background refit (`wait`: wait for it).
+    fn poll_refit(&mut self, wait: bool) {
+        let done = self
+            .job
+            .as_ref()
+            .is_some_and(|j| wait || j.handle.is_finished());
+        if !done {
+            return;
+        }
+        let Some(job) = self.job.take() else { return };
+        match job.handle.join() {
+            Ok(result) => self.apply_refit(job.old, result),
+            Err(_) => {
+                tracing::warn!("the refit thread panicked; bank kept as it was");
+                self.stats.learn_errors += 1;
+            }
+        }
+    }
+
+    fn apply_refit(
+        &mut self,
+        old: Vec<Vec<f32>>,
+        result: Result<(ExemplarBank, crate::bank::FitReport), BankError>,
+    ) {
+        match result {
+            Ok((bank, report)) => {
                 let t2 = bank.unknown_threshold().powi(2);
                 let new = bank.exemplars();
                 let (mut merged, mut retired) = (0u64, 0u64);
@@ -827,17 +907,14 @@ impl Agent {
                     iterations = report.n_iterations,
                     "bank refitted"
                 );
+                self.bank = Some(bank);
                 self.version += 1;
             }
             Err(e) => {
-                // `refit` fails before it changes anything.
                 tracing::warn!("refit failed, bank kept as it was: {e}");
                 self.stats.learn_errors += 1;
             }
         }
-        self.last_refit_ns = Some(self.now_ns);
-        self.labels_since_refit = 0;
-        self.refit_forced = false;
     }
 
     /// Ends the input: resolves every waiting chip, learns everything queued (no budget: no
@@ -849,14 +926,17 @@ impl Agent {
         }
         let resolved = self.labeler.finish();
         self.enqueue(resolved);
+        self.poll_refit(true);
         while !self.queue.is_empty() {
             self.learn(usize::MAX);
+            self.poll_refit(true);
         }
         if self.bank.is_none() && self.warmup.len() >= self.params.promote_count.max(2) {
             self.build_first_bank();
         }
         if !self.recent.is_empty() {
-            self.refit();
+            self.start_refit();
+            self.poll_refit(true);
         }
     }
 }

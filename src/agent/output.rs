@@ -2,10 +2,10 @@
 //! Foxglove with per-VTI overlays (`sensor_msgs/msg/Image`, rgb8, coloured as the paper's
 //! Fig. 7: red least desirable, green most, unknown chips magenta..cyan), a ground grid per
 //! VTI (`nav_msgs/msg/OccupancyGrid` in `odom` around the vehicle: 0 most desirable, 100
-//! least, −1 unknown) and the predictions as JSON messages.
+//! least, −1 unknown) and the predictions as JSON text (`std_msgs/msg/String`).
 
 use super::{AgentError, FrameOutcome};
-use crate::log::msg::{Header, Image, MapMetaData, MsgType, OccupancyGrid, Time};
+use crate::log::msg::{Header, Image, MapMetaData, MsgType, OccupancyGrid, StringMsg, Time};
 use crate::log::write::RosWriter;
 use crate::predict::{ChipOut, FramePrediction};
 use image::RgbImage;
@@ -217,7 +217,9 @@ impl Outputs {
                     w.add_topic(&overlay_topic(k), MsgType::Image)?;
                     w.add_topic(&grid_topic(k), MsgType::OccupancyGrid)?;
                 }
-                w.add_json_topic(PREDICTIONS_TOPIC, "terramem/FramePrediction")?;
+                // JSON text in a std_msgs/String: Foxglove shows it, and every ROS 2 reader
+                // (mcap-ros2-support included) decodes it, which a `json` channel is not.
+                w.add_topic(PREDICTIONS_TOPIC, MsgType::String)?;
                 Some(w)
             }
             None => None,
@@ -267,8 +269,8 @@ impl Outputs {
                 w.write(&grid_topic(k), t, &g.encode())?;
             }
         }
-        let json = serde_json::to_vec(pred).map_err(|e| out_err(Path::new("mcap"), e))?;
-        w.write(PREDICTIONS_TOPIC, t, &json)?;
+        let json = serde_json::to_string(pred).map_err(|e| out_err(Path::new("mcap"), e))?;
+        w.write(PREDICTIONS_TOPIC, t, &StringMsg { data: json }.encode())?;
         Ok(())
     }
 

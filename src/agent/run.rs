@@ -60,7 +60,7 @@ impl RunSummary {
              prediction latency: median {}, p99 {}\n\
              labels: {} received, {} learned ({} tag updates, {} candidates)\n\
              exemplars: {} now; {} added, {} merged, {} retired in {} refits\n\
-             learning work dropped: {} ({} labels, {} candidates, {} refits deferred)\n\
+             learning work dropped: {} ({} labels, {} candidates, {} refits deferred, {} skipped)\n\
              online error before learning: resistance {}, roughness {}, friction {}\n\
              checkpoints: {} to {}{}",
             self.frames,
@@ -83,6 +83,7 @@ impl RunSummary {
             a.dropped_labels,
             a.dropped_candidates,
             a.refits_deferred,
+            a.refits_skipped,
             pct(a.online_error[0]),
             pct(a.online_error[1]),
             pct(a.online_error[2]),

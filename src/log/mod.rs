@@ -509,7 +509,7 @@ fn decode_parts(raw: &RawMessage, robot: &Robot) -> Result<Option<Decoded>, Prob
             }
         }
         // Written by `run`, never accepted by a role (filtered above).
-        MsgType::OccupancyGrid => {
+        MsgType::OccupancyGrid | MsgType::String => {
             return Err(Problem::Unsupported(format!(
                 "schema `{}` for the {} role",
                 raw.channel.schema_name,

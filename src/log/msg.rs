@@ -407,6 +407,28 @@ impl Odometry {
     }
 }
 
+/// `std_msgs/msg/String` (terramem writes its JSON predictions in it, so that every ROS 2
+/// reader can decode them).
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct StringMsg {
+    pub data: String,
+}
+
+impl StringMsg {
+    pub fn decode(payload: &[u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(payload)?;
+        Ok(Self {
+            data: r.string("data")?.to_owned(),
+        })
+    }
+    /// The little-endian CDR payload.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new(true);
+        w.string(&self.data);
+        w.finish()
+    }
+}
+
 /// `nav_msgs/msg/MapMetaData`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MapMetaData {
@@ -505,6 +527,8 @@ pub enum MsgType {
     Odometry,
     /// Written only (not in [`MsgType::ALL`], which lists what is read).
     OccupancyGrid,
+    /// Written only: `std_msgs/msg/String`.
+    String,
 }
 
 impl MsgType {
@@ -529,6 +553,7 @@ impl MsgType {
             MsgType::JointState => "sensor_msgs/msg/JointState",
             MsgType::Odometry => "nav_msgs/msg/Odometry",
             MsgType::OccupancyGrid => "nav_msgs/msg/OccupancyGrid",
+            MsgType::String => "std_msgs/msg/String",
         }
     }
 
@@ -587,6 +612,7 @@ impl MsgType {
                 OCCUPANCY_GRID,
                 &[HEADER, TIME, MAP_META_DATA, POSE, POINT, QUATERNION],
             ),
+            MsgType::String => ("string data\n", &[]),
         };
         let mut text = main.to_owned();
         for dep in deps {
@@ -677,6 +703,10 @@ mod tests {
         // data: length 2 then the two bytes, at the very end.
         assert_eq!(&b[b.len() - 2..], &[0xff, 100]);
         assert!(MsgType::from_schema_name("nav_msgs/msg/OccupancyGrid").is_none());
+        let m = StringMsg {
+            data: "{\"a\": 1}".into(),
+        };
+        assert_eq!(StringMsg::decode(&m.encode()).unwrap(), m);
         assert!(MsgType::OccupancyGrid
             .schema_text()
             .contains("MSG: nav_msgs/MapMetaData"));
