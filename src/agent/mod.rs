@@ -149,7 +149,7 @@ impl AgentParams {
                 "cold_start_chips and cold_start_clusters cannot be 0",
             ));
         }
-        if !(self.refit_every_s > 0.0) {
+        if self.refit_every_s.is_nan() || self.refit_every_s <= 0.0 {
             return Err(AgentError::Setting("refit_every_s must be positive"));
         }
         Ok(())
@@ -324,8 +324,10 @@ impl Agent {
                 )
             }
         };
-        let mut stats = AgentStats::default();
-        stats.exemplars = bank.as_ref().map_or(0, |b| b.exemplars().len());
+        let stats = AgentStats {
+            exemplars: bank.as_ref().map_or(0, |b| b.exemplars().len()),
+            ..Default::default()
+        };
         Ok(Self {
             labeler: Labeler::new(robot, params.labels)?,
             rng: Xoshiro256Plus::seed_from_u64(params.seed ^ 0xa6e7_0001),
