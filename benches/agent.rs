@@ -103,6 +103,17 @@ fn predict(c: &mut Criterion) {
             })
         });
     }
+    // The bank's share alone: 208 normalised chips against the exemplars.
+    let roi = Roi::paper_crop(640, 480);
+    p.predict(&bank, &img, roi, 0, 0).expect("predict");
+    let feats = p.features().clone();
+    let mut out = Vec::new();
+    g.bench_function("bank_only_paper_crop", |b| {
+        b.iter(|| {
+            bank.predict_batch(black_box(feats.view()), &mut out);
+            black_box(out.len())
+        })
+    });
     g.finish();
 }
 
