@@ -640,11 +640,13 @@ fn cmd_run(params: &terramem::agent::run::RunParams, json: bool) -> Result<ExitC
         writeln!(stdout, "{}", serde_json::to_string_pretty(&summary)?)?;
     }
     eprintln!("{}", summary.render());
-    Ok(if summary.interrupted || summary.problems > 0 {
-        ExitCode::from(3)
-    } else {
-        ExitCode::SUCCESS
-    })
+    Ok(
+        if summary.interrupted || summary.problems > 0 || summary.input_error.is_some() {
+            ExitCode::from(3)
+        } else {
+            ExitCode::SUCCESS
+        },
+    )
 }
 
 fn cmd_paper(

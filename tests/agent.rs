@@ -340,3 +340,47 @@ fn a_starved_learner_drops_learning_not_frames() {
         s.labels_learned + s.dropped_labels + agent.queued() as u64
     );
 }
+
+#[test]
+fn ctrl_c_checkpoints_and_exits_3() {
+    use std::io::Write;
+    use std::process::{Command, Stdio};
+    let f = fixture();
+    let out_bank = f.dir.join("sigint-bank");
+    let bytes = std::fs::read(&f.a).expect("read drive");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_terramem"))
+        .args(["run", "-", "--bank"])
+        .arg(&f.bank)
+        .arg("--out-bank")
+        .arg(&out_bank)
+        .args(["--checkpoint-every", "1"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let mut stdin = child.stdin.take().expect("stdin");
+    let half = bytes.len() / 2;
+    stdin.write_all(&bytes[..half]).expect("feed");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while !out_bank.join("bank.json").exists() {
+        assert!(std::time::Instant::now() < deadline, "no checkpoint");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let first = ExemplarBank::load(&out_bank).expect("first checkpoint");
+    let st = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill -INT");
+    assert!(st.success());
+    // More input lets the blocked read return; the run then stops, saves and exits 3.
+    let _ = stdin.write_all(&bytes[half..]);
+    drop(stdin);
+    let out = child.wait_with_output().expect("wait");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    assert!(err.contains("(interrupted)"), "{err}");
+    let last = ExemplarBank::load(&out_bank).expect("final checkpoint");
+    let chips = |b: &ExemplarBank| b.exemplars().iter().map(|e| e.n_chips).sum::<u64>();
+    assert!(chips(&last) >= chips(&first));
+}

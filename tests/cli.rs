@@ -22,9 +22,9 @@ fn text(o: &Output) -> String {
     )
 }
 
-/// Every command that `--help` lists; each is exercised by a test.
-const WORKING: [&str; 7] = [
-    "demo", "eval", "inspect", "labels", "paper", "replay", "simulate",
+/// Every command that `--help` lists; each is exercised by a test (`run`: tests/agent.rs).
+const WORKING: [&str; 8] = [
+    "demo", "eval", "inspect", "labels", "paper", "replay", "run", "simulate",
 ];
 
 #[test]

@@ -43,6 +43,9 @@ pub struct RunSummary {
     pub started_cold: bool,
     pub checkpoints: u64,
     pub interrupted: bool,
+    /// The input ended with an error (e.g. a truncated stream); what came before was used,
+    /// learnt and checkpointed.
+    pub input_error: Option<String>,
     /// Messages skipped by the reader.
     pub problems: u64,
     pub out_bank: PathBuf,
@@ -62,7 +65,7 @@ impl RunSummary {
              exemplars: {} now; {} added, {} merged, {} retired in {} refits\n\
              learning work dropped: {} ({} labels, {} candidates, {} refits deferred, {} skipped)\n\
              online error before learning: resistance {}, roughness {}, friction {}\n\
-             checkpoints: {} to {}{}",
+             checkpoints: {} to {}{}{}",
             self.frames,
             a.frames_undecodable,
             a.frames_without_bank,
@@ -93,7 +96,10 @@ impl RunSummary {
                 " (interrupted)"
             } else {
                 ""
-            }
+            },
+            self.input_error.as_ref().map_or(String::new(), |e| format!(
+                "\ninput ended with an error: {e}"
+            ))
         )
     }
 }
@@ -143,7 +149,18 @@ pub fn run(
     let (mut first_ns, mut last_ns) = (None::<i64>, 0i64);
     let mut interrupted = false;
     let mut last_progress = Instant::now();
-    while let Some(event) = drive.next_event()? {
+    let mut input_error = None;
+    loop {
+        let event = match drive.next_event() {
+            Ok(Some(event)) => event,
+            Ok(None) => break,
+            Err(e) => {
+                // Keep what was learnt: checkpoint and close the outputs first.
+                tracing::error!("reading {}: {e}", params.log);
+                input_error = Some(e.to_string());
+                break;
+            }
+        };
         let t = event.t_ns();
         first_ns.get_or_insert(t);
         last_ns = last_ns.max(t);
@@ -173,8 +190,10 @@ pub fn run(
             break;
         }
     }
-    if !interrupted {
-        drive.check_roles()?;
+    if !interrupted && input_error.is_none() {
+        if let Err(e) = drive.check_roles() {
+            input_error = Some(e.to_string());
+        }
         agent.finish();
     }
     let saved = if agent.params().learn {
@@ -196,6 +215,7 @@ pub fn run(
         started_cold,
         checkpoints: checkpoints.saves(),
         interrupted,
+        input_error,
         problems: drive.problems(),
         out_bank,
         agent: agent.stats().clone(),
