@@ -179,6 +179,9 @@ impl RoiModel {
     }
 }
 
+/// The four wheels' contact patch centres in `odom`, with their sides.
+type Patches = [(Side, nalgebra::Point2<f64>); 4];
+
 /// The association state machine.
 pub struct Labeler<T> {
     params: LabelParams,
@@ -188,7 +191,7 @@ pub struct Labeler<T> {
     samples: VecDeque<VtiSample>,
     trajectory: Trajectory,
     index: WheelTrackIndex,
-    last_patches: Option<(i64, [(Side, nalgebra::Point2<f64>); 4])>,
+    last_patches: Option<(i64, Patches)>,
     intrinsics: Option<(u32, u32, [f64; 9])>,
     base_from_camera: Option<Isometry3<f64>>,
     camera: Option<CameraModel>,
@@ -257,7 +260,7 @@ pub fn camera_extrinsics(tf: &TfMessage) -> Option<Isometry3<f64>> {
 
 impl<T> Labeler<T> {
     pub fn new(robot: &Robot, params: LabelParams) -> Result<Self, LabelError> {
-        if !(params.max_range_m > 0.0) {
+        if params.max_range_m.is_nan() || params.max_range_m <= 0.0 {
             return Err(LabelError::Setting("max_range_m must be positive"));
         }
         if params.chip_size == 0 {
