@@ -207,7 +207,7 @@ pub fn simulate(
         None => TextureSet::procedural(params.seed),
     };
     let (fx, fy, cx, cy) = params.intrinsics();
-    let mut renderer = Renderer::new(params.width, params.height, fx, fy, cx, cy);
+    let renderer = Renderer::new(params.width, params.height, fx, fy, cx, cy);
     let mut exposure = ExposureDrift::new(params.seed ^ 0xe7905);
     let vparams = VehicleParams::from_robot(robot);
     let mut vehicle = Vehicle::new(vparams, params.route, params.seed, 150.0);
@@ -281,6 +281,17 @@ pub fn simulate(
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     };
     let joints = &robot.vehicle.wheel_joints;
+    // The MCAP writer (zstd compression, file output) runs on its own thread, one batch of
+    // messages (1 s of driving) at a time, while the next second is simulated and rendered.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<(i64, String, Vec<u8>)>>(1);
+    let writer = std::thread::spawn(move || -> Result<RosWriter, LogError> {
+        for batch in rx {
+            for (t_ns, topic, payload) in batch {
+                w.write(&topic, t_ns, &payload)?;
+            }
+        }
+        Ok(w)
+    });
     for step in 0..steps {
         let wheels = vehicle.step(dt_s, &ground_at);
         let s = *vehicle.state();
@@ -357,21 +368,22 @@ pub fn simulate(
             interrupted = true;
         }
         if (step + 1) % 100 == 0 || last || interrupted {
-            messages += flush(
-                &mut w,
-                &mut pending,
-                &mut renderer,
-                &world,
-                &textures,
-                params,
-                &info,
-            )?;
+            let batch = flush(&mut pending, &renderer, &world, &textures, params, &info)?;
+            messages += batch.len() as u64;
+            if tx.send(batch).is_err() {
+                // The writer stopped on an error; it is reported by the join below.
+                break;
+            }
             progress((step + 1) as f64 / steps as f64);
             if interrupted {
                 break;
             }
         }
     }
+    drop(tx);
+    let w = writer
+        .join()
+        .map_err(|_| SimError::Render("MCAP writer thread panicked".into()))??;
     let log = w.finish()?;
     let truth = Truth {
         format: 1,
@@ -401,63 +413,48 @@ pub fn simulate(
     })
 }
 
-/// Renders the pending frames (JPEG encoding in parallel) and writes everything in time
-/// order.
+/// Renders and JPEG-encodes the pending frames (several frames at once, each row-parallel
+/// inside) and returns every message in time order as (t_ns, topic, payload).
 fn flush(
-    w: &mut RosWriter,
     pending: &mut Vec<(i64, Pending)>,
-    renderer: &mut Renderer,
+    renderer: &Renderer,
     world: &World,
     textures: &TextureSet,
     params: &SimParams,
     info: &CameraInfo,
-) -> Result<u64, SimError> {
-    let images: Vec<(usize, image::RgbImage)> = pending
-        .iter()
-        .enumerate()
-        .filter_map(|(i, (_, p))| match p {
+) -> Result<Vec<(i64, String, Vec<u8>)>, SimError> {
+    let topics = &params.robot.topics;
+    let drained: Vec<(i64, Pending)> = std::mem::take(pending);
+    let out: Vec<Result<Vec<(i64, String, Vec<u8>)>, SimError>> = drained
+        .into_par_iter()
+        .with_max_len(1)
+        .map(|(t_ns, p)| match p {
+            Pending::Ready(topic, payload) => Ok(vec![(t_ns, topic, payload)]),
             Pending::Frame {
                 pose,
                 exposure,
                 seed,
-            } => Some((i, renderer.render(world, textures, pose, *exposure, *seed))),
-            Pending::Ready(..) => None,
-        })
-        .collect();
-    let encoded: Vec<(usize, Result<Vec<u8>, String>)> = images
-        .into_par_iter()
-        .map(|(i, img)| {
-            (
-                i,
-                encode_jpeg(&img, params.jpeg_quality).map_err(|e| e.to_string()),
-            )
-        })
-        .collect();
-    let topics = &params.robot.topics;
-    let mut jpegs = encoded.into_iter().peekable();
-    let mut n = 0;
-    for (i, (t_ns, p)) in pending.drain(..).enumerate() {
-        match p {
-            Pending::Ready(topic, payload) => w.write(&topic, t_ns, &payload)?,
-            Pending::Frame { .. } => {
-                let Some((j, jpeg)) = jpegs.next().filter(|(j, _)| *j == i) else {
-                    return Err(SimError::Render("frame order lost".into()));
-                };
-                debug_assert_eq!(j, i);
-                let jpeg = jpeg.map_err(SimError::Render)?;
+            } => {
+                let img = renderer.render_frame(world, textures, &pose, exposure, seed);
+                let jpeg = encode_jpeg(&img, params.jpeg_quality)
+                    .map_err(|e| SimError::Render(e.to_string()))?;
                 let mut ci = info.clone();
                 ci.header = header(t_ns, CAMERA_FRAME);
-                w.write(&topics.camera_info, t_ns, &ci.encode())?;
                 let msg = CompressedImage {
                     header: header(t_ns, CAMERA_FRAME),
                     format: "jpeg".into(),
                     data: &jpeg,
                 };
-                w.write(&topics.image, t_ns, &msg.encode())?;
-                n += 1;
+                Ok(vec![
+                    (t_ns, topics.camera_info.clone(), ci.encode()),
+                    (t_ns, topics.image.clone(), msg.encode()),
+                ])
             }
-        }
-        n += 1;
+        })
+        .collect();
+    let mut batch = Vec::with_capacity(out.len() + 32);
+    for r in out {
+        batch.extend(r?);
     }
-    Ok(n)
+    Ok(batch)
 }

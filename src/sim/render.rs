@@ -31,6 +31,10 @@ const MAX_RANGE_M: f64 = 5_000.0;
 pub enum RenderError {
     #[error("JPEG encoding failed")]
     Jpeg(#[from] image::ImageError),
+    #[error("JPEG encoding failed")]
+    Encode(#[from] jpeg_encoder::EncodingError),
+    #[error("image {width}x{height} is too large for JPEG (at most 65535 a side)")]
+    TooLarge { width: u32, height: u32 },
 }
 
 /// A pinhole camera renderer with precomputed rays (one per row; rays are affine along a
@@ -248,6 +252,19 @@ impl Renderer {
         exposure: f32,
         rng_seed: u64,
     ) -> RgbImage {
+        self.render_frame(world, textures, odom_from_camera, exposure, rng_seed)
+    }
+
+    /// [`Renderer::render`] through a shared reference, so that several frames can be
+    /// rendered at once.
+    pub fn render_frame(
+        &self,
+        world: &World,
+        textures: &TextureSet,
+        odom_from_camera: &Isometry3<f64>,
+        exposure: f32,
+        rng_seed: u64,
+    ) -> RgbImage {
         let frame = Frame::new(self, odom_from_camera);
         let width = self.width as usize;
         let gain = (exposure * world.lighting).max(0.0) * 255.0;
@@ -314,12 +331,18 @@ impl Renderer {
     }
 }
 
-/// Encodes an image as baseline JPEG at `quality` (1–100, clamped).
+/// Encodes an image as baseline JPEG at `quality` (1–100, clamped) with standard Huffman
+/// tables and 4:2:0 chroma subsampling below quality 90 (4:4:4 from 90), as libjpeg and
+/// ROS `image_transport` do by default. Uses the `jpeg-encoder` crate (AVX2 DCT when the CPU
+/// has it), several times faster than the `image` crate's encoder.
 pub fn encode_jpeg(img: &RgbImage, quality: u8) -> Result<Vec<u8>, RenderError> {
+    let (width, height) = img.dimensions();
+    let too_large = || RenderError::TooLarge { width, height };
+    let w16 = u16::try_from(width).map_err(|_| too_large())?;
+    let h16 = u16::try_from(height).map_err(|_| too_large())?;
     let mut out = Vec::with_capacity(img.as_raw().len() / 8);
-    let mut enc =
-        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality.clamp(1, 100));
-    enc.encode_image(img)?;
+    let enc = jpeg_encoder::Encoder::new(&mut out, quality.clamp(1, 100));
+    enc.encode(img.as_raw(), w16, h16, jpeg_encoder::ColorType::Rgb)?;
     Ok(out)
 }
 
