@@ -51,10 +51,14 @@ pub struct Renderer {
     /// row; pixel centres at integer (u, v) (the ROS/OpenCV convention). Along a row the ray
     /// is affine in u (+1/fx in optical x per pixel), so one ray per row is exact.
     row_rays: Vec<[f64; 2]>,
-    /// (NOISE_TABLE_LEN) Gaussian sensor-noise samples in counts, σ = NOISE_SIGMA_COUNTS;
-    /// each image row reads a window at a random (seeded) offset.
+    /// (NOISE_TABLE_LEN + 3·width) Gaussian sensor-noise samples in counts, σ =
+    /// NOISE_SIGMA_COUNTS (the last 3·width repeat the first); each image row reads a
+    /// window at a random (seeded) offset below NOISE_TABLE_LEN.
     noise: Vec<f32>,
 }
+
+/// Pixels per chunk of a row (the colour buffer before gain and noise).
+const CHUNK: usize = 64;
 
 /// Length of the noise table (a power of two, ≥ 3 × the widest row we expect).
 const NOISE_TABLE_LEN: usize = 1 << 16;
@@ -190,6 +194,12 @@ impl Renderer {
             .collect();
         let mean = noise.iter().sum::<f32>() / NOISE_TABLE_LEN as f32;
         noise.iter_mut().for_each(|n| *n -= mean);
+        // Padded with a copy of its start, so that a row's window (3·width values from any
+        // offset) is one contiguous slice that wraps like the table.
+        let pad: Vec<f32> = (0..3 * width as usize)
+            .map(|k| noise[k % NOISE_TABLE_LEN])
+            .collect();
+        noise.extend(pad);
         Renderer {
             width,
             height,
@@ -273,6 +283,8 @@ impl Renderer {
         if width == 0 {
             return RgbImage::new(self.width, self.height);
         }
+        let h = frame.c[2];
+        let (du, dv) = (frame.du, frame.dv);
         buf.par_chunks_mut(width * 3)
             .zip(self.row_rays.par_iter())
             .enumerate()
@@ -281,48 +293,68 @@ impl Renderer {
                 let offset = (mix64(noise_seed ^ (v as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
                     as usize)
                     & (NOISE_TABLE_LEN - 1);
-                let noise = &self.noise;
+                let noise = self.noise.get(offset..offset + 3 * width).unwrap_or(&[]);
                 let mut last_region = usize::MAX;
                 let mut tex = None;
-                let mut tint = [1.0f32; 3];
+                // Region tint / 255 (textures are sampled in counts).
+                let mut tint = [1.0f32 / 255.0; 3];
                 // Along a row the odom ray is affine in u: d(u) = d(0) + u·∂d/∂u.
                 let d0 = frame.ray(row_ray[0], row_ray[1]);
-                for (u, px) in row.chunks_exact_mut(3).enumerate() {
-                    let uf = u as f64;
-                    let d = [
-                        d0[0] + uf * frame.du[0],
-                        d0[1] + uf * frame.du[1],
-                        d0[2] + uf * frame.du[2],
-                    ];
-                    let rgb = match frame.hit_fast(d) {
-                        Some(hit) => {
-                            let ri = world.region_index_at(hit.x_m, hit.y_m);
+                // Colour before gain and noise: (3·CHUNK) RGB, 1.0 = full scale.
+                let mut col = [0.0f32; 3 * CHUNK];
+                for (c, (out, nz)) in row
+                    .chunks_mut(3 * CHUNK)
+                    .zip(noise.chunks(3 * CHUNK))
+                    .enumerate()
+                {
+                    let u0 = c * CHUNK;
+                    for (k, rgb) in col.chunks_exact_mut(3).take(out.len() / 3).enumerate() {
+                        let uf = (u0 + k) as f64;
+                        let d = [
+                            d0[0] + uf * du[0],
+                            d0[1] + uf * du[1],
+                            d0[2] + uf * du[2],
+                        ];
+                        let c = if h > 0.0 && -d[2] > HORIZON_EPS {
+                            // P = C + t·d with t = h / (−d_z); ∂P = t·(∂d + d·∂d_z / (−d_z)).
+                            let inv = -1.0 / d[2];
+                            let t = h * inv;
+                            let x = frame.c[0] + t * d[0];
+                            let y = frame.c[1] + t * d[1];
+                            let diff2 = |e: [f64; 3]| {
+                                let k = e[2] * inv;
+                                let px = e[0] + d[0] * k;
+                                let py = e[1] + d[1] * k;
+                                px * px + py * py
+                            };
+                            // Squared footprint; beyond MAX_RANGE_M (t ≤ range) the coarsest
+                            // level.
+                            let fp2 = if t > MAX_RANGE_M {
+                                1e12
+                            } else {
+                                (t * t * diff2(du).max(diff2(dv))) as f32
+                            };
+                            let ri = world.region_index_at(x, y);
                             if ri != last_region {
                                 let region = world.regions().get(ri);
                                 tex = region
                                     .and_then(|r| textures.texture(r.kind, r.texture_variant));
-                                tint = region.map_or([1.0; 3], |r| r.tint);
+                                tint = region
+                                    .map_or([1.0; 3], |r| r.tint)
+                                    .map(|t| t * (1.0 / 255.0));
                                 last_region = ri;
                             }
-                            // range_m is t here, a lower bound on the range.
-                            let footprint = if hit.range_m > MAX_RANGE_M {
-                                1e6
-                            } else {
-                                hit.footprint_m
-                            };
-                            let c = tex.map_or([0.5; 3], |t| t.sample(hit.x_m, hit.y_m, footprint));
-                            [c[0] * tint[0], c[1] * tint[1], c[2] * tint[2]]
-                        }
-                        None => {
+                            let s = tex.map_or([127.5; 3], |t| t.sample_counts_dithered(x, y, fp2));
+                            [s[0] * tint[0], s[1] * tint[1], s[2] * tint[2]]
+                        } else {
                             let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
                             sky_rgb(d[2] / len)
-                        }
-                    };
-                    let k = offset + 3 * u;
-                    let n = |c: usize| noise.get((k + c) & (NOISE_TABLE_LEN - 1)).copied();
-                    for ch in 0..3 {
-                        let val = rgb[ch] * gain + n(ch).unwrap_or(0.0);
-                        px[ch] = (val + 0.5).clamp(0.0, 255.0) as u8;
+                        };
+                        rgb.copy_from_slice(&c);
+                    }
+                    // Gain, noise, rounding: straight-line code over the chunk.
+                    for ((o, &cv), &n) in out.iter_mut().zip(col.iter()).zip(nz) {
+                        *o = (cv * gain + n + 0.5).max(0.0).min(255.0) as u8;
                     }
                 }
             });

@@ -242,6 +242,58 @@ impl MipTexture {
     }
 }
 
+impl MipTexture {
+    /// The renderer's hot path: trilinear sample at ground point (x, y) (metres) for a pixel
+    /// whose squared footprint is `footprint2_m2` (m²; no square root needed: the mip level
+    /// is ½·log2 of it), RGB in counts (0–255). Same result as [`MipTexture::sample`] × 255.
+    #[inline(always)]
+    pub fn sample_counts(&self, x_m: f64, y_m: f64, footprint2_m2: f32) -> [f32; 3] {
+        let max = (self.levels.len() - 1) as f32;
+        let lod = 0.5 * fast_log2(footprint2_m2.max(1e-24)) - self.log2_texel_m;
+        // max/min: NaN becomes 0.
+        let lod = lod.max(0.0).min(max);
+        let u = floor_i64(x_m * self.fx_per_m);
+        let v = floor_i64(y_m * self.fx_per_m);
+        let l0 = lod as usize;
+        let frac = lod - l0 as f32;
+        let a = self.bilinear(l0, u, v);
+        if frac < 1.0 / 64.0 || l0 + 1 >= self.levels.len() {
+            a
+        } else {
+            let b = self.bilinear(l0 + 1, u, v);
+            [
+                a[0] + frac * (b[0] - a[0]),
+                a[1] + frac * (b[1] - a[1]),
+                a[2] + frac * (b[2] - a[2]),
+            ]
+        }
+    }
+}
+
+impl MipTexture {
+    /// Like [`MipTexture::sample_counts`] but with stochastic level selection: one bilinear
+    /// sample of level ⌊lod + dither⌋, whose expectation over the dither (uniform in [0, 1))
+    /// is the trilinear sample, for half the texture reads. The dither is a hash of the
+    /// level-0 texel under the pixel, so it is fixed on the ground (it moves with the
+    /// texture, not with the image, and is the same in every frame); neighbouring levels are
+    /// box filters of each other, so the choice stays far below the sensor noise.
+    #[inline(always)]
+    pub fn sample_counts_dithered(&self, x_m: f64, y_m: f64, footprint2_m2: f32) -> [f32; 3] {
+        let max = (self.levels.len() - 1) as f32;
+        let lod = 0.5 * fast_log2(footprint2_m2.max(1e-24)) - self.log2_texel_m;
+        let u = floor_i64(x_m * self.fx_per_m);
+        let v = floor_i64(y_m * self.fx_per_m);
+        const M1: u64 = 0x9E37_79B9_7F4A_7C15;
+        const M2: u64 = 0xC2B2_AE3D_27D4_EB4F;
+        let bits = (((u >> 8) as u64).wrapping_mul(M1) ^ ((v >> 8) as u64).wrapping_mul(M2))
+            .wrapping_mul(M1);
+        let dither = (bits >> 56) as f32 * (1.0 / 256.0) + 1.0 / 512.0;
+        // max/min: NaN becomes 0.
+        let lod = (lod.max(0.0) + dither).min(max);
+        self.bilinear(lod as usize, u, v)
+    }
+}
+
 /// floor() as an integer without a libm call (baseline x86-64 has no SSE4.1 `roundsd`).
 /// Values beyond the i64 range saturate (they only pick a wrapped texel).
 #[inline]
