@@ -187,17 +187,29 @@ fn cmd_inspect(log: &str, robot: Option<PathBuf>, json: bool) -> Result<ExitCode
     })
 }
 
-fn cmd_labels(log: &str, robot: Option<PathBuf>, out: &std::path::Path, max_range: f64) -> Result<ExitCode> {
+fn cmd_labels(
+    log: &str,
+    robot: Option<PathBuf>,
+    out: &std::path::Path,
+    max_range: f64,
+) -> Result<ExitCode> {
     use std::io::Write;
     use terramem::labels::{label_drive, LabelParams};
-    let mut drive = terramem::log::Drive::open(log, &terramem::log::DriveOptions { robot, ..Default::default() })
-        .with_context(|| format!("opening {log}"))?;
+    let mut drive = terramem::log::Drive::open(
+        log,
+        &terramem::log::DriveOptions {
+            robot,
+            ..Default::default()
+        },
+    )
+    .with_context(|| format!("opening {log}"))?;
     let params = LabelParams {
         max_range_m: max_range,
         ..LabelParams::default()
     };
     let tmp = out.with_extension("jsonl.part");
-    let file = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    let file =
+        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     let mut w = std::io::BufWriter::new(file);
     let (mut n, mut n_res, mut n_rough, mut n_fric) = (0u64, 0u64, 0u64, 0u64);
     let mut delays = Vec::new();
@@ -247,11 +259,22 @@ fn cmd_labels(log: &str, robot: Option<PathBuf>, out: &std::path::Path, max_rang
     let q = |p| terramem::eval::quantile(&delays, p).unwrap_or(f64::NAN);
     eprintln!(
         "sight-to-contact delay (s): min {:.2}, p10 {:.2}, median {:.2}, p90 {:.2}, max {:.2}",
-        q(0.0), q(0.1), q(0.5), q(0.9), q(1.0)
+        q(0.0),
+        q(0.1),
+        q(0.5),
+        q(0.9),
+        q(1.0)
     );
     if drive.problems() > 0 {
-        eprintln!("skipped {} bad messages (see `terramem inspect {log}`)", drive.problems());
+        eprintln!(
+            "skipped {} bad messages (see `terramem inspect {log}`)",
+            drive.problems()
+        );
     }
     eprintln!("wrote {}", out.display());
-    Ok(if drive.problems() > 0 || stop.load(Ordering::Relaxed) { ExitCode::from(3) } else { ExitCode::SUCCESS })
+    Ok(if drive.problems() > 0 || stop.load(Ordering::Relaxed) {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
 }

@@ -244,7 +244,8 @@ impl<T> Labeler<T> {
             vti: VtiProcessor::new(vti_config(robot)?),
             samples: VecDeque::new(),
             trajectory: Trajectory::new(),
-            index: WheelTrackIndex::new(params.cell_size_m)?.with_contact_length_m(v.contact_length_m)?,
+            index: WheelTrackIndex::new(params.cell_size_m)?
+                .with_contact_length_m(v.contact_length_m)?,
             last_patches: None,
             intrinsics: None,
             base_from_camera: None,
@@ -279,7 +280,9 @@ impl<T> Labeler<T> {
     }
 
     fn rebuild_camera(&mut self) {
-        let Some((w, h, k)) = self.intrinsics else { return };
+        let Some((w, h, k)) = self.intrinsics else {
+            return;
+        };
         let b = self.base_from_camera.unwrap_or_else(|| {
             let c = &self.robot.camera;
             base_from_camera_fallback(c.height_m, c.pitch_deg, c.forward_m)
@@ -327,7 +330,8 @@ impl<T> Labeler<T> {
                 speed_mps,
                 yaw_rate,
             } => {
-                self.vti.push_odom(*t_ns, *speed_mps, pitch_of(*orientation), *yaw_rate);
+                self.vti
+                    .push_odom(*t_ns, *speed_mps, pitch_of(*orientation), *yaw_rate);
                 let pose = pose_of(*position, *orientation);
                 if self.trajectory.push(*t_ns, pose).is_ok() {
                     self.latest_pose = Some((*t_ns, pose));
@@ -348,7 +352,11 @@ impl<T> Labeler<T> {
     /// The region of interest for chips: the rows below the horizon whose ground is nearer
     /// than the labelling range, across the full width; the paper's crop without a camera.
     pub fn roi(&self, width: u32, height: u32) -> Roi {
-        let Some(cam) = self.camera.as_ref().filter(|c| c.width() == width && c.height() == height) else {
+        let Some(cam) = self
+            .camera
+            .as_ref()
+            .filter(|c| c.width() == width && c.height() == height)
+        else {
             return Roi::paper_crop(width, height);
         };
         match cam.ground_roi_rows(self.params.max_range_m) {
@@ -382,9 +390,15 @@ impl<T> Labeler<T> {
         };
         for (i, (chip, payload)) in chips.into_iter().enumerate() {
             self.stats.chips_seen += 1;
-            let Some(footprint) =
-                chip_footprint(&camera, &pose, chip.x, chip.y, chip.w, chip.h, self.params.max_range_m)
-            else {
+            let Some(footprint) = chip_footprint(
+                &camera,
+                &pose,
+                chip.x,
+                chip.y,
+                chip.w,
+                chip.h,
+                self.params.max_range_m,
+            ) else {
                 self.stats.chips_out_of_range += 1;
                 continue;
             };
@@ -462,7 +476,9 @@ impl<T> Labeler<T> {
     fn prune(&mut self) {
         // Keep an hour of samples and wheel tracks: chips may be crossed long before they
         // are seen, but memory must not grow without bound on endless drives.
-        let Some(back) = self.samples.back().map(|s| s.t_ns) else { return };
+        let Some(back) = self.samples.back().map(|s| s.t_ns) else {
+            return;
+        };
         let horizon = back - 3_600_000_000_000;
         while self.samples.front().is_some_and(|s| s.t_ns < horizon) {
             self.samples.pop_front();
@@ -522,10 +538,18 @@ impl<T> Labeler<T> {
                 Side::Right => right += 1,
             }
             delay += (c.t_ns - seen.stamp_ns) as f64 * 1e-9;
-            let Some(s) = self.sample_at(c.t_ns) else { continue };
+            let Some(s) = self.sample_at(c.t_ns) else {
+                continue;
+            };
             let (r, f) = match c.side {
-                Side::Left => (s.resistance_left.or(s.resistance), s.friction_left.or(s.friction)),
-                Side::Right => (s.resistance_right.or(s.resistance), s.friction_right.or(s.friction)),
+                Side::Left => (
+                    s.resistance_left.or(s.resistance),
+                    s.friction_left.or(s.friction),
+                ),
+                Side::Right => (
+                    s.resistance_right.or(s.resistance),
+                    s.friction_right.or(s.friction),
+                ),
             };
             res.extend(r);
             fric.extend(f);

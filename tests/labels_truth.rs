@@ -12,11 +12,16 @@ use terramem::sim::world::{TerrainKind, World};
 fn labels_of(log: &std::path::Path) -> Vec<Resolved<()>> {
     let mut drive = Drive::open(log.to_str().unwrap(), &DriveOptions::default()).unwrap();
     let mut out = Vec::new();
-    label_drive(&mut drive, LabelParams::default(), &AtomicBool::new(false), |r| {
-        if r.label.is_some() {
-            out.push(r)
-        }
-    })
+    label_drive(
+        &mut drive,
+        LabelParams::default(),
+        &AtomicBool::new(false),
+        |r| {
+            if r.label.is_some() {
+                out.push(r)
+            }
+        },
+    )
     .unwrap();
     out
 }
@@ -74,14 +79,28 @@ fn friction_is_measured_on_low_grip_ground() {
     let (log, truth) = common::drive(dir.path(), "ice", p);
     let labels = labels_of(&log);
     let e = errors(&labels, &truth.world);
-    eprintln!("ice: {} chips, friction error {:?}", e.n, e.friction_low_grip);
-    assert!(e.friction_low_grip.unwrap() <= 0.10, "{:?}", e.friction_low_grip);
+    eprintln!(
+        "ice: {} chips, friction error {:?}",
+        e.n, e.friction_low_grip
+    );
+    assert!(
+        e.friction_low_grip.unwrap() <= 0.10,
+        "{:?}",
+        e.friction_low_grip
+    );
     let mut p = common::small(30.0, 5);
     p.world = Some(World::uniform(TerrainKind::DirtMud));
     let (log, truth) = common::drive(dir.path(), "mud", p);
     let e = errors(&labels_of(&log), &truth.world);
-    eprintln!("mud: {} chips, friction error {:?}", e.n, e.friction_low_grip);
-    assert!(e.friction_low_grip.unwrap() <= 0.10, "{:?}", e.friction_low_grip);
+    eprintln!(
+        "mud: {} chips, friction error {:?}",
+        e.n, e.friction_low_grip
+    );
+    assert!(
+        e.friction_low_grip.unwrap() <= 0.10,
+        "{:?}",
+        e.friction_low_grip
+    );
 }
 
 #[test]
@@ -134,7 +153,12 @@ fn turning_in_circles_labels_as_well_as_driving_straight() {
     let straight = errors(&labels_of(&log), &truth.world);
     eprintln!(
         "circle: {} chips res {:.3} rough {:.3}; straight: {} chips res {:.3} rough {:.3}",
-        circle.n, circle.resistance, circle.roughness, straight.n, straight.resistance, straight.roughness
+        circle.n,
+        circle.resistance,
+        circle.roughness,
+        straight.n,
+        straight.resistance,
+        straight.roughness
     );
     assert!(circle.n > 500);
     assert!(circle.resistance <= 0.05 && circle.roughness <= 0.15);
@@ -158,7 +182,9 @@ fn a_chip_seen_ahead_takes_the_samples_from_when_the_wheels_got_there() {
         .iter()
         .filter(|r| {
             // Seen from at least 6 m away, while the vehicle stood before x = 10 m.
-            r.seen.range_m > 6.0 && r.seen.centre[0] - r.seen.range_m < 10.0 && r.seen.centre[0] > 12.5
+            r.seen.range_m > 6.0
+                && r.seen.centre[0] - r.seen.range_m < 10.0
+                && r.seen.centre[0] > 12.5
         })
         .filter_map(|r| r.label.unwrap().resistance.map(|s| s.mean))
         .collect();
@@ -172,5 +198,8 @@ fn a_chip_seen_ahead_takes_the_samples_from_when_the_wheels_got_there() {
     eprintln!("sand ahead {m_ahead:.3} (true {sand:.3}), asphalt {m_before:.3} (true {asphalt:.3}), {} chips", ahead.len());
     assert!(ahead.len() > 20);
     assert!(relative_error(m_ahead, sand) < 0.05, "{m_ahead} vs {sand}");
-    assert!(relative_error(m_before, asphalt) < 0.1, "{m_before} vs {asphalt}");
+    assert!(
+        relative_error(m_before, asphalt) < 0.1,
+        "{m_before} vs {asphalt}"
+    );
 }

@@ -310,11 +310,7 @@ impl Renderer {
                     let u0 = c * CHUNK;
                     for (k, rgb) in col.chunks_exact_mut(3).take(out.len() / 3).enumerate() {
                         let uf = (u0 + k) as f64;
-                        let d = [
-                            d0[0] + uf * du[0],
-                            d0[1] + uf * du[1],
-                            d0[2] + uf * du[2],
-                        ];
+                        let d = [d0[0] + uf * du[0], d0[1] + uf * du[1], d0[2] + uf * du[2]];
                         let c = if h > 0.0 && -d[2] > HORIZON_EPS {
                             // P = C + t·d with t = h / (−d_z); ∂P = t·(∂d + d·∂d_z / (−d_z)).
                             let inv = -1.0 / d[2];

@@ -799,6 +799,46 @@ mod tests {
     }
 
     #[test]
+    fn dithered_sample_is_one_of_the_two_levels_in_the_trilinear_proportion() {
+        let set = TextureSet::procedural(2);
+        let t = set.texture(TerrainKind::Gravel, 0).unwrap();
+        let texel_m = t.tile_m() / t.size() as f64;
+        let (lod, lo) = (2.3f64, 2usize);
+        let fp2 = ((texel_m * lod.exp2()).powi(2)) as f32;
+        let mut n_hi = 0;
+        let n = 4000;
+        for k in 0..n {
+            // One point per level-0 texel along a diagonal band (distinct dither hashes).
+            let x = (k % 200) as f64 * texel_m * 1.37 + 0.1;
+            let y = (k / 200) as f64 * texel_m * 2.11 - 0.3;
+            let u = floor_i64(x * t.fx_per_m);
+            let v = floor_i64(y * t.fx_per_m);
+            let got = t.sample_counts_dithered(x, y, fp2);
+            let a = t.bilinear(lo, u, v);
+            let b = t.bilinear(lo + 1, u, v);
+            if got == b && got != a {
+                n_hi += 1;
+            } else {
+                assert_eq!(got, a, "sample {k}");
+            }
+            // The trilinear sample lies between the two.
+            let tri = t.sample_counts(x, y, fp2);
+            for c in 0..3 {
+                assert!(tri[c] >= a[c].min(b[c]) - 1e-3 && tri[c] <= a[c].max(b[c]) + 1e-3);
+            }
+        }
+        let frac = f64::from(n_hi) / f64::from(n);
+        // P(upper level) = fractional part of the level, 0.3 (minus texels equal on both).
+        assert!((frac - 0.3).abs() < 0.04, "{frac}");
+        // A huge footprint gives the mean colour.
+        let mean = t.mean_rgb();
+        let s = t.sample_counts_dithered(1.0, 2.0, 1e12);
+        for c in 0..3 {
+            assert!((s[c] / 255.0 - mean[c]).abs() < 1e-6);
+        }
+    }
+
+    #[test]
     fn procedural_is_deterministic() {
         let a = TextureSet::procedural(9);
         let b = TextureSet::procedural(9);
