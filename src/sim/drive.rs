@@ -154,6 +154,9 @@ pub struct SimOutcome {
     pub interrupted: bool,
 }
 
+/// Messages ready to write, in time order: (t_ns, topic, payload).
+type Batch = Vec<(i64, String, Vec<u8>)>;
+
 enum Pending {
     Ready(String, Vec<u8>),
     Frame {
@@ -283,7 +286,7 @@ pub fn simulate(
     let joints = &robot.vehicle.wheel_joints;
     // The MCAP writer (zstd compression, file output) runs on its own thread, one batch of
     // messages (1 s of driving) at a time, while the next second is simulated and rendered.
-    let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<(i64, String, Vec<u8>)>>(1);
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Batch>(1);
     let writer = std::thread::spawn(move || -> Result<RosWriter, LogError> {
         for batch in rx {
             for (t_ns, topic, payload) in batch {
@@ -422,10 +425,10 @@ fn flush(
     textures: &TextureSet,
     params: &SimParams,
     info: &CameraInfo,
-) -> Result<Vec<(i64, String, Vec<u8>)>, SimError> {
+) -> Result<Batch, SimError> {
     let topics = &params.robot.topics;
     let drained: Vec<(i64, Pending)> = std::mem::take(pending);
-    let out: Vec<Result<Vec<(i64, String, Vec<u8>)>, SimError>> = drained
+    let out: Vec<Result<Batch, SimError>> = drained
         .into_par_iter()
         .with_max_len(1)
         .map(|(t_ns, p)| match p {

@@ -350,7 +350,8 @@ impl Renderer {
                     }
                     // Gain, noise, rounding: straight-line code over the chunk.
                     for ((o, &cv), &n) in out.iter_mut().zip(col.iter()).zip(nz) {
-                        *o = (cv * gain + n + 0.5).max(0.0).min(255.0) as u8;
+                        // `as` saturates to 0..=255 (NaN → 0), which is the clamp.
+                        *o = (cv * gain + n + 0.5) as u8;
                     }
                 }
             });

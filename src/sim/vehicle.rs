@@ -124,7 +124,7 @@ impl Vehicle {
         Self {
             params,
             kind,
-            rng: Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x5eed_0f_d21e),
+            rng: Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x005e_ed0f_d21e),
             segment: Segment {
                 duration_s: 0.0,
                 speed_mps: 0.0,
