@@ -1,6 +1,7 @@
 //! The simulated camera: renders the flat ground of a [`World`] as a pinhole camera sees it
-//! (rectified, no distortion), with a sky above the horizon, trilinear texture filtering
-//! from exact per-pixel ray differentials, region tint, lighting, exposure and sensor noise.
+//! (rectified, no distortion), with a sky above the horizon, mip-mapped texture filtering
+//! from exact per-pixel ray differentials (bilinear on a level dithered between the two
+//! nearest, fixed on the ground: trilinear in expectation at half the texture reads), region tint, lighting, exposure and sensor noise.
 //! Also a JPEG encoder helper and a slowly drifting exposure.
 //!
 //! Frames: the camera optical frame is z forward, x right, y down (REP 103); the world is
@@ -252,7 +253,8 @@ impl Renderer {
     /// [`ExposureDrift`]), as does `world.lighting`; sensor noise (σ =
     /// [`NOISE_SIGMA_COUNTS`] counts per channel) is deterministic in `rng_seed`.
     ///
-    /// Pixel colour = texture(kind, variant, trilinear at the ray-differential footprint)
+    /// Pixel colour = texture(kind, variant, dithered-mip bilinear at the ray-differential
+    /// footprint)
     /// × region tint × lighting × exposure + noise, clamped and rounded to u8.
     pub fn render(
         &mut self,
