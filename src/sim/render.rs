@@ -1,7 +1,8 @@
 //! The simulated camera: renders the flat ground of a [`World`] as a pinhole camera sees it
 //! (rectified, no distortion), with a sky above the horizon, mip-mapped texture filtering
 //! from exact per-pixel ray differentials (bilinear on a level dithered between the two
-//! nearest, fixed on the ground: trilinear in expectation at half the texture reads), region tint, lighting, exposure and sensor noise.
+//! nearest, fixed on the ground: trilinear in expectation at half the texture reads),
+//! region tint, lighting, exposure and sensor noise.
 //! Also a JPEG encoder helper and a slowly drifting exposure.
 //!
 //! Frames: the camera optical frame is z forward, x right, y down (REP 103); the world is
