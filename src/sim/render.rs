@@ -1,6 +1,8 @@
 //! The simulated camera: renders the flat ground of a [`World`] as a pinhole camera sees it
-//! (rectified, no distortion), with a sky above the horizon, trilinear texture filtering
-//! from exact per-pixel ray differentials, region tint, lighting, exposure and sensor noise.
+//! (rectified, no distortion), with a sky above the horizon, mip-mapped texture filtering
+//! from exact per-pixel ray differentials (bilinear on a level dithered between the two
+//! nearest, fixed on the ground: trilinear in expectation at half the texture reads),
+//! region tint, lighting, exposure and sensor noise.
 //! Also a JPEG encoder helper and a slowly drifting exposure.
 //!
 //! Frames: the camera optical frame is z forward, x right, y down (REP 103); the world is
@@ -31,6 +33,10 @@ const MAX_RANGE_M: f64 = 5_000.0;
 pub enum RenderError {
     #[error("JPEG encoding failed")]
     Jpeg(#[from] image::ImageError),
+    #[error("JPEG encoding failed")]
+    Encode(#[from] jpeg_encoder::EncodingError),
+    #[error("image {width}x{height} is too large for JPEG (at most 65535 a side)")]
+    TooLarge { width: u32, height: u32 },
 }
 
 /// A pinhole camera renderer with precomputed rays (one per row; rays are affine along a
@@ -47,10 +53,14 @@ pub struct Renderer {
     /// row; pixel centres at integer (u, v) (the ROS/OpenCV convention). Along a row the ray
     /// is affine in u (+1/fx in optical x per pixel), so one ray per row is exact.
     row_rays: Vec<[f64; 2]>,
-    /// (NOISE_TABLE_LEN) Gaussian sensor-noise samples in counts, σ = NOISE_SIGMA_COUNTS;
-    /// each image row reads a window at a random (seeded) offset.
+    /// (NOISE_TABLE_LEN + 3·width) Gaussian sensor-noise samples in counts, σ =
+    /// NOISE_SIGMA_COUNTS (the last 3·width repeat the first); each image row reads a
+    /// window at a random (seeded) offset below NOISE_TABLE_LEN.
     noise: Vec<f32>,
 }
+
+/// Pixels per chunk of a row (the colour buffer before gain and noise).
+const CHUNK: usize = 64;
 
 /// Length of the noise table (a power of two, ≥ 3 × the widest row we expect).
 const NOISE_TABLE_LEN: usize = 1 << 16;
@@ -186,6 +196,12 @@ impl Renderer {
             .collect();
         let mean = noise.iter().sum::<f32>() / NOISE_TABLE_LEN as f32;
         noise.iter_mut().for_each(|n| *n -= mean);
+        // Padded with a copy of its start, so that a row's window (3·width values from any
+        // offset) is one contiguous slice that wraps like the table.
+        let pad: Vec<f32> = (0..3 * width as usize)
+            .map(|k| noise[k % NOISE_TABLE_LEN])
+            .collect();
+        noise.extend(pad);
         Renderer {
             width,
             height,
@@ -238,10 +254,24 @@ impl Renderer {
     /// [`ExposureDrift`]), as does `world.lighting`; sensor noise (σ =
     /// [`NOISE_SIGMA_COUNTS`] counts per channel) is deterministic in `rng_seed`.
     ///
-    /// Pixel colour = texture(kind, variant, trilinear at the ray-differential footprint)
+    /// Pixel colour = texture(kind, variant, dithered-mip bilinear at the ray-differential
+    /// footprint)
     /// × region tint × lighting × exposure + noise, clamped and rounded to u8.
     pub fn render(
         &mut self,
+        world: &World,
+        textures: &TextureSet,
+        odom_from_camera: &Isometry3<f64>,
+        exposure: f32,
+        rng_seed: u64,
+    ) -> RgbImage {
+        self.render_frame(world, textures, odom_from_camera, exposure, rng_seed)
+    }
+
+    /// [`Renderer::render`] through a shared reference, so that several frames can be
+    /// rendered at once.
+    pub fn render_frame(
+        &self,
         world: &World,
         textures: &TextureSet,
         odom_from_camera: &Isometry3<f64>,
@@ -256,6 +286,8 @@ impl Renderer {
         if width == 0 {
             return RgbImage::new(self.width, self.height);
         }
+        let h = frame.c[2];
+        let (du, dv) = (frame.du, frame.dv);
         buf.par_chunks_mut(width * 3)
             .zip(self.row_rays.par_iter())
             .enumerate()
@@ -264,48 +296,65 @@ impl Renderer {
                 let offset = (mix64(noise_seed ^ (v as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
                     as usize)
                     & (NOISE_TABLE_LEN - 1);
-                let noise = &self.noise;
+                let noise = self.noise.get(offset..offset + 3 * width).unwrap_or(&[]);
                 let mut last_region = usize::MAX;
                 let mut tex = None;
-                let mut tint = [1.0f32; 3];
+                // Region tint / 255 (textures are sampled in counts).
+                let mut tint = [1.0f32 / 255.0; 3];
                 // Along a row the odom ray is affine in u: d(u) = d(0) + u·∂d/∂u.
                 let d0 = frame.ray(row_ray[0], row_ray[1]);
-                for (u, px) in row.chunks_exact_mut(3).enumerate() {
-                    let uf = u as f64;
-                    let d = [
-                        d0[0] + uf * frame.du[0],
-                        d0[1] + uf * frame.du[1],
-                        d0[2] + uf * frame.du[2],
-                    ];
-                    let rgb = match frame.hit_fast(d) {
-                        Some(hit) => {
-                            let ri = world.region_index_at(hit.x_m, hit.y_m);
+                // Colour before gain and noise: (3·CHUNK) RGB, 1.0 = full scale.
+                let mut col = [0.0f32; 3 * CHUNK];
+                for (c, (out, nz)) in row
+                    .chunks_mut(3 * CHUNK)
+                    .zip(noise.chunks(3 * CHUNK))
+                    .enumerate()
+                {
+                    let u0 = c * CHUNK;
+                    for (k, rgb) in col.chunks_exact_mut(3).take(out.len() / 3).enumerate() {
+                        let uf = (u0 + k) as f64;
+                        let d = [d0[0] + uf * du[0], d0[1] + uf * du[1], d0[2] + uf * du[2]];
+                        let c = if h > 0.0 && -d[2] > HORIZON_EPS {
+                            // P = C + t·d with t = h / (−d_z); ∂P = t·(∂d + d·∂d_z / (−d_z)).
+                            let inv = -1.0 / d[2];
+                            let t = h * inv;
+                            let x = frame.c[0] + t * d[0];
+                            let y = frame.c[1] + t * d[1];
+                            let diff2 = |e: [f64; 3]| {
+                                let k = e[2] * inv;
+                                let px = e[0] + d[0] * k;
+                                let py = e[1] + d[1] * k;
+                                px * px + py * py
+                            };
+                            // Squared footprint; beyond MAX_RANGE_M (t ≤ range) the coarsest
+                            // level.
+                            let fp2 = if t > MAX_RANGE_M {
+                                1e12
+                            } else {
+                                (t * t * diff2(du).max(diff2(dv))) as f32
+                            };
+                            let ri = world.region_index_at(x, y);
                             if ri != last_region {
                                 let region = world.regions().get(ri);
                                 tex = region
                                     .and_then(|r| textures.texture(r.kind, r.texture_variant));
-                                tint = region.map_or([1.0; 3], |r| r.tint);
+                                tint = region
+                                    .map_or([1.0; 3], |r| r.tint)
+                                    .map(|t| t * (1.0 / 255.0));
                                 last_region = ri;
                             }
-                            // range_m is t here, a lower bound on the range.
-                            let footprint = if hit.range_m > MAX_RANGE_M {
-                                1e6
-                            } else {
-                                hit.footprint_m
-                            };
-                            let c = tex.map_or([0.5; 3], |t| t.sample(hit.x_m, hit.y_m, footprint));
-                            [c[0] * tint[0], c[1] * tint[1], c[2] * tint[2]]
-                        }
-                        None => {
+                            let s = tex.map_or([127.5; 3], |t| t.sample_counts_dithered(x, y, fp2));
+                            [s[0] * tint[0], s[1] * tint[1], s[2] * tint[2]]
+                        } else {
                             let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
                             sky_rgb(d[2] / len)
-                        }
-                    };
-                    let k = offset + 3 * u;
-                    let n = |c: usize| noise.get((k + c) & (NOISE_TABLE_LEN - 1)).copied();
-                    for ch in 0..3 {
-                        let val = rgb[ch] * gain + n(ch).unwrap_or(0.0);
-                        px[ch] = (val + 0.5).clamp(0.0, 255.0) as u8;
+                        };
+                        rgb.copy_from_slice(&c);
+                    }
+                    // Gain, noise, rounding: straight-line code over the chunk.
+                    for ((o, &cv), &n) in out.iter_mut().zip(col.iter()).zip(nz) {
+                        // `as` saturates to 0..=255 (NaN → 0), which is the clamp.
+                        *o = (cv * gain + n + 0.5) as u8;
                     }
                 }
             });
@@ -314,12 +363,18 @@ impl Renderer {
     }
 }
 
-/// Encodes an image as baseline JPEG at `quality` (1–100, clamped).
+/// Encodes an image as baseline JPEG at `quality` (1–100, clamped) with standard Huffman
+/// tables and 4:2:0 chroma subsampling below quality 90 (4:4:4 from 90), as libjpeg and
+/// ROS `image_transport` do by default. Uses the `jpeg-encoder` crate (AVX2 DCT when the CPU
+/// has it), several times faster than the `image` crate's encoder.
 pub fn encode_jpeg(img: &RgbImage, quality: u8) -> Result<Vec<u8>, RenderError> {
+    let (width, height) = img.dimensions();
+    let too_large = || RenderError::TooLarge { width, height };
+    let w16 = u16::try_from(width).map_err(|_| too_large())?;
+    let h16 = u16::try_from(height).map_err(|_| too_large())?;
     let mut out = Vec::with_capacity(img.as_raw().len() / 8);
-    let mut enc =
-        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality.clamp(1, 100));
-    enc.encode_image(img)?;
+    let enc = jpeg_encoder::Encoder::new(&mut out, quality.clamp(1, 100));
+    enc.encode(img.as_raw(), w16, h16, jpeg_encoder::ColorType::Rgb)?;
     Ok(out)
 }
 
