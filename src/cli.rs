@@ -201,6 +201,10 @@ enum Command {
         features: Option<Vec<String>>,
         #[arg(long)]
         json: bool,
+        /// Fail unless every held-out resistance and roughness error beats the training-mean
+        /// baseline (the check CI runs).
+        #[arg(long)]
+        check: bool,
     },
     /// Record a simulated drive (MCAP, as `ros2 bag record` writes it) and its truth file.
     Simulate {
@@ -315,7 +319,8 @@ pub fn run() -> Result<ExitCode> {
             seconds,
             features,
             json,
-        } => cmd_paper(&dir, textures, clusters, seconds, features, json),
+            check,
+        } => cmd_paper(&dir, textures, clusters, seconds, features, json, check),
         Command::Replay {
             logs,
             bank,
@@ -660,6 +665,7 @@ fn cmd_paper(
     seconds: f64,
     features: Option<Vec<String>>,
     json: bool,
+    check: bool,
 ) -> Result<ExitCode> {
     use terramem::eval::protocol;
     let features = match features {
@@ -691,5 +697,23 @@ fn cmd_paper(
         print!("{}", protocol::render_markdown(&rows));
     }
     eprintln!("done in {:.0} s", started.elapsed().as_secs_f64());
+    if check {
+        for r in &rows {
+            for (k, name) in ["resistance", "roughness"].into_iter().enumerate() {
+                let s = &r.test.measured[k];
+                match (s.error, s.baseline) {
+                    (Some(e), Some(b)) if e < b => {}
+                    (e, b) => anyhow::bail!(
+                        "{:?} with {} clusters: held-out {name} error {:?} does not beat the training-mean baseline {:?}",
+                        r.learner,
+                        r.clusters,
+                        e,
+                        b
+                    ),
+                }
+            }
+        }
+        eprintln!("check passed: every held-out resistance and roughness error beats the baseline");
+    }
     Ok(ExitCode::SUCCESS)
 }
