@@ -133,6 +133,8 @@ pub struct Resolved<T> {
 struct Pending<T> {
     seen: ChipSeen,
     footprint: Footprint,
+    /// Farthest corner from the footprint centre (m).
+    radius_m: f64,
     payload: T,
 }
 
@@ -199,6 +201,8 @@ pub struct Labeler<T> {
     stats: LabelStats,
     contacts_buf: Vec<Contact>,
     latest_pose: Option<(i64, Pose2)>,
+    last_scan: Option<(i64, Pose2)>,
+    last_drain_ns: Option<i64>,
 }
 
 /// The VTI configuration of a robot.
@@ -287,6 +291,8 @@ impl<T> Labeler<T> {
             stats: LabelStats::default(),
             contacts_buf: Vec::new(),
             latest_pose: None,
+            last_scan: None,
+            last_drain_ns: None,
         })
     }
 
@@ -379,7 +385,16 @@ impl<T> Labeler<T> {
             }
             LogEvent::Image(_) => {}
         }
-        self.samples.extend(self.vti.drain_ready());
+        // Each drain recomputes the filters over its block plus margins: do it a few times a
+        // second, not per message.
+        let t = event.t_ns();
+        if self
+            .last_drain_ns
+            .is_none_or(|last| t - last >= 250_000_000)
+        {
+            self.last_drain_ns = Some(t);
+            self.samples.extend(self.vti.drain_ready());
+        }
     }
 
     /// The region of interest for chips (see [`RoiModel::roi`]).
@@ -431,7 +446,13 @@ impl<T> Labeler<T> {
                 self.pending.pop_front();
                 self.stats.chips_dropped_full += 1;
             }
+            let radius_m = footprint
+                .corners
+                .iter()
+                .map(|c| (c - footprint.centre).norm())
+                .fold(0.0, f64::max);
             self.pending.push_back(Pending {
+                radius_m,
                 seen: ChipSeen {
                     frame,
                     stamp_ns: t_ns,
@@ -449,18 +470,14 @@ impl<T> Labeler<T> {
 
     /// Whether a chip can no longer be crossed: its ground lies behind the rear wheels (with
     /// a margin for its size), or it waited too long.
-    fn passed(&self, p: &Pending<T>, now_ns: i64, pose: &Pose2) -> bool {
+    fn passed(&self, p: &Pending<T>, now_ns: i64, pose: &Pose2, (cos, sin): (f64, f64)) -> bool {
         if (now_ns - p.seen.stamp_ns) as f64 * 1e-9 > self.params.max_wait_s {
             return true;
         }
-        let inv = pose.inverse();
-        let behind = p
-            .footprint
-            .corners
-            .iter()
-            .map(|c| inv.transform_point(*c).x)
-            .fold(f64::NEG_INFINITY, f64::max);
-        behind < -(self.wheels.wheelbase_m / 2.0 + self.wheels.contact_length_m + 0.3)
+        // The footprint's farthest-forward point, in the vehicle's frame now.
+        let (dx, dy) = (p.footprint.centre.x - pose.x, p.footprint.centre.y - pose.y);
+        let ahead = dx * cos + dy * sin + p.radius_m;
+        ahead < -(self.wheels.wheelbase_m / 2.0 + self.wheels.contact_length_m + 0.3)
     }
 
     /// Chips whose labels are final now: those that have passed, once the VTI samples up to
@@ -471,11 +488,20 @@ impl<T> Labeler<T> {
         let Some((now_ns, pose)) = self.latest_pose else {
             return out;
         };
+        // Nothing can have passed unless the vehicle moved or time went on.
+        if let Some((t, p)) = self.last_scan {
+            let moved = (pose.x - p.x).hypot(pose.y - p.y);
+            if moved < 0.2 && now_ns - t < 1_000_000_000 {
+                return out;
+            }
+        }
+        self.last_scan = Some((now_ns, pose));
+        let heading = (pose.yaw.cos(), pose.yaw.sin());
         let vti_until = self.samples.back().map_or(i64::MIN, |s| s.t_ns);
         let max_wait_ns = (self.params.max_wait_s * 1e9) as i64;
         let waiting = std::mem::take(&mut self.pending);
         for p in waiting {
-            let ready = self.passed(&p, now_ns, &pose) && {
+            let ready = self.passed(&p, now_ns, &pose, heading) && {
                 // Resolve only once the VTI samples of its last contact exist.
                 self.index.query_into(&p.footprint, &mut self.contacts_buf);
                 let last_contact = self.contacts_buf.last().map_or(i64::MIN, |c| c.t_ns);

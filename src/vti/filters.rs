@@ -172,13 +172,15 @@ fn median_in_place(buf: &mut [f64]) -> Option<f64> {
     if buf.is_empty() {
         return None;
     }
-    buf.sort_unstable_by(f64::total_cmp);
+    // Selection, not a full sort: O(n) per window.
     let n = buf.len();
-    let hi = *buf.get(n / 2)?;
+    let (below, hi, _) = buf.select_nth_unstable_by(n / 2, f64::total_cmp);
+    let hi = *hi;
     if n % 2 == 1 {
         Some(hi)
     } else {
-        let lo = *buf.get(n / 2 - 1)?;
+        // The lower middle is the largest of the elements below the upper middle.
+        let lo = below.iter().copied().max_by(f64::total_cmp)?;
         Some(0.5 * (lo + hi))
     }
 }
