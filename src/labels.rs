@@ -500,19 +500,22 @@ impl<T> Labeler<T> {
         let vti_until = self.samples.back().map_or(i64::MIN, |s| s.t_ns);
         let max_wait_ns = (self.params.max_wait_s * 1e9) as i64;
         let waiting = std::mem::take(&mut self.pending);
+        let mut keep = VecDeque::with_capacity(waiting.len());
         for p in waiting {
-            let ready = self.passed(&p, now_ns, &pose, heading) && {
-                // Resolve only once the VTI samples of its last contact exist.
-                self.index.query_into(&p.footprint, &mut self.contacts_buf);
-                let last_contact = self.contacts_buf.last().map_or(i64::MIN, |c| c.t_ns);
-                last_contact <= vti_until || now_ns - p.seen.stamp_ns >= max_wait_ns
-            };
-            if ready {
-                out.push(self.resolve(p));
+            if !self.passed(&p, now_ns, &pose, heading) {
+                keep.push_back(p);
+                continue;
+            }
+            // Resolve only once the VTI samples of its last contact exist.
+            self.index.query_into(&p.footprint, &mut self.contacts_buf);
+            let last_contact = self.contacts_buf.last().map_or(i64::MIN, |c| c.t_ns);
+            if last_contact <= vti_until || now_ns - p.seen.stamp_ns >= max_wait_ns {
+                out.push(self.resolve_queried(p));
             } else {
-                self.pending.push_back(p);
+                keep.push_back(p);
             }
         }
+        self.pending = keep;
         self.prune();
         out
     }
@@ -560,8 +563,13 @@ impl<T> Labeler<T> {
     }
 
     fn resolve(&mut self, p: Pending<T>) -> Resolved<T> {
-        self.stats.chips_resolved += 1;
         self.index.query_into(&p.footprint, &mut self.contacts_buf);
+        self.resolve_queried(p)
+    }
+
+    /// Resolves a chip whose contacts are in `contacts_buf`.
+    fn resolve_queried(&mut self, p: Pending<T>) -> Resolved<T> {
+        self.stats.chips_resolved += 1;
         let contacts = std::mem::take(&mut self.contacts_buf);
         let label = self.label_from(&p.seen, &contacts);
         self.contacts_buf = contacts;
