@@ -8,11 +8,23 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use terramem::eval::run::{evaluate_drive, render_table, EvalParams};
+use terramem::eval::run::{evaluate_drive, render_table, DriveScore, EvalParams};
 use terramem::log::inspect;
 use terramem::predict::Learner;
 use terramem::replay::{replay, save_bank, ReplayParams};
 use terramem::sim::drive::{simulate, SimParams};
+use terramem::viz::{FrameChoice, SheetSort, ShowParams};
+
+fn parse_seconds(s: &str) -> Result<f64, String> {
+    let t = s.trim();
+    let t = t.strip_suffix('s').unwrap_or(t);
+    match t.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!(
+            "`{s}` is not a positive duration in seconds, e.g. 5s"
+        )),
+    }
+}
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s
@@ -163,9 +175,13 @@ enum Command {
         every: u64,
         #[arg(long)]
         json: bool,
+        /// Also draw the error table as bar charts (error vs baseline per VTI) into this PNG.
+        #[arg(long)]
+        plot: Option<PathBuf>,
     },
     /// On a fresh machine: simulate a training and a test drive (if logs/ lacks them), build a
-    /// bank from the first, predict and score the second, and say where the results are.
+    /// bank from the first, run the learning agent on the second, score the bank on it, draw a
+    /// few frames and the bank, and say where the results are.
     Demo {
         /// Where the drives go.
         #[arg(long, default_value = "logs")]
@@ -253,6 +269,39 @@ enum Command {
         /// Print the summary as JSON on stdout.
         #[arg(long)]
         json: bool,
+        /// Draw the learning curve (the online error before learning over drive time) here.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
+    /// Pictures: panels of chosen frames of a drive (frame, exemplar reconstruction, predicted
+    /// VTI maps, measured labels, simulator truth), or without --log the bank's contact sheet
+    /// and plots.
+    Show {
+        /// The bank folder, e.g. exemplars/NAME.
+        #[arg(long)]
+        bank: PathBuf,
+        /// An MCAP file or rosbag2 folder; without it, pictures of the bank alone.
+        #[arg(long)]
+        log: Option<String>,
+        /// Frame indices to show, e.g. 0,100,200 (default: 4 spread over the drive).
+        #[arg(long, value_delimiter = ',', conflicts_with = "every")]
+        frames: Option<Vec<u64>>,
+        /// Show a frame every this long, e.g. 5s (seconds of log time).
+        #[arg(long, value_parser = parse_seconds)]
+        every: Option<f64>,
+        /// Folder for the PNG files.
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        robot: Option<PathBuf>,
+        /// Also write the panels to this MCAP (sensor_msgs/msg/Image on /terramem/show/panel).
+        #[arg(long)]
+        mcap: Option<PathBuf>,
+        #[arg(long, value_enum, default_value_t = Learner::Fcm)]
+        learner: Learner,
+        /// Order of the exemplars on the bank sheet.
+        #[arg(long, value_enum, default_value_t = SheetSort::Appearance)]
+        sort: SheetSort,
     },
     /// Show each topic of a log and whether the log satisfies every role of the contract.
     Inspect {
@@ -271,6 +320,30 @@ pub fn run() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
         Command::Inspect { log, robot, json } => cmd_inspect(&log, robot, json),
+        Command::Show {
+            bank,
+            log,
+            frames,
+            every,
+            out,
+            robot,
+            mcap,
+            learner,
+            sort,
+        } => {
+            let choice = match (frames, every) {
+                (Some(f), _) => FrameChoice::Indices(f),
+                (None, Some(s)) => FrameChoice::Every(s),
+                (None, None) => FrameChoice::default(),
+            };
+            let params = ShowParams {
+                frames: choice,
+                robot,
+                learner,
+                ..ShowParams::default()
+            };
+            cmd_show(&bank, log.as_deref(), &out, &params, mcap.as_deref(), sort)
+        }
         Command::Run {
             log,
             bank,
@@ -283,6 +356,7 @@ pub fn run() -> Result<ExitCode> {
             predictions,
             out,
             json,
+            plot,
         } => {
             let params = terramem::agent::run::RunParams {
                 log,
@@ -299,7 +373,7 @@ pub fn run() -> Result<ExitCode> {
                     ..Default::default()
                 },
             };
-            cmd_run(&params, json)
+            cmd_run(&params, json, plot.as_deref())
         }
         Command::Demo {
             logs,
@@ -352,6 +426,7 @@ pub fn run() -> Result<ExitCode> {
             predictions,
             every,
             json,
+            plot,
         } => {
             let params = EvalParams {
                 learner,
@@ -359,7 +434,11 @@ pub fn run() -> Result<ExitCode> {
                 robot,
                 ..EvalParams::default()
             };
-            cmd_eval(&bank, &logs, &params, predictions.as_deref(), json)
+            let scores = cmd_eval(&bank, &logs, &params, predictions.as_deref(), json)?;
+            if let Some(p) = plot {
+                save_eval_plot(&p, &scores)?;
+            }
+            Ok(ExitCode::SUCCESS)
         }
         Command::Labels {
             log,
@@ -566,7 +645,7 @@ pub(crate) fn cmd_eval(
     params: &EvalParams,
     predictions: Option<&std::path::Path>,
     json: bool,
-) -> Result<ExitCode> {
+) -> Result<Vec<DriveScore>> {
     use std::io::Write;
     let bank = terramem::bank::ExemplarBank::load(bank_dir)
         .with_context(|| format!("loading the bank {}", bank_dir.display()))?;
@@ -620,17 +699,47 @@ pub(crate) fn cmd_eval(
         );
         print!("{}", render_table(&scores));
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(scores)
 }
 
-fn cmd_run(params: &terramem::agent::run::RunParams, json: bool) -> Result<ExitCode> {
+/// The error table of `scores` (each drive, and all when there are several) as bar charts.
+pub(crate) fn save_eval_plot(path: &std::path::Path, scores: &[DriveScore]) -> Result<()> {
+    let mut rows: Vec<&DriveScore> = scores.iter().collect();
+    let all = terramem::eval::run::total(scores);
+    if scores.len() > 1 {
+        rows.push(&all);
+    }
+    let rows: Vec<terramem::viz::ErrorRow> = rows
+        .iter()
+        .map(|d| terramem::viz::ErrorRow {
+            name: std::path::Path::new(&d.log)
+                .file_stem()
+                .map_or(d.log.clone(), |n| n.to_string_lossy().into_owned()),
+            error: d.measured.map(|s| s.error),
+            baseline: d.measured.map(|s| s.baseline),
+        })
+        .collect();
+    let img = terramem::viz::plot_eval_errors(&rows).context("drawing the error plot")?;
+    terramem::viz::save_png(path, &img).with_context(|| format!("writing {}", path.display()))?;
+    eprintln!("error plot: {}", path.display());
+    Ok(())
+}
+
+pub(crate) fn cmd_run(
+    params: &terramem::agent::run::RunParams,
+    json: bool,
+    plot: Option<&std::path::Path>,
+) -> Result<ExitCode> {
     let stop = stop_flag();
     let spinner = ProgressBar::new_spinner();
     spinner.set_style(
         ProgressStyle::with_template("{spinner} run {msg} ({elapsed})")
             .unwrap_or_else(|_| ProgressStyle::default_spinner()),
     );
+    // (log s, online error of each VTI), sampled whenever the run reports progress.
+    let mut curve: Vec<(f64, [Option<f64>; 3])> = Vec::new();
     let summary = terramem::agent::run::run(params, &stop, &mut |s, log_s| {
+        curve.push((log_s, s.online_error));
         spinner.set_message(format!(
             "{}: {:.0} s of log, {} frames, {} labels learned, {} exemplars",
             params.log, log_s, s.frames, s.labels_learned, s.exemplars
@@ -639,11 +748,15 @@ fn cmd_run(params: &terramem::agent::run::RunParams, json: bool) -> Result<ExitC
     })
     .with_context(|| format!("running on {}", params.log))?;
     spinner.finish_and_clear();
+    curve.push((summary.log_seconds, summary.agent.online_error));
     if json {
         let mut stdout = std::io::stdout().lock();
         writeln!(stdout, "{}", serde_json::to_string_pretty(&summary)?)?;
     }
     eprintln!("{}", summary.render());
+    if let Some(p) = plot {
+        save_learning_curve(p, &curve)?;
+    }
     Ok(
         if summary.interrupted || summary.problems > 0 || summary.input_error.is_some() {
             ExitCode::from(3)
@@ -692,4 +805,134 @@ fn cmd_paper(
     }
     eprintln!("done in {:.0} s", started.elapsed().as_secs_f64());
     Ok(ExitCode::SUCCESS)
+}
+
+/// `show`: the panels of chosen frames of `log`, or the bank's pictures without a log.
+/// Returns the files written.
+pub(crate) fn cmd_show(
+    bank_dir: &std::path::Path,
+    log: Option<&str>,
+    out: &std::path::Path,
+    params: &ShowParams,
+    mcap: Option<&std::path::Path>,
+    sort: SheetSort,
+) -> Result<ExitCode> {
+    use terramem::viz;
+    let bank = terramem::bank::ExemplarBank::load(bank_dir)
+        .with_context(|| format!("loading the bank {}", bank_dir.display()))?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let save = |name: &str, img: &image::RgbImage| -> Result<PathBuf> {
+        let p = out.join(name);
+        viz::save_png(&p, img).with_context(|| format!("writing {}", p.display()))?;
+        Ok(p)
+    };
+    let Some(log) = log else {
+        let sheet = save("bank_sheet.png", &viz::bank_sheet(&bank, sort))?;
+        let dist = save(
+            "vti_distribution.png",
+            &viz::plot_vti_distribution(&bank).context("drawing the VTI distribution")?,
+        )?;
+        let cov = save(
+            "coverage.png",
+            &viz::plot_coverage(&bank).context("drawing the coverage")?,
+        )?;
+        if mcap.is_some() {
+            eprintln!("--mcap needs --log: no MCAP written");
+        }
+        eprintln!(
+            "bank {} ({} exemplars):\n  {}\n  {}\n  {}",
+            bank_dir.display(),
+            bank.exemplars().len(),
+            sheet.display(),
+            dist.display(),
+            cov.display()
+        );
+        return Ok(ExitCode::SUCCESS);
+    };
+    let stop = stop_flag();
+    let pb = progress_bar(1000, "show");
+    let mut params = params.clone();
+    let mut t0_ns = None;
+    if log != "-" {
+        // One quick pass (nothing decoded) for the length and to turn the choice into indices.
+        let stamps = viz::show::frame_stamps(log, params.robot.clone())
+            .with_context(|| format!("reading {log}"))?;
+        if let (Some(a), Some(b)) = (stamps.first(), stamps.last()) {
+            pb.set_length(((b - a) as f64 * 1e-8) as u64 + 1);
+            t0_ns = Some(*a);
+        }
+        params.frames = FrameChoice::Indices(viz::choose_frames(&params.frames, &stamps));
+    }
+    let frames = viz::show_drive(&bank, log, &params, &stop, &mut |s| {
+        pb.set_position((s * 10.0) as u64)
+    })
+    .with_context(|| format!("showing {log}"))?;
+    pb.finish_and_clear();
+    if frames.is_empty() {
+        anyhow::bail!("{log}: none of the chosen frames is in the drive");
+    }
+    for f in &frames {
+        let p = save(&viz::panel_file_name(f.index), &f.panel)?;
+        eprintln!(
+            "frame {:>6} at {:.1} s: {} chips, {} labelled{} -> {}",
+            f.index,
+            (f.stamp_ns - t0_ns.unwrap_or(0)) as f64 * 1e-9,
+            f.chips,
+            f.chips_labelled,
+            if f.has_truth { ", with truth" } else { "" },
+            p.display()
+        );
+    }
+    if let Some(m) = mcap {
+        viz::write_panels_mcap(m, &frames).with_context(|| format!("writing {}", m.display()))?;
+        eprintln!(
+            "{} panels on {} -> {}",
+            frames.len(),
+            viz::PANEL_TOPIC,
+            m.display()
+        );
+    }
+    Ok(if stop.load(Ordering::Relaxed) {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// The learning curve of a run: one plot per VTI (stacked) of the online error against log
+/// time; skipped with a message when the run never measured one.
+fn save_learning_curve(path: &std::path::Path, curve: &[(f64, [Option<f64>; 3])]) -> Result<()> {
+    use terramem::viz::{self, Tile, VtiKind};
+    let mut plots = Vec::new();
+    for (k, kind) in VtiKind::ALL.iter().enumerate() {
+        let pts: Vec<(f64, f64)> = curve
+            .iter()
+            .filter_map(|(t, e)| e[k].map(|v| (*t, 100.0 * v)))
+            .collect();
+        if pts.is_empty() {
+            continue;
+        }
+        let title = format!("online {} error (%) before learning", kind.name());
+        plots.push((
+            kind.name().to_string(),
+            viz::plot_learning_curve(&pts, None, &title).context("drawing the learning curve")?,
+        ));
+    }
+    if plots.is_empty() {
+        eprintln!("no online error was measured: no learning curve drawn");
+        return Ok(());
+    }
+    let rows: Vec<Vec<Option<Tile>>> = plots
+        .iter()
+        .map(|(name, img)| {
+            vec![Some(Tile {
+                title: name.as_str(),
+                image: img,
+            })]
+        })
+        .collect();
+    viz::save_png(path, &viz::grid(&rows))
+        .with_context(|| format!("writing {}", path.display()))?;
+    eprintln!("learning curve: {}", path.display());
+    Ok(())
 }

@@ -1,12 +1,37 @@
-//! `terramem demo`: the first minutes of a new user, on a fresh machine.
+//! `terramem demo`: the first minutes of a new user, on a fresh machine, in five steps:
+//! simulate a training and a test drive (if `logs/` lacks them), replay the first into a
+//! bank, run the online agent on the second (starting from a copy of that bank), evaluate the
+//! offline bank on the second, and draw a few frames and the bank's contact sheet.
 
 use crate::cli;
 use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use terramem::eval::run::EvalParams;
+use terramem::eval::run::{evaluate_drive, render_table, EvalParams};
 use terramem::replay::ReplayParams;
 use terramem::sim::drive::SimParams;
+use terramem::viz::{FrameChoice, SheetSort, ShowParams};
+
+/// Frames drawn by the demo's `show` step.
+const SHOW_FRAMES: usize = 4;
+
+/// Copies the files of a bank folder (and its subfolders) into `to`, replacing it.
+fn copy_dir(from: &Path, to: &Path) -> Result<()> {
+    let _ = std::fs::remove_dir_all(to);
+    std::fs::create_dir_all(to).with_context(|| format!("creating {}", to.display()))?;
+    for entry in std::fs::read_dir(from).with_context(|| format!("reading {}", from.display()))? {
+        let entry = entry?;
+        let dst = to.join(entry.file_name());
+        if entry.file_type()?.is_dir() {
+            copy_dir(&entry.path(), &dst)?;
+        } else {
+            std::fs::copy(entry.path(), &dst)
+                .with_context(|| format!("copying to {}", dst.display()))?;
+        }
+    }
+    Ok(())
+}
 
 pub fn run(
     logs: &Path,
@@ -17,18 +42,23 @@ pub fn run(
 ) -> Result<ExitCode> {
     let started = std::time::Instant::now();
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::create_dir_all(logs).with_context(|| format!("creating {}", logs.display()))?;
     let train = logs.join("sample-train.mcap");
     let test = logs.join("sample-test.mcap");
+    let train_s = train.display().to_string();
+    let test_s = test.display().to_string();
+
+    // 1. Drives.
     for (i, (path, seed)) in [(&train, 1u64), (&test, 2u64)].into_iter().enumerate() {
         if path.exists() {
             eprintln!(
-                "[1/4] using {} (delete it to simulate a new one)",
+                "[1/5] using {} (delete it to simulate a new one)",
                 path.display()
             );
             continue;
         }
         eprintln!(
-            "[1/4] simulating {} ({} of 2, {seconds:.0} s of driving)",
+            "[1/5] simulating {} ({} of 2, {seconds:.0} s of driving)",
             path.display(),
             i + 1
         );
@@ -38,37 +68,115 @@ pub fn run(
             textures: textures.clone(),
             ..SimParams::default()
         };
-        cli::cmd_simulate(&params, path)?;
+        if cli::cmd_simulate(&params, path)? != ExitCode::SUCCESS {
+            anyhow::bail!("simulation was stopped");
+        }
     }
-    eprintln!(
-        "[2/4] building the bank {} from {}",
-        bank.display(),
-        train.display()
-    );
-    let replay = ReplayParams::default();
+
+    // 2. The offline bank.
+    eprintln!("[2/5] building the bank {} from {train_s}", bank.display());
     let _ = std::fs::remove_dir_all(bank);
-    if cli::cmd_replay(&[train.display().to_string()], bank, &replay)? != ExitCode::SUCCESS {
+    if cli::cmd_replay(
+        std::slice::from_ref(&train_s),
+        bank,
+        &ReplayParams::default(),
+    )? != ExitCode::SUCCESS
+    {
         anyhow::bail!("replay was stopped");
     }
+
+    // 3. Online on the test drive, learning, from a copy of the bank.
+    let online = out.join("bank-online");
+    copy_dir(bank, &online)?;
     let predictions = out.join("predictions.jsonl");
     eprintln!(
-        "[3/4] predicting every frame of {} and scoring it",
-        test.display()
+        "[3/5] running the agent on {test_s} (learning on, from {})",
+        online.display()
     );
-    cli::cmd_eval(
-        bank,
-        &[train.display().to_string(), test.display().to_string()],
+    // No --out MCAP here: the agent writes three raw 640×480 overlays per frame (over a GB
+    // for a 40 s drive). The panels of step 5 go to an MCAP instead.
+    let run_params = terramem::agent::run::RunParams {
+        log: test_s.clone(),
+        robot: None,
+        follow: false,
+        bank: online.clone(),
+        out_bank: None,
+        checkpoint_every_s: 30.0,
+        predictions: Some(predictions.clone()),
+        out_mcap: None,
+        agent: terramem::agent::AgentParams::default(),
+    };
+    let curve = out.join("learning_curve.png");
+    cli::cmd_run(&run_params, false, Some(&curve))?;
+
+    // 4. The offline bank scored on the test drive.
+    eprintln!("[4/5] scoring the bank {} on {test_s}", bank.display());
+    let offline = terramem::bank::ExemplarBank::load(bank)
+        .with_context(|| format!("loading the bank {}", bank.display()))?;
+    let stop = cli::stop_flag();
+    let pb = ProgressBar::new(((seconds * 10.0) as u64).max(1));
+    pb.set_style(
+        ProgressStyle::with_template("      eval [{bar:30}] {percent:>3}% ({elapsed}, eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let score = evaluate_drive(
+        &offline,
+        &test_s,
         &EvalParams::default(),
-        Some(&predictions),
-        false,
+        &stop,
+        &mut |_| Ok(()),
+        &mut |s| pb.set_position((s * 10.0) as u64),
+    )
+    .with_context(|| format!("evaluating {test_s}"))?;
+    pb.finish_and_clear();
+    let scores = vec![score];
+    let error_plot = out.join("errors.png");
+    cli::save_eval_plot(&error_plot, &scores)?;
+
+    // 5. Pictures.
+    eprintln!("[5/5] drawing {SHOW_FRAMES} frames of {test_s} and the bank's contact sheet");
+    let show_mcap = out.join("show.mcap");
+    let show = ShowParams {
+        frames: FrameChoice::Spread(SHOW_FRAMES),
+        ..ShowParams::default()
+    };
+    cli::cmd_show(
+        bank,
+        Some(&test_s),
+        out,
+        &show,
+        Some(&show_mcap),
+        SheetSort::Appearance,
     )?;
-    eprintln!("[4/4] results");
-    eprintln!(
-        "  bank:        {} (contact sheet: {}/contact_sheet.png)",
-        bank.display(),
+    cli::cmd_show(bank, None, out, &show, None, SheetSort::Appearance)?;
+
+    println!(
+        "\nerror of the offline bank {} on {test_s}:",
         bank.display()
     );
-    eprintln!("  predictions: {}", predictions.display());
+    print!("{}", render_table(&scores));
+    eprintln!("\nresults in {}:", out.display());
+    eprintln!("  frame panels:   {}/frame_*.png", out.display());
+    eprintln!(
+        "  bank pictures:  {0}/bank_sheet.png, {0}/vti_distribution.png, {0}/coverage.png",
+        out.display()
+    );
+    eprintln!(
+        "  error plot:     {}; learning curve: {}",
+        error_plot.display(),
+        curve.display()
+    );
+    eprintln!(
+        "  for Foxglove:   {} (panels on {})",
+        show_mcap.display(),
+        terramem::viz::PANEL_TOPIC
+    );
+    eprintln!(
+        "  predictions:    {} (online run); learnt bank: {}",
+        predictions.display(),
+        online.display()
+    );
     eprintln!("demo finished in {:.0} s", started.elapsed().as_secs_f64());
     Ok(ExitCode::SUCCESS)
 }

@@ -22,9 +22,10 @@ fn text(o: &Output) -> String {
     )
 }
 
-/// Every command that `--help` lists; each is exercised by a test (`run`: tests/agent.rs).
-const WORKING: [&str; 8] = [
-    "demo", "eval", "inspect", "labels", "paper", "replay", "run", "simulate",
+/// Every command that `--help` lists; each is exercised by a test (`run`: tests/agent.rs, `show`:
+/// tests/show.rs).
+const WORKING: [&str; 9] = [
+    "demo", "eval", "inspect", "labels", "paper", "replay", "run", "show", "simulate",
 ];
 
 #[test]

@@ -77,8 +77,16 @@ fn labels_match_truth_on_a_mixed_drive() {
     );
     assert!(e.n > 1000, "{}", e.n);
     assert!(e.resistance <= 0.05, "resistance {}", e.resistance);
-    assert!(e.roughness_same_ground <= 0.15, "roughness {}", e.roughness_same_ground);
-    assert!(e.friction_low_grip.unwrap_or(0.0) <= 0.10, "{:?}", e.friction_low_grip);
+    assert!(
+        e.roughness_same_ground <= 0.15,
+        "roughness {}",
+        e.roughness_same_ground
+    );
+    assert!(
+        e.friction_low_grip.unwrap_or(0.0) <= 0.10,
+        "{:?}",
+        e.friction_low_grip
+    );
 }
 
 #[test]

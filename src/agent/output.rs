@@ -55,26 +55,21 @@ pub fn badness(kind: Vti, value: f64) -> f64 {
     ((value - good) / (bad - good)).clamp(0.0, 1.0)
 }
 
-fn lerp(a: [f64; 3], b: [f64; 3], t: f64) -> [u8; 3] {
-    let mut out = [0u8; 3];
-    for (o, (x, y)) in out.iter_mut().zip(a.iter().zip(b)) {
-        *o = (x + (y - x) * t).round().clamp(0.0, 255.0) as u8;
+impl From<Vti> for crate::viz::VtiKind {
+    fn from(v: Vti) -> Self {
+        match v {
+            Vti::Resistance => crate::viz::VtiKind::Resistance,
+            Vti::Roughness => crate::viz::VtiKind::Roughness,
+            Vti::Friction => crate::viz::VtiKind::Friction,
+        }
     }
-    out
 }
 
-/// The colour of a value: known chips go green (desirable) → yellow → red (least
-/// desirable); unknown chips go cyan (desirable) → magenta.
+/// The colour of a value, as every picture of terramem draws it ([`crate::viz::colour`]):
+/// known chips go green (desirable) → yellow → red (least desirable); unknown chips go cyan
+/// (desirable) → magenta.
 pub fn colour(kind: Vti, value: f64, known: bool) -> [u8; 3] {
-    let b = badness(kind, value);
-    if !known {
-        return lerp([0.0, 255.0, 255.0], [255.0, 0.0, 255.0], b);
-    }
-    if b < 0.5 {
-        lerp([0.0, 200.0, 0.0], [255.0, 220.0, 0.0], b * 2.0)
-    } else {
-        lerp([255.0, 220.0, 0.0], [220.0, 0.0, 0.0], (b - 0.5) * 2.0)
-    }
+    crate::viz::colour(kind.into(), Some(value), known).0
 }
 
 /// The frame with each predicted chip blended (50 %) with its colour; chips without a value
@@ -295,13 +290,13 @@ mod tests {
     #[test]
     fn colours_follow_desirability() {
         // Desirable ends are green, undesirable ends red, for every VTI (friction reversed).
-        assert_eq!(colour(Vti::Resistance, 0.01, true), [0, 200, 0]);
-        assert_eq!(colour(Vti::Resistance, 0.25, true), [220, 0, 0]);
-        assert_eq!(colour(Vti::Roughness, 0.2, true), [0, 200, 0]);
-        assert_eq!(colour(Vti::Roughness, 9.0, true), [220, 0, 0]);
-        assert_eq!(colour(Vti::Friction, 0.9, true), [0, 200, 0]);
-        assert_eq!(colour(Vti::Friction, 0.1, true), [220, 0, 0]);
-        assert_eq!(colour(Vti::Friction, 0.5, true), [255, 220, 0]);
+        assert_eq!(colour(Vti::Resistance, 0.01, true), [0, 255, 0]);
+        assert_eq!(colour(Vti::Resistance, 0.25, true), [255, 0, 0]);
+        assert_eq!(colour(Vti::Roughness, 0.2, true), [0, 255, 0]);
+        assert_eq!(colour(Vti::Roughness, 9.0, true), [255, 0, 0]);
+        assert_eq!(colour(Vti::Friction, 0.9, true), [0, 255, 0]);
+        assert_eq!(colour(Vti::Friction, 0.1, true), [255, 0, 0]);
+        assert_eq!(colour(Vti::Friction, 0.5, true), [255, 255, 0]);
         // Unknown: cyan (desirable) .. magenta (least desirable), always blue-heavy.
         assert_eq!(colour(Vti::Resistance, 0.01, false), [0, 255, 255]);
         assert_eq!(colour(Vti::Resistance, 0.25, false), [255, 0, 255]);

@@ -11,6 +11,7 @@ mod frame;
 mod layout;
 mod plots;
 mod sheet;
+pub mod show;
 mod text;
 
 pub use colour::{
@@ -22,10 +23,15 @@ pub use frame::{
 };
 pub use layout::{grid, panel, Tile, BACKGROUND, GAP, TITLE_HEIGHT};
 pub use plots::{
-    plot_coverage, plot_error_by_clusters, plot_learning_curve, plot_vti_distribution,
-    COVERAGE_SIZE, ERROR_BY_CLUSTERS_SIZE, LEARNING_CURVE_SIZE, VTI_DISTRIBUTION_SIZE,
+    plot_coverage, plot_error_by_clusters, plot_eval_errors, plot_learning_curve,
+    plot_vti_distribution, ErrorRow, COVERAGE_SIZE, ERROR_BY_CLUSTERS_SIZE, EVAL_ERRORS_SIZE,
+    LEARNING_CURVE_SIZE, VTI_DISTRIBUTION_SIZE,
 };
 pub use sheet::{bank_sheet, SheetSort, SHEET_SCALE};
+pub use show::{
+    choose_frames, panel_file_name, show_drive, write_panels_mcap, FrameChoice, ShowParams,
+    ShownFrame, PANEL_TOPIC,
+};
 
 use image::RgbImage;
 use std::path::Path;
@@ -65,11 +71,19 @@ pub enum VizError {
     },
 }
 
-/// The image as PNG bytes (8-bit RGB).
+/// The image as PNG bytes (8-bit RGB), compressed hard (pictures are written once and kept).
 pub fn encode_png(img: &RgbImage) -> Result<Vec<u8>, VizError> {
-    let mut out = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut out, image::ImageFormat::Png)?;
-    Ok(out.into_inner())
+    use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+    use image::ImageEncoder;
+    let mut out = Vec::new();
+    PngEncoder::new_with_quality(&mut out, CompressionType::Best, FilterType::Adaptive)
+        .write_image(
+            img.as_raw(),
+            img.width(),
+            img.height(),
+            image::ExtendedColorType::Rgb8,
+        )?;
+    Ok(out)
 }
 
 /// Encodes `img` as PNG in memory, then writes it atomically to `path`

@@ -283,3 +283,93 @@ pub fn plot_error_by_clusters(points: &[(usize, f64, f64)]) -> Result<RgbImage, 
         Ok(())
     })
 }
+
+/// Size of [`plot_eval_errors`]: three bar charts side by side.
+pub const EVAL_ERRORS_SIZE: (u32, u32) = (960, 360);
+
+/// One drive's row of the error table: its name, then the error and the training-mean
+/// baseline of resistance, roughness and friction (fractions; `None` when not scored).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ErrorRow {
+    pub name: String,
+    pub error: [Option<f64>; 3],
+    pub baseline: [Option<f64>; 3],
+}
+
+/// The error table as bar charts, one per VTI side by side: for each row (drive) a blue bar
+/// of the bank's error and a grey bar of the baseline's, in percent, the drive's name below
+/// the pair. Missing values leave their bar out. Size [`EVAL_ERRORS_SIZE`].
+pub fn plot_eval_errors(rows: &[ErrorRow]) -> Result<RgbImage, VizError> {
+    render(EVAL_ERRORS_SIZE, |root| {
+        root.fill(&WHITE)?;
+        let areas = root.split_evenly((1, 3));
+        let n = rows.len().max(1) as f64;
+        for (k, (area, kind)) in areas.iter().zip(VtiKind::ALL).enumerate() {
+            let pct = |v: Option<f64>| v.filter(|x| x.is_finite()).map(|x| 100.0 * x);
+            let (_, y1) = span(
+                rows.iter()
+                    .flat_map(|r| [pct(r.error[k]), pct(r.baseline[k])])
+                    .flatten(),
+                (0.0, 1.0),
+            );
+            let y1 = y1.max(1.0) * 1.15;
+            let y0 = -0.1 * y1;
+            let mut chart = ChartBuilder::on(area)
+                .caption(format!("{} error", kind.name()), (FAMILY, 16))
+                .margin(8)
+                .x_label_area_size(8)
+                .y_label_area_size(48)
+                .build_cartesian_2d(0.0..n, y0..y1)?;
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .disable_x_axis()
+                .y_desc("mean error (%)")
+                .y_label_formatter(&|v| format!("{v:.0}"))
+                .label_style((FAMILY, 12))
+                .draw()?;
+            let blue = RGBColor(40, 90, 200);
+            let grey = RGBColor(150, 150, 150);
+            chart
+                .draw_series(rows.iter().enumerate().filter_map(|(i, r)| {
+                    let v = pct(r.error[k])?;
+                    let x = i as f64;
+                    Some(Rectangle::new(
+                        [(x + 0.1, 0.0), (x + 0.48, v)],
+                        blue.filled(),
+                    ))
+                }))?
+                .label("bank")
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], blue.filled()));
+            chart
+                .draw_series(rows.iter().enumerate().filter_map(|(i, r)| {
+                    let v = pct(r.baseline[k])?;
+                    let x = i as f64;
+                    Some(Rectangle::new(
+                        [(x + 0.52, 0.0), (x + 0.9, v)],
+                        grey.filled(),
+                    ))
+                }))?
+                .label("training mean")
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], grey.filled()));
+            let style = TextStyle::from((FAMILY, 11).into_font()).pos(
+                plotters::style::text_anchor::Pos::new(
+                    plotters::style::text_anchor::HPos::Center,
+                    plotters::style::text_anchor::VPos::Center,
+                ),
+            );
+            chart.draw_series(rows.iter().enumerate().map(|(i, r)| {
+                let name: String = r.name.chars().take(16).collect();
+                Text::new(name, (i as f64 + 0.5, y0 / 2.0), style.clone())
+            }))?;
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font((FAMILY, 12))
+                .draw()?;
+        }
+        Ok(())
+    })
+}

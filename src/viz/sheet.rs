@@ -22,7 +22,7 @@ const SWATCH: u32 = 9;
 const TEXT: Rgb<u8> = Rgb([235, 235, 235]);
 
 /// The order of the exemplars on a sheet.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum SheetSort {
     /// By the first feature (e.g. mean lightness), ascending.
     #[default]
