@@ -242,3 +242,27 @@ fn bank_pictures_and_eval_plot_open() {
     ]));
     assert_eq!(open(&plot).dimensions(), viz::EVAL_ERRORS_SIZE);
 }
+
+#[test]
+fn run_plot_draws_a_learning_curve_per_vti() {
+    let f = fixture();
+    // Learn on a copy, so that the shared bank stays as replayed.
+    let bank = f.dir.join("bank-run");
+    save_bank(&terramem::bank::ExemplarBank::load(&f.bank).unwrap(), &bank).unwrap();
+    let plot = f.dir.join("curve.png");
+    ok(&terramem(&[
+        "run",
+        &f.test,
+        "--bank",
+        bank.to_str().unwrap(),
+        "--plot",
+        plot.to_str().unwrap(),
+    ]));
+    let img = image::open(&plot).unwrap().to_rgb8();
+    // Three learning curves stacked in one column of viz::grid.
+    let (w, h) = viz::LEARNING_CURVE_SIZE;
+    assert_eq!(
+        img.dimensions(),
+        (GAP + w + GAP, GAP + 3 * (TITLE_HEIGHT + h + GAP))
+    );
+}
