@@ -9,9 +9,7 @@ use crate::bank::levels::LevelTables;
 use crate::bank::{
     BankMeta, BankParams, ChipLabels, ChipSource, ExemplarBank, ProvenanceEntry, TrainingSet,
 };
-use crate::features::{
-    chip_image, ChipBox, FeatureConfig, FeatureExtractor, FeatureParams, Normalization,
-};
+use crate::features::{chip_image, ChipBox, FeatureConfig, FeatureExtractor, Normalization};
 use crate::frames::{drive_frames, PassStats};
 use crate::labels::{LabelParams, Labeler};
 use crate::log::{Drive, DriveOptions};
@@ -49,22 +47,12 @@ impl Default for ReplayParams {
             seed: 1,
             every: 5,
             max_chips: 40_000,
-            features: FeatureParams::default()
-                .check()
-                .unwrap_or_else(|_| unreachable_config()),
+            features: FeatureConfig::default(),
             labels: LabelParams::default(),
             robot: None,
             threads: rayon::current_num_threads().max(1),
         }
     }
-}
-
-fn unreachable_config() -> FeatureConfig {
-    // The default parameters always check; this keeps `Default` free of panics.
-    FeatureParams::new()
-        .feature_names(&["L_mean"])
-        .check()
-        .unwrap_or_else(|e| panic!("built-in feature config is invalid: {e}"))
 }
 
 /// A labelled chip kept for the fit.
