@@ -221,6 +221,9 @@ enum Command {
         /// baseline (the check CI runs).
         #[arg(long)]
         check: bool,
+        /// Plot the held-out FCM error against the cluster count to this PNG.
+        #[arg(long)]
+        plot: Option<PathBuf>,
     },
     /// Record a simulated drive (MCAP, as `ros2 bag record` writes it) and its truth file.
     Simulate {
@@ -394,7 +397,10 @@ pub fn run() -> Result<ExitCode> {
             features,
             json,
             check,
-        } => cmd_paper(&dir, textures, clusters, seconds, features, json, check),
+            plot,
+        } => cmd_paper(
+            &dir, textures, clusters, seconds, features, json, check, plot,
+        ),
         Command::Replay {
             logs,
             bank,
@@ -442,6 +448,10 @@ pub fn run() -> Result<ExitCode> {
             let scores = cmd_eval(&bank, &logs, &params, predictions.as_deref(), json)?;
             if let Some(p) = plot {
                 save_eval_plot(&p, &scores)?;
+            }
+            if scores.iter().any(|d| d.pass.interrupted) {
+                eprintln!("stopped: the scores above are partial");
+                return Ok(ExitCode::from(3));
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -771,6 +781,7 @@ pub(crate) fn cmd_run(
     )
 }
 
+#[allow(clippy::too_many_arguments)]
 fn cmd_paper(
     dir: &std::path::Path,
     textures: Option<PathBuf>,
@@ -779,6 +790,7 @@ fn cmd_paper(
     features: Option<Vec<String>>,
     json: bool,
     check: bool,
+    plot: Option<PathBuf>,
 ) -> Result<ExitCode> {
     use terramem::eval::protocol;
     let features = match features {
@@ -810,6 +822,20 @@ fn cmd_paper(
         print!("{}", protocol::render_markdown(&rows));
     }
     eprintln!("done in {:.0} s", started.elapsed().as_secs_f64());
+    if let Some(path) = plot {
+        let points: Vec<(usize, f64, f64)> = rows
+            .iter()
+            .filter(|r| r.learner == Learner::Fcm)
+            .map(|r| {
+                let e = |k: usize| r.test.measured[k].error.unwrap_or(f64::NAN);
+                (r.clusters, e(0), e(1))
+            })
+            .collect();
+        let img = terramem::viz::plot_error_by_clusters(&points).context("plotting")?;
+        terramem::viz::save_png(&path, &img)
+            .with_context(|| format!("writing {}", path.display()))?;
+        eprintln!("plot: {}", path.display());
+    }
     if check {
         for r in &rows {
             for (k, name) in ["resistance", "roughness"].into_iter().enumerate() {

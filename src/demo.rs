@@ -69,21 +69,31 @@ pub fn run(
             ..SimParams::default()
         };
         if cli::cmd_simulate(&params, path)? != ExitCode::SUCCESS {
+            // A shorter drive must not be reused by the next demo.
+            let _ = std::fs::remove_file(path);
+            let _ = std::fs::remove_file(terramem::sim::drive::Truth::path_for(path));
             anyhow::bail!("simulation was stopped");
         }
     }
 
     // 2. The offline bank.
     eprintln!("[2/5] building the bank {} from {train_s}", bank.display());
-    let _ = std::fs::remove_dir_all(bank);
+    // Built fresh beside the old bank, which is replaced only once the new one is saved.
+    let fresh = out.join("bank-build");
+    let _ = std::fs::remove_dir_all(&fresh);
     if cli::cmd_replay(
         std::slice::from_ref(&train_s),
-        bank,
+        &fresh,
         &ReplayParams::default(),
     )? != ExitCode::SUCCESS
     {
-        anyhow::bail!("replay was stopped");
+        anyhow::bail!("replay was stopped; {} was left as it was", bank.display());
     }
+    let built = terramem::bank::ExemplarBank::load(&fresh)
+        .with_context(|| format!("loading {}", fresh.display()))?;
+    terramem::replay::save_bank(&built, bank)
+        .with_context(|| format!("saving the bank {}", bank.display()))?;
+    let _ = std::fs::remove_dir_all(&fresh);
 
     // 3. Online on the test drive, learning, from a copy of the bank.
     let online = out.join("bank-online");
@@ -108,6 +118,9 @@ pub fn run(
     };
     let curve = out.join("learning_curve.png");
     cli::cmd_run(&run_params, false, Some(&curve))?;
+    if cli::stop_flag().load(std::sync::atomic::Ordering::Relaxed) {
+        anyhow::bail!("stopped during the online run");
+    }
 
     // 4. The offline bank scored on the test drive.
     eprintln!("[4/5] scoring the bank {} on {test_s}", bank.display());

@@ -10,6 +10,12 @@ use image::RgbImage;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+/// A frame's context and its worker's result; `None` when the frame did not decode.
+type Processed<R> = Option<(FrameCtx, Result<R, Error>)>;
+
+/// Frames decoded and processed together.
+pub const FRAME_BATCH: usize = 8;
+
 /// Where a processed frame came from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameCtx {
@@ -51,7 +57,9 @@ where
     R: Send,
 {
     let every = every.max(1);
-    let batch = workers.len().max(1);
+    // A fixed batch, whatever the number of workers, so that results do not depend on the
+    // machine's core count.
+    let batch = FRAME_BATCH;
     let mut stats = PassStats::default();
     let mut queue: Vec<(u64, crate::log::ImageMsg)> = Vec::with_capacity(batch);
     let (mut first_ns, mut last_ns) = (None, 0i64);
@@ -64,39 +72,46 @@ where
             return Ok(());
         }
         let roi_model = labeler.roi_model();
-        let results: Vec<Option<(FrameCtx, Result<R, Error>)>> = workers
+        let per_worker = queue.len().div_ceil(workers.len().max(1)).max(1);
+        let nested: Vec<Vec<Processed<R>>> = workers
             .par_iter_mut()
-            .zip(queue.par_iter())
-            .map(|(w, (index, msg))| {
-                let img = match msg.decode() {
-                    Ok(img) => img,
-                    Err(e) => {
-                        tracing::warn!("{e}: frame skipped");
-                        return None;
-                    }
-                };
-                let (width, height) = img.dimensions();
-                let ctx = FrameCtx {
-                    index: *index,
-                    stamp_ns: msg.t_ns,
-                    roi: roi_model.roi(width, height),
-                    width,
-                    height,
-                };
-                Some((ctx, work(w, &img, ctx)))
+            .zip(queue.par_chunks(per_worker))
+            .map(|(w, chunk)| {
+                chunk
+                    .iter()
+                    .map(|(index, msg)| {
+                        let img = match msg.decode() {
+                            Ok(img) => img,
+                            Err(e) => {
+                                tracing::warn!("{e}: frame skipped");
+                                return None;
+                            }
+                        };
+                        let (width, height) = img.dimensions();
+                        let ctx = FrameCtx {
+                            index: *index,
+                            stamp_ns: msg.t_ns,
+                            roi: roi_model.roi(width, height),
+                            width,
+                            height,
+                        };
+                        Some((ctx, work(w, &img, ctx)))
+                    })
+                    .collect()
             })
             .collect();
         queue.clear();
-        for r in results {
+        for r in nested.into_iter().flatten() {
             match r {
                 None => stats.frames_undecodable += 1,
                 Some((ctx, result)) => {
                     stats.frames_processed += 1;
+                    labeler.set_frame_size(ctx.width, ctx.height);
                     emit(labeler, ctx, result?)?;
+                    labeler.pop_resolved().into_iter().for_each(&mut *resolved);
                 }
             }
         }
-        labeler.pop_resolved().into_iter().for_each(resolved);
         Ok(())
     };
     while let Some(event) = drive.next_event()? {

@@ -203,6 +203,8 @@ pub struct Labeler<T> {
     latest_pose: Option<(i64, Pose2)>,
     last_scan: Option<(i64, Pose2)>,
     last_drain_ns: Option<i64>,
+    last_prune_ns: Option<i64>,
+    frame_size: Option<(u32, u32)>,
 }
 
 /// The VTI configuration of a robot.
@@ -228,7 +230,8 @@ pub fn vti_config(robot: &Robot) -> Result<VtiConfig, LabelError> {
     .check()?)
 }
 
-/// Pitch (rad, positive nose-down as in REP 103 about +y) of an x, y, z, w quaternion.
+/// Pitch (rad) of an x, y, z, w quaternion, positive nose-down as REP 103's rotation about
+/// +y. The VTI formulas take θ nose-up positive (uphill), so they get `-pitch_of(q)`.
 pub fn pitch_of(q: [f64; 4]) -> f64 {
     let [x, y, z, w] = q;
     (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin()
@@ -293,6 +296,8 @@ impl<T> Labeler<T> {
             latest_pose: None,
             last_scan: None,
             last_drain_ns: None,
+            last_prune_ns: None,
+            frame_size: None,
         })
     }
 
@@ -370,7 +375,7 @@ impl<T> Labeler<T> {
                 yaw_rate,
             } => {
                 self.vti
-                    .push_odom(*t_ns, *speed_mps, pitch_of(*orientation), *yaw_rate);
+                    .push_odom(*t_ns, *speed_mps, -pitch_of(*orientation), *yaw_rate);
                 let pose = pose_of(*position, *orientation);
                 if self.trajectory.push(*t_ns, pose).is_ok() {
                     self.latest_pose = Some((*t_ns, pose));
@@ -410,6 +415,12 @@ impl<T> Labeler<T> {
         }
     }
 
+    /// Declares the size of the frames that follow, so that a CameraInfo of another size is
+    /// not used to project their chips.
+    pub fn set_frame_size(&mut self, width: u32, height: u32) {
+        self.frame_size = Some((width, height));
+    }
+
     /// Adds a frame's chips; each gets its footprint or is dropped (out of range, above the
     /// horizon, no camera or pose yet). Returns the chips kept (as indices into `chips`).
     pub fn add_frame(
@@ -420,7 +431,12 @@ impl<T> Labeler<T> {
     ) -> Vec<usize> {
         self.stats.frames += 1;
         let mut kept = Vec::new();
-        let Some(camera) = self.camera.clone() else {
+        let size_ok = |c: &CameraModel| {
+            self.frame_size
+                .is_none_or(|(w, h)| c.width() == w && c.height() == h)
+        };
+        let Some(camera) = self.camera.clone().filter(size_ok) else {
+            // No intrinsics yet, or intrinsics for another image size: footprints would be wrong.
             self.stats.frames_without_camera += 1;
             return kept;
         };
@@ -529,18 +545,21 @@ impl<T> Labeler<T> {
 
     fn prune(&mut self) {
         // Keep an hour of samples and wheel tracks: chips may be crossed long before they
-        // are seen, but memory must not grow without bound on endless drives.
-        let Some(back) = self.samples.back().map(|s| s.t_ns) else {
+        // are seen, but memory must not grow without bound on endless drives. Pruned every
+        // 10 s of log time, whether or not any VTI sample counted.
+        let Some((now, _)) = self.latest_pose else {
             return;
         };
-        let horizon = back - 3_600_000_000_000;
+        if self.last_prune_ns.is_some_and(|t| now - t < 10_000_000_000) {
+            return;
+        }
+        self.last_prune_ns = Some(now);
+        let horizon = now - 3_600_000_000_000;
         while self.samples.front().is_some_and(|s| s.t_ns < horizon) {
             self.samples.pop_front();
         }
-        if self.samples.len() % 4096 == 0 {
-            self.index.prune_before(horizon);
-            self.trajectory.prune_before(horizon);
-        }
+        self.index.prune_before(horizon);
+        self.trajectory.prune_before(horizon);
     }
 
     fn sample_at(&self, t_ns: i64) -> Option<&VtiSample> {
@@ -666,4 +685,36 @@ pub fn label_drive(
     drive.check_roles()?;
     labeler.finish().into_iter().for_each(&mut sink);
     Ok(labeler.stats())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn uphill_is_positive_theta_for_the_vti_formulas() {
+        // base_footprint rotated about +y by a = −0.1 rad: its x axis (cos a, 0, −sin a)
+        // points up, the vehicle faces uphill.
+        let a: f64 = -0.1;
+        let q = [0.0, (a / 2.0).sin(), 0.0, (a / 2.0).cos()];
+        let rot = UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2]));
+        assert!((rot * nalgebra::Vector3::x()).z > 0.0, "nose up");
+        assert!(
+            (pitch_of(q) - a).abs() < 1e-12,
+            "REP 103 pitch, nose-down positive"
+        );
+        // What push() hands to the VTI processor: θ nose-up positive.
+        assert!((-pitch_of(q) - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn pose_of_takes_yaw_from_the_quaternion() {
+        let yaw: f64 = 2.0;
+        let p = pose_of(
+            [1.0, 2.0, 0.0],
+            [0.0, 0.0, (yaw / 2.0).sin(), (yaw / 2.0).cos()],
+        );
+        assert!((p.x - 1.0).abs() < 1e-12 && (p.y - 2.0).abs() < 1e-12);
+        assert!((p.yaw - yaw).abs() < 1e-12);
+    }
 }

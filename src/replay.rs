@@ -191,6 +191,14 @@ pub fn replay(
     } else {
         None
     };
+    // Extending a bank: its chips must be described as the bank describes them.
+    let mut params = params.clone();
+    if let Some(bank) = &existing {
+        let (config, _) =
+            crate::predict::bank_features(bank).map_err(|e| Error::Other(e.to_string()))?;
+        params.features = config;
+    }
+    let params = &params;
     let mut reservoir = Reservoir::new(params.max_chips, params.seed);
     let mut report = ReplayReport {
         logs: Vec::new(),

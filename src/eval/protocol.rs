@@ -90,7 +90,13 @@ pub fn make_drives(
                     lighting: Some(lighting + 0.1 * (k as f32 - 2.0) / 2.0),
                     ..SimParams::default()
                 };
-                simulate(&params, &out, stop, &mut |_| {})?;
+                let outcome = simulate(&params, &out, stop, &mut |_| {})?;
+                if outcome.interrupted {
+                    // A shorter drive must not be reused by the next run.
+                    let _ = std::fs::remove_file(&outcome.log);
+                    let _ = std::fs::remove_file(&outcome.truth);
+                    return Err(Error::Other("stopped while simulating".into()));
+                }
             }
             list.push(out.display().to_string());
         }
@@ -125,6 +131,9 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Vec<Prot
         let Some(bank) = bank else {
             return Err(Error::Other("stopped".into()));
         };
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return Err(Error::Other("stopped".into()));
+        }
         for &learner in &p.learners {
             let eval = EvalParams {
                 learner,
@@ -141,6 +150,9 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Vec<Prot
                         &mut |_| Ok(()),
                         &mut |_| {},
                     )?);
+                }
+                if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    return Err(Error::Other("stopped: the scores would be partial".into()));
                 }
                 Ok(total(&all))
             };

@@ -31,6 +31,8 @@ pub struct Score {
     sum: f64,
     #[serde(skip)]
     sum_base: f64,
+    #[serde(skip)]
+    n_base: u64,
 }
 
 impl Score {
@@ -39,18 +41,20 @@ impl Score {
         self.sum += relative_error(predicted, measured);
         if let Some(b) = baseline {
             self.sum_base += relative_error(b, measured);
+            self.n_base += 1;
         }
         self.error = Some(self.sum / self.n as f64);
-        self.baseline = baseline.map(|_| self.sum_base / self.n as f64);
+        self.baseline = (self.n_base > 0).then(|| self.sum_base / self.n_base as f64);
     }
     pub fn merge(&mut self, o: &Score) {
         self.n += o.n;
         self.sum += o.sum;
         self.sum_base += o.sum_base;
+        self.n_base += o.n_base;
         if self.n > 0 {
             self.error = Some(self.sum / self.n as f64);
-            self.baseline = Some(self.sum_base / self.n as f64);
         }
+        self.baseline = (self.n_base > 0).then(|| self.sum_base / self.n_base as f64);
     }
 }
 
