@@ -114,13 +114,7 @@ fn gather(
     stop: &AtomicBool,
     progress: &mut dyn FnMut(f64),
 ) -> Result<(PassStats, u64), Error> {
-    let mut drive = Drive::open(
-        log,
-        &DriveOptions {
-            robot: params.robot.clone(),
-            ..Default::default()
-        },
-    )?;
+    let mut drive = Drive::open(log, &DriveOptions::with_robot(params.robot.clone()))?;
     let mut labeler: Labeler<(Vec<f32>, RgbImage)> = Labeler::new(drive.robot(), params.labels)?;
     let mut workers: Vec<FeatureExtractor> = (0..params.threads.max(1))
         .map(|_| FeatureExtractor::new(params.features.clone()))

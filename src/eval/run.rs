@@ -136,23 +136,8 @@ pub fn evaluate_drive(
     on_frame: &mut dyn FnMut(&FramePrediction) -> Result<(), Error>,
     progress: &mut dyn FnMut(f64),
 ) -> Result<DriveScore, Error> {
-    let mut drive = Drive::open(
-        log,
-        &DriveOptions {
-            robot: params.robot.clone(),
-            ..Default::default()
-        },
-    )?;
-    let truth = if log == "-" {
-        None
-    } else {
-        let p = Truth::path_for(Path::new(log));
-        if p.exists() {
-            Some(Truth::load(&p)?)
-        } else {
-            None
-        }
-    };
+    let mut drive = Drive::open(log, &DriveOptions::with_robot(params.robot.clone()))?;
+    let truth = Truth::beside(log)?;
     let baseline = training_means(bank);
     let mut labeler: Labeler<ChipOut> = Labeler::new(drive.robot(), params.labels)?;
     let mut workers = (0..params.threads.max(1))

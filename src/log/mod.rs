@@ -536,6 +536,16 @@ pub struct DriveOptions {
     pub read: ReadOptions,
 }
 
+impl DriveOptions {
+    /// Default reading with an optional robot file.
+    pub fn with_robot(robot: Option<PathBuf>) -> Self {
+        Self {
+            robot,
+            ..Default::default()
+        }
+    }
+}
+
 /// An open drive: its inputs, its robot, and the decoded event stream.
 pub struct Drive {
     name: String,

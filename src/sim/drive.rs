@@ -127,6 +127,19 @@ impl Truth {
         log.with_extension("truth.json")
     }
 
+    /// The truth beside a drive, when there is one (never for stdin, `-`).
+    pub fn beside(log: &str) -> Result<Option<Self>, SimError> {
+        if log == "-" {
+            return Ok(None);
+        }
+        let p = Self::path_for(Path::new(log));
+        if p.exists() {
+            Self::load(&p).map(Some)
+        } else {
+            Ok(None)
+        }
+    }
+
     pub fn load(path: &Path) -> Result<Self, SimError> {
         let text = std::fs::read_to_string(path).map_err(|e| SimError::Io {
             what: "reading truth file",

@@ -248,23 +248,8 @@ pub fn show_drive(
         }
         other => choose_frames(other, &frame_stamps(log, params.robot.clone())?),
     };
-    let truth = if log == "-" {
-        None
-    } else {
-        let p = Truth::path_for(Path::new(log));
-        if p.exists() {
-            Some(Truth::load(&p)?)
-        } else {
-            None
-        }
-    };
-    let mut drive = Drive::open(
-        log,
-        &DriveOptions {
-            robot: params.robot.clone(),
-            ..Default::default()
-        },
-    )?;
+    let truth = Truth::beside(log)?;
+    let mut drive = Drive::open(log, &DriveOptions::with_robot(params.robot.clone()))?;
     let mut labeler: Labeler<(usize, usize)> = Labeler::new(drive.robot(), params.labels)?;
     let mut workers = (0..params.threads.max(1))
         .map(|_| FramePredictor::new(bank, params.learner))
