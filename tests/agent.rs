@@ -19,7 +19,6 @@ use terramem::agent::{Agent, AgentParams, StepOutcome};
 use terramem::bank::ExemplarBank;
 use terramem::eval::run::{evaluate_drive, DriveScore, EvalParams};
 use terramem::log::{Drive, DriveOptions};
-use terramem::replay::{replay, save_bank, ReplayParams};
 
 struct Fixture {
     _dir: tempfile::TempDir,
@@ -42,21 +41,7 @@ fn fixture() -> &'static Fixture {
         let (a, _) = common::drive(&path, "a", common::small(30.0, 11));
         let (a_part, _) = common::drive(&path, "a_part", common::small(12.0, 11));
         let (b, _) = common::drive(&path, "b", common::small(20.0, 12));
-        let bank = path.join("bank-part");
-        let params = ReplayParams {
-            clusters: 10,
-            ..ReplayParams::default()
-        };
-        let stop = AtomicBool::new(false);
-        let (built, _) = replay(
-            &[a_part.display().to_string()],
-            &bank,
-            &params,
-            &stop,
-            &mut |_, _| {},
-        )
-        .expect("replay");
-        save_bank(&built.expect("bank"), &bank).expect("save");
+        let bank = common::bank(&path, "bank-part", &[&a_part], 10);
         Fixture {
             dir: path,
             a: a.display().to_string(),

@@ -10,7 +10,7 @@ use std::process::{Command, Output};
 use std::sync::atomic::AtomicBool;
 use std::sync::OnceLock;
 use terramem::log::{Drive, DriveOptions, LogEvent};
-use terramem::replay::{replay, save_bank, ReplayParams};
+use terramem::replay::save_bank;
 use terramem::viz::{self, FrameChoice, GAP, TITLE_HEIGHT};
 
 struct Fixture {
@@ -27,21 +27,7 @@ fn fixture() -> &'static Fixture {
         let path = dir.path().to_path_buf();
         let (train, _) = common::drive(&path, "train", common::small(14.0, 21));
         let (test, _) = common::drive(&path, "test", common::small(12.0, 22));
-        let bank = path.join("bank");
-        let params = ReplayParams {
-            clusters: 10,
-            ..ReplayParams::default()
-        };
-        let stop = AtomicBool::new(false);
-        let (built, _) = replay(
-            &[train.display().to_string()],
-            &bank,
-            &params,
-            &stop,
-            &mut |_, _| {},
-        )
-        .expect("replay");
-        save_bank(&built.expect("bank"), &bank).expect("save");
+        let bank = common::bank(&path, "bank", &[&train], 10);
         Fixture {
             dir: path,
             test: test.display().to_string(),

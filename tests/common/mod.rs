@@ -31,3 +31,23 @@ pub fn small(seconds: f64, seed: u64) -> SimParams {
         ..SimParams::default()
     }
 }
+
+/// Replays `logs` into a new bank `dir/name` with `clusters` exemplars and saves it.
+pub fn bank(dir: &Path, name: &str, logs: &[&Path], clusters: usize) -> PathBuf {
+    let bank = dir.join(name);
+    let params = terramem::replay::ReplayParams {
+        clusters,
+        ..terramem::replay::ReplayParams::default()
+    };
+    let logs: Vec<String> = logs.iter().map(|p| p.display().to_string()).collect();
+    let (built, _) = terramem::replay::replay(
+        &logs,
+        &bank,
+        &params,
+        &AtomicBool::new(false),
+        &mut |_, _| {},
+    )
+    .expect("replay");
+    terramem::replay::save_bank(&built.expect("bank"), &bank).expect("save");
+    bank
+}
