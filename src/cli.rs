@@ -225,6 +225,23 @@ enum Command {
         #[arg(long)]
         plot: Option<PathBuf>,
     },
+    /// Learning curve: the online agent drives TRAIN from an empty bank; every --every
+    /// seconds its bank is scored on TEST, next to the offline replay bank of TRAIN.
+    Curve {
+        #[arg(long)]
+        train: String,
+        #[arg(long)]
+        test: String,
+        #[arg(long, default_value_t = 30.0)]
+        every: f64,
+        /// Score every n-th frame of TEST.
+        #[arg(long, default_value_t = 3)]
+        eval_every: u64,
+        #[arg(long)]
+        robot: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Record a simulated drive (MCAP, as `ros2 bag record` writes it) and its truth file.
     Simulate {
         /// Output MCAP file; the truth goes beside it as NAME.truth.json.
@@ -401,6 +418,41 @@ pub fn run() -> Result<ExitCode> {
         } => cmd_paper(
             &dir, textures, clusters, seconds, features, json, check, plot,
         ),
+        Command::Curve {
+            train,
+            test,
+            every,
+            eval_every,
+            robot,
+            json,
+        } => {
+            let eval = EvalParams {
+                every: eval_every,
+                robot,
+                ..EvalParams::default()
+            };
+            let stop = stop_flag();
+            let pb = ProgressBar::new_spinner();
+            let curve = terramem::eval::curve::learning_curve(
+                &train,
+                &test,
+                every,
+                &eval,
+                &stop,
+                &mut |s| {
+                    pb.set_message(format!("curve: scoring the bank after {s:.0} s of driving"));
+                    pb.tick();
+                },
+            )
+            .context("learning curve")?;
+            pb.finish_and_clear();
+            if json {
+                println!("{}", serde_json::to_string_pretty(&curve)?);
+            } else {
+                print!("{}", terramem::eval::curve::render_markdown(&curve));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Replay {
             logs,
             bank,

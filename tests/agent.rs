@@ -369,3 +369,32 @@ fn ctrl_c_checkpoints_and_exits_3() {
     let chips = |b: &ExemplarBank| b.exemplars().iter().map(|e| e.n_chips).sum::<u64>();
     assert!(chips(&last) >= chips(&first));
 }
+
+#[test]
+fn learning_curve_scores_the_growing_bank_against_the_offline_one() {
+    let f = fixture();
+    let eval = terramem::eval::run::EvalParams {
+        every: 5,
+        ..Default::default()
+    };
+    let curve = terramem::eval::curve::learning_curve(
+        &f.a,
+        &f.b,
+        10.0,
+        &eval,
+        &AtomicBool::new(false),
+        &mut |_| {},
+    )
+    .expect("curve");
+    // Marks at 10 s and 20 s, plus the end of the 30 s drive.
+    assert!(curve.points.len() >= 3, "{:?}", curve.points.len());
+    for w in curve.points.windows(2) {
+        assert!(w[1].drive_s > w[0].drive_s);
+        assert!(w[1].labels_learned >= w[0].labels_learned);
+    }
+    let last = curve.points.last().unwrap();
+    let score = last.score.as_ref().expect("a bank by the end of the drive");
+    assert!(score.measured[0].error.is_some() && score.measured[1].error.is_some());
+    assert!(curve.offline.measured[0].error.is_some());
+    assert!(curve.offline_exemplars > 0 && last.exemplars > 0);
+}

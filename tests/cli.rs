@@ -24,8 +24,8 @@ fn text(o: &Output) -> String {
 
 /// Every command that `--help` lists; each is exercised by a test (`run`: tests/agent.rs, `show`:
 /// tests/show.rs).
-const WORKING: [&str; 9] = [
-    "demo", "eval", "inspect", "labels", "paper", "replay", "run", "show", "simulate",
+const WORKING: [&str; 10] = [
+    "curve", "demo", "eval", "inspect", "labels", "paper", "replay", "run", "show", "simulate",
 ];
 
 #[test]

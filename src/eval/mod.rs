@@ -1,5 +1,6 @@
 //! Scoring: the contract's error measure (section 5) and its summaries, as pure functions.
 
+pub mod curve;
 pub mod protocol;
 pub mod run;
 
