@@ -91,10 +91,10 @@ pub fn learning_curve(
     }
     agent.finish();
     let end_s = (last_t - start.unwrap_or(last_t)) as f64 * 1e-9;
-    // A mark that fell on the last message is replaced by the finished bank.
+    // A mark within a second of the end is replaced by the finished bank.
     if points
         .last()
-        .is_some_and(|p: &CurvePoint| p.drive_s >= end_s)
+        .is_some_and(|p: &CurvePoint| p.drive_s >= end_s - 1.0)
     {
         points.pop();
     }
