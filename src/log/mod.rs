@@ -618,13 +618,23 @@ impl Drive {
     pub fn open(path: &str, options: &DriveOptions) -> Result<Self, LogError> {
         let mut reader = MergedReader::new(open_sources(path, options.read)?);
         let (robot, robot_source) = resolve_robot(path, options.robot.as_deref(), &mut reader)?;
+        // Seekable files say up front whether the compressed image topic is there: then the
+        // raw topic is not used at all (contract section 1). Streams learn it as they read.
+        let mut compressed_logged = false;
+        for src in reader.sources() {
+            if let Source::File(f) = src {
+                if let Some(topics) = reader::summary_topics(f)? {
+                    compressed_logged |= topics.contains(&robot.topics.image);
+                }
+            }
+        }
         Ok(Self {
             name: path.to_string(),
             reader,
             robot,
             robot_source,
             counts: BTreeMap::new(),
-            saw_compressed: false,
+            saw_compressed: compressed_logged,
         })
     }
 
@@ -671,7 +681,9 @@ impl Drive {
             let t_ns = raw.log_time_ns;
             match decode_event_owned(raw, &self.robot) {
                 Ok(Some(LogEvent::Image(img))) => {
-                    // Prefer the compressed topic when both are logged (contract section 1).
+                    // The raw topic is used only when the compressed one is absent (contract
+                    // section 1): known from the summary for files, from the first compressed
+                    // frame for streams.
                     if img.kind == ImageKind::Compressed {
                         self.saw_compressed = true;
                     } else if self.saw_compressed {

@@ -357,16 +357,14 @@ pub fn metadata_files(text: &str) -> Vec<String> {
     out
 }
 
-/// Finds an attachment by name through the summary section of a seekable MCAP file,
-/// without reading the data section. `Ok(None)` when the file has no such attachment or no
-/// attachment index.
-pub fn find_attachment(path: &Path, name: &str) -> Result<Option<Vec<u8>>, LogError> {
+/// The summary section of a seekable MCAP file (the bytes between the summary start and the
+/// footer), or `None` when the file has no summary or is not a finished MCAP.
+fn read_summary(f: &mut std::fs::File, path: &Path) -> Result<Option<Vec<u8>>, LogError> {
     use std::io::{Seek, SeekFrom};
     let io = |e: std::io::Error| LogError::Io {
         path: path.display().to_string(),
         source: e,
     };
-    let mut f = std::fs::File::open(path).map_err(io)?;
     let len = f.metadata().map_err(io)?.len();
     // Footer record: opcode(1) + length(8) + summary_start(8) + summary_offset_start(8) +
     // crc(4), then the 8-byte magic.
@@ -391,16 +389,61 @@ pub fn find_attachment(path: &Path, name: &str) -> Result<Option<Vec<u8>>, LogEr
     f.seek(SeekFrom::Start(summary_start)).map_err(io)?;
     let mut summary = vec![0u8; summary_len];
     f.read_exact(&mut summary).map_err(io)?;
+    Ok(Some(summary))
+}
+
+/// The records of a summary section, as (opcode, body); a broken record ends the walk.
+fn summary_records(summary: &[u8]) -> impl Iterator<Item = (u8, &[u8])> {
     let mut pos = 0usize;
-    while pos + 9 <= summary.len() {
+    std::iter::from_fn(move || {
+        if pos + 9 > summary.len() {
+            return None;
+        }
         let opcode = summary[pos];
         let rec_len = u64::from_le_bytes(summary[pos + 1..pos + 9].try_into().unwrap_or_default());
         let end = (pos as u64 + 9).saturating_add(rec_len);
         if end > summary.len() as u64 {
-            break;
+            return None;
         }
         let body = &summary[pos + 9..end as usize];
         pos = end as usize;
+        Some((opcode, body))
+    })
+}
+
+/// The topics that the summary of a seekable MCAP file declares; `None` without a summary.
+pub fn summary_topics(path: &Path) -> Result<Option<Vec<String>>, LogError> {
+    let mut f = std::fs::File::open(path).map_err(|e| LogError::Io {
+        path: path.display().to_string(),
+        source: e,
+    })?;
+    let Some(summary) = read_summary(&mut f, path)? else {
+        return Ok(None);
+    };
+    let topics = summary_records(&summary)
+        .filter(|(opcode, _)| *opcode == op::CHANNEL)
+        .filter_map(|(opcode, body)| match mcap::parse_record(opcode, body) {
+            Ok(Record::Channel(ch)) => Some(ch.topic),
+            _ => None,
+        })
+        .collect();
+    Ok(Some(topics))
+}
+
+/// Finds an attachment by name through the summary section of a seekable MCAP file,
+/// without reading the data section. `Ok(None)` when the file has no such attachment or no
+/// attachment index.
+pub fn find_attachment(path: &Path, name: &str) -> Result<Option<Vec<u8>>, LogError> {
+    use std::io::{Seek, SeekFrom};
+    let io = |e: std::io::Error| LogError::Io {
+        path: path.display().to_string(),
+        source: e,
+    };
+    let mut f = std::fs::File::open(path).map_err(io)?;
+    let Some(summary) = read_summary(&mut f, path)? else {
+        return Ok(None);
+    };
+    for (opcode, body) in summary_records(&summary) {
         if opcode != op::ATTACHMENT_INDEX {
             continue;
         }
