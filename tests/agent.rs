@@ -157,24 +157,35 @@ fn learning_off_predicts_exactly_as_eval() {
     );
 }
 
-#[test]
-fn kill_after_first_checkpoint_leaves_a_loadable_bank() {
-    use std::io::Write;
+/// The real binary running `terramem run -` on the fixture's bank, checkpointing every second
+/// of log time into `out_bank`; the caller feeds the drive on its stdin.
+fn spawn_run_from_stdin(
+    f: &Fixture,
+    out_bank: &Path,
+    stderr: std::process::Stdio,
+) -> std::process::Child {
     use std::process::{Command, Stdio};
-    let f = fixture();
-    let out_bank = f.dir.join("killed-bank");
-    let bytes = std::fs::read(&f.a).expect("read drive");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_terramem"))
+    Command::new(env!("CARGO_BIN_EXE_terramem"))
         .args(["run", "-", "--bank"])
         .arg(&f.bank)
         .arg("--out-bank")
-        .arg(&out_bank)
+        .arg(out_bank)
         .args(["--checkpoint-every", "1"])
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(stderr)
         .spawn()
-        .expect("spawn");
+        .expect("spawn")
+}
+
+#[test]
+fn kill_after_first_checkpoint_leaves_a_loadable_bank() {
+    use std::io::Write;
+    use std::process::Stdio;
+    let f = fixture();
+    let out_bank = f.dir.join("killed-bank");
+    let bytes = std::fs::read(&f.a).expect("read drive");
+    let mut child = spawn_run_from_stdin(f, &out_bank, Stdio::null());
     // Feed the first 70 % of the drive and keep the pipe open: the run cannot end by itself.
     let mut stdin = child.stdin.take().expect("stdin");
     stdin
@@ -333,17 +344,7 @@ fn ctrl_c_checkpoints_and_exits_3() {
     let f = fixture();
     let out_bank = f.dir.join("sigint-bank");
     let bytes = std::fs::read(&f.a).expect("read drive");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_terramem"))
-        .args(["run", "-", "--bank"])
-        .arg(&f.bank)
-        .arg("--out-bank")
-        .arg(&out_bank)
-        .args(["--checkpoint-every", "1"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn");
+    let mut child = spawn_run_from_stdin(f, &out_bank, Stdio::piped());
     let mut stdin = child.stdin.take().expect("stdin");
     let half = bytes.len() / 2;
     stdin.write_all(&bytes[..half]).expect("feed");
