@@ -530,7 +530,8 @@ pub fn canny(
         sc.thin[y * w] = 0.0;
         sc.thin[y * w + w - 1] = 0.0;
     }
-    // horizontal blur
+    // horizontal blur; the interior as shifted slices (vectorises), each sum taken in the
+    // same order as imageproc's, so the values are bit-identical
     for y in 0..h {
         let row = &img[y * w..(y + 1) * w];
         let o = &mut sc.tmp[y * w..(y + 1) * w];
@@ -542,15 +543,16 @@ pub fn canny(
             to_u8(acc)
         };
         if w > 2 * R {
+            let inner = &mut o[R..w - R];
+            inner.iter_mut().for_each(|v| *v = 0.0);
+            for (j, kv) in k.iter().enumerate() {
+                for (ov, v) in inner.iter_mut().zip(&row[j..j + w - 2 * R]) {
+                    *ov += kv * v;
+                }
+            }
+            inner.iter_mut().for_each(|v| *v = to_u8(*v));
             for (x, ov) in o.iter_mut().enumerate().take(R) {
                 *ov = edge(x);
-            }
-            for (ov, win) in o[R..].iter_mut().zip(row.windows(2 * R + 1)) {
-                let mut acc = 0.0f32;
-                for (kv, v) in k.iter().zip(win) {
-                    acc += kv * v;
-                }
-                *ov = to_u8(acc);
             }
             for (x, ov) in o.iter_mut().enumerate().skip(w - R) {
                 *ov = edge(x);
@@ -581,18 +583,34 @@ pub fn canny(
         let ym = y.saturating_sub(1) * w;
         let yc = y * w;
         let yp = (y + 1).min(h - 1) * w;
-        for x in 0..w {
-            let xm = x.saturating_sub(1);
-            let xp = (x + 1).min(w - 1);
+        let sobel = |x: usize, xm: usize, xp: usize| {
             let gx = (b[ym + xp] - b[ym + xm])
                 + 2.0 * (b[yc + xp] - b[yc + xm])
                 + (b[yp + xp] - b[yp + xm]);
             let gy = (b[yp + xm] - b[ym + xm])
                 + 2.0 * (b[yp + x] - b[ym + x])
                 + (b[yp + xp] - b[ym + xp]);
-            sc.gx[yc + x] = gx;
-            sc.gy[yc + x] = gy;
-            sc.mag[yc + x] = (gx * gx + gy * gy).sqrt();
+            (gx, gy)
+        };
+        let (gxr, gyr, mr) = (
+            &mut sc.gx[yc..yc + w],
+            &mut sc.gy[yc..yc + w],
+            &mut sc.mag[yc..yc + w],
+        );
+        // interior: no clamping, slices walked in step (vectorises)
+        let (rm, rc, rp) = (&b[ym..ym + w], &b[yc..yc + w], &b[yp..yp + w]);
+        for x in 1..w - 1 {
+            let gx = (rm[x + 1] - rm[x - 1]) + 2.0 * (rc[x + 1] - rc[x - 1]) + (rp[x + 1] - rp[x - 1]);
+            let gy = (rp[x - 1] - rm[x - 1]) + 2.0 * (rp[x] - rm[x]) + (rp[x + 1] - rm[x + 1]);
+            gxr[x] = gx;
+            gyr[x] = gy;
+            mr[x] = (gx * gx + gy * gy).sqrt();
+        }
+        for x in [0, w - 1] {
+            let (gx, gy) = sobel(x, x.saturating_sub(1), (x + 1).min(w - 1));
+            gxr[x] = gx;
+            gyr[x] = gy;
+            mr[x] = (gx * gx + gy * gy).sqrt();
         }
     }
     // non-maximum suppression
