@@ -489,72 +489,57 @@ impl FeatureExtractor {
     }
 }
 
-/// Mean or population std of the values of `values` in the index ranges `rows`, leaving out
-/// those whose `mask` entry is true; `None` if no value is left (or for median). One pass:
-/// sums of `v - v0` and `(v - v0)^2` in f64, shifted by the first value `v0` so the variance
-/// does not cancel (values are finite and of modest range).
+/// Mean or population std (two passes) of the values of `values` in the index ranges `rows`,
+/// leaving out those whose `mask` entry is true; `None` if no value is left (or for median).
 fn moments(
     values: &[f64],
     mask: Option<&[bool]>,
     rows: impl Iterator<Item = std::ops::Range<usize>> + Clone,
     s: ChipStat,
 ) -> Option<f64> {
-    if s == ChipStat::Median {
-        return None;
-    }
-    let v0 = rows.clone().find(|r| !r.is_empty()).map_or(0.0, |r| values[r.start]);
-    // four partial sums per quantity, so the adds do not wait on each other
-    let (mut sum, mut ss, mut n) = ([0.0f64; 4], [0.0f64; 4], 0usize);
-    for rr in rows {
-        let vals = &values[rr.clone()];
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for rr in rows.clone() {
         match mask {
             Some(mk) => {
-                // branch-free: a suppressed value adds exactly 0
-                let mk = &mk[rr];
-                let mut vq = vals.chunks_exact(4);
-                let mut mq = mk.chunks_exact(4);
-                for (v4, m4) in (&mut vq).zip(&mut mq) {
-                    for k in 0..4 {
-                        let d = (v4[k] - v0) * ((!m4[k]) as u8 as f64);
-                        sum[k] += d;
-                        ss[k] += d * d;
-                    }
+                // branch-free: a suppressed value adds exactly 0 (values are finite)
+                for (v, &m) in values[rr.clone()].iter().zip(&mk[rr]) {
+                    let keep = !m as u8;
+                    sum += v * keep as f64;
+                    n += keep as usize;
                 }
-                for (v, &m) in vq.remainder().iter().zip(mq.remainder()) {
-                    let d = (v - v0) * ((!m) as u8 as f64);
-                    sum[0] += d;
-                    ss[0] += d * d;
-                }
-                n += mk.iter().filter(|&&m| !m).count();
             }
             None => {
-                let mut vq = vals.chunks_exact(4);
-                for v4 in &mut vq {
-                    for k in 0..4 {
-                        let d = v4[k] - v0;
-                        sum[k] += d;
-                        ss[k] += d * d;
-                    }
-                }
-                for v in vq.remainder() {
-                    let d = v - v0;
-                    sum[0] += d;
-                    ss[0] += d * d;
-                }
+                sum += values[rr.clone()].iter().sum::<f64>();
                 n += rr.len();
             }
         }
     }
-    let sum: f64 = sum.iter().sum();
-    let ss: f64 = ss.iter().sum();
     if n == 0 {
         return None;
     }
-    let nf = n as f64;
-    let mean = sum / nf;
+    let mean = sum / n as f64;
     match s {
-        ChipStat::Mean => Some(v0 + mean),
-        _ => Some((ss / nf - mean * mean).max(0.0).sqrt()),
+        ChipStat::Mean => Some(mean),
+        ChipStat::Std => {
+            let mut ss = 0.0f64;
+            for rr in rows {
+                match mask {
+                    Some(mk) => {
+                        for (v, &m) in values[rr.clone()].iter().zip(&mk[rr]) {
+                            ss += (v - mean) * (v - mean) * (!m as u8) as f64;
+                        }
+                    }
+                    None => {
+                        ss += values[rr]
+                            .iter()
+                            .map(|v| (v - mean) * (v - mean))
+                            .sum::<f64>();
+                    }
+                }
+            }
+            Some((ss / n as f64).sqrt())
+        }
+        ChipStat::Median => None,
     }
 }
 
