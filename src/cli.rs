@@ -224,6 +224,10 @@ enum Command {
         /// Plot the held-out FCM error against the cluster count to this PNG.
         #[arg(long)]
         plot: Option<PathBuf>,
+        /// Where the test drives go: back over the training drive's site (the paper's
+        /// companion runs), or over a new world of the same terrain kinds.
+        #[arg(long, value_enum, default_value = "same-site")]
+        companion: terramem::eval::protocol::Companion,
     },
     /// Learning curve: the online agent drives TRAIN from an empty bank; every --every
     /// seconds its bank is scored on TEST, next to the offline replay bank of TRAIN.
@@ -415,8 +419,9 @@ pub fn run() -> Result<ExitCode> {
             json,
             check,
             plot,
+            companion,
         } => cmd_paper(
-            &dir, textures, clusters, seconds, features, json, check, plot,
+            &dir, textures, clusters, seconds, features, json, check, plot, companion,
         ),
         Command::Curve {
             train,
@@ -843,6 +848,7 @@ fn cmd_paper(
     json: bool,
     check: bool,
     plot: Option<PathBuf>,
+    companion: terramem::eval::protocol::Companion,
 ) -> Result<ExitCode> {
     use terramem::eval::protocol;
     let features = match features {
@@ -859,6 +865,7 @@ fn cmd_paper(
         textures,
         clusters,
         features,
+        companion,
         ..Default::default()
     };
     let stop = stop_flag();

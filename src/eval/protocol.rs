@@ -1,7 +1,12 @@
 //! The paper's protocol on simulated drives: five training drives over the paper's terrain
 //! sets (rocks; brick pavers and grass; concrete and grass; asphalt and concrete; rough sand),
-//! five companion test drives over worlds with the same kinds but other seeds, routes and
-//! lighting. Train a bank on the first five, score it on the second five.
+//! five companion test drives with the same kinds under other lighting, another route and
+//! another seed. Train a bank on the first five, score it on the second five.
+//!
+//! Two kinds of companion drive ([`Companion`]): over the *same site* (the training drive's
+//! world, as the paper's companion runs went back over the same terrain), or over a *new
+//! world* of the same kinds (other layout and other photos of each kind: a harder test of
+//! generalisation than the paper's).
 
 use super::run::{evaluate_drive, total, DriveScore, EvalParams};
 use crate::predict::Learner;
@@ -25,6 +30,25 @@ pub fn paper_terrains() -> [Vec<TerrainKind>; 5] {
     ]
 }
 
+/// Where the companion (test) drives go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Companion {
+    /// The training drive's world (same layout, same photos), another route and seed.
+    SameSite,
+    /// Another world of the same kinds: other layout, other photos of each kind.
+    NewWorld,
+}
+
+impl Companion {
+    fn tag(self) -> &'static str {
+        match self {
+            Companion::SameSite => "test",
+            Companion::NewWorld => "test-new",
+        }
+    }
+}
+
 /// Settings of a protocol run.
 #[derive(Debug, Clone)]
 pub struct ProtocolParams {
@@ -37,6 +61,7 @@ pub struct ProtocolParams {
     pub seed: u64,
     /// Chip features; the paper's five when `None`.
     pub features: Option<crate::features::FeatureConfig>,
+    pub companion: Companion,
 }
 
 impl Default for ProtocolParams {
@@ -51,6 +76,7 @@ impl Default for ProtocolParams {
             learners: vec![Learner::Fcm, Learner::Tree],
             seed: 1,
             features: None,
+            companion: Companion::SameSite,
         }
     }
 }
@@ -64,7 +90,8 @@ pub struct ProtocolRow {
     pub test: DriveScore,
 }
 
-/// Makes the ten drives (if missing) under `dir`: `train-K.mcap` and `test-K.mcap`.
+/// Makes the ten drives (if missing) under `dir`: `train-K.mcap`, and `test-K.mcap` (same
+/// site) or `test-new-K.mcap` (new world).
 pub fn make_drives(
     dir: &Path,
     p: &ProtocolParams,
@@ -75,9 +102,13 @@ pub fn make_drives(
     for (k, kinds) in paper_terrains().iter().enumerate() {
         for (role, list, offset, lighting) in [
             ("train", &mut train, 0u64, 1.0f32),
-            ("test", &mut test, 100, 0.85),
+            (p.companion.tag(), &mut test, 100, 0.85),
         ] {
             let seed = p.seed * 1000 + k as u64 + offset;
+            let world_seed = match p.companion {
+                Companion::SameSite => p.seed * 1000 + k as u64,
+                Companion::NewWorld => seed,
+            };
             let out = dir.join(format!("{role}-{}.mcap", k + 1));
             if !out.exists() {
                 let params = SimParams {
@@ -86,7 +117,7 @@ pub fn make_drives(
                     width: p.width,
                     height: p.height,
                     textures: p.textures.clone(),
-                    world: Some(World::generate(seed, kinds, 150.0)),
+                    world: Some(World::generate(world_seed, kinds, 150.0)),
                     lighting: Some(lighting + 0.1 * (k as f32 - 2.0) / 2.0),
                     ..SimParams::default()
                 };
