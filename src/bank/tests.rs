@@ -504,3 +504,25 @@ fn autotraits() {
     has_autotraits::<BankError>();
     has_autotraits::<TreeModel>();
 }
+
+/// The tree is fitted the same way every time, bit for bit, even on noisy overlapping data
+/// where many splits are near ties (a HashMap's random order in linfa-trees used to change
+/// the f32 impurity sums and with them the tree; see vendor/linfa-trees/PATCHED.md).
+#[test]
+fn tree_fit_is_reproducible_on_near_ties() {
+    let mut t = training(12);
+    let mut rng = Xoshiro256Plus::seed_from_u64(99);
+    for v in t.features.iter_mut() {
+        *v = rng.gen_range(0.0f32..1.0);
+    }
+    for l in &mut t.labels {
+        l.resistance = Some([0.01, 0.03, 0.06, 0.12, 0.25][rng.gen_range(0..5)]);
+        l.roughness = Some([0.2, 0.6, 1.2, 2.4][rng.gen_range(0..4)]);
+        l.friction = Some([0.2, 0.5, 0.8][rng.gen_range(0..3)]);
+    }
+    let tree_json = || serde_json::to_string(with_tree(&t).tree().unwrap()).unwrap();
+    let first = tree_json();
+    for _ in 0..8 {
+        assert!(tree_json() == first, "a refit gave another tree");
+    }
+}
