@@ -61,87 +61,162 @@ where
     // machine's core count.
     let batch = FRAME_BATCH;
     let mut stats = PassStats::default();
+    let mut clock = Clock::default();
     let mut queue: Vec<(u64, crate::log::ImageMsg)> = Vec::with_capacity(batch);
-    let (mut first_ns, mut last_ns) = (None, 0i64);
-    let mut flush = |labeler: &mut Labeler<T>,
-                     queue: &mut Vec<(u64, crate::log::ImageMsg)>,
-                     stats: &mut PassStats,
-                     resolved: &mut dyn FnMut(Resolved<T>)|
-     -> Result<(), Error> {
-        if queue.is_empty() {
-            return Ok(());
-        }
+    let mut next: Vec<(u64, crate::log::ImageMsg)> = Vec::with_capacity(batch);
+    let mut ahead: Vec<LogEvent> = Vec::new();
+    // The first batch is read straight into the labeler.
+    let mut ended = read_batch(
+        drive,
+        every,
+        batch,
+        stop,
+        &mut stats,
+        &mut clock,
+        &mut queue,
+        &mut |e| labeler.push(&e),
+    )?;
+    while !queue.is_empty() {
+        // While the workers process this batch, the next one is read ahead (its events held
+        // back), then everything is applied in log order as if read after the flush: the
+        // labeler sees exactly the sequence a one-step-at-a-time pass gives it.
         let roi_model = labeler.roi_model();
-        let per_worker = queue.len().div_ceil(workers.len().max(1)).max(1);
-        let nested: Vec<Vec<Processed<R>>> = workers
-            .par_iter_mut()
-            .zip(queue.par_chunks(per_worker))
-            .map(|(w, chunk)| {
-                chunk
-                    .iter()
-                    .map(|(index, msg)| {
-                        let img = match msg.decode() {
-                            Ok(img) => img,
-                            Err(e) => {
-                                tracing::warn!("{e}: frame skipped");
-                                return None;
-                            }
-                        };
-                        let (width, height) = img.dimensions();
-                        let ctx = FrameCtx {
-                            index: *index,
-                            stamp_ns: msg.t_ns,
-                            roi: roi_model.roi(width, height),
-                            width,
-                            height,
-                        };
-                        Some((ctx, work(w, &img, ctx)))
-                    })
-                    .collect()
-            })
-            .collect();
-        queue.clear();
-        for r in nested.into_iter().flatten() {
+        let mut processed: Vec<Processed<R>> = Vec::new();
+        let mut read: Result<bool, Error> = Ok(true);
+        rayon::in_place_scope(|scope| {
+            let (queue, workers, work, processed) = (&queue, &mut *workers, &work, &mut processed);
+            scope.spawn(move |_| *processed = process(queue, workers, work, &roi_model));
+            if !ended {
+                read = read_batch(
+                    drive,
+                    every,
+                    batch,
+                    stop,
+                    &mut stats,
+                    &mut clock,
+                    &mut next,
+                    &mut |e| ahead.push(e),
+                );
+            }
+        });
+        ended = read?;
+        for r in processed {
             match r {
                 None => stats.frames_undecodable += 1,
                 Some((ctx, result)) => {
                     stats.frames_processed += 1;
                     labeler.set_frame_size(ctx.width, ctx.height);
                     emit(labeler, ctx, result?)?;
-                    labeler.pop_resolved().into_iter().for_each(&mut *resolved);
+                    labeler.pop_resolved().into_iter().for_each(&mut resolved);
                 }
             }
         }
-        Ok(())
-    };
+        ahead.drain(..).for_each(|e| labeler.push(&e));
+        progress(clock.seconds());
+        std::mem::swap(&mut queue, &mut next);
+        next.clear();
+    }
+    if !stats.interrupted {
+        drive.check_roles()?;
+    }
+    labeler.finish().into_iter().for_each(&mut resolved);
+    stats.log_seconds = clock.seconds();
+    Ok(stats)
+}
+
+/// First and last log time seen.
+#[derive(Debug, Default)]
+struct Clock {
+    first_ns: Option<i64>,
+    last_ns: i64,
+}
+
+impl Clock {
+    fn see(&mut self, t_ns: i64) {
+        self.first_ns.get_or_insert(t_ns);
+        self.last_ns = self.last_ns.max(t_ns);
+    }
+    fn seconds(&self) -> f64 {
+        (self.last_ns - self.first_ns.unwrap_or(self.last_ns)) as f64 * 1e-9
+    }
+}
+
+/// Reads events until `batch` selected frames are in `queue` (every `every`-th camera frame),
+/// the drive ends or `stop` is raised; every other event goes to `apply`, in log order.
+/// Returns whether the drive is done (ended or stopped).
+#[allow(clippy::too_many_arguments)]
+fn read_batch(
+    drive: &mut Drive,
+    every: u64,
+    batch: usize,
+    stop: &AtomicBool,
+    stats: &mut PassStats,
+    clock: &mut Clock,
+    queue: &mut Vec<(u64, crate::log::ImageMsg)>,
+    apply: &mut dyn FnMut(LogEvent),
+) -> Result<bool, Error> {
     while let Some(event) = drive.next_event()? {
-        let t = event.t_ns();
-        first_ns.get_or_insert(t);
-        last_ns = last_ns.max(t);
+        clock.see(event.t_ns());
         match event {
             LogEvent::Image(msg) => {
                 let index = stats.frames_seen;
                 stats.frames_seen += 1;
                 if index % every == 0 {
                     queue.push((index, msg));
-                    if queue.len() >= batch {
-                        flush(labeler, &mut queue, &mut stats, &mut resolved)?;
-                        progress((last_ns - first_ns.unwrap_or(last_ns)) as f64 * 1e-9);
-                    }
                 }
             }
-            other => labeler.push(&other),
+            other => apply(other),
         }
         if stop.load(Ordering::Relaxed) {
             stats.interrupted = true;
-            break;
+            return Ok(true);
+        }
+        if queue.len() >= batch {
+            return Ok(false);
         }
     }
-    flush(labeler, &mut queue, &mut stats, &mut resolved)?;
-    if !stats.interrupted {
-        drive.check_roles()?;
-    }
-    labeler.finish().into_iter().for_each(&mut resolved);
-    stats.log_seconds = (last_ns - first_ns.unwrap_or(last_ns)) as f64 * 1e-9;
-    Ok(stats)
+    Ok(true)
+}
+
+/// Decodes and processes the frames of `queue` in parallel, one chunk per worker; results in
+/// queue order.
+fn process<W, R>(
+    queue: &[(u64, crate::log::ImageMsg)],
+    workers: &mut [W],
+    work: &(impl Fn(&mut W, &RgbImage, FrameCtx) -> Result<R, Error> + Sync),
+    roi_model: &crate::labels::RoiModel,
+) -> Vec<Processed<R>>
+where
+    W: Send,
+    R: Send,
+{
+    let per_worker = queue.len().div_ceil(workers.len().max(1)).max(1);
+    let nested: Vec<Vec<Processed<R>>> = workers
+        .par_iter_mut()
+        .zip(queue.par_chunks(per_worker))
+        .map(|(w, chunk)| {
+            chunk
+                .iter()
+                .map(|(index, msg)| {
+                    let img = match msg.decode() {
+                        Ok(img) => img,
+                        Err(e) => {
+                            tracing::warn!("{e}: frame skipped");
+                            return None;
+                        }
+                    };
+                    let (width, height) = img.dimensions();
+                    let ctx = FrameCtx {
+                        index: *index,
+                        stamp_ns: msg.t_ns,
+                        roi: roi_model.roi(width, height),
+                        width,
+                        height,
+                    };
+                    Some((ctx, work(w, &img, ctx)))
+                })
+                .collect()
+        })
+        .collect();
+    nested.into_iter().flatten().collect()
 }

@@ -600,7 +600,8 @@ pub fn canny(
         // interior: no clamping, slices walked in step (vectorises)
         let (rm, rc, rp) = (&b[ym..ym + w], &b[yc..yc + w], &b[yp..yp + w]);
         for x in 1..w - 1 {
-            let gx = (rm[x + 1] - rm[x - 1]) + 2.0 * (rc[x + 1] - rc[x - 1]) + (rp[x + 1] - rp[x - 1]);
+            let gx =
+                (rm[x + 1] - rm[x - 1]) + 2.0 * (rc[x + 1] - rc[x - 1]) + (rp[x + 1] - rp[x - 1]);
             let gy = (rp[x - 1] - rm[x - 1]) + 2.0 * (rp[x] - rm[x]) + (rp[x + 1] - rm[x + 1]);
             gxr[x] = gx;
             gyr[x] = gy;
