@@ -399,3 +399,40 @@ fn learning_curve_scores_the_growing_bank_against_the_offline_one() {
     assert!(curve.offline.measured[0].error.is_some());
     assert!(curve.offline_exemplars > 0 && last.exemplars > 0);
 }
+
+#[test]
+fn eval_breaks_the_truth_score_down_by_true_kind() {
+    let f = fixture();
+    let bank = ExemplarBank::load(&f.bank).expect("load");
+    let s = eval(&bank, &f.b);
+    let truth = s.truth.expect("the simulated drive carries truth");
+    assert!(s.truth_by_kind.len() >= 2, "{:?}", s.truth_by_kind.keys());
+    let truth_file = terramem::sim::drive::Truth::beside(&f.b)
+        .expect("truth")
+        .expect("truth file");
+    let world_kinds: Vec<&str> = truth_file
+        .world
+        .regions()
+        .iter()
+        .map(|r| r.kind.name())
+        .collect();
+    for k in 0..3 {
+        // The kinds partition the scored chips: counts add up, and the total error is their
+        // count-weighted mean.
+        let n: u64 = s.truth_by_kind.values().map(|v| v[k].n).sum();
+        assert_eq!(n, truth[k].n);
+        let weighted: f64 = s
+            .truth_by_kind
+            .values()
+            .filter_map(|v| v[k].error.map(|e| e * v[k].n as f64))
+            .sum::<f64>()
+            / n.max(1) as f64;
+        assert!((weighted - truth[k].error.unwrap_or(0.0)).abs() < 1e-9);
+    }
+    for kind in s.truth_by_kind.keys() {
+        assert!(
+            world_kinds.contains(&kind.as_str()),
+            "{kind} is not in the world"
+        );
+    }
+}

@@ -71,6 +71,9 @@ pub struct DriveScore {
     pub measured: [Score; 3],
     /// Against the simulator's truth, when the drive has a truth file.
     pub truth: Option<[Score; 3]>,
+    /// Against the simulator's truth, by the chip's true terrain kind (empty without truth):
+    /// where the errors come from.
+    pub truth_by_kind: std::collections::BTreeMap<String, [Score; 3]>,
     pub pass: PassStats,
 }
 
@@ -184,11 +187,17 @@ pub fn evaluate_drive(
                 }
             }
             if let (Some(t), Some(scores)) = (&truth, score.truth.as_mut()) {
-                let v = t.world.vti_at(r.seen.centre[0], r.seen.centre[1]);
+                let region = t.world.region_at(r.seen.centre[0], r.seen.centre[1]);
+                let v = region.vti;
                 let truth_v = [v.resistance, v.roughness, v.friction];
+                let by_kind = score
+                    .truth_by_kind
+                    .entry(region.kind.name().to_string())
+                    .or_default();
                 for k in 0..3 {
                     if let Some(p) = predicted[k] {
                         scores[k].add(p, truth_v[k], baseline[k]);
+                        by_kind[k].add(p, truth_v[k], baseline[k]);
                     }
                 }
             }
@@ -220,6 +229,12 @@ pub fn total(scores: &[DriveScore]) -> DriveScore {
                 acc[k].merge(&ts[k]);
             }
         }
+        for (kind, ks) in &s.truth_by_kind {
+            let acc = t.truth_by_kind.entry(kind.clone()).or_default();
+            for k in 0..3 {
+                acc[k].merge(&ks[k]);
+            }
+        }
     }
     t
 }
@@ -247,11 +262,11 @@ pub fn render_table(scores: &[DriveScore]) -> String {
         "roughness err/base",
         "friction err/base"
     ));
+    let cell = |sc: &Score| format!("{} / {} (n={})", pct(sc.error), pct(sc.baseline), sc.n);
     for d in rows {
         let name = Path::new(&d.log)
             .file_name()
             .map_or(d.log.clone(), |n| n.to_string_lossy().into_owned());
-        let cell = |sc: &Score| format!("{} / {} (n={})", pct(sc.error), pct(sc.baseline), sc.n);
         s.push_str(&format!(
             "{:<28} {:>7} {:>9} {:>7.1}% {:>7.1}%   {:>21} {:>21} {:>21}\n",
             name,
@@ -267,6 +282,22 @@ pub fn render_table(scores: &[DriveScore]) -> String {
             s.push_str(&format!(
                 "{:<28} {:>7} {:>9} {:>8} {:>8}   {:>21} {:>21} {:>21}\n",
                 "  vs simulator truth",
+                "",
+                "",
+                "",
+                "",
+                cell(&t[0]),
+                cell(&t[1]),
+                cell(&t[2])
+            ));
+        }
+    }
+    if !all.truth_by_kind.is_empty() {
+        s.push_str("\nby true terrain kind (all drives, vs simulator truth, chips in range):\n");
+        for (kind, t) in &all.truth_by_kind {
+            s.push_str(&format!(
+                "  {:<26} {:>7} {:>9} {:>8} {:>8}   {:>21} {:>21} {:>21}\n",
+                kind,
                 "",
                 "",
                 "",
