@@ -66,16 +66,10 @@ where
     let mut next: Vec<(u64, crate::log::ImageMsg)> = Vec::with_capacity(batch);
     let mut ahead: Vec<LogEvent> = Vec::new();
     // The first batch is read straight into the labeler.
-    let mut ended = read_batch(
-        drive,
-        every,
-        batch,
-        stop,
-        &mut stats,
-        &mut clock,
-        &mut queue,
-        &mut |e| labeler.push(&e),
-    )?;
+    let reader = BatchReader { every, batch, stop };
+    let mut ended = reader.read(drive, &mut stats, &mut clock, &mut queue, &mut |e| {
+        labeler.push(&e)
+    })?;
     while !queue.is_empty() {
         // While the workers process this batch, the next one is read ahead (its events held
         // back), then everything is applied in log order as if read after the flush: the
@@ -87,16 +81,9 @@ where
             let (queue, workers, work, processed) = (&queue, &mut *workers, &work, &mut processed);
             scope.spawn(move |_| *processed = process(queue, workers, work, &roi_model));
             if !ended {
-                read = read_batch(
-                    drive,
-                    every,
-                    batch,
-                    stop,
-                    &mut stats,
-                    &mut clock,
-                    &mut next,
-                    &mut |e| ahead.push(e),
-                );
+                read = reader.read(drive, &mut stats, &mut clock, &mut next, &mut |e| {
+                    ahead.push(e)
+                });
             }
         });
         ended = read?;
@@ -141,41 +128,49 @@ impl Clock {
     }
 }
 
-/// Reads events until `batch` selected frames are in `queue` (every `every`-th camera frame),
-/// the drive ends or `stop` is raised; every other event goes to `apply`, in log order.
-/// Returns whether the drive is done (ended or stopped).
-#[allow(clippy::too_many_arguments)]
-fn read_batch(
-    drive: &mut Drive,
+/// Reads a drive a batch of selected frames at a time.
+struct BatchReader<'a> {
+    /// Select every `every`-th camera frame.
     every: u64,
     batch: usize,
-    stop: &AtomicBool,
-    stats: &mut PassStats,
-    clock: &mut Clock,
-    queue: &mut Vec<(u64, crate::log::ImageMsg)>,
-    apply: &mut dyn FnMut(LogEvent),
-) -> Result<bool, Error> {
-    while let Some(event) = drive.next_event()? {
-        clock.see(event.t_ns());
-        match event {
-            LogEvent::Image(msg) => {
-                let index = stats.frames_seen;
-                stats.frames_seen += 1;
-                if index % every == 0 {
-                    queue.push((index, msg));
+    stop: &'a AtomicBool,
+}
+
+impl BatchReader<'_> {
+    /// Reads events until `batch` selected frames are in `queue`, the drive ends or `stop` is
+    /// raised; every other event goes to `apply`, in log order. Returns whether the drive is
+    /// done (ended or stopped).
+    fn read(
+        &self,
+        drive: &mut Drive,
+        stats: &mut PassStats,
+        clock: &mut Clock,
+        queue: &mut Vec<(u64, crate::log::ImageMsg)>,
+        apply: &mut dyn FnMut(LogEvent),
+    ) -> Result<bool, Error> {
+        let Self { every, batch, stop } = *self;
+        while let Some(event) = drive.next_event()? {
+            clock.see(event.t_ns());
+            match event {
+                LogEvent::Image(msg) => {
+                    let index = stats.frames_seen;
+                    stats.frames_seen += 1;
+                    if index % every == 0 {
+                        queue.push((index, msg));
+                    }
                 }
+                other => apply(other),
             }
-            other => apply(other),
+            if stop.load(Ordering::Relaxed) {
+                stats.interrupted = true;
+                return Ok(true);
+            }
+            if queue.len() >= batch {
+                return Ok(false);
+            }
         }
-        if stop.load(Ordering::Relaxed) {
-            stats.interrupted = true;
-            return Ok(true);
-        }
-        if queue.len() >= batch {
-            return Ok(false);
-        }
+        Ok(true)
     }
-    Ok(true)
 }
 
 /// Decodes and processes the frames of `queue` in parallel, one chunk per worker; results in

@@ -278,10 +278,11 @@ pub fn render_table(scores: &[DriveScore]) -> String {
             cell(&d.measured[1]),
             cell(&d.measured[2]),
         ));
-        if let Some(t) = &d.truth {
-            s.push_str(&format!(
+        // a row of scores only, under the drive's counts
+        let scores_row = |name: &str, t: &[Score; 3]| {
+            format!(
                 "{:<28} {:>7} {:>9} {:>8} {:>8}   {:>21} {:>21} {:>21}\n",
-                "  vs simulator truth",
+                name,
                 "",
                 "",
                 "",
@@ -289,23 +290,18 @@ pub fn render_table(scores: &[DriveScore]) -> String {
                 cell(&t[0]),
                 cell(&t[1]),
                 cell(&t[2])
-            ));
+            )
+        };
+        if let Some(t) = &d.truth {
+            s.push_str(&scores_row("  vs simulator truth", t));
         }
-    }
-    if !all.truth_by_kind.is_empty() {
-        s.push_str("\nby true terrain kind (all drives, vs simulator truth, chips in range):\n");
-        for (kind, t) in &all.truth_by_kind {
-            s.push_str(&format!(
-                "  {:<26} {:>7} {:>9} {:>8} {:>8}   {:>21} {:>21} {:>21}\n",
-                kind,
-                "",
-                "",
-                "",
-                "",
-                cell(&t[0]),
-                cell(&t[1]),
-                cell(&t[2])
-            ));
+        if std::ptr::eq(d, &all) || scores.len() == 1 {
+            if !d.truth_by_kind.is_empty() {
+                s.push_str("  by true terrain kind (vs simulator truth):\n");
+            }
+            for (kind, t) in &d.truth_by_kind {
+                s.push_str(&scores_row(&format!("    {kind}"), t));
+            }
         }
     }
     s
