@@ -156,6 +156,10 @@ enum Command {
         /// Chip features by name (default: the paper's five).
         #[arg(long, value_delimiter = ',')]
         features: Option<Vec<String>>,
+        /// A chip farther from every exemplar than this percentile of the training chips'
+        /// distances is unknown.
+        #[arg(long, default_value_t = 99.0)]
+        unknown_percentile: f64,
     },
     /// Predict every chip of held-out drives with a bank and score it (contract section 5).
     Eval {
@@ -284,6 +288,10 @@ enum Command {
         /// Checkpoint the bank every this many seconds of log time.
         #[arg(long, default_value_t = 30.0)]
         checkpoint_every: f64,
+        /// Seconds of wheel tracks and VTI samples kept for labelling chips: memory stays
+        /// flat however long the drive; a chip gets no label from a crossing older than this.
+        #[arg(long, default_value_t = 300.0)]
+        label_history: f64,
         /// Every frame's predictions (JSON Lines, contract section 4).
         #[arg(long)]
         predictions: Option<PathBuf>,
@@ -377,11 +385,13 @@ pub fn run() -> Result<ExitCode> {
             out_bank,
             max_exemplars,
             checkpoint_every,
+            label_history,
             predictions,
             out,
             json,
             plot,
         } => {
+            let defaults = terramem::agent::AgentParams::default();
             let params = terramem::agent::run::RunParams {
                 log,
                 robot,
@@ -394,7 +404,11 @@ pub fn run() -> Result<ExitCode> {
                 agent: terramem::agent::AgentParams {
                     learn: learn == OnOff::On,
                     max_exemplars,
-                    ..Default::default()
+                    labels: terramem::labels::LabelParams {
+                        history_s: label_history,
+                        ..defaults.labels
+                    },
+                    ..defaults
                 },
             };
             cmd_run(&params, json, plot.as_deref())
@@ -463,8 +477,10 @@ pub fn run() -> Result<ExitCode> {
             every,
             max_chips,
             features,
+            unknown_percentile,
         } => {
             let mut params = ReplayParams {
+                unknown_percentile,
                 clusters,
                 learner,
                 seed,

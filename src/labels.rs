@@ -44,6 +44,15 @@ pub struct LabelParams {
     pub max_pending: usize,
     /// A chip that waited this long (s of log time) is resolved with what it has.
     pub max_wait_s: f64,
+    /// VTI samples, wheel tracks and poses older than this (s of log time) are forgotten, so
+    /// that memory stays bounded on endless drives; a chip crossed longer ago than this
+    /// before it was seen gets no label from that crossing (3600 s; the agent keeps 300 s).
+    #[serde(default = "default_history_s")]
+    pub history_s: f64,
+}
+
+fn default_history_s() -> f64 {
+    3600.0
 }
 
 impl Default for LabelParams {
@@ -54,6 +63,7 @@ impl Default for LabelParams {
             cell_size_m: 0.25,
             max_pending: 60_000,
             max_wait_s: 30.0,
+            history_s: default_history_s(),
         }
     }
 }
@@ -272,6 +282,9 @@ impl<T> Labeler<T> {
         }
         if params.chip_size == 0 {
             return Err(LabelError::Setting("chip_size cannot be 0"));
+        }
+        if params.history_s.is_nan() || params.history_s <= 0.0 {
+            return Err(LabelError::Setting("history_s must be positive"));
         }
         let v = &robot.vehicle;
         let mut wheels = WheelGeometry::new(v.track_width_m, v.wheelbase_m, v.wheel_radius_m)?;
@@ -544,7 +557,7 @@ impl<T> Labeler<T> {
     }
 
     fn prune(&mut self) {
-        // Keep an hour of samples and wheel tracks: chips may be crossed long before they
+        // Keep `history_s` of samples and wheel tracks: chips may be crossed long before they
         // are seen, but memory must not grow without bound on endless drives. Pruned every
         // 10 s of log time, whether or not any VTI sample counted.
         let Some((now, _)) = self.latest_pose else {
@@ -554,7 +567,7 @@ impl<T> Labeler<T> {
             return;
         }
         self.last_prune_ns = Some(now);
-        let horizon = now - 3_600_000_000_000;
+        let horizon = now.saturating_sub((self.params.history_s.max(0.0) * 1e9) as i64);
         while self.samples.front().is_some_and(|s| s.t_ns < horizon) {
             self.samples.pop_front();
         }

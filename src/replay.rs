@@ -37,6 +37,9 @@ pub struct ReplayParams {
     pub robot: Option<PathBuf>,
     /// Worker threads for decoding and features.
     pub threads: usize,
+    /// Chips farther from every exemplar than this percentile of the training chips'
+    /// distances are unknown (99).
+    pub unknown_percentile: f64,
 }
 
 impl Default for ReplayParams {
@@ -51,6 +54,7 @@ impl Default for ReplayParams {
             labels: LabelParams::default(),
             robot: None,
             threads: rayon::current_num_threads().max(1),
+            unknown_percentile: 99.0,
         }
     }
 }
@@ -276,7 +280,9 @@ pub fn replay(
             };
             ExemplarBank::build(
                 &training,
-                &BankParams::new(params.clusters).with_seed(params.seed),
+                &BankParams::new(params.clusters)
+                    .with_seed(params.seed)
+                    .with_unknown_percentile(params.unknown_percentile),
                 meta,
             )
             .map_err(bank_err)?

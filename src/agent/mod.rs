@@ -94,7 +94,10 @@ pub struct AgentParams {
     /// learning queue waits until the new one is swapped in. Off: refits run inside `step`
     /// (deterministic, for tests).
     pub background_refit: bool,
-    /// Association settings; `max_pending` bounds the chips waiting for labels (20 000).
+    /// Association settings; `max_pending` bounds the chips waiting for labels (20 000) and
+    /// `history_s` the wheel tracks and VTI samples kept (300 s: memory stays flat however
+    /// long the drive; a chip gets no label from a crossing more than 5 minutes before it was
+    /// seen).
     pub labels: LabelParams,
     /// Feature configuration for a cold start (the paper's five); a loaded bank brings its own.
     pub features: FeatureConfig,
@@ -123,6 +126,7 @@ impl Default for AgentParams {
             background_refit: true,
             labels: LabelParams {
                 max_pending: 20_000,
+                history_s: 300.0,
                 ..LabelParams::default()
             },
             features: crate::replay::ReplayParams::default().features,
