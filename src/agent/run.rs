@@ -104,12 +104,50 @@ impl RunSummary {
     }
 }
 
-fn quantile_ms(sorted: &[f64], q: f64) -> Option<f64> {
-    if sorted.is_empty() {
-        return None;
+/// Prediction latencies in a fixed set of log-spaced bins (1 % wide, 1 µs to 100 s), so a
+/// drive of any length is summarised in constant memory; quantiles come back to within 0.5 %.
+#[derive(Debug, Clone)]
+struct LatencyHistogram {
+    counts: Vec<u64>,
+    n: u64,
+}
+
+impl LatencyHistogram {
+    const MIN_MS: f64 = 1e-3;
+    const MAX_MS: f64 = 1e5;
+    const STEP: f64 = 1.01;
+
+    fn new() -> Self {
+        let bins = ((Self::MAX_MS / Self::MIN_MS).ln() / Self::STEP.ln()).ceil() as usize + 1;
+        LatencyHistogram {
+            counts: vec![0; bins],
+            n: 0,
+        }
     }
-    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
-    sorted.get(i).copied()
+
+    fn add(&mut self, ms: f64) {
+        let x = ms.clamp(Self::MIN_MS, Self::MAX_MS);
+        let i = ((x / Self::MIN_MS).ln() / Self::STEP.ln()) as usize;
+        let last = self.counts.len() - 1;
+        self.counts[i.min(last)] += 1;
+        self.n += 1;
+    }
+
+    /// The `q` quantile (nearest rank), as the geometric centre of its bin.
+    fn quantile_ms(&self, q: f64) -> Option<f64> {
+        if self.n == 0 {
+            return None;
+        }
+        let rank = ((self.n - 1) as f64 * q).round() as u64;
+        let mut seen = 0u64;
+        for (i, &c) in self.counts.iter().enumerate() {
+            seen += c;
+            if seen > rank {
+                return Some(Self::MIN_MS * Self::STEP.powf(i as f64 + 0.5));
+            }
+        }
+        None
+    }
 }
 
 /// Runs the agent over a drive. `progress` gets the stats and the log seconds now and then.
@@ -145,7 +183,7 @@ pub fn run(
         .unwrap_or_else(|| params.bank.clone());
     let mut checkpoints = Checkpointer::new(&out_bank, params.checkpoint_every_s, 0);
     let mut outputs = Outputs::create(params.predictions.as_deref(), params.out_mcap.as_deref())?;
-    let mut latencies_ms: Vec<f64> = Vec::new();
+    let mut latencies = LatencyHistogram::new();
     let (mut first_ns, mut last_ns) = (None::<i64>, 0i64);
     let mut interrupted = false;
     let mut last_progress = Instant::now();
@@ -168,7 +206,7 @@ pub fn run(
         let t0 = Instant::now();
         let outcome = agent.step(event);
         if is_image {
-            latencies_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+            latencies.add(t0.elapsed().as_secs_f64() * 1e3);
         }
         match outcome {
             StepOutcome::Frame(f) => outputs.write(&f)?,
@@ -202,14 +240,13 @@ pub fn run(
         false
     };
     outputs.finish()?;
-    latencies_ms.sort_by(|a, b| a.total_cmp(b));
     if saved || checkpoints.saves() > 0 {
         tracing::info!("bank saved to {}", out_bank.display());
     }
     Ok(RunSummary {
         frames: agent.stats().frames,
-        latency_median_ms: quantile_ms(&latencies_ms, 0.5),
-        latency_p99_ms: quantile_ms(&latencies_ms, 0.99),
+        latency_median_ms: latencies.quantile_ms(0.5),
+        latency_p99_ms: latencies.quantile_ms(0.99),
         log_seconds: (last_ns - first_ns.unwrap_or(last_ns)) as f64 * 1e-9,
         wall_seconds: started.elapsed().as_secs_f64(),
         started_cold,
@@ -220,4 +257,33 @@ pub fn run(
         out_bank,
         agent: agent.stats().clone(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::LatencyHistogram;
+
+    #[test]
+    fn latency_quantiles_match_the_sorted_list_within_half_a_percent() {
+        let mut h = LatencyHistogram::new();
+        let mut all = Vec::new();
+        let mut x = 0.37f64;
+        for _ in 0..20_000 {
+            // a spread of latencies from 0.05 ms to 50 ms
+            x = (x * 997.0 + 0.123).fract();
+            let ms = 0.05 * 1000f64.powf(x);
+            h.add(ms);
+            all.push(ms);
+        }
+        all.sort_by(|a, b| a.total_cmp(b));
+        for q in [0.0, 0.5, 0.9, 0.99, 1.0] {
+            let want = all[((all.len() - 1) as f64 * q).round() as usize];
+            let got = h.quantile_ms(q).unwrap();
+            assert!((got / want - 1.0).abs() < 0.005, "q {q}: {got} vs {want}");
+        }
+        assert_eq!(LatencyHistogram::new().quantile_ms(0.5), None);
+        // out of range values land in the end bins
+        h.add(f64::NAN);
+        h.add(1e9);
+    }
 }
