@@ -331,6 +331,11 @@ impl<T> Labeler<T> {
     pub fn pending(&self) -> usize {
         self.pending.len()
     }
+    /// The oldest frame that still has a chip waiting (chips wait in frame order), or `None`
+    /// when none waits: every chip of an older frame has been resolved or dropped.
+    pub fn oldest_pending_frame(&self) -> Option<u64> {
+        self.pending.front().map(|p| p.seen.frame)
+    }
     /// The odometry pose at a time, if known.
     pub fn pose_at(&self, t_ns: i64) -> Option<Pose2> {
         self.trajectory.pose_at(t_ns)

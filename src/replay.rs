@@ -1,7 +1,9 @@
 //! `replay`: builds (or extends) an exemplar bank from logged drives. Each drive is walked
-//! once: chips of every `every`-th frame get features and, once the wheels have crossed their
-//! ground, labels; a bounded, seeded reservoir keeps a sample of the labelled chips, so memory
-//! does not grow with the length of the drives. Then the features are z-scored, clustered by
+//! once: the chips of every `every`-th frame wait for the wheels to cross their ground; once
+//! every chip of a frame is resolved, features are computed for its labelled chips only (over
+//! their bounding box: most chips are never driven over, so this is most of the saving), and
+//! a bounded, seeded reservoir keeps a sample of the labelled chips, so memory does not grow
+//! with the length of the drives (frames wait at most `max_wait_s` of log time). Then the features are z-scored, clustered by
 //! fuzzy c-means and snapped to exemplars; the optional decision tree is fitted on the same
 //! sample.
 
@@ -110,6 +112,114 @@ pub struct ReplayReport {
     pub extended: bool,
 }
 
+/// A frame whose chips wait for their labels.
+struct WaitingFrame {
+    index: u64,
+    image: RgbImage,
+    /// Labelled chips so far: box, labels, source.
+    labelled: Vec<(ChipBox, ChipLabels, ChipSource)>,
+}
+
+/// The labelled chips of `frame` with their features (computed over the chips' bounding box,
+/// which starts on the frame's chip grid, so the chips are the same), in (row, column) order.
+fn frame_samples(fx: &mut FeatureExtractor, frame: WaitingFrame) -> Result<Vec<Sample>, Error> {
+    let WaitingFrame {
+        image,
+        mut labelled,
+        ..
+    } = frame;
+    labelled.sort_by_key(|(b, _, _)| (b.y, b.x));
+    let (Some(x0), Some(y0)) = (
+        labelled.iter().map(|(b, _, _)| b.x).min(),
+        labelled.iter().map(|(b, _, _)| b.y).min(),
+    ) else {
+        return Ok(Vec::new());
+    };
+    let x1 = labelled
+        .iter()
+        .map(|(b, _, _)| b.x + b.w)
+        .max()
+        .unwrap_or(x0);
+    let y1 = labelled
+        .iter()
+        .map(|(b, _, _)| b.y + b.h)
+        .max()
+        .unwrap_or(y0);
+    let roi = crate::features::Roi { x0, y0, x1, y1 };
+    let grid = fx
+        .extract(&image, roi)
+        .map_err(|e| Error::Other(e.to_string()))?;
+    let row_of = |b: &ChipBox| grid.boxes().iter().position(|g| g == b);
+    let mut out = Vec::with_capacity(labelled.len());
+    for (b, labels, source) in labelled {
+        let Some(i) = row_of(&b) else { continue };
+        out.push(Sample {
+            features: grid.features().row(i).to_vec(),
+            chip: chip_image(&image, b),
+            labels,
+            source,
+        });
+    }
+    Ok(out)
+}
+
+/// Frames waiting for labels, and the completed ones waiting for features.
+struct Waiting {
+    frames: std::collections::VecDeque<WaitingFrame>,
+    done: Vec<WaitingFrame>,
+}
+
+impl Waiting {
+    /// Moves the frames older than `oldest_pending` (all when `None`) to `done`.
+    fn complete_up_to(&mut self, oldest_pending: Option<u64>) {
+        while let Some(f) = self.frames.front() {
+            if oldest_pending.is_some_and(|o| f.index >= o) {
+                break;
+            }
+            if let Some(f) = self.frames.pop_front() {
+                if !f.labelled.is_empty() {
+                    self.done.push(f);
+                }
+            }
+        }
+    }
+}
+
+/// Computes the features of the completed frames in parallel (one extractor per worker) and
+/// pushes their samples into the reservoir in frame order.
+fn flush_done(
+    done: &mut Vec<WaitingFrame>,
+    workers: &mut [FeatureExtractor],
+    reservoir: &mut Reservoir,
+) -> Result<(), Error> {
+    use rayon::prelude::*;
+    if done.is_empty() {
+        return Ok(());
+    }
+    let frames = std::mem::take(done);
+    let per_worker = frames.len().div_ceil(workers.len().max(1)).max(1);
+    let mut chunks: Vec<Vec<WaitingFrame>> = Vec::new();
+    let mut it = frames.into_iter().peekable();
+    while it.peek().is_some() {
+        chunks.push(it.by_ref().take(per_worker).collect());
+    }
+    let results: Vec<Result<Vec<Sample>, Error>> = workers
+        .par_iter_mut()
+        .zip(chunks.into_par_iter())
+        .map(|(fx, chunk)| {
+            let mut out = Vec::new();
+            for f in chunk {
+                out.extend(frame_samples(fx, f)?);
+            }
+            Ok(out)
+        })
+        .collect();
+    for r in results {
+        r?.into_iter().for_each(|s| reservoir.push(s));
+    }
+    Ok(())
+}
+
 /// Walks one drive and adds its labelled chips to the reservoir.
 fn gather(
     log: &str,
@@ -119,59 +229,73 @@ fn gather(
     progress: &mut dyn FnMut(f64),
 ) -> Result<(PassStats, u64), Error> {
     let mut drive = Drive::open(log, &DriveOptions::with_robot(params.robot.clone()))?;
-    let mut labeler: Labeler<(Vec<f32>, RgbImage)> = Labeler::new(drive.robot(), params.labels)?;
-    let mut workers: Vec<FeatureExtractor> = (0..params.threads.max(1))
+    let mut labeler: Labeler<()> = Labeler::new(drive.robot(), params.labels)?;
+    let threads = params.threads.max(1);
+    let mut decoders = vec![(); threads];
+    let mut extractors: Vec<FeatureExtractor> = (0..threads)
         .map(|_| FeatureExtractor::new(params.features.clone()))
         .collect();
+    let chip_size = params.features.chip_size();
+    let waiting = std::cell::RefCell::new(Waiting {
+        frames: std::collections::VecDeque::new(),
+        done: Vec::new(),
+    });
     let mut labelled = 0u64;
     let stats = drive_frames(
         &mut drive,
         &mut labeler,
         params.every,
         stop,
-        &mut workers,
-        |fx: &mut FeatureExtractor, img, ctx| {
-            let grid = fx
-                .extract(img, ctx.roi)
-                .map_err(|e| Error::Other(e.to_string()))?;
-            let out: Vec<(ChipBox, Vec<f32>, RgbImage)> = grid
-                .boxes()
-                .iter()
-                .zip(grid.features().rows())
-                .map(|(b, row)| (*b, row.to_vec(), chip_image(img, *b)))
-                .collect();
-            Ok(out)
-        },
-        |labeler, ctx, chips| {
-            labeler.add_frame(
-                ctx.index,
-                ctx.stamp_ns,
-                chips.into_iter().map(|(b, f, img)| (b, (f, img))),
-            );
+        &mut decoders,
+        |_: &mut (), img, _ctx| Ok(img.clone()),
+        |labeler, ctx, image| {
+            let mut w = waiting.borrow_mut();
+            w.complete_up_to(labeler.oldest_pending_frame());
+            if w.done.len() >= 2 * threads {
+                flush_done(&mut w.done, &mut extractors, reservoir)?;
+            }
+            let boxes = crate::features::chip_grid(ctx.roi, chip_size);
+            let kept =
+                labeler.add_frame(ctx.index, ctx.stamp_ns, boxes.into_iter().map(|b| (b, ())));
+            if !kept.is_empty() {
+                w.frames.push_back(WaitingFrame {
+                    index: ctx.index,
+                    image,
+                    labelled: Vec::new(),
+                });
+            }
             Ok(())
         },
         |r| {
             let Some(label) = r.label else { return };
             labelled += 1;
-            let (features, chip) = r.payload;
-            reservoir.push(Sample {
-                features,
-                chip,
-                labels: ChipLabels {
+            let mut w = waiting.borrow_mut();
+            // Frames wait in index order; a chip's frame is still waiting (it has a chip
+            // that was pending until now).
+            let Ok(k) = w.frames.binary_search_by_key(&r.seen.frame, |f| f.index) else {
+                return;
+            };
+            w.frames[k].labelled.push((
+                r.seen.chip,
+                ChipLabels {
                     resistance: label.resistance.map(|s| s.mean),
                     roughness: label.roughness.map(|s| s.mean),
                     friction: label.friction.map(|s| s.mean),
                 },
-                source: ChipSource {
+                ChipSource {
                     log: log.to_string(),
                     stamp_ns: r.seen.stamp_ns,
                     x: r.seen.chip.x,
                     y: r.seen.chip.y,
                 },
-            });
+            ));
         },
         progress,
-    )?;
+    );
+    let stats = stats?;
+    let mut w = waiting.into_inner();
+    w.complete_up_to(None);
+    flush_done(&mut w.done, &mut extractors, reservoir)?;
     Ok((stats, labelled))
 }
 
@@ -329,4 +453,89 @@ pub fn save_bank(bank: &ExemplarBank, dir: &Path) -> Result<(), Error> {
     }
     let _ = std::fs::remove_dir_all(&old);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::{FeatureParams, Roi};
+    use rand::Rng;
+
+    fn textured(w: u32, h: u32) -> RgbImage {
+        let mut rng = Xoshiro256Plus::seed_from_u64(3);
+        RgbImage::from_fn(w, h, |x, y| {
+            let base = if (x / 37 + y / 29) % 2 == 0 {
+                70.0
+            } else {
+                150.0
+            };
+            let v = (base + 40.0 * ((x as f32) * 0.11).sin() + rng.gen_range(-25.0..25.0f32))
+                .clamp(0.0, 255.0) as u8;
+            image::Rgb([v, v / 2 + 40, 255 - v])
+        })
+    }
+
+    /// A frame's labelled chips get the features the whole-ROI pass gives them: exactly with
+    /// edge suppression off; with it on, Canny sees only the chips' work rectangle, so a chip
+    /// may differ where an edge links to one outside it (rare).
+    #[test]
+    fn labelled_chips_get_the_whole_roi_features() {
+        let img = textured(320, 240);
+        let roi = Roi::paper_crop(320, 240);
+        let meta = ChipSource {
+            log: "x".into(),
+            stamp_ns: 0,
+            x: 0,
+            y: 0,
+        };
+        let labels = ChipLabels {
+            resistance: Some(0.1),
+            roughness: None,
+            friction: None,
+        };
+        for suppress in [false, true] {
+            let config = FeatureParams::new()
+                .suppress_edges(suppress)
+                .check()
+                .unwrap();
+            let mut full = FeatureExtractor::new(config.clone());
+            let grid = full.extract(&img, roi).unwrap().clone();
+            // a block in the middle with holes, as the wheels would label them: its bounding
+            // box is a third of the ROI
+            let (cx, cy) = (roi.x0 + 2 * 24, roi.y0 + 24);
+            let picked: Vec<usize> = (0..grid.len())
+                .filter(|&i| {
+                    let b = grid.boxes()[i];
+                    (cx..cx + 4 * 24).contains(&b.x)
+                        && (cy..cy + 3 * 24).contains(&b.y)
+                        && i % 4 != 0
+                })
+                .collect();
+            assert!(picked.len() >= 6, "{}", picked.len());
+            let frame = WaitingFrame {
+                index: 0,
+                image: img.clone(),
+                labelled: picked
+                    .iter()
+                    .rev()
+                    .map(|&i| (grid.boxes()[i], labels, meta.clone()))
+                    .collect(),
+            };
+            let mut fx = FeatureExtractor::new(config);
+            let samples = frame_samples(&mut fx, frame).unwrap();
+            assert_eq!(samples.len(), picked.len());
+            let mut same = 0;
+            for (s, &i) in samples.iter().zip(&picked) {
+                // in (row, column) order, as the picked indices are
+                assert_eq!(s.chip, chip_image(&img, grid.boxes()[i]));
+                let want = grid.features().row(i).to_vec();
+                if s.features == want {
+                    same += 1;
+                } else {
+                    assert!(suppress, "chip {i}: {:?} vs {want:?}", s.features);
+                }
+            }
+            assert!(same * 10 >= picked.len() * 9, "{same} of {}", picked.len());
+        }
+    }
 }
