@@ -45,14 +45,14 @@ pub struct LabelParams {
     /// A chip that waited this long (s of log time) is resolved with what it has.
     pub max_wait_s: f64,
     /// VTI samples, wheel tracks and poses older than this (s of log time) are forgotten, so
-    /// that memory stays bounded on endless drives; a chip crossed longer ago than this
-    /// before it was seen gets no label from that crossing (3600 s; the agent keeps 300 s).
+    /// that memory stays flat however long the drive; a chip crossed longer ago than this
+    /// before it was seen gets no label from that crossing (300 s).
     #[serde(default = "default_history_s")]
     pub history_s: f64,
 }
 
 fn default_history_s() -> f64 {
-    3600.0
+    300.0
 }
 
 impl Default for LabelParams {

@@ -126,7 +126,6 @@ impl Default for AgentParams {
             background_refit: true,
             labels: LabelParams {
                 max_pending: 20_000,
-                history_s: 300.0,
                 ..LabelParams::default()
             },
             features: crate::replay::ReplayParams::default().features,
