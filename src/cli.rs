@@ -158,7 +158,7 @@ enum Command {
         features: Option<Vec<String>>,
         /// A chip farther from every exemplar than this percentile of the training chips'
         /// distances is unknown.
-        #[arg(long, default_value_t = 99.0)]
+        #[arg(long, default_value_t = 95.0)]
         unknown_percentile: f64,
     },
     /// Predict every chip of held-out drives with a bank and score it (contract section 5).

@@ -40,7 +40,7 @@ pub struct ReplayParams {
     /// Worker threads for decoding and features.
     pub threads: usize,
     /// Chips farther from every exemplar than this percentile of the training chips'
-    /// distances are unknown (99).
+    /// distances are unknown (95).
     pub unknown_percentile: f64,
 }
 
@@ -56,7 +56,7 @@ impl Default for ReplayParams {
             labels: LabelParams::default(),
             robot: None,
             threads: rayon::current_num_threads().max(1),
-            unknown_percentile: 99.0,
+            unknown_percentile: 95.0,
         }
     }
 }

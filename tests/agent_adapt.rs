@@ -21,11 +21,11 @@
 //! 30 s, within 1.5× from the window ending at 60 s of drive (36 s on X) to the end.
 //!
 //! Knobs for measuring other cases (the assertions stay those of the issue):
-//! `TERRAMEM_ADAPT_KIND` (X by name), `TERRAMEM_ADAPT_TEXTURES` (a folder of photos; CI's
-//! `TERRAMEM_TEXTURES` is not used, because with photos only 41 % of snow's first chips are
-//! unknown at the default 99th-percentile threshold), `TERRAMEM_ADAPT_PERCENTILE` (the
-//! bank's unknown percentile), `TERRAMEM_ADAPT_FEATURES` (comma-separated feature names),
-//! `TERRAMEM_ADAPT_SECONDS` (length of the drive onto X).
+//! `TERRAMEM_ADAPT_KIND` (X by name), `TERRAMEM_ADAPT_TEXTURES` (a folder of photos: CI runs
+//! the test again with `../shared/textures`; with photos 74 % of snow's first chips are unknown
+//! at the default 95th-percentile threshold, 41 % at the 99th), `TERRAMEM_ADAPT_PERCENTILE`
+//! (the bank's unknown percentile), `TERRAMEM_ADAPT_FEATURES` (comma-separated feature
+//! names), `TERRAMEM_ADAPT_SECONDS` (length of the drive onto X).
 
 mod common;
 
@@ -39,8 +39,7 @@ use terramem::predict::ChipOut;
 use terramem::sim::drive::{SimParams, Truth};
 use terramem::sim::world::{TerrainKind, World};
 
-/// Procedural textures unless `TERRAMEM_ADAPT_TEXTURES` names a folder of photos (CI's
-/// `TERRAMEM_TEXTURES` is not used: see the module doc).
+/// Procedural textures unless `TERRAMEM_ADAPT_TEXTURES` names a folder of photos.
 fn textures() -> Option<std::path::PathBuf> {
     std::env::var_os("TERRAMEM_ADAPT_TEXTURES").map(Into::into)
 }

@@ -170,7 +170,7 @@ pub struct BankParams {
 }
 
 impl BankParams {
-    /// Defaults: fuzzifier 2, tolerance 1e-4, 100 iterations, seed 42, 99th percentile,
+    /// Defaults: fuzzifier 2, tolerance 1e-4, 100 iterations, seed 42, 95th percentile,
     /// [`TagWeighting::Hard`], confidence prior 5.
     pub fn new(n_exemplars: usize) -> Self {
         Self {
@@ -179,7 +179,7 @@ impl BankParams {
             tolerance: 1e-4,
             max_iterations: 100,
             seed: fcm::FCM_DEFAULT_SEED,
-            unknown_percentile: 99.0,
+            unknown_percentile: 95.0,
             tag_weighting: TagWeighting::Hard,
             confidence_prior: 5.0,
         }
