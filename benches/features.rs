@@ -121,6 +121,40 @@ fn cpu_table() {
         }
         println!();
     }
+    // the entropy filter alone over the ground band, both paths (the vector path is taken for
+    // windows of at most 127 pixels on CPUs with AVX-512 VBMI)
+    {
+        use terramem::features::filters::{
+            local_entropy, local_entropy_portable, EntropyScratch, QuantPlane, Rect,
+        };
+        let (w, h) = (640usize, 372usize);
+        let q: Vec<u8> = (0..w * h)
+            .map(|i| ((i % w) as f64 * 0.05).sin().mul_add(12.0, 16.0) as u8 % 32)
+            .collect();
+        let plane = QuantPlane {
+            q: &q,
+            w,
+            h,
+            levels: 32,
+        };
+        let rect = Rect::full(w, h);
+        let mut out = vec![0.0; rect.area()];
+        for (name, portable) in [("dispatch", false), ("portable", true)] {
+            print!("  entropy filter alone, 640x372, {name}:");
+            for win in [5usize, 11, 17, 33] {
+                let mut sc = EntropyScratch::new();
+                let ms = cpu_ms(&p1, n, || {
+                    if portable {
+                        local_entropy_portable(plane, win / 2, rect, &mut sc, &mut out);
+                    } else {
+                        local_entropy(plane, win / 2, rect, &mut sc, &mut out);
+                    }
+                });
+                print!(" {win}: {ms:.2} ms");
+            }
+            println!();
+        }
+    }
     print!("  default5 by frame size, ground ROI:");
     for (w, h) in [(320u32, 240u32), (640, 480), (1280, 720)] {
         let f = frame(w, h);

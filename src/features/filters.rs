@@ -224,6 +224,8 @@ pub struct EntropyScratch {
     col: Vec<u32>,
     /// The quantised plane transposed, `(w, h)`: a column's pixels are contiguous.
     qt: Vec<u8>,
+    /// Column histograms as bytes, `(w, 64)`, for the AVX-512 path.
+    cols8: Vec<[u8; 64]>,
 }
 
 impl Default for EntropyScratch {
@@ -242,6 +244,7 @@ impl EntropyScratch {
             filled: 0,
             col: Vec::new(),
             qt: Vec::new(),
+            cols8: Vec::new(),
         }
     }
     fn prepare(&mut self, max_count: usize, w: usize, levels: usize) {
@@ -282,7 +285,40 @@ impl EntropyScratch {
 /// (O(window height) per pixel); for tall windows per-column histograms are kept (each moves
 /// down one row per output row) and the window changes by their difference, O(levels) per
 /// pixel whatever the window size.
+///
+/// On CPUs with AVX-512 VBMI, windows of at most 127 pixels with at most 64 levels (the
+/// defaults: 5x5 and 11x11, 32 levels) take a vector path that gives the same values bit for
+/// bit; [`local_entropy_portable`] is the path for everything else.
 pub fn local_entropy(
+    plane: QuantPlane<'_>,
+    r: usize,
+    rect: Rect,
+    scratch: &mut EntropyScratch,
+    out: &mut [f64],
+) {
+    let r = r.min(127);
+    let side = 2 * r + 1;
+    if super::entropy_avx512::applicable(side * side, plane.levels) {
+        scratch.prepare(127, 0, plane.levels);
+        super::entropy_avx512::local_entropy(
+            plane.q,
+            (plane.w, plane.h),
+            plane.levels,
+            r,
+            rect,
+            &scratch.clogc[..],
+            &scratch.log2n[..],
+            &scratch.inv_n[..],
+            &mut scratch.cols8,
+            out,
+        );
+        return;
+    }
+    local_entropy_portable(plane, r, rect, scratch, out);
+}
+
+/// [`local_entropy`] without the vector path, on any CPU.
+pub fn local_entropy_portable(
     plane: QuantPlane<'_>,
     r: usize,
     rect: Rect,
@@ -808,28 +844,67 @@ mod tests {
             } else {
                 random_rect(&mut rng, w, h)
             };
+            let plane = QuantPlane {
+                q: &q,
+                w,
+                h,
+                levels,
+            };
             let mut out = vec![0.0; rect.area()];
-            local_entropy(
-                QuantPlane {
-                    q: &q,
-                    w,
-                    h,
-                    levels,
-                },
-                r,
-                rect,
-                &mut sc,
-                &mut out,
-            );
+            let mut portable = vec![0.0; rect.area()];
+            local_entropy(plane, r, rect, &mut sc, &mut out);
+            local_entropy_portable(plane, r, rect, &mut sc, &mut portable);
             for y in rect.y0..rect.y1 {
                 for x in rect.x0..rect.x1 {
                     let want = brute_entropy(&q, w, h, levels, r, x, y);
-                    let got = out[(y - rect.y0) * rect.width() + x - rect.x0];
-                    assert!(
-                        (got - want).abs() < 1e-9,
-                        "trial {trial} L{levels} r{r} ({x},{y}): {got} vs {want}"
-                    );
+                    let i = (y - rect.y0) * rect.width() + x - rect.x0;
+                    for got in [out[i], portable[i]] {
+                        assert!(
+                            (got - want).abs() < 1e-9,
+                            "trial {trial} L{levels} r{r} ({x},{y}): {got} vs {want}"
+                        );
+                    }
                 }
+            }
+            // the vector path (where this CPU has it) gives the portable values bit for bit
+            assert!(out == portable, "trial {trial} L{levels} r{r}");
+        }
+    }
+
+    /// The AVX-512 path on frame-sized planes with smooth texture (long runs of one level),
+    /// at the default windows and levels: bit for bit the portable values.
+    #[test]
+    fn entropy_vector_path_equals_portable_on_frames() {
+        let mut rng = Xoshiro256Plus::seed_from_u64(8);
+        let (w, h) = (203, 157);
+        let mut sc = EntropyScratch::new();
+        for levels in [32usize, 64, 3] {
+            let q: Vec<u8> = (0..w * h)
+                .map(|i| {
+                    let (x, y) = ((i % w) as f64, (i / w) as f64);
+                    let v = (x * 0.07).sin() * (y * 0.05).cos() * 0.45 + 0.5;
+                    let v = v + rng.gen_range(-0.05..0.05);
+                    ((v.clamp(0.0, 0.999)) * levels as f64) as u8
+                })
+                .collect();
+            let plane = QuantPlane {
+                q: &q,
+                w,
+                h,
+                levels,
+            };
+            for r in [0usize, 1, 2, 4, 5] {
+                let rect = Rect {
+                    x0: 3,
+                    y0: 5,
+                    x1: w - 2,
+                    y1: h,
+                };
+                let mut a = vec![0.0; rect.area()];
+                let mut b = vec![0.0; rect.area()];
+                local_entropy(plane, r, rect, &mut sc, &mut a);
+                local_entropy_portable(plane, r, rect, &mut sc, &mut b);
+                assert!(a == b, "levels {levels} r {r}");
             }
         }
     }

@@ -17,6 +17,7 @@
 
 mod chips;
 mod color;
+mod entropy_avx512;
 mod extract;
 pub mod filters;
 mod params;

@@ -1,0 +1,240 @@
+//! Local entropy on CPUs with AVX-512 VBMI: the same values as the portable sliding-histogram
+//! path of [`super::filters::local_entropy`], bit for bit, several times faster for the small
+//! windows the default features use.
+//!
+//! Each column keeps its histogram (u8 counts over the window's rows, at most 64 levels) and
+//! the window histogram, one 64-byte register, moves by adding the entering column and
+//! subtracting the leaving one. Then `s = sum_b c_b log2 c_b` is summed afresh from the
+//! fixed-point table: its 48-bit entries are split into six byte planes, each looked up for
+//! all 64 bins at once (`vpermi2b`, a 128-entry byte table, so counts must stay below 128:
+//! windows of at most 127 pixels), byte-summed (`vpsadbw`) and shifted into place. The sum is
+//! the exact integer the portable path keeps incrementally, so `H = log2 n - s / n` is the same
+//! f64 operation on the same operands.
+
+use super::filters::Rect;
+
+/// Fixed-point `c log2 c` entries needed: counts 0..=127.
+const N: usize = 128;
+/// Byte planes of a table entry (entries are below 2^48 for counts below 128).
+const PLANES: usize = 6;
+
+/// Whether [`local_entropy`] can run here for windows of `area` pixels and `levels` levels.
+pub fn applicable(area: usize, levels: usize) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        area < N
+            && levels <= 64
+            && std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512bw")
+            && std::arch::is_x86_feature_detected!("avx512vbmi")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (area, levels);
+        false
+    }
+}
+
+/// Local entropy of the quantised plane `q` (`w * h`, values below `levels`) in the
+/// `(2r+1) x (2r+1)` window clipped to the plane, for every pixel of `rect`, into `out`
+/// (`rect.area()`, row-major). `clogc[c] = round(c log2 c 2^32)`, `log2n[n]` and
+/// `inv_n[n] = 1 / (n 2^32)` as the portable path's tables (at least 128 entries each).
+/// `cols` is scratch. Call only when [`applicable`] holds for the window and levels.
+#[allow(clippy::too_many_arguments)]
+pub fn local_entropy(
+    q: &[u8],
+    (w, h): (usize, usize),
+    levels: usize,
+    r: usize,
+    rect: Rect,
+    clogc: &[i64],
+    log2n: &[f64],
+    inv_n: &[f64],
+    cols: &mut Vec<[u8; 64]>,
+    out: &mut [f64],
+) {
+    // byte planes of the table, plane k holding byte k of every entry
+    let mut planes = [[0u8; N]; PLANES];
+    for (c, &v) in clogc.iter().take(N).enumerate() {
+        for (k, p) in planes.iter_mut().enumerate() {
+            p[c] = (v >> (8 * k)) as u8;
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: callers check `applicable`, which detected the CPU features the function needs.
+    unsafe {
+        x86::run(q, (w, h), levels, r, rect, &planes, log2n, inv_n, cols, out)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (q, w, h, levels, r, rect, planes, log2n, inv_n, cols, out);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::{Rect, N, PLANES};
+    use std::arch::x86_64::*;
+
+    #[target_feature(enable = "avx512f,avx512bw,avx512vbmi")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn run(
+        q: &[u8],
+        (w, h): (usize, usize),
+        levels: usize,
+        r: usize,
+        rect: Rect,
+        planes: &[[u8; N]; PLANES],
+        log2n: &[f64],
+        inv_n: &[f64],
+        cols: &mut Vec<[u8; 64]>,
+        out: &mut [f64],
+    ) {
+        let ow = rect.width();
+        if ow == 0 || rect.height() == 0 {
+            return;
+        }
+        // the two 64-byte halves of each plane's 128-entry table
+        let mut lo = [_mm512_setzero_si512(); PLANES];
+        let mut hi = [_mm512_setzero_si512(); PLANES];
+        for k in 0..PLANES {
+            lo[k] = _mm512_loadu_si512(planes[k].as_ptr().cast());
+            hi[k] = _mm512_loadu_si512(planes[k][64..].as_ptr().cast());
+        }
+        let zero = _mm512_setzero_si512();
+        // columns that the windows of `rect` touch
+        let cx0 = rect.x0.saturating_sub(r);
+        let cx1 = (rect.x1 + r).min(w);
+        cols.clear();
+        cols.resize(w, [0u8; 64]);
+        let (mut held_a, mut held_b) = (0usize, 0usize); // rows held in the column histograms
+        for y in rect.y0..rect.y1 {
+            let ya = y.saturating_sub(r);
+            let yb = (y + r + 1).min(h);
+            let (from_a, from_b) = if y == rect.y0 {
+                (ya, ya)
+            } else {
+                (held_a, held_b)
+            };
+            for yy in from_a..ya {
+                for (c, &b) in cols[cx0..cx1]
+                    .iter_mut()
+                    .zip(&q[yy * w + cx0..yy * w + cx1])
+                {
+                    c[b as usize & 63] -= 1;
+                }
+            }
+            for yy in from_b..yb {
+                for (c, &b) in cols[cx0..cx1]
+                    .iter_mut()
+                    .zip(&q[yy * w + cx0..yy * w + cx1])
+                {
+                    c[b as usize & 63] += 1;
+                }
+            }
+            (held_a, held_b) = (ya, yb);
+            let hy = (yb - ya) as u32;
+            // the first window of the row
+            let xa = rect.x0.saturating_sub(r);
+            let xb = (rect.x0 + r + 1).min(w);
+            let mut ncols = (xb - xa) as u32;
+            let orow = &mut out[(y - rect.y0) * ow..(y - rect.y0 + 1) * ow];
+            if levels <= 32 {
+                // 32 bins: two pixels' windows share one register, one in each half
+                let mut win = _mm256_setzero_si256();
+                for c in &cols[xa..xb] {
+                    win = _mm256_add_epi8(win, _mm256_loadu_si256(c.as_ptr().cast()));
+                }
+                // moves the window to column x (from x - 1)
+                let step = |win: __m256i, ncols: &mut u32, x: usize| {
+                    let mut win = win;
+                    if x + r < w {
+                        win = _mm256_add_epi8(win, _mm256_loadu_si256(cols[x + r].as_ptr().cast()));
+                        *ncols += 1;
+                    }
+                    if x > r {
+                        let rem = cols[x - r - 1].as_ptr().cast();
+                        win = _mm256_sub_epi8(win, _mm256_loadu_si256(rem));
+                        *ncols -= 1;
+                    }
+                    win
+                };
+                let mut i = 0;
+                while i < ow {
+                    let x = rect.x0 + i;
+                    if i > 0 {
+                        win = step(win, &mut ncols, x);
+                    }
+                    let n0 = (ncols * hy) as usize;
+                    let (win1, n1) = if i + 1 < ow {
+                        let mut nc = ncols;
+                        let w1 = step(win, &mut nc, x + 1);
+                        (w1, Some((nc, w1)))
+                    } else {
+                        (win, None)
+                    };
+                    let both = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(win), win1);
+                    let mut acc = zero;
+                    for k in 0..PLANES {
+                        let bytes = _mm512_permutex2var_epi8(lo[k], both, hi[k]);
+                        let sums = _mm512_sad_epu8(bytes, zero);
+                        acc = _mm512_add_epi64(
+                            acc,
+                            _mm512_sll_epi64(sums, _mm_set_epi64x(0, 8 * k as i64)),
+                        );
+                    }
+                    let half = |v: __m256i| {
+                        let t = _mm_add_epi64(
+                            _mm256_castsi256_si128(v),
+                            _mm256_extracti128_si256::<1>(v),
+                        );
+                        _mm_cvtsi128_si64(_mm_add_epi64(t, _mm_unpackhi_epi64(t, t)))
+                    };
+                    let s0 = half(_mm512_castsi512_si256(acc));
+                    orow[i] = (log2n[n0] - s0 as f64 * inv_n[n0]).max(0.0);
+                    if let Some((nc, w1)) = n1 {
+                        let s1 = half(_mm512_extracti64x4_epi64::<1>(acc));
+                        let n = (nc * hy) as usize;
+                        orow[i + 1] = (log2n[n] - s1 as f64 * inv_n[n]).max(0.0);
+                        win = w1;
+                        ncols = nc;
+                    }
+                    i += 2;
+                }
+                continue;
+            }
+            let mut win = zero;
+            for c in &cols[xa..xb] {
+                win = _mm512_add_epi8(win, _mm512_loadu_si512(c.as_ptr().cast()));
+            }
+            for (i, o) in orow.iter_mut().enumerate() {
+                let x = rect.x0 + i;
+                if i > 0 {
+                    let add = x + r; // column entering
+                    if add < w {
+                        win = _mm512_add_epi8(win, _mm512_loadu_si512(cols[add].as_ptr().cast()));
+                        ncols += 1;
+                    }
+                    if x > r {
+                        let rem = x - r - 1; // column leaving
+                        win = _mm512_sub_epi8(win, _mm512_loadu_si512(cols[rem].as_ptr().cast()));
+                        ncols -= 1;
+                    }
+                }
+                // s = sum over bins of clogc[count], byte plane by byte plane
+                let mut acc = zero;
+                for k in 0..PLANES {
+                    let bytes = _mm512_permutex2var_epi8(lo[k], win, hi[k]);
+                    let sums = _mm512_sad_epu8(bytes, zero);
+                    acc = _mm512_add_epi64(
+                        acc,
+                        _mm512_sll_epi64(sums, _mm_set_epi64x(0, 8 * k as i64)),
+                    );
+                }
+                let s = _mm512_reduce_add_epi64(acc);
+                let n = (ncols * hy) as usize;
+                *o = (log2n[n] - s as f64 * inv_n[n]).max(0.0);
+            }
+        }
+    }
+}
