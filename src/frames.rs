@@ -155,7 +155,7 @@ impl BatchReader<'_> {
                 LogEvent::Image(msg) => {
                     let index = stats.frames_seen;
                     stats.frames_seen += 1;
-                    if index % every == 0 {
+                    if index.is_multiple_of(every) {
                         queue.push((index, msg));
                     }
                 }

@@ -449,7 +449,7 @@ impl Agent {
             })
             .collect();
         if self.params.learn {
-            if index % self.params.learn_every == 0 {
+            if index.is_multiple_of(self.params.learn_every) {
                 let chips = prediction.chips.iter().enumerate().map(|(i, c)| {
                     let f = features.row(i).to_vec();
                     (

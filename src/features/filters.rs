@@ -968,7 +968,7 @@ mod tests {
                     let (x, y) = ((i % w) as f32, (i / w) as f32);
                     let v = 128.0
                         + 60.0 * (x * fx).sin() * (y * fy).cos()
-                        + if (x as usize / 17 + y as usize / 13) % 2 == 0 {
+                        + if (x as usize / 17 + y as usize / 13).is_multiple_of(2) {
                             50.0
                         } else {
                             -50.0

@@ -75,7 +75,7 @@ impl FeatureSpec {
             let n: u32 = digits.parse().map_err(|_| FeatureParamsError::BadWindow {
                 name: name.to_string(),
             })?;
-            if n < 3 || n % 2 == 0 || n > MAX_WINDOW {
+            if n < 3 || n.is_multiple_of(2) || n > MAX_WINDOW {
                 return Err(FeatureParamsError::BadWindow {
                     name: name.to_string(),
                 });
