@@ -76,6 +76,22 @@ mod x86 {
     use super::{Rect, N, PLANES};
     use std::arch::x86_64::*;
 
+    /// `clogc[c]` for the count `c` in every byte of `counts` (each below 128), summed in
+    /// groups of eight bytes: eight u64 lanes, each the table sum of its eight bins. The
+    /// table's byte planes `k` are `lo[k]` (entries 0..64) and `hi[k]` (64..128).
+    #[target_feature(enable = "avx512f,avx512bw,avx512vbmi")]
+    #[inline]
+    fn table_sums(lo: &[__m512i; PLANES], hi: &[__m512i; PLANES], counts: __m512i) -> __m512i {
+        let zero = _mm512_setzero_si512();
+        let mut acc = zero;
+        for k in 0..PLANES {
+            let bytes = _mm512_permutex2var_epi8(lo[k], counts, hi[k]);
+            let sums = _mm512_sad_epu8(bytes, zero);
+            acc = _mm512_add_epi64(acc, _mm512_sll_epi64(sums, _mm_set_epi64x(0, 8 * k as i64)));
+        }
+        acc
+    }
+
     #[target_feature(enable = "avx512f,avx512bw,avx512vbmi")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn run(
@@ -174,15 +190,7 @@ mod x86 {
                         (win, None)
                     };
                     let both = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(win), win1);
-                    let mut acc = zero;
-                    for k in 0..PLANES {
-                        let bytes = _mm512_permutex2var_epi8(lo[k], both, hi[k]);
-                        let sums = _mm512_sad_epu8(bytes, zero);
-                        acc = _mm512_add_epi64(
-                            acc,
-                            _mm512_sll_epi64(sums, _mm_set_epi64x(0, 8 * k as i64)),
-                        );
-                    }
+                    let acc = table_sums(&lo, &hi, both);
                     let half = |v: __m256i| {
                         let t = _mm_add_epi64(
                             _mm256_castsi256_si128(v),
@@ -221,17 +229,7 @@ mod x86 {
                         ncols -= 1;
                     }
                 }
-                // s = sum over bins of clogc[count], byte plane by byte plane
-                let mut acc = zero;
-                for k in 0..PLANES {
-                    let bytes = _mm512_permutex2var_epi8(lo[k], win, hi[k]);
-                    let sums = _mm512_sad_epu8(bytes, zero);
-                    acc = _mm512_add_epi64(
-                        acc,
-                        _mm512_sll_epi64(sums, _mm_set_epi64x(0, 8 * k as i64)),
-                    );
-                }
-                let s = _mm512_reduce_add_epi64(acc);
+                let s = _mm512_reduce_add_epi64(table_sums(&lo, &hi, win));
                 let n = (ncols * hy) as usize;
                 *o = (log2n[n] - s as f64 * inv_n[n]).max(0.0);
             }
