@@ -104,6 +104,9 @@ impl Integral {
             })
             .collect();
         let (s1, s2) = (&self.s1[..], &self.s2[..]);
+        // interior columns, whose window is not clipped: contiguous slices (vectorises)
+        let (lo, hi) = interior(rect, rx, w);
+        let inv_nx_in = 1.0 / (2 * rx + 1) as f64;
         out[..rect.area()]
             .par_chunks_mut(ow)
             .enumerate()
@@ -115,15 +118,46 @@ impl Integral {
                 let inv_ny = 1.0 / (yb - ya) as f64;
                 let (a1, b1) = (&s1[ra..ra + stride], &s1[rb..rb + stride]);
                 let (a2, b2) = (&s2[ra..ra + stride], &s2[rb..rb + stride]);
-                for (o, &(xa, xb, inv_nx)) in orow.iter_mut().zip(&cols) {
+                let std = |xa: usize, xb: usize, inv_nx: f64| {
                     let inv_n = inv_nx * inv_ny;
                     let t1 = b1[xb] - b1[xa] - a1[xb] + a1[xa];
                     let t2 = b2[xb] - b2[xa] - a2[xb] + a2[xa];
                     let var = (t2 - t1 * t1 * inv_n) * inv_n;
-                    *o = var.max(0.0).sqrt();
+                    var.max(0.0).sqrt()
+                };
+                for x in (rect.x0..lo).chain(hi..rect.x1) {
+                    let (xa, xb, inv_nx) = cols[x - rect.x0];
+                    orow[x - rect.x0] = std(xa, xb, inv_nx);
+                }
+                let n = hi - lo;
+                if n > 0 {
+                    let inv_n = inv_nx_in * inv_ny;
+                    let (m, p) = (lo - rx, lo + rx + 1);
+                    let it = b1[p..p + n]
+                        .iter()
+                        .zip(&b1[m..m + n])
+                        .zip(a1[p..p + n].iter().zip(&a1[m..m + n]))
+                        .zip(b2[p..p + n].iter().zip(&b2[m..m + n]))
+                        .zip(a2[p..p + n].iter().zip(&a2[m..m + n]));
+                    for (o, ((((b1b, b1a), (a1b, a1a)), (b2b, b2a)), (a2b, a2a))) in
+                        orow[lo - rect.x0..hi - rect.x0].iter_mut().zip(it)
+                    {
+                        let t1 = b1b - b1a - a1b + a1a;
+                        let t2 = b2b - b2a - a2b + a2a;
+                        let var = (t2 - t1 * t1 * inv_n) * inv_n;
+                        *o = var.max(0.0).sqrt();
+                    }
                 }
             });
     }
+}
+
+/// The columns `lo..hi` of `rect` whose `(2r+1)`-wide window lies inside `0..w` (empty when
+/// there are none); the rest are borders.
+fn interior(rect: Rect, r: usize, w: usize) -> (usize, usize) {
+    let lo = rect.x0.max(r).min(rect.x1);
+    let hi = rect.x1.min(w.saturating_sub(r)).max(lo);
+    (lo, hi)
 }
 
 /// Integral image (u32 counts) of a 0/1 mask, to ask "is any marked pixel in this window".
@@ -164,16 +198,30 @@ impl MaskIntegral {
         if ow == 0 {
             return;
         }
+        let (lo, hi) = interior(rect, rx, w);
         for (j, orow) in out[..rect.area()].chunks_mut(ow).enumerate() {
             let y = rect.y0 + j;
             let ya = y.saturating_sub(ry) * stride;
             let yb = (y + ry + 1).min(h) * stride;
-            for (i, o) in orow.iter_mut().enumerate() {
-                let x = rect.x0 + i;
+            let (a, b) = (&self.s[ya..ya + stride], &self.s[yb..yb + stride]);
+            for x in (rect.x0..lo).chain(hi..rect.x1) {
                 let xa = x.saturating_sub(rx);
                 let xb = (x + rx + 1).min(w);
-                let s = self.s[yb + xb] + self.s[ya + xa] - self.s[yb + xa] - self.s[ya + xb];
-                *o = s > 0;
+                orow[x - rect.x0] = b[xb] + a[xa] - b[xa] - a[xb] > 0;
+            }
+            let n = hi - lo;
+            if n > 0 {
+                // interior: contiguous slices (vectorises); the sum wraps the same way
+                let (m, p) = (lo - rx, lo + rx + 1);
+                let it = b[p..p + n]
+                    .iter()
+                    .zip(&a[m..m + n])
+                    .zip(b[m..m + n].iter().zip(&a[p..p + n]));
+                for (o, ((&bb, &aa), (&ba, &ab))) in
+                    orow[lo - rect.x0..hi - rect.x0].iter_mut().zip(it)
+                {
+                    *o = bb.wrapping_add(aa).wrapping_sub(ba).wrapping_sub(ab) > 0;
+                }
             }
         }
     }
