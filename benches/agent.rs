@@ -44,14 +44,16 @@ fn bank() -> ExemplarBank {
         normalization: serde_json::to_value(&norm).expect("norm"),
         provenance: Vec::new(),
     };
-    let params = BankParams::new(200).with_max_iterations(20);
-    let b = ExemplarBank::build(&training, &params, meta).expect("bank");
-    assert!(
-        b.exemplars().len() > 150,
-        "{} exemplars",
-        b.exemplars().len()
-    );
-    b
+    // Centres that snap to the same chip merge, so ask for a few more until at least 200
+    // exemplars remain.
+    for k in 200..300 {
+        let params = BankParams::new(k).with_max_iterations(20);
+        let b = ExemplarBank::build(&training, &params, meta.clone()).expect("bank");
+        if b.exemplars().len() >= 200 {
+            return b;
+        }
+    }
+    panic!("no bank of 200 exemplars");
 }
 
 /// A deterministic textured 640×480 frame: smooth colour fields plus noise.
@@ -84,6 +86,17 @@ fn predict(c: &mut Criterion) {
     g.measurement_time(Duration::from_secs(4)).sample_size(20);
     for (name, roi) in [
         ("paper_crop", Roi::paper_crop(640, 480)),
+        // the band below the horizon and within labelling range that the simulator's camera
+        // gives (rows 108..480, 390 chips): the agent's default ROI on the simulated drives
+        (
+            "ground_rows108",
+            Roi {
+                x0: 0,
+                y0: 108,
+                x1: 640,
+                y1: 480,
+            },
+        ),
         ("full_frame", Roi::full(640, 480)),
     ] {
         let n = p
