@@ -169,7 +169,24 @@ struct Waiting {
     done: Vec<WaitingFrame>,
 }
 
+/// At most this many decoded frames wait for their chips' labels (64 frames of 640×480 are
+/// 59 MB). Beyond it the oldest goes on with the labels it has; its chips still waiting lose
+/// theirs. Moving, a frame's chips resolve within seconds; this bounds a long stop.
+const MAX_WAITING_FRAMES: usize = 64;
+
 impl Waiting {
+    /// Adds a frame whose chips wait; the oldest moves on if too many wait.
+    fn push(&mut self, frame: WaitingFrame) {
+        self.frames.push_back(frame);
+        while self.frames.len() > MAX_WAITING_FRAMES {
+            if let Some(f) = self.frames.pop_front() {
+                if !f.labelled.is_empty() {
+                    self.done.push(f);
+                }
+            }
+        }
+    }
+
     /// Moves the frames older than `oldest_pending` (all when `None`) to `done`.
     fn complete_up_to(&mut self, oldest_pending: Option<u64>) {
         while let Some(f) = self.frames.front() {
@@ -258,7 +275,7 @@ fn gather(
             let kept =
                 labeler.add_frame(ctx.index, ctx.stamp_ns, boxes.into_iter().map(|b| (b, ())));
             if !kept.is_empty() {
-                w.frames.push_back(WaitingFrame {
+                w.push(WaitingFrame {
                     index: ctx.index,
                     image,
                     labelled: Vec::new(),
@@ -270,8 +287,8 @@ fn gather(
             let Some(label) = r.label else { return };
             labelled += 1;
             let mut w = waiting.borrow_mut();
-            // Frames wait in index order; a chip's frame is still waiting (it has a chip
-            // that was pending until now).
+            // Frames wait in index order; a chip's frame is still waiting (it had a chip
+            // pending until now), unless it was moved on by `MAX_WAITING_FRAMES`.
             let Ok(k) = w.frames.binary_search_by_key(&r.seen.frame, |f| f.index) else {
                 return;
             };
@@ -473,6 +490,50 @@ mod tests {
                 .clamp(0.0, 255.0) as u8;
             image::Rgb([v, v / 2 + 40, 255 - v])
         })
+    }
+
+    /// However long the chips wait (a long stop), at most `MAX_WAITING_FRAMES` decoded frames
+    /// are held; the ones moved on keep the labels they had.
+    #[test]
+    fn waiting_frames_stay_bounded() {
+        let mut w = Waiting {
+            frames: std::collections::VecDeque::new(),
+            done: Vec::new(),
+        };
+        let labels = ChipLabels {
+            resistance: Some(0.1),
+            roughness: None,
+            friction: None,
+        };
+        for index in 0..200u64 {
+            let labelled = if index % 2 == 0 {
+                let b = ChipBox {
+                    x: 0,
+                    y: 0,
+                    w: 24,
+                    h: 24,
+                };
+                vec![(b, labels, ChipSource::default())]
+            } else {
+                Vec::new()
+            };
+            w.push(WaitingFrame {
+                index,
+                image: RgbImage::new(24, 24),
+                labelled,
+            });
+            assert!(w.frames.len() <= MAX_WAITING_FRAMES);
+        }
+        // the frames moved on: the even (labelled) ones are kept for features, in order
+        let moved = 200 - MAX_WAITING_FRAMES as u64;
+        let done: Vec<u64> = w.done.iter().map(|f| f.index).collect();
+        assert_eq!(done, (0..moved).step_by(2).collect::<Vec<_>>());
+        assert_eq!(w.frames.front().map(|f| f.index), Some(moved));
+        // completion still goes by the oldest pending frame
+        w.complete_up_to(Some(moved + 10));
+        assert_eq!(w.frames.front().map(|f| f.index), Some(moved + 10));
+        w.complete_up_to(None);
+        assert!(w.frames.is_empty());
     }
 
     /// A frame's labelled chips get the features the whole-ROI pass gives them: exactly with
