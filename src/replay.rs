@@ -167,23 +167,44 @@ fn frame_samples(fx: &mut FeatureExtractor, frame: WaitingFrame) -> Result<Vec<S
 struct Waiting {
     frames: std::collections::VecDeque<WaitingFrame>,
     done: Vec<WaitingFrame>,
+    /// Bytes of the decoded images in `frames`.
+    bytes: usize,
+    /// At most this many bytes of decoded frames wait ([`MAX_WAITING_BYTES`]).
+    budget: usize,
 }
 
-/// At most this many decoded frames wait for their chips' labels (64 frames of 640×480 are
-/// 59 MB). Beyond it the oldest goes on with the labels it has; its chips still waiting lose
-/// theirs. Moving, a frame's chips resolve within seconds; this bounds a long stop.
-const MAX_WAITING_FRAMES: usize = 64;
+/// Decoded frames waiting for their chips' labels take at most this much memory: 256 MiB,
+/// about 290 frames of 640×480 (a minute and a half of every fifth frame at 15 Hz, more than
+/// the 30 s a chip may wait). Beyond it the oldest frame goes on with the labels it has; its
+/// chips still waiting lose theirs.
+const MAX_WAITING_BYTES: usize = 256 << 20;
 
 impl Waiting {
-    /// Adds a frame whose chips wait; the oldest moves on if too many wait.
+    fn new(budget: usize) -> Self {
+        Waiting {
+            frames: std::collections::VecDeque::new(),
+            done: Vec::new(),
+            bytes: 0,
+            budget,
+        }
+    }
+
+    /// Adds a frame whose chips wait; the oldest move on while the budget is exceeded.
     fn push(&mut self, frame: WaitingFrame) {
+        self.bytes += frame.image.as_raw().len();
         self.frames.push_back(frame);
-        while self.frames.len() > MAX_WAITING_FRAMES {
+        while self.bytes > self.budget && self.frames.len() > 1 {
             if let Some(f) = self.frames.pop_front() {
-                if !f.labelled.is_empty() {
-                    self.done.push(f);
-                }
+                self.release(f);
             }
+        }
+    }
+
+    /// A frame stops waiting: to `done` if it has labelled chips.
+    fn release(&mut self, f: WaitingFrame) {
+        self.bytes -= f.image.as_raw().len();
+        if !f.labelled.is_empty() {
+            self.done.push(f);
         }
     }
 
@@ -194,9 +215,7 @@ impl Waiting {
                 break;
             }
             if let Some(f) = self.frames.pop_front() {
-                if !f.labelled.is_empty() {
-                    self.done.push(f);
-                }
+                self.release(f);
             }
         }
     }
@@ -253,10 +272,7 @@ fn gather(
         .map(|_| FeatureExtractor::new(params.features.clone()))
         .collect();
     let chip_size = params.features.chip_size();
-    let waiting = std::cell::RefCell::new(Waiting {
-        frames: std::collections::VecDeque::new(),
-        done: Vec::new(),
-    });
+    let waiting = std::cell::RefCell::new(Waiting::new(MAX_WAITING_BYTES));
     let mut labelled = 0u64;
     let stats = drive_frames(
         &mut drive,
@@ -288,7 +304,7 @@ fn gather(
             labelled += 1;
             let mut w = waiting.borrow_mut();
             // Frames wait in index order; a chip's frame is still waiting (it had a chip
-            // pending until now), unless it was moved on by `MAX_WAITING_FRAMES`.
+            // pending until now), unless it was moved on by `MAX_WAITING_BYTES`.
             let Ok(k) = w.frames.binary_search_by_key(&r.seen.frame, |f| f.index) else {
                 return;
             };
@@ -492,14 +508,13 @@ mod tests {
         })
     }
 
-    /// However long the chips wait (a long stop), at most `MAX_WAITING_FRAMES` decoded frames
-    /// are held; the ones moved on keep the labels they had.
+    /// However long the chips wait (a long stop), the decoded frames held stay within the
+    /// byte budget; the ones moved on keep the labels they had.
     #[test]
     fn waiting_frames_stay_bounded() {
-        let mut w = Waiting {
-            frames: std::collections::VecDeque::new(),
-            done: Vec::new(),
-        };
+        let frame_bytes = 24 * 24 * 3;
+        let cap = 64;
+        let mut w = Waiting::new(cap * frame_bytes);
         let labels = ChipLabels {
             resistance: Some(0.1),
             roughness: None,
@@ -522,10 +537,11 @@ mod tests {
                 image: RgbImage::new(24, 24),
                 labelled,
             });
-            assert!(w.frames.len() <= MAX_WAITING_FRAMES);
+            assert!(w.frames.len() <= cap);
+            assert_eq!(w.bytes, w.frames.len() * frame_bytes);
         }
         // the frames moved on: the even (labelled) ones are kept for features, in order
-        let moved = 200 - MAX_WAITING_FRAMES as u64;
+        let moved = 200 - cap as u64;
         let done: Vec<u64> = w.done.iter().map(|f| f.index).collect();
         assert_eq!(done, (0..moved).step_by(2).collect::<Vec<_>>());
         assert_eq!(w.frames.front().map(|f| f.index), Some(moved));
