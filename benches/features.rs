@@ -35,6 +35,11 @@ fn pool(n: usize) -> rayon::ThreadPool {
         .unwrap()
 }
 
+/// An extractor of the one feature `name` (such as `std11_mean`).
+fn single_feature(name: &str) -> FeatureExtractor {
+    FeatureExtractor::new(FeatureParams::new().feature_names(&[name]).check().unwrap())
+}
+
 /// The ground band of a `w x h` frame: rows from 22.5% of the height (108 of 480) down.
 fn ground_roi(w: u32, h: u32) -> Roi {
     Roi {
@@ -107,13 +112,7 @@ fn cpu_table() {
     for kind in ["std", "ent"] {
         print!("  {kind}N_mean alone, ground ROI:");
         for win in [5u32, 11, 17, 33] {
-            let name = format!("{kind}{win}_mean");
-            let mut fx = FeatureExtractor::new(
-                FeatureParams::new()
-                    .feature_names(&[name.as_str()])
-                    .check()
-                    .unwrap(),
-            );
+            let mut fx = single_feature(&format!("{kind}{win}_mean"));
             let ms = cpu_ms(&p1, n, || {
                 fx.extract(&f, ground_roi(640, 480)).unwrap();
             });
@@ -199,13 +198,7 @@ fn bench(c: &mut Criterion) {
     g.throughput(Throughput::Elements(640 * 480));
     for win in [5u32, 11, 17, 33] {
         for kind in ["std", "ent"] {
-            let name = format!("{kind}{win}_mean");
-            let mut fx = FeatureExtractor::new(
-                FeatureParams::new()
-                    .feature_names(&[name.as_str()])
-                    .check()
-                    .unwrap(),
-            );
+            let mut fx = single_feature(&format!("{kind}{win}_mean"));
             g.bench_function(BenchmarkId::new(kind, win), |b| {
                 p1.install(|| {
                     b.iter(|| {
