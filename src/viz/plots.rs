@@ -330,28 +330,25 @@ pub fn plot_eval_errors(rows: &[ErrorRow]) -> Result<RgbImage, VizError> {
                 .draw()?;
             let blue = RGBColor(40, 90, 200);
             let grey = RGBColor(150, 150, 150);
-            chart
-                .draw_series(rows.iter().enumerate().filter_map(|(i, r)| {
-                    let v = pct(r.error[k])?;
-                    let x = i as f64;
-                    Some(Rectangle::new(
-                        [(x + 0.1, 0.0), (x + 0.48, v)],
-                        blue.filled(),
-                    ))
-                }))?
-                .label("bank")
-                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], blue.filled()));
-            chart
-                .draw_series(rows.iter().enumerate().filter_map(|(i, r)| {
-                    let v = pct(r.baseline[k])?;
-                    let x = i as f64;
-                    Some(Rectangle::new(
-                        [(x + 0.52, 0.0), (x + 0.9, v)],
-                        grey.filled(),
-                    ))
-                }))?
-                .label("training mean")
-                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], grey.filled()));
+            // the bank's bar, then the training-mean baseline's, side by side per row
+            for (is_bank, colour, (x0, x1), label) in [
+                (true, blue, (0.1, 0.48), "bank"),
+                (false, grey, (0.52, 0.9), "training mean"),
+            ] {
+                chart
+                    .draw_series(rows.iter().enumerate().filter_map(|(i, r)| {
+                        let v = pct(if is_bank { r.error[k] } else { r.baseline[k] })?;
+                        let x = i as f64;
+                        Some(Rectangle::new(
+                            [(x + x0, 0.0), (x + x1, v)],
+                            colour.filled(),
+                        ))
+                    }))?
+                    .label(label)
+                    .legend(move |(x, y)| {
+                        Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled())
+                    });
+            }
             let style = TextStyle::from((FAMILY, 11).into_font()).pos(
                 plotters::style::text_anchor::Pos::new(
                     plotters::style::text_anchor::HPos::Center,
