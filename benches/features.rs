@@ -88,6 +88,17 @@ fn cpu_table() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(30);
     let f = frame(640, 480);
+    if let Ok(names) = std::env::var("TERRAMEM_BENCH_PROFILE") {
+        // for a profiler: only `names` (comma-separated features) over the ground band
+        let names: Vec<&str> = names.split(',').collect();
+        let mut fx =
+            FeatureExtractor::new(FeatureParams::new().feature_names(&names).check().unwrap());
+        let ms = cpu_ms(&p1, n, || {
+            fx.extract(&f, ground_roi(640, 480)).unwrap();
+        });
+        println!("  {names:?} over the ground band: {ms:.2} ms");
+        return;
+    }
     println!("thread CPU ms per frame, 1 thread, mean of {n}:");
     for (name, roi) in [
         (

@@ -26,6 +26,11 @@
 //! | 1/8 (3)                 | alternate photos    | 31.7%     | 49.3%           |
 //! | 1/2 (1) / 1 (0)         | leave-one-photo-out | 35.8% / 28.7% | 54.1% / 45.9% |
 //!
+//! Nearest kind centroid in the pooled within-kind covariance metric (Mahalanobis, the linear
+//! discriminant's metric, fitted on the training photos) instead of z-scored Euclidean: 48.5%
+//! leave-one-photo-out and 38.7% alternate photos for the default 5; 66.3% and 60.7% with
+//! a_mean, b_mean.
+//!
 //! No principled variant reaches 60% with the default five: the photos of one kind come from
 //! different sources and exposures, so the mean L* of a kind is broad, and grey-level texture
 //! alone confuses asphalt/grass, concrete/dirt/snow and sand/brick (see the printed confusion
@@ -116,16 +121,36 @@ enum Protos {
     Photo,
 }
 
+/// How distances to prototypes are measured.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Metric {
+    /// Euclidean on the z-scored features
+    Euclidean,
+    /// Mahalanobis with the pooled within-prototype covariance of the training chips (the
+    /// linear discriminant's metric)
+    PooledCovariance,
+}
+
 /// Leave-one-photo-out nearest prototype; returns the confusion matrix `[truth][predicted]`.
-fn leave_one_photo_out(photos: &[Photo], n_kinds: usize, protos: Protos) -> Vec<Vec<usize>> {
+fn leave_one_photo_out(
+    photos: &[Photo],
+    n_kinds: usize,
+    protos: Protos,
+    metric: Metric,
+) -> Vec<Vec<usize>> {
     let folds: Vec<usize> = (0..photos.len()).collect();
-    by_photo_folds(photos, n_kinds, protos, &folds)
+    by_photo_folds(photos, n_kinds, protos, metric, &folds)
 }
 
 /// Two folds of whole photos: within each kind (photos in file-name order) the 1st, 3rd, ...
 /// photo form fold 0 and the 2nd, 4th, ... fold 1; each fold is classified by prototypes
 /// fitted on the other ("trained on some photos of each kind, tested on the other photos").
-fn alternate_photos(photos: &[Photo], n_kinds: usize, protos: Protos) -> Vec<Vec<usize>> {
+fn alternate_photos(
+    photos: &[Photo],
+    n_kinds: usize,
+    protos: Protos,
+    metric: Metric,
+) -> Vec<Vec<usize>> {
     let mut seen = vec![0usize; n_kinds];
     let folds: Vec<usize> = photos
         .iter()
@@ -134,7 +159,7 @@ fn alternate_photos(photos: &[Photo], n_kinds: usize, protos: Protos) -> Vec<Vec
             (seen[p.kind] - 1) % 2
         })
         .collect();
-    by_photo_folds(photos, n_kinds, protos, &folds)
+    by_photo_folds(photos, n_kinds, protos, metric, &folds)
 }
 
 /// Nearest prototype with whole photos as the unit of the split: photo `i` is in fold
@@ -144,6 +169,7 @@ fn by_photo_folds(
     photos: &[Photo],
     n_kinds: usize,
     protos: Protos,
+    metric: Metric,
     folds: &[usize],
 ) -> Vec<Vec<usize>> {
     let mut confusion = vec![vec![0usize; n_kinds]; n_kinds];
@@ -179,15 +205,51 @@ fn by_photo_folds(
                 }
             }
         }
-        let centroids: Vec<Option<Vec<f64>>> = sums
+        let mut centroids: Vec<Option<Vec<f64>>> = sums
             .iter()
             .zip(&counts)
             .map(|(s, &n)| (n > 0).then(|| s.iter().map(|v| v / n as f64).collect()))
             .collect();
+        // whitening by the pooled within-prototype covariance (identity for Euclidean)
+        let white = match metric {
+            Metric::Euclidean => nalgebra::DMatrix::<f64>::identity(nf, nf),
+            Metric::PooledCovariance => {
+                let mut cov = nalgebra::DMatrix::<f64>::zeros(nf, nf);
+                let mut n = 0usize;
+                for (i, p) in train.iter().enumerate() {
+                    let j = if protos == Protos::Kind { p.kind } else { i };
+                    let Some(c) = &centroids[j] else { continue };
+                    let mut z = p.features.clone();
+                    norm.apply(z.view_mut()).unwrap();
+                    for row in z.rows() {
+                        let d = nalgebra::DVector::from_iterator(
+                            nf,
+                            row.iter().zip(c).map(|(v, c)| *v as f64 - c),
+                        );
+                        cov += &d * d.transpose();
+                        n += 1;
+                    }
+                }
+                cov /= (n.max(n_protos + 1) - n_protos) as f64;
+                let chol = nalgebra::Cholesky::new(cov).expect("pooled covariance is singular");
+                chol.l().try_inverse().expect("invertible Cholesky factor")
+            }
+        };
+        let whiten = |v: &[f64]| -> Vec<f64> {
+            (&white * nalgebra::DVector::from_column_slice(v))
+                .iter()
+                .copied()
+                .collect()
+        };
+        for c in centroids.iter_mut().flatten() {
+            *c = whiten(c);
+        }
         for held in (0..photos.len()).filter(|&i| folds[i] == fold) {
             let mut z = photos[held].features.clone();
             norm.apply(z.view_mut()).unwrap();
             for row in z.rows() {
+                let row: Vec<f64> = row.iter().map(|v| *v as f64).collect();
+                let row = whiten(&row);
                 let pred = centroids
                     .iter()
                     .enumerate()
@@ -196,8 +258,8 @@ fn by_photo_folds(
                             (
                                 k,
                                 c.iter()
-                                    .zip(row)
-                                    .map(|(a, b)| (a - *b as f64).powi(2))
+                                    .zip(&row)
+                                    .map(|(a, b)| (a - b).powi(2))
                                     .sum::<f64>(),
                             )
                         })
@@ -349,14 +411,14 @@ fn default_features_separate_real_terrain_photos() {
     for (label, names) in &configs {
         let feats = features_of(&photos, names);
         let n_chips: usize = feats.iter().map(|p| p.features.nrows()).sum();
-        let conf_p = leave_one_photo_out(&feats, kinds.len(), Protos::Photo);
+        let conf_p = leave_one_photo_out(&feats, kinds.len(), Protos::Photo, Metric::Euclidean);
         let (acc_p, macro_p) = accuracy(&conf_p);
         println!("[{label}] leave-one-photo-out, nearest photo centroid: chip accuracy {:.1}%, mean per-kind {:.1}%", 100.0 * acc_p, 100.0 * macro_p);
-        let conf = leave_one_photo_out(&feats, kinds.len(), Protos::Kind);
+        let conf = leave_one_photo_out(&feats, kinds.len(), Protos::Kind, Metric::Euclidean);
         let (acc, macro_acc) = accuracy(&conf);
         println!("\n== {label}: {names:?}\n{n_chips} chips, leave-one-photo-out chip accuracy {:.1}%, mean per-kind {:.1}%", 100.0 * acc, 100.0 * macro_acc);
         print_confusion(&kinds, &conf);
-        let conf_a = alternate_photos(&feats, kinds.len(), Protos::Kind);
+        let conf_a = alternate_photos(&feats, kinds.len(), Protos::Kind, Metric::Euclidean);
         let (acc_a, macro_a) = accuracy(&conf_a);
         println!(
             "alternate photos (2 folds of whole photos per kind): chip accuracy {:.1}%, mean per-kind {:.1}%",
@@ -364,6 +426,17 @@ fn default_features_separate_real_terrain_photos() {
             100.0 * macro_a
         );
         print_confusion(&kinds, &conf_a);
+        let conf_m =
+            leave_one_photo_out(&feats, kinds.len(), Protos::Kind, Metric::PooledCovariance);
+        let (acc_m, macro_m) = accuracy(&conf_m);
+        println!("leave-one-photo-out, nearest kind centroid in the pooled within-kind covariance metric: chip accuracy {:.1}%, mean per-kind {:.1}%", 100.0 * acc_m, 100.0 * macro_m);
+        print_confusion(&kinds, &conf_m);
+        let conf_ma = alternate_photos(&feats, kinds.len(), Protos::Kind, Metric::PooledCovariance);
+        let (acc_ma, _) = accuracy(&conf_ma);
+        println!(
+            "alternate photos, pooled covariance metric: chip accuracy {:.1}%",
+            100.0 * acc_ma
+        );
         let conf_h = split_halves(&feats, kinds.len());
         let (acc_h, macro_h) = accuracy(&conf_h);
         println!(
