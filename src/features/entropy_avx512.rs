@@ -26,6 +26,7 @@ pub fn applicable(area: usize, levels: usize) -> bool {
             && levels <= 64
             && std::arch::is_x86_feature_detected!("avx512f")
             && std::arch::is_x86_feature_detected!("avx512bw")
+            && std::arch::is_x86_feature_detected!("avx512dq")
             && std::arch::is_x86_feature_detected!("avx512vbmi")
     }
     #[cfg(not(target_arch = "x86_64"))]
@@ -79,7 +80,7 @@ mod x86 {
     /// `clogc[c]` for the count `c` in every byte of `counts` (each below 128), summed in
     /// groups of eight bytes: eight u64 lanes, each the table sum of its eight bins. The
     /// table's byte planes `k` are `lo[k]` (entries 0..64) and `hi[k]` (64..128).
-    #[target_feature(enable = "avx512f,avx512bw,avx512vbmi")]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
     #[inline]
     fn table_sums(lo: &[__m512i; PLANES], hi: &[__m512i; PLANES], counts: __m512i) -> __m512i {
         let zero = _mm512_setzero_si512();
@@ -92,7 +93,7 @@ mod x86 {
         acc
     }
 
-    #[target_feature(enable = "avx512f,avx512bw,avx512vbmi")]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn run(
         q: &[u8],
@@ -175,7 +176,63 @@ mod x86 {
                     }
                     win
                 };
+                let half = |v: __m256i| {
+                    let t =
+                        _mm_add_epi64(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
+                    _mm_cvtsi128_si64(_mm_add_epi64(t, _mm_unpackhi_epi64(t, t)))
+                };
                 let mut i = 0;
+                // eight pixels at a time: four registers of two windows' table sums (each
+                // pixel's sum spread over four u64 lanes), reduced together by a transpose
+                // (unpack, 128-bit lane shuffle, add) into one register of eight sums; then
+                // H for the eight in f64 vector operations, the same operations in the same
+                // order as the scalar `log2n[n] - s * inv_n[n]`, so the same bits
+                while i + 8 <= ow {
+                    let mut accs = [zero; 4];
+                    let mut ns = [0usize; 8];
+                    for (k, acc) in accs.iter_mut().enumerate() {
+                        let x = rect.x0 + i + 2 * k;
+                        if i + 2 * k > 0 {
+                            win = step(win, &mut ncols, x);
+                        }
+                        ns[2 * k] = (ncols * hy) as usize;
+                        let w1 = step(win, &mut ncols, x + 1);
+                        ns[2 * k + 1] = (ncols * hy) as usize;
+                        let both = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(win), w1);
+                        *acc = table_sums(&lo, &hi, both);
+                        win = w1;
+                    }
+                    let [a, b, c, d] = accs;
+                    let t0 =
+                        _mm512_add_epi64(_mm512_unpacklo_epi64(a, b), _mm512_unpackhi_epi64(a, b));
+                    let t1 =
+                        _mm512_add_epi64(_mm512_unpacklo_epi64(c, d), _mm512_unpackhi_epi64(c, d));
+                    // lanes: pixels 0 2 1 3 4 6 5 7
+                    let u = _mm512_add_epi64(
+                        _mm512_shuffle_i64x2::<0x88>(t0, t1),
+                        _mm512_shuffle_i64x2::<0xDD>(t0, t1),
+                    );
+                    let sums =
+                        _mm512_permutexvar_epi64(_mm512_set_epi64(7, 5, 6, 4, 3, 1, 2, 0), u);
+                    let sf = _mm512_cvtepi64_pd(sums);
+                    let orow8 = &mut orow[i..i + 8];
+                    if ns.iter().all(|&n| n == ns[0]) {
+                        let n = ns[0];
+                        let hv = _mm512_sub_pd(
+                            _mm512_set1_pd(log2n[n]),
+                            _mm512_mul_pd(sf, _mm512_set1_pd(inv_n[n])),
+                        );
+                        let hv = _mm512_max_pd(hv, _mm512_setzero_pd());
+                        _mm512_storeu_pd(orow8.as_mut_ptr(), hv);
+                    } else {
+                        let mut sv = [0.0f64; 8];
+                        _mm512_storeu_pd(sv.as_mut_ptr(), sf);
+                        for ((o, &n), sk) in orow8.iter_mut().zip(&ns).zip(sv) {
+                            *o = (log2n[n] - sk * inv_n[n]).max(0.0);
+                        }
+                    }
+                    i += 8;
+                }
                 while i < ow {
                     let x = rect.x0 + i;
                     if i > 0 {
@@ -191,13 +248,6 @@ mod x86 {
                     };
                     let both = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(win), win1);
                     let acc = table_sums(&lo, &hi, both);
-                    let half = |v: __m256i| {
-                        let t = _mm_add_epi64(
-                            _mm256_castsi256_si128(v),
-                            _mm256_extracti128_si256::<1>(v),
-                        );
-                        _mm_cvtsi128_si64(_mm_add_epi64(t, _mm_unpackhi_epi64(t, t)))
-                    };
                     let s0 = half(_mm512_castsi512_si256(acc));
                     orow[i] = (log2n[n0] - s0 as f64 * inv_n[n0]).max(0.0);
                     if let Some((nc, w1)) = n1 {
