@@ -96,32 +96,7 @@ impl LabLut {
     /// values as [`LabLut::l`], in blocks of 8 with the cube root taken branch-free (so the
     /// compiler can vectorise it).
     pub fn l_row(&self, rgb: &[u8], out: &mut [f64]) {
-        let t = &self.tab[1];
-        let (t0, t1, t2) = (&t[0], &t[1], &t[2]);
-        let mut px = rgb.chunks_exact(24);
-        let mut blocks = out.chunks_exact_mut(8);
-        for (p8, o8) in (&mut px).zip(&mut blocks) {
-            let mut y = [0.0f32; 8];
-            for (yk, p) in y.iter_mut().zip(p8.chunks_exact(3)) {
-                *yk = t0[p[0] as usize] + t1[p[1] as usize] + t2[p[2] as usize];
-            }
-            let mut f = [0.0f32; 8];
-            for (fk, &yk) in f.iter_mut().zip(&y) {
-                let c = fast_cbrt(yk.max(EPSILON));
-                let lin = KAPPA * yk + DELTA;
-                *fk = if yk > EPSILON { c } else { lin };
-            }
-            for (o, &fk) in o8.iter_mut().zip(&f) {
-                *o = (116.0 * fk - 16.0) as f64;
-            }
-        }
-        for (o, p) in blocks
-            .into_remainder()
-            .iter_mut()
-            .zip(px.remainder().chunks_exact(3))
-        {
-            *o = self.l([p[0], p[1], p[2]]) as f64;
-        }
+        l_row(&self.tab[1], rgb, out);
     }
 
     /// `[L*, a*, b*]` of one sRGB pixel.
@@ -133,6 +108,38 @@ impl LabLut {
         let fy = lab_f(t[1][0][r] + t[1][1][g] + t[1][2][b]);
         let fz = lab_f(t[2][0][r] + t[2][1][g] + t[2][2][b]);
         [116.0 * fy - 16.0, 500.0 * (fx - fy), 200.0 * (fy - fz)]
+    }
+}
+
+/// [`LabLut::l_row`] over the Y row `t` of the table (compiled for AVX2 too, chosen at run
+/// time; the same operations, so the same values).
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn l_row(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
+    let (t0, t1, t2) = (&t[0], &t[1], &t[2]);
+    let mut px = rgb.chunks_exact(24);
+    let mut blocks = out.chunks_exact_mut(8);
+    for (p8, o8) in (&mut px).zip(&mut blocks) {
+        let mut y = [0.0f32; 8];
+        for (yk, p) in y.iter_mut().zip(p8.chunks_exact(3)) {
+            *yk = t0[p[0] as usize] + t1[p[1] as usize] + t2[p[2] as usize];
+        }
+        let mut f = [0.0f32; 8];
+        for (fk, &yk) in f.iter_mut().zip(&y) {
+            let c = fast_cbrt(yk.max(EPSILON));
+            let lin = KAPPA * yk + DELTA;
+            *fk = if yk > EPSILON { c } else { lin };
+        }
+        for (o, &fk) in o8.iter_mut().zip(&f) {
+            *o = (116.0 * fk - 16.0) as f64;
+        }
+    }
+    for (o, p) in blocks
+        .into_remainder()
+        .iter_mut()
+        .zip(px.remainder().chunks_exact(3))
+    {
+        let y = t0[p[0] as usize] + t1[p[1] as usize] + t2[p[2] as usize];
+        *o = (116.0 * lab_f(y) - 16.0) as f64;
     }
 }
 

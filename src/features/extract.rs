@@ -80,15 +80,11 @@ struct SimplePlane {
 struct StdPlane {
     rx: usize,
     ry: usize,
-    values: Vec<f64>,
-    suppressed: Vec<bool>,
 }
 
 #[derive(Debug)]
 struct EntPlane {
     r: usize,
-    values: Vec<f64>,
-    scratch: EntropyScratch,
 }
 
 /// Computes chip features for frames; holds buffers reused from frame to frame.
@@ -121,6 +117,7 @@ pub struct FeatureExtractor {
     edge_px: Vec<u8>,
     canny_sc: CannyScratch,
     quant: Vec<u8>,
+    band_scratch: Vec<BandScratch>,
 }
 
 impl FeatureExtractor {
@@ -141,12 +138,7 @@ impl FeatureExtractor {
                         .iter()
                         .position(|p| p.rx == rx && p.ry == ry)
                         .unwrap_or_else(|| {
-                            stds.push(StdPlane {
-                                rx,
-                                ry,
-                                values: Vec::new(),
-                                suppressed: Vec::new(),
-                            });
+                            stds.push(StdPlane { rx, ry });
                             stds.len() - 1
                         });
                     PlaneRef::Std(i)
@@ -156,11 +148,7 @@ impl FeatureExtractor {
                     radius = radius.max(r);
                     need_lab[0] = true;
                     let i = ents.iter().position(|p| p.r == r).unwrap_or_else(|| {
-                        ents.push(EntPlane {
-                            r,
-                            values: Vec::new(),
-                            scratch: EntropyScratch::new(),
-                        });
+                        ents.push(EntPlane { r });
                         ents.len() - 1
                     });
                     PlaneRef::Ent(i)
@@ -208,6 +196,7 @@ impl FeatureExtractor {
             edge_px: Vec::new(),
             canny_sc: CannyScratch::new(),
             quant: Vec::new(),
+            band_scratch: Vec::new(),
             config,
         }
     }
@@ -263,94 +252,47 @@ impl FeatureExtractor {
         };
         self.lab_planes(frame, wr);
 
-        let area = cw.area();
         let levels = self.config.entropy_levels() as usize;
         let suppress = self.config.suppress_edges();
         let (low, high) = (self.config.canny_low(), self.config.canny_high());
-        let Self {
-            lab,
-            integral,
-            edges,
-            l8,
-            edge_px,
-            canny_sc,
-            quant,
-            stds,
-            ents,
-            simple,
-            ..
-        } = self;
-        let lplane = &lab[0];
-        rayon::join(
-            || {
-                if stds.is_empty() {
-                    return;
-                }
-                integral.build(lplane, ww, wh);
-                if suppress {
-                    l8.clear();
-                    l8.extend(
-                        lplane
-                            .iter()
-                            // round half up by truncation (values >= 0): f64::round is a
-                            // libm call on baseline x86-64
-                            .map(|&v| ((v * 2.55).clamp(0.0, 255.0) + 0.5) as u8 as f32),
-                    );
-                    edge_px.resize(ww * wh, 0);
-                    canny(l8, ww, wh, low, high, canny_sc, edge_px);
-                    edges.build(edge_px, ww, wh);
-                }
-                stds.par_iter_mut().for_each(|p| {
-                    p.values.resize(area, 0.0);
-                    integral.std_into(p.rx, p.ry, cw, &mut p.values);
-                    p.suppressed.resize(area, false);
-                    if suppress {
-                        edges.any_into(p.rx, p.ry, cw, &mut p.suppressed);
-                    } else {
-                        p.suppressed.iter_mut().for_each(|s| *s = false);
+        {
+            let Self {
+                lab,
+                integral,
+                edges,
+                l8,
+                edge_px,
+                canny_sc,
+                quant,
+                stds,
+                ents,
+                ..
+            } = self;
+            let lplane = &lab[0];
+            rayon::join(
+                || {
+                    if stds.is_empty() {
+                        return;
                     }
-                });
-            },
-            || {
-                if !ents.is_empty() {
-                    quant.resize(ww * wh, 0);
-                    quantize(lplane, 0.0, 100.0, levels, quant);
-                    let q = &quant[..];
-                    ents.par_iter_mut().for_each(|p| {
-                        p.values.resize(area, 0.0);
-                        local_entropy(
-                            QuantPlane {
-                                q,
-                                w: ww,
-                                h: wh,
-                                levels,
-                            },
-                            p.r,
-                            cw,
-                            &mut p.scratch,
-                            &mut p.values,
-                        );
-                    });
-                }
-            },
-        );
-        for p in simple.iter_mut() {
-            p.values.resize(area, 0.0);
-            match p.image {
-                FeatureImage::L | FeatureImage::A | FeatureImage::B => {
-                    let k = match p.image {
-                        FeatureImage::L => 0,
-                        FeatureImage::A => 1,
-                        _ => 2,
-                    };
-                    copy_rect(&lab[k], ww, cw, &mut p.values);
-                }
-                FeatureImage::Bright | FeatureImage::Grad => {}
-                _ => {}
-            }
+                    integral.build(lplane, ww, wh);
+                    if suppress {
+                        l8.resize(lplane.len(), 0.0);
+                        grey_levels(lplane, l8);
+                        edge_px.resize(ww * wh, 0);
+                        canny(l8, ww, wh, low, high, canny_sc, edge_px);
+                        edges.build(edge_px, ww, wh);
+                    }
+                },
+                || {
+                    if !ents.is_empty() {
+                        quant.resize(ww * wh, 0);
+                        quantize(lplane, 0.0, 100.0, levels, quant);
+                    }
+                },
+            );
         }
         self.two_stage_planes(frame, c);
-        self.chip_stats(c);
+        self.bands(c, cw, (ww, wh), nx as usize);
         Ok(&self.grid)
     }
 
@@ -408,6 +350,7 @@ impl FeatureExtractor {
         let gray = image::imageops::grayscale(frame);
         let fw = frame.width() as usize;
         for p in self.simple.iter_mut() {
+            p.values.resize(c.area(), 0.0);
             match p.image {
                 FeatureImage::Bright => {
                     let mut eq = gray.clone();
@@ -427,119 +370,269 @@ impl FeatureExtractor {
         }
     }
 
-    /// Fills `grid.features` from the planes (all laid out over the chips' area `c`).
-    fn chip_stats(&mut self, c: Rect) {
-        let cw = c.width();
+    /// The texture images and chip statistics, one band (row of chips) at a time, so that a
+    /// band's texture values are still in cache when its chips' statistics read them. Bands
+    /// are split into contiguous runs, one per rayon worker. `c` is the chips' area in frame
+    /// coordinates, `cw` in work-rectangle coordinates; `nx` chips per band.
+    fn bands(&mut self, c: Rect, cw: Rect, (ww, wh): (usize, usize), nx: usize) {
         let nf = self.config.n_features();
-        let specs = self.config.specs();
-        let refs = &self.refs;
-        let (simple, stds, ents) = (&self.simple, &self.stds, &self.ents);
-        let ChipGrid { boxes, features } = &mut self.grid;
+        let cs = self.config.chip_size() as usize;
+        let n_bands = cw.height() / cs;
+        if nx == 0 || n_bands == 0 {
+            return;
+        }
+        let workers = rayon::current_num_threads().clamp(1, n_bands);
+        let per_worker = n_bands.div_ceil(workers);
+        if self.band_scratch.len() < workers {
+            self.band_scratch.resize_with(workers, BandScratch::default);
+        }
+        let suppress = self.config.suppress_edges();
+        let levels = self.config.entropy_levels() as usize;
+        let Self {
+            config,
+            refs,
+            simple,
+            stds,
+            ents,
+            lab,
+            integral,
+            edges,
+            quant,
+            grid,
+            band_scratch,
+            ..
+        } = self;
+        let specs = config.specs();
+        let ChipGrid { boxes, features } = grid;
         let Some(rows) = features.as_slice_mut() else {
             return;
         };
-        rows.par_chunks_mut(nf).zip(boxes.par_iter()).for_each_init(
-            Vec::new,
-            |buf: &mut Vec<f64>, (row, b)| {
-                let ox = b.x as usize - c.x0;
-                let oy = b.y as usize - c.y0;
-                let (bw, bh) = (b.w as usize, b.h as usize);
-                for (k, spec) in specs.iter().enumerate() {
-                    let (values, mask): (&[f64], Option<&[bool]>) = match refs[k] {
-                        PlaneRef::Simple(i) => (&simple[i].values, None),
-                        PlaneRef::Std(i) => (&stds[i].values, Some(&stds[i].suppressed)),
-                        PlaneRef::Ent(i) => (&ents[i].values, None),
+        let cwid = cw.width();
+        rows.par_chunks_mut(per_worker * nx * nf)
+            .zip(boxes.par_chunks(per_worker * nx))
+            .zip(band_scratch.par_iter_mut())
+            .enumerate()
+            .for_each(|(t, ((rows, boxes), sc))| {
+                sc.std_values.resize_with(stds.len(), Vec::new);
+                sc.suppressed.resize_with(stds.len(), Vec::new);
+                sc.ent_values.resize_with(ents.len(), Vec::new);
+                sc.ent_scratch.resize_with(ents.len(), EntropyScratch::new);
+                for (jj, (rows, boxes)) in
+                    rows.chunks_mut(nx * nf).zip(boxes.chunks(nx)).enumerate()
+                {
+                    let j = t * per_worker + jj;
+                    let band = Rect {
+                        x0: cw.x0,
+                        x1: cw.x1,
+                        y0: cw.y0 + j * cs,
+                        y1: cw.y0 + (j + 1) * cs,
                     };
-                    let rows = (oy..oy + bh).map(|y| y * cw + ox..y * cw + ox + bw);
-                    if spec.stat != ChipStat::Median {
-                        // mean / std straight from the planes, no copy
-                        if let Some(v) = moments(values, mask, rows.clone(), spec.stat) {
-                            row[k] = v as f32;
-                            continue;
-                        }
-                        // every pixel suppressed: fall back to all pixels
-                        if let Some(v) = moments(values, None, rows, spec.stat) {
-                            row[k] = v as f32;
-                        }
-                        continue;
-                    }
-                    buf.clear();
-                    for rr in rows.clone() {
-                        match mask {
-                            Some(mk) => buf.extend(
-                                values[rr.clone()]
-                                    .iter()
-                                    .zip(&mk[rr])
-                                    .filter(|(_, &m)| !m)
-                                    .map(|(v, _)| *v),
-                            ),
-                            None => buf.extend_from_slice(&values[rr]),
+                    let area = band.area();
+                    for (k, p) in stds.iter().enumerate() {
+                        let v = &mut sc.std_values[k];
+                        v.resize(area, 0.0);
+                        integral.std_into(p.rx, p.ry, band, v);
+                        let m = &mut sc.suppressed[k];
+                        m.resize(area, false);
+                        if suppress {
+                            edges.any_into(p.rx, p.ry, band, m);
+                        } else {
+                            m.iter_mut().for_each(|s| *s = false);
                         }
                     }
-                    if buf.is_empty() {
-                        // every pixel suppressed: fall back to all pixels
-                        for rr in rows {
-                            buf.extend_from_slice(&values[rr]);
+                    for (k, p) in ents.iter().enumerate() {
+                        let v = &mut sc.ent_values[k];
+                        v.resize(area, 0.0);
+                        let plane = QuantPlane {
+                            q: quant,
+                            w: ww,
+                            h: wh,
+                            levels,
+                        };
+                        local_entropy(plane, p.r, band, &mut sc.ent_scratch[k], v);
+                    }
+                    for (row, b) in rows.chunks_mut(nf).zip(boxes) {
+                        // the chip's column in the chips' area, and its first row
+                        let ox = b.x as usize - c.x0;
+                        let oy = b.y as usize - c.y0;
+                        let (bw, bh) = (b.w as usize, b.h as usize);
+                        for (k, spec) in specs.iter().enumerate() {
+                            // the plane, its row stride, and the index of the chip's first pixel
+                            let (values, mask, base, stride): (
+                                &[f64],
+                                Option<&[bool]>,
+                                usize,
+                                usize,
+                            ) = match refs[k] {
+                                PlaneRef::Simple(i) => match simple[i].image {
+                                    FeatureImage::L | FeatureImage::A | FeatureImage::B => {
+                                        let plane = match simple[i].image {
+                                            FeatureImage::L => &lab[0],
+                                            FeatureImage::A => &lab[1],
+                                            _ => &lab[2],
+                                        };
+                                        (plane, None, (oy + cw.y0) * ww + cw.x0 + ox, ww)
+                                    }
+                                    _ => (&simple[i].values, None, oy * cwid + ox, cwid),
+                                },
+                                PlaneRef::Std(i) => {
+                                    (&sc.std_values[i], Some(&sc.suppressed[i][..]), ox, cwid)
+                                }
+                                PlaneRef::Ent(i) => (&sc.ent_values[i], None, ox, cwid),
+                            };
+                            let rows = (0..bh).map(|y| base + y * stride..base + y * stride + bw);
+                            row[k] = chip_stat(values, mask, rows, spec.stat, &mut sc.buf) as f32;
                         }
                     }
-                    row[k] = stat(buf, spec.stat) as f32;
                 }
-            },
-        );
+            });
     }
+}
+
+/// The statistic `s` of the values of `values` in the index ranges `rows`, leaving out those
+/// whose `mask` entry is true; when every value is masked, of all of them. `buf` is scratch.
+fn chip_stat(
+    values: &[f64],
+    mask: Option<&[bool]>,
+    rows: impl Iterator<Item = std::ops::Range<usize>> + Clone,
+    s: ChipStat,
+    buf: &mut Vec<f64>,
+) -> f64 {
+    if s != ChipStat::Median {
+        // mean / std straight from the plane, no copy
+        return moments(values, mask, rows.clone(), s)
+            .or_else(|| moments(values, None, rows, s))
+            .unwrap_or(0.0);
+    }
+    buf.clear();
+    for rr in rows.clone() {
+        match mask {
+            Some(mk) => buf.extend(
+                values[rr.clone()]
+                    .iter()
+                    .zip(&mk[rr])
+                    .filter(|(_, &m)| !m)
+                    .map(|(v, _)| *v),
+            ),
+            None => buf.extend_from_slice(&values[rr]),
+        }
+    }
+    if buf.is_empty() {
+        for rr in rows {
+            buf.extend_from_slice(&values[rr]);
+        }
+    }
+    if buf.is_empty() {
+        return 0.0;
+    }
+    stat(buf, s)
+}
+
+/// Per-worker buffers for the bands: the band's texture images and scratch.
+#[derive(Debug, Default)]
+struct BandScratch {
+    std_values: Vec<Vec<f64>>,
+    suppressed: Vec<Vec<bool>>,
+    ent_values: Vec<Vec<f64>>,
+    ent_scratch: Vec<EntropyScratch>,
+    buf: Vec<f64>,
+}
+
+/// 8-bit grey levels `round(2.55 L*)` of an L* plane, as f32 (Canny's input). Rounds half up
+/// by truncation (values are >= 0): `f64::round` is a libm call on baseline x86-64.
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+#[allow(clippy::manual_clamp)] // `clamp` keeps NaN; `max` maps it to 0, which the cast needs
+fn grey_levels(l: &[f64], out: &mut [f32]) {
+    for (o, &v) in out.iter_mut().zip(l) {
+        // `max` maps NaN to 0 (as `clamp(..) as u8` did), so the value is in 0.5..=255.5
+        let g = (v * 2.55).max(0.0).min(255.0) + 0.5;
+        // SAFETY: `g` is finite and within 0.5..=255.5, so it fits an i32 (no saturation
+        // needed, which lets this vectorise)
+        *o = unsafe { g.to_int_unchecked::<i32>() } as u8 as f32;
+    }
+}
+
+/// Accumulator lanes of [`moments`]: independent sums, so the additions vectorise and do not
+/// wait on each other.
+const LANES: usize = 8;
+
+/// `sum_i f(v_i)` over the unmasked values of the rows into `LANES` lane sums.
+#[inline(always)]
+fn lane_sums(
+    values: &[f64],
+    mask: Option<&[bool]>,
+    rows: impl Iterator<Item = std::ops::Range<usize>>,
+    f: impl Fn(f64) -> f64,
+) -> [f64; LANES] {
+    let mut acc = [0.0f64; LANES];
+    for rr in rows {
+        let v = &values[rr.clone()];
+        match mask {
+            Some(mk) => {
+                // a suppressed value adds exactly 0
+                let m = &mk[rr];
+                let (mut vc, mut mc) = (v.chunks_exact(LANES), m.chunks_exact(LANES));
+                for (v8, m8) in (&mut vc).zip(&mut mc) {
+                    for ((a, &x), &mm) in acc.iter_mut().zip(v8).zip(m8) {
+                        // branch-free: a suppressed value adds exactly 0 (values are finite)
+                        *a += f(x) * f64::from(u8::from(!mm));
+                    }
+                }
+                for (k, (&x, &mm)) in vc.remainder().iter().zip(mc.remainder()).enumerate() {
+                    acc[k] += f(x) * f64::from(u8::from(!mm));
+                }
+            }
+            None => {
+                let mut vc = v.chunks_exact(LANES);
+                for v8 in &mut vc {
+                    for (a, &x) in acc.iter_mut().zip(v8) {
+                        *a += f(x);
+                    }
+                }
+                for (k, &x) in vc.remainder().iter().enumerate() {
+                    acc[k] += f(x);
+                }
+            }
+        }
+    }
+    acc
+}
+
+/// The lanes added in a fixed order.
+fn total(acc: [f64; LANES]) -> f64 {
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
 }
 
 /// Mean or population std (two passes) of the values of `values` in the index ranges `rows`,
 /// leaving out those whose `mask` entry is true; `None` if no value is left (or for median).
+/// Compiled for AVX2 too, chosen at run time (the same operations, so the same values).
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 fn moments(
     values: &[f64],
     mask: Option<&[bool]>,
     rows: impl Iterator<Item = std::ops::Range<usize>> + Clone,
     s: ChipStat,
 ) -> Option<f64> {
-    let (mut sum, mut n) = (0.0f64, 0usize);
-    for rr in rows.clone() {
-        match mask {
-            Some(mk) => {
-                // branch-free: a suppressed value adds exactly 0 (values are finite)
-                for (v, &m) in values[rr.clone()].iter().zip(&mk[rr]) {
-                    let keep = !m as u8;
-                    sum += v * keep as f64;
-                    n += keep as usize;
-                }
-            }
-            None => {
-                sum += values[rr.clone()].iter().sum::<f64>();
-                n += rr.len();
-            }
-        }
+    if s == ChipStat::Median {
+        return None;
     }
+    let n = match mask {
+        Some(mk) => rows
+            .clone()
+            .map(|rr| mk[rr].iter().filter(|&&m| !m).count())
+            .sum::<usize>(),
+        None => rows.clone().map(|rr| rr.len()).sum(),
+    };
     if n == 0 {
         return None;
     }
-    let mean = sum / n as f64;
+    let mean = total(lane_sums(values, mask, rows.clone(), |v| v)) / n as f64;
     match s {
-        ChipStat::Mean => Some(mean),
         ChipStat::Std => {
-            let mut ss = 0.0f64;
-            for rr in rows {
-                match mask {
-                    Some(mk) => {
-                        for (v, &m) in values[rr.clone()].iter().zip(&mk[rr]) {
-                            ss += (v - mean) * (v - mean) * (!m as u8) as f64;
-                        }
-                    }
-                    None => {
-                        ss += values[rr]
-                            .iter()
-                            .map(|v| (v - mean) * (v - mean))
-                            .sum::<f64>();
-                    }
-                }
-            }
+            let ss = total(lane_sums(values, mask, rows, |v| (v - mean) * (v - mean)));
             Some((ss / n as f64).sqrt())
         }
-        ChipStat::Median => None,
+        _ => Some(mean),
     }
 }
 

@@ -69,20 +69,31 @@ impl Integral {
             return;
         }
         let c = plane.iter().sum::<f64>() / (w * h) as f64;
-        for y in 0..h {
-            let (prev1, cur1) = self.s1.split_at_mut((y + 1) * stride);
-            let (prev2, cur2) = self.s2.split_at_mut((y + 1) * stride);
-            let prev1 = &prev1[y * stride..];
-            let prev2 = &prev2[y * stride..];
-            let row = &plane[y * w..(y + 1) * w];
-            let (mut r1, mut r2) = (0.0f64, 0.0f64);
+        // Rows in groups of four, walked together column by column: each entry is
+        // `above + running row sum` as in a row-by-row scan (the same values), but the four
+        // rows' running sums are independent chains, so they do not wait on each other.
+        const G: usize = 4;
+        let mut y = 0;
+        while y < h {
+            let g = (h - y).min(G);
+            let (above1, below1) = self.s1.split_at_mut((y + 1) * stride);
+            let (above2, below2) = self.s2.split_at_mut((y + 1) * stride);
+            let (top1, top2) = (&above1[y * stride..], &above2[y * stride..]);
+            let rows = &plane[y * w..(y + g) * w];
+            let (mut r1, mut r2) = ([0.0f64; G], [0.0f64; G]);
             for x in 0..w {
-                let v = row[x] - c;
-                r1 += v;
-                r2 += v * v;
-                cur1[x + 1] = prev1[x + 1] + r1;
-                cur2[x + 1] = prev2[x + 1] + r2;
+                let (mut a1, mut a2) = (top1[x + 1], top2[x + 1]);
+                for k in 0..g {
+                    let v = rows[k * w + x] - c;
+                    r1[k] += v;
+                    r2[k] += v * v;
+                    a1 += r1[k];
+                    a2 += r2[k];
+                    below1[k * stride + x + 1] = a1;
+                    below2[k * stride + x + 1] = a2;
+                }
             }
+            y += g;
         }
     }
 
@@ -131,24 +142,35 @@ impl Integral {
                 }
                 let n = hi - lo;
                 if n > 0 {
-                    let inv_n = inv_nx_in * inv_ny;
                     let (m, p) = (lo - rx, lo + rx + 1);
-                    let it = b1[p..p + n]
-                        .iter()
-                        .zip(&b1[m..m + n])
-                        .zip(a1[p..p + n].iter().zip(&a1[m..m + n]))
-                        .zip(b2[p..p + n].iter().zip(&b2[m..m + n]))
-                        .zip(a2[p..p + n].iter().zip(&a2[m..m + n]));
-                    for (o, ((((b1b, b1a), (a1b, a1a)), (b2b, b2a)), (a2b, a2a))) in
-                        orow[lo - rect.x0..hi - rect.x0].iter_mut().zip(it)
-                    {
-                        let t1 = b1b - b1a - a1b + a1a;
-                        let t2 = b2b - b2a - a2b + a2a;
-                        let var = (t2 - t1 * t1 * inv_n) * inv_n;
-                        *o = var.max(0.0).sqrt();
-                    }
+                    std_interior(
+                        [&a1[m..m + n], &a1[p..p + n], &b1[m..m + n], &b1[p..p + n]],
+                        [&a2[m..m + n], &a2[p..p + n], &b2[m..m + n], &b2[p..p + n]],
+                        inv_nx_in * inv_ny,
+                        &mut orow[lo - rect.x0..hi - rect.x0],
+                    );
                 }
             });
+    }
+}
+
+/// The std of windows whose corners in the two integral images are `s1 = [top-left,
+/// top-right, bottom-left, bottom-right]` (and `s2` likewise), `inv_n` one over the window's
+/// pixel count; compiled for AVX2 too, chosen at run time (the same operations, so the same
+/// values).
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn std_interior(s1: [&[f64]; 4], s2: [&[f64]; 4], inv_n: f64, out: &mut [f64]) {
+    let it = s1[3]
+        .iter()
+        .zip(s1[2])
+        .zip(s1[1].iter().zip(s1[0]))
+        .zip(s2[3].iter().zip(s2[2]))
+        .zip(s2[1].iter().zip(s2[0]));
+    for (o, ((((b1b, b1a), (a1b, a1a)), (b2b, b2a)), (a2b, a2a))) in out.iter_mut().zip(it) {
+        let t1 = b1b - b1a - a1b + a1a;
+        let t2 = b2b - b2a - a2b + a2a;
+        let var = (t2 - t1 * t1 * inv_n) * inv_n;
+        *o = var.max(0.0).sqrt();
     }
 }
 
@@ -213,27 +235,37 @@ impl MaskIntegral {
             if n > 0 {
                 // interior: contiguous slices (vectorises); the sum wraps the same way
                 let (m, p) = (lo - rx, lo + rx + 1);
-                let it = b[p..p + n]
-                    .iter()
-                    .zip(&a[m..m + n])
-                    .zip(b[m..m + n].iter().zip(&a[p..p + n]));
-                for (o, ((&bb, &aa), (&ba, &ab))) in
-                    orow[lo - rect.x0..hi - rect.x0].iter_mut().zip(it)
-                {
-                    *o = bb.wrapping_add(aa).wrapping_sub(ba).wrapping_sub(ab) > 0;
-                }
+                any_interior(
+                    [&a[m..m + n], &a[p..p + n], &b[m..m + n], &b[p..p + n]],
+                    &mut orow[lo - rect.x0..hi - rect.x0],
+                );
             }
         }
     }
 }
 
+/// Whether the window whose corners in the mask's integral image are `s = [top-left,
+/// top-right, bottom-left, bottom-right]` counts a marked pixel; compiled for AVX2 too.
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn any_interior(s: [&[u32]; 4], out: &mut [bool]) {
+    let it = s[3].iter().zip(s[0]).zip(s[2].iter().zip(s[1]));
+    for (o, ((&bb, &aa), (&ba, &ab))) in out.iter_mut().zip(it) {
+        *o = bb.wrapping_add(aa).wrapping_sub(ba).wrapping_sub(ab) > 0;
+    }
+}
+
 /// Quantises values in `[lo, hi]` to `levels` equal bins `0..levels` (values outside clamp to
 /// the end bins): `bin = floor((v - lo) / (hi - lo) * levels)`, capped at `levels - 1`.
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 pub fn quantize(plane: &[f64], lo: f64, hi: f64, levels: usize, out: &mut [u8]) {
     let scale = levels as f64 / (hi - lo);
     let top = (levels - 1) as f64;
     for (o, &v) in out.iter_mut().zip(plane) {
-        *o = ((v - lo) * scale).clamp(0.0, top) as u8;
+        // `max` maps NaN to 0 (as `clamp(..) as u8` did), so the value is in 0..=top
+        let b = ((v - lo) * scale).max(0.0).min(top);
+        // SAFETY: `b` is finite and within 0..=255, so it fits an i32 (no saturation needed,
+        // which lets this vectorise)
+        *o = unsafe { b.to_int_unchecked::<i32>() } as u8;
     }
 }
 
@@ -558,6 +590,7 @@ impl CannyScratch {
 /// direction sectors come from tangent comparisons instead of `atan2` in degrees, which can
 /// disagree for gradients within float rounding of a sector boundary. Input values should be
 /// integers in 0..=255 (an 8-bit image as f32) for the result to match imageproc.
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 pub fn canny(
     img: &[f32],
     w: usize,
