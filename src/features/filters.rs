@@ -69,28 +69,45 @@ impl Integral {
             return;
         }
         let c = plane.iter().sum::<f64>() / (w * h) as f64;
-        // Rows in groups of four, walked together column by column: each entry is
-        // `above + running row sum` as in a row-by-row scan (the same values), but the four
-        // rows' running sums are independent chains, so they do not wait on each other.
-        const G: usize = 4;
+        // Each row's running sums first (four rows walked together, so their chains of
+        // additions do not wait on each other), then the row above added in (vectorises):
+        // entry `(y + 1, x + 1)` is `above + running row sum`, the same value as one scan.
         let mut y = 0;
         while y < h {
-            let g = (h - y).min(G);
-            let (above1, below1) = self.s1.split_at_mut((y + 1) * stride);
-            let (above2, below2) = self.s2.split_at_mut((y + 1) * stride);
-            let (top1, top2) = (&above1[y * stride..], &above2[y * stride..]);
+            let g = (h - y).min(4);
+            let (_, below1) = self.s1.split_at_mut((y + 1) * stride);
+            let (_, below2) = self.s2.split_at_mut((y + 1) * stride);
             let rows = &plane[y * w..(y + g) * w];
-            let (mut r1, mut r2) = ([0.0f64; G], [0.0f64; G]);
-            for x in 0..w {
-                let (mut a1, mut a2) = (top1[x + 1], top2[x + 1]);
+            if g == 4 {
+                let (mut r1, mut r2) = ([0.0f64; 4], [0.0f64; 4]);
+                for x in 0..w {
+                    for k in 0..4 {
+                        let v = rows[k * w + x] - c;
+                        r1[k] += v;
+                        r2[k] += v * v;
+                        below1[k * stride + x + 1] = r1[k];
+                        below2[k * stride + x + 1] = r2[k];
+                    }
+                }
+            } else {
                 for k in 0..g {
-                    let v = rows[k * w + x] - c;
-                    r1[k] += v;
-                    r2[k] += v * v;
-                    a1 += r1[k];
-                    a2 += r2[k];
-                    below1[k * stride + x + 1] = a1;
-                    below2[k * stride + x + 1] = a2;
+                    let (mut r1, mut r2) = (0.0f64, 0.0f64);
+                    for x in 0..w {
+                        let v = rows[k * w + x] - c;
+                        r1 += v;
+                        r2 += v * v;
+                        below1[k * stride + x + 1] = r1;
+                        below2[k * stride + x + 1] = r2;
+                    }
+                }
+            }
+            for yy in y..y + g {
+                for s in [&mut self.s1, &mut self.s2] {
+                    let (above, cur) = s.split_at_mut((yy + 1) * stride);
+                    let above = &above[yy * stride..];
+                    for (c, a) in cur[1..stride].iter_mut().zip(&above[1..stride]) {
+                        *c = *a + *c;
+                    }
                 }
             }
             y += g;
@@ -203,10 +220,16 @@ impl MaskIntegral {
         self.s.clear();
         self.s.resize(stride * (h + 1), 0);
         for y in 0..h {
+            // the row's running count, then the row above added in (vectorises)
+            let (above, cur) = self.s.split_at_mut((y + 1) * stride);
+            let above = &above[y * stride..];
             let mut run = 0u32;
-            for x in 0..w {
-                run += (mask[y * w + x] != 0) as u32;
-                self.s[(y + 1) * stride + x + 1] = self.s[y * stride + x + 1] + run;
+            for (c, &m) in cur[1..stride].iter_mut().zip(&mask[y * w..(y + 1) * w]) {
+                run += (m != 0) as u32;
+                *c = run;
+            }
+            for (c, a) in cur[1..stride].iter_mut().zip(&above[1..stride]) {
+                *c += *a;
             }
         }
     }
@@ -617,18 +640,9 @@ pub fn canny(
     }
     let ks: f32 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= ks);
-    // imageproc's f32 -> u8 clamp: truncation
-    let to_u8 = |v: f32| {
-        if v < 255.0 {
-            if v > 0.0 {
-                (v as u8) as f32
-            } else {
-                0.0
-            }
-        } else {
-            255.0
-        }
-    };
+    // imageproc's f32 -> u8 clamp: truncation (the blurred values are never NaN), written
+    // branch-free so that it vectorises
+    let to_u8 = |v: f32| v.clamp(0.0, 255.0).trunc();
     let n = w * h;
     // every element of these is overwritten below (thin: interior by NMS, frame zeroed here)
     for b in [
@@ -731,56 +745,104 @@ pub fn canny(
             mr[x] = (gx * gx + gy * gy).sqrt();
         }
     }
-    // non-maximum suppression
-    const TAN_22_5: f32 = 0.414_213_57;
-    const TAN_67_5: f32 = 2.414_213_6;
+    // non-maximum suppression, row by row over shifted slices and branch-free (vectorises):
+    // the same comparisons as imageproc's, the neighbour pair chosen by select
     let m = &sc.mag;
     for y in 1..h - 1 {
-        for x in 1..w - 1 {
-            let i = y * w + x;
-            let g = m[i];
-            sc.thin[i] = 0.0;
-            if g < low {
-                continue; // can never become an edge
-            }
-            let (gx, gy) = (sc.gx[i], sc.gy[i]);
-            let (ax, ay) = (gx.abs(), gy.abs());
-            let (c1, c2) = if ay < TAN_22_5 * ax {
-                (m[i - 1], m[i + 1])
-            } else if ay >= TAN_67_5 * ax {
-                (m[i - w], m[i + w])
-            } else if (gx > 0.0) == (gy > 0.0) {
-                (m[i + w + 1], m[i - w - 1])
-            } else {
-                (m[i + w - 1], m[i - w + 1])
-            };
-            if g >= c1 && g >= c2 {
-                sc.thin[i] = g;
-            }
-        }
+        let n = w - 2;
+        let (up, mid, down) = (
+            &m[(y - 1) * w..y * w],
+            &m[y * w..(y + 1) * w],
+            &m[(y + 1) * w..(y + 2) * w],
+        );
+        nms_row(
+            [&up[..n], &up[1..n + 1], &up[2..n + 2]],
+            [&mid[..n], &mid[1..n + 1], &mid[2..n + 2]],
+            [&down[..n], &down[1..n + 1], &down[2..n + 2]],
+            (
+                &sc.gx[y * w + 1..y * w + 1 + n],
+                &sc.gy[y * w + 1..y * w + 1 + n],
+            ),
+            low,
+            &mut sc.thin[y * w + 1..y * w + 1 + n],
+        );
     }
     // hysteresis
     let t = &sc.thin;
     let stack = &mut sc.stack;
     stack.clear();
     for y in 1..h - 1 {
-        for x in 1..w - 1 {
-            let i = y * w + x;
-            if t[i] >= high && out[i] == 0 {
-                out[i] = 1;
-                stack.push(i);
-                while let Some(j) = stack.pop() {
-                    // imageproc's neighbour set (it leaves out the pixels above and above-right)
-                    for nb in [j + 1, j + w + 1, j + w, j - w - 1, j - 1, j + w - 1] {
-                        // the one-pixel frame of `thin` is 0, so neighbours stay in the image
-                        if t[nb] >= low && t[nb] > 0.0 && out[nb] == 0 {
-                            out[nb] = 1;
-                            stack.push(nb);
+        // runs of 16 pixels that hold no strong edge are skipped (checked branch-free)
+        for x0 in (1..w - 1).step_by(16) {
+            let x1 = (x0 + 16).min(w - 1);
+            if !t[y * w + x0..y * w + x1]
+                .iter()
+                .fold(false, |a, &v| a | (v >= high))
+            {
+                continue;
+            }
+            for x in x0..x1 {
+                let i = y * w + x;
+                if t[i] >= high && out[i] == 0 {
+                    out[i] = 1;
+                    stack.push(i);
+                    while let Some(j) = stack.pop() {
+                        // imageproc's neighbour set (it leaves out the pixels above and above-right)
+                        for nb in [j + 1, j + w + 1, j + w, j - w - 1, j - 1, j + w - 1] {
+                            // the one-pixel frame of `thin` is 0, so neighbours stay in the image
+                            if t[nb] >= low && t[nb] > 0.0 && out[nb] == 0 {
+                                out[nb] = 1;
+                                stack.push(nb);
+                            }
                         }
                     }
                 }
             }
         }
+    }
+}
+
+/// Non-maximum suppression of one row: `up`, `mid`, `down` are the magnitude rows above, at
+/// and below, each as the slices starting one left of, at and one right of the output pixels;
+/// `g` the gradients at the output pixels. A pixel keeps its magnitude if it is at least
+/// `low` and at least both neighbours across its gradient direction (quantised to 0, 45, 90
+/// or 135 degrees), else 0.
+#[inline(always)]
+fn nms_row(
+    up: [&[f32]; 3],
+    mid: [&[f32]; 3],
+    down: [&[f32]; 3],
+    (gx, gy): (&[f32], &[f32]),
+    low: f32,
+    out: &mut [f32],
+) {
+    const TAN_22_5: f32 = 0.414_213_57;
+    const TAN_67_5: f32 = 2.414_213_6;
+    let n = out.len();
+    let (ul, uc, ur) = (&up[0][..n], &up[1][..n], &up[2][..n]);
+    let (ml, mc, mr) = (&mid[0][..n], &mid[1][..n], &mid[2][..n]);
+    let (dl, dc, dr) = (&down[0][..n], &down[1][..n], &down[2][..n]);
+    let (gx, gy) = (&gx[..n], &gy[..n]);
+    for i in 0..n {
+        let g = mc[i];
+        let (x, y) = (gx[i], gy[i]);
+        let (ax, ay) = (x.abs(), y.abs());
+        let horizontal = ay < TAN_22_5 * ax;
+        let vertical = ay >= TAN_67_5 * ax;
+        let same_sign = (x > 0.0) == (y > 0.0);
+        // diagonal neighbours: down-right and up-left, or down-left and up-right
+        let (d1, d2) = if same_sign {
+            (dr[i], ul[i])
+        } else {
+            (dl[i], ur[i])
+        };
+        let (v1, v2) = if vertical { (uc[i], dc[i]) } else { (d1, d2) };
+        let (c1, c2) = if horizontal { (ml[i], mr[i]) } else { (v1, v2) };
+        out[i] = if g >= low && g >= c1 && g >= c2 {
+            g
+        } else {
+            0.0
+        };
     }
 }
 
