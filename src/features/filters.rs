@@ -68,7 +68,7 @@ impl Integral {
         if w == 0 || h == 0 {
             return;
         }
-        let c = plane.iter().sum::<f64>() / (w * h) as f64;
+        let c = lane_sum(plane) / (w * h) as f64;
         // Each row's running sums first (four rows walked together, so their chains of
         // additions do not wait on each other), then the row above added in (vectorises):
         // entry `(y + 1, x + 1)` is `above + running row sum`, the same value as one scan.
@@ -189,6 +189,22 @@ fn std_interior(s1: [&[f64]; 4], s2: [&[f64]; 4], inv_n: f64, out: &mut [f64]) {
         let var = (t2 - t1 * t1 * inv_n) * inv_n;
         *o = var.max(0.0).sqrt();
     }
+}
+
+/// The sum of `v` in eight lanes (independent chains of additions, which vectorise), added in
+/// a fixed order.
+pub(crate) fn lane_sum(v: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let mut chunks = v.chunks_exact(8);
+    for c in &mut chunks {
+        for (a, x) in acc.iter_mut().zip(c) {
+            *a += x;
+        }
+    }
+    for (a, x) in acc.iter_mut().zip(chunks.remainder()) {
+        *a += x;
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
 }
 
 /// The columns `lo..hi` of `rect` whose `(2r+1)`-wide window lies inside `0..w` (empty when
