@@ -629,7 +629,6 @@ impl CannyScratch {
 /// direction sectors come from tangent comparisons instead of `atan2` in degrees, which can
 /// disagree for gradients within float rounding of a sector boundary. Input values should be
 /// integers in 0..=255 (an 8-bit image as f32) for the result to match imageproc.
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 pub fn canny(
     img: &[f32],
     w: usize,
@@ -644,8 +643,8 @@ pub fn canny(
         return;
     }
     const SIGMA: f32 = 1.4;
-    const R: usize = 3; // ceil(2 sigma)
-                        // imageproc's kernel, computed the same way
+    const R: usize = CANNY_R; // ceil(2 sigma)
+                              // imageproc's kernel, computed the same way
     let mut k = [0.0f32; 2 * R + 1];
     for i in 0..=R {
         let x = i as f32;
@@ -656,9 +655,6 @@ pub fn canny(
     }
     let ks: f32 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= ks);
-    // imageproc's f32 -> u8 clamp: truncation (the blurred values are never NaN), written
-    // branch-free so that it vectorises
-    let to_u8 = |v: f32| v.clamp(0.0, 255.0).trunc();
     let n = w * h;
     // every element of these is overwritten below (thin: interior by NMS, frame zeroed here)
     for b in [
@@ -677,112 +673,67 @@ pub fn canny(
         sc.thin[y * w] = 0.0;
         sc.thin[y * w + w - 1] = 0.0;
     }
-    // horizontal blur; the interior as shifted slices (vectorises), each sum taken in the
-    // same order as imageproc's, so the values are bit-identical
-    for y in 0..h {
-        let row = &img[y * w..(y + 1) * w];
-        let o = &mut sc.tmp[y * w..(y + 1) * w];
-        let edge = |x: usize| {
-            let mut acc = 0.0f32;
-            for (j, kv) in k.iter().enumerate() {
-                acc += kv * row[(x + j).saturating_sub(R).min(w - 1)];
-            }
-            to_u8(acc)
-        };
-        if w > 2 * R {
-            let inner = &mut o[R..w - R];
-            inner.iter_mut().for_each(|v| *v = 0.0);
-            for (j, kv) in k.iter().enumerate() {
-                for (ov, v) in inner.iter_mut().zip(&row[j..j + w - 2 * R]) {
-                    *ov += kv * v;
-                }
-            }
-            inner.iter_mut().for_each(|v| *v = to_u8(*v));
-            for (x, ov) in o.iter_mut().enumerate().take(R) {
-                *ov = edge(x);
-            }
-            for (x, ov) in o.iter_mut().enumerate().skip(w - R) {
-                *ov = edge(x);
-            }
-        } else {
-            for (x, ov) in o.iter_mut().enumerate() {
-                *ov = edge(x);
-            }
-        }
-    }
+    // Each stage runs its rows in parallel (rows of at least 16 per job); the row functions
+    // are compiled for AVX2 too and chosen at run time.
+    const ROWS: usize = 16;
+    // horizontal blur
+    sc.tmp
+        .par_chunks_mut(w)
+        .with_min_len(ROWS)
+        .enumerate()
+        .for_each(|(y, o)| blur_h_row(&img[y * w..(y + 1) * w], &k, o));
     // vertical blur
-    for y in 0..h {
-        let o = &mut sc.blur[y * w..(y + 1) * w];
-        o.iter_mut().for_each(|v| *v = 0.0);
-        for (j, kv) in k.iter().enumerate() {
-            let yy = (y + j).saturating_sub(R).min(h - 1);
-            let src = &sc.tmp[yy * w..(yy + 1) * w];
-            for (ov, sv) in o.iter_mut().zip(src) {
-                *ov += sv * kv;
-            }
-        }
-        o.iter_mut().for_each(|v| *v = to_u8(*v));
-    }
-    // Sobel (borders clamped) and magnitude. gx, gy are integers <= 1020 in magnitude, so
-    // sqrt(gx^2 + gy^2) is exact to f32 rounding, as imageproc's hypot.
+    let tmp = &sc.tmp;
+    sc.blur
+        .par_chunks_mut(w)
+        .with_min_len(ROWS)
+        .enumerate()
+        .for_each(|(y, o)| {
+            let src: [&[f32]; 2 * R + 1] = std::array::from_fn(|j| {
+                let yy = (y + j).saturating_sub(R).min(h - 1);
+                &tmp[yy * w..(yy + 1) * w]
+            });
+            blur_v_row(src, &k, o);
+        });
+    // Sobel (borders clamped) and magnitude
     let b = &sc.blur;
-    for y in 0..h {
-        let ym = y.saturating_sub(1) * w;
-        let yc = y * w;
-        let yp = (y + 1).min(h - 1) * w;
-        let sobel = |x: usize, xm: usize, xp: usize| {
-            let gx = (b[ym + xp] - b[ym + xm])
-                + 2.0 * (b[yc + xp] - b[yc + xm])
-                + (b[yp + xp] - b[yp + xm]);
-            let gy = (b[yp + xm] - b[ym + xm])
-                + 2.0 * (b[yp + x] - b[ym + x])
-                + (b[yp + xp] - b[ym + xp]);
-            (gx, gy)
-        };
-        let (gxr, gyr, mr) = (
-            &mut sc.gx[yc..yc + w],
-            &mut sc.gy[yc..yc + w],
-            &mut sc.mag[yc..yc + w],
-        );
-        // interior: no clamping, slices walked in step (vectorises)
-        let (rm, rc, rp) = (&b[ym..ym + w], &b[yc..yc + w], &b[yp..yp + w]);
-        for x in 1..w - 1 {
-            let gx =
-                (rm[x + 1] - rm[x - 1]) + 2.0 * (rc[x + 1] - rc[x - 1]) + (rp[x + 1] - rp[x - 1]);
-            let gy = (rp[x - 1] - rm[x - 1]) + 2.0 * (rp[x] - rm[x]) + (rp[x + 1] - rm[x + 1]);
-            gxr[x] = gx;
-            gyr[x] = gy;
-            mr[x] = (gx * gx + gy * gy).sqrt();
-        }
-        for x in [0, w - 1] {
-            let (gx, gy) = sobel(x, x.saturating_sub(1), (x + 1).min(w - 1));
-            gxr[x] = gx;
-            gyr[x] = gy;
-            mr[x] = (gx * gx + gy * gy).sqrt();
-        }
-    }
-    // non-maximum suppression, row by row over shifted slices and branch-free (vectorises):
-    // the same comparisons as imageproc's, the neighbour pair chosen by select
-    let m = &sc.mag;
-    for y in 1..h - 1 {
-        let n = w - 2;
-        let (up, mid, down) = (
-            &m[(y - 1) * w..y * w],
-            &m[y * w..(y + 1) * w],
-            &m[(y + 1) * w..(y + 2) * w],
-        );
-        nms_row(
-            [&up[..n], &up[1..n + 1], &up[2..n + 2]],
-            [&mid[..n], &mid[1..n + 1], &mid[2..n + 2]],
-            [&down[..n], &down[1..n + 1], &down[2..n + 2]],
-            (
-                &sc.gx[y * w + 1..y * w + 1 + n],
-                &sc.gy[y * w + 1..y * w + 1 + n],
-            ),
-            low,
-            &mut sc.thin[y * w + 1..y * w + 1 + n],
-        );
-    }
+    sc.gx
+        .par_chunks_mut(w)
+        .zip(sc.gy.par_chunks_mut(w))
+        .zip(sc.mag.par_chunks_mut(w))
+        .with_min_len(ROWS)
+        .enumerate()
+        .for_each(|(y, ((gxr, gyr), mr))| {
+            let row = |y: usize| &b[y * w..(y + 1) * w];
+            let (rm, rc, rp) = (row(y.saturating_sub(1)), row(y), row((y + 1).min(h - 1)));
+            sobel_row([rm, rc, rp], gxr, gyr, mr);
+        });
+    // non-maximum suppression (the one-pixel frame stays 0)
+    let (m, gx, gy) = (&sc.mag, &sc.gx, &sc.gy);
+    sc.thin[w..n - w]
+        .par_chunks_mut(w)
+        .with_min_len(ROWS)
+        .enumerate()
+        .for_each(|(j, t)| {
+            let y = j + 1;
+            let nn = w - 2;
+            let (up, mid, down) = (
+                &m[(y - 1) * w..y * w],
+                &m[y * w..(y + 1) * w],
+                &m[(y + 1) * w..(y + 2) * w],
+            );
+            nms_row(
+                [&up[..nn], &up[1..nn + 1], &up[2..nn + 2]],
+                [&mid[..nn], &mid[1..nn + 1], &mid[2..nn + 2]],
+                [&down[..nn], &down[1..nn + 1], &down[2..nn + 2]],
+                (
+                    &gx[y * w + 1..y * w + 1 + nn],
+                    &gy[y * w + 1..y * w + 1 + nn],
+                ),
+                low,
+                &mut t[1..1 + nn],
+            );
+        });
     // hysteresis
     let t = &sc.thin;
     let stack = &mut sc.stack;
@@ -818,12 +769,95 @@ pub fn canny(
     }
 }
 
+/// Canny's half-width of the Gaussian kernel (imageproc's, for sigma 1.4).
+const CANNY_R: usize = 3;
+
+/// imageproc's f32 -> u8 clamp (truncation) as f32; the blurred values are never NaN.
+#[inline(always)]
+fn trunc_u8(v: f32) -> f32 {
+    v.clamp(0.0, 255.0).trunc()
+}
+
+/// Canny's horizontal blur of one row (borders clamped), each sum taken in imageproc's order,
+/// so the values are bit-identical; the interior as shifted slices (vectorises).
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn blur_h_row(row: &[f32], k: &[f32; 2 * CANNY_R + 1], o: &mut [f32]) {
+    const R: usize = CANNY_R;
+    let w = row.len();
+    let edge = |x: usize| {
+        let mut acc = 0.0f32;
+        for (j, kv) in k.iter().enumerate() {
+            acc += kv * row[(x + j).saturating_sub(R).min(w - 1)];
+        }
+        trunc_u8(acc)
+    };
+    if w > 2 * R {
+        let inner = &mut o[R..w - R];
+        inner.iter_mut().for_each(|v| *v = 0.0);
+        for (j, kv) in k.iter().enumerate() {
+            for (ov, v) in inner.iter_mut().zip(&row[j..j + w - 2 * R]) {
+                *ov += kv * v;
+            }
+        }
+        inner.iter_mut().for_each(|v| *v = trunc_u8(*v));
+        for (x, ov) in o.iter_mut().enumerate().take(R) {
+            *ov = edge(x);
+        }
+        for (x, ov) in o.iter_mut().enumerate().skip(w - R) {
+            *ov = edge(x);
+        }
+    } else {
+        for (x, ov) in o.iter_mut().enumerate() {
+            *ov = edge(x);
+        }
+    }
+}
+
+/// Canny's vertical blur of one row from the `2R + 1` source rows (clamped at the borders by
+/// the caller), in imageproc's order.
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn blur_v_row(src: [&[f32]; 2 * CANNY_R + 1], k: &[f32; 2 * CANNY_R + 1], o: &mut [f32]) {
+    o.iter_mut().for_each(|v| *v = 0.0);
+    for (s, kv) in src.iter().zip(k) {
+        for (ov, sv) in o.iter_mut().zip(*s) {
+            *ov += sv * kv;
+        }
+    }
+    o.iter_mut().for_each(|v| *v = trunc_u8(*v));
+}
+
+/// 3x3 Sobel gradients and magnitude of one row from the rows above, at and below (`rows`,
+/// clamped at the image's top and bottom by the caller; columns clamped here). gx, gy are
+/// integers <= 1020 in magnitude, so `sqrt(gx^2 + gy^2)` is exact to f32 rounding, as
+/// imageproc's `hypot`.
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn sobel_row(rows: [&[f32]; 3], gxr: &mut [f32], gyr: &mut [f32], mr: &mut [f32]) {
+    let [rm, rc, rp] = rows;
+    let w = rc.len();
+    // interior: no clamping, slices walked in step (vectorises)
+    for x in 1..w - 1 {
+        let gx = (rm[x + 1] - rm[x - 1]) + 2.0 * (rc[x + 1] - rc[x - 1]) + (rp[x + 1] - rp[x - 1]);
+        let gy = (rp[x - 1] - rm[x - 1]) + 2.0 * (rp[x] - rm[x]) + (rp[x + 1] - rm[x + 1]);
+        gxr[x] = gx;
+        gyr[x] = gy;
+        mr[x] = (gx * gx + gy * gy).sqrt();
+    }
+    for x in [0, w - 1] {
+        let (xm, xp) = (x.saturating_sub(1), (x + 1).min(w - 1));
+        let gx = (rm[xp] - rm[xm]) + 2.0 * (rc[xp] - rc[xm]) + (rp[xp] - rp[xm]);
+        let gy = (rp[xm] - rm[xm]) + 2.0 * (rp[x] - rm[x]) + (rp[xp] - rm[xp]);
+        gxr[x] = gx;
+        gyr[x] = gy;
+        mr[x] = (gx * gx + gy * gy).sqrt();
+    }
+}
+
 /// Non-maximum suppression of one row: `up`, `mid`, `down` are the magnitude rows above, at
 /// and below, each as the slices starting one left of, at and one right of the output pixels;
 /// `g` the gradients at the output pixels. A pixel keeps its magnitude if it is at least
 /// `low` and at least both neighbours across its gradient direction (quantised to 0, 45, 90
-/// or 135 degrees), else 0.
-#[inline(always)]
+/// or 135 degrees), else 0. Compiled for AVX2 too, chosen at run time.
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 fn nms_row(
     up: [&[f32]; 3],
     mid: [&[f32]; 3],
