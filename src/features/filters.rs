@@ -106,7 +106,7 @@ impl Integral {
                     let (above, cur) = s.split_at_mut((yy + 1) * stride);
                     let above = &above[yy * stride..];
                     for (c, a) in cur[1..stride].iter_mut().zip(&above[1..stride]) {
-                        *c = *a + *c;
+                        *c += *a; // (addition commutes exactly: the same value as above + row sum)
                     }
                 }
             }
