@@ -1,6 +1,7 @@
-//! Local entropy on CPUs with AVX-512 VBMI: the same values as the portable sliding-histogram
-//! path of [`super::filters::local_entropy`], bit for bit, several times faster for the small
-//! windows the default features use.
+//! Local entropy on CPUs with AVX-512: the same values as the portable paths of
+//! [`super::filters::local_entropy`], bit for bit. [`local_entropy`] (AVX-512 VBMI) for the
+//! small windows the default features use; [`local_entropy_wide`] (AVX-512 BW) for windows of
+//! 128 pixels and more, at most 32 levels, described at the function.
 //!
 //! Each column keeps its histogram (u8 counts over the window's rows, at most 64 levels) and
 //! the window histogram, one 64-byte register, moves by adding the entering column and
@@ -69,6 +70,59 @@ pub fn local_entropy(
     #[cfg(not(target_arch = "x86_64"))]
     {
         let _ = (q, w, h, levels, r, rect, planes, log2n, inv_n, cols, out);
+    }
+}
+
+/// Whether [`local_entropy_wide`] can run here for windows of `area` pixels and `levels`
+/// levels: windows of at least 128 pixels (smaller ones take [`local_entropy`]) whose counts
+/// fit 16 bits, at most 32 levels.
+pub fn applicable_wide(area: usize, levels: usize) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        (N..1 << 16).contains(&area)
+            && levels <= 32
+            && std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512bw")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (area, levels);
+        false
+    }
+}
+
+/// [`local_entropy`] for large windows: each column keeps its histogram as 32 u16 counts (one
+/// 64-byte register), the window histogram moves by whole columns, and `s = sum_b clogc[c_b]`
+/// is gathered from the fixed-point table eight bins at a time (`vpgatherqq`). The same exact
+/// integer sum as the portable column path, so the same bits. `clogc`, `log2n` and `inv_n`
+/// must hold every count of a `(2r+1)^2` window (at most `2^16` entries). Call only when
+/// [`applicable_wide`] holds.
+#[allow(clippy::too_many_arguments)]
+pub fn local_entropy_wide(
+    q: &[u8],
+    (w, h): (usize, usize),
+    r: usize,
+    rect: Rect,
+    clogc: &[i64],
+    log2n: &[f64],
+    inv_n: &[f64],
+    cols: &mut Vec<[u16; 32]>,
+    out: &mut [f64],
+) {
+    let side = 2 * r + 1;
+    assert!(
+        clogc.len() > side * side && log2n.len() > side * side && inv_n.len() > side * side,
+        "entropy tables shorter than the window"
+    );
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: callers check `applicable_wide` (CPU features); the tables hold every count a
+    // window can reach (asserted above), so every gathered index is in bounds.
+    unsafe {
+        x86::run_wide(q, (w, h), r, rect, clogc, log2n, inv_n, cols, out)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (q, w, h, r, rect, clogc, log2n, inv_n, cols, out);
     }
 }
 
@@ -280,6 +334,102 @@ mod x86 {
                     }
                 }
                 let s = _mm512_reduce_add_epi64(table_sums(&lo, &hi, win));
+                let n = (ncols * hy) as usize;
+                *o = (log2n[n] - s as f64 * inv_n[n]).max(0.0);
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx512f,avx512bw")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn run_wide(
+        q: &[u8],
+        (w, h): (usize, usize),
+        r: usize,
+        rect: Rect,
+        clogc: &[i64],
+        log2n: &[f64],
+        inv_n: &[f64],
+        cols: &mut Vec<[u16; 32]>,
+        out: &mut [f64],
+    ) {
+        let ow = rect.width();
+        if ow == 0 || rect.height() == 0 {
+            return;
+        }
+        let table = clogc.as_ptr();
+        let cx0 = rect.x0.saturating_sub(r);
+        let cx1 = (rect.x1 + r).min(w);
+        cols.clear();
+        cols.resize(w, [0u16; 32]);
+        let (mut held_a, mut held_b) = (0usize, 0usize); // rows held in the column histograms
+        for y in rect.y0..rect.y1 {
+            let ya = y.saturating_sub(r);
+            let yb = (y + r + 1).min(h);
+            let (from_a, from_b) = if y == rect.y0 {
+                (ya, ya)
+            } else {
+                (held_a, held_b)
+            };
+            for yy in from_a..ya {
+                for (c, &b) in cols[cx0..cx1]
+                    .iter_mut()
+                    .zip(&q[yy * w + cx0..yy * w + cx1])
+                {
+                    c[b as usize & 31] -= 1;
+                }
+            }
+            for yy in from_b..yb {
+                for (c, &b) in cols[cx0..cx1]
+                    .iter_mut()
+                    .zip(&q[yy * w + cx0..yy * w + cx1])
+                {
+                    c[b as usize & 31] += 1;
+                }
+            }
+            (held_a, held_b) = (ya, yb);
+            let hy = (yb - ya) as u32;
+            let xa = rect.x0.saturating_sub(r);
+            let xb = (rect.x0 + r + 1).min(w);
+            let mut ncols = (xb - xa) as u32;
+            let mut win = _mm512_setzero_si512();
+            for c in &cols[xa..xb] {
+                win = _mm512_add_epi16(win, _mm512_loadu_si512(c.as_ptr().cast()));
+            }
+            let orow = &mut out[(y - rect.y0) * ow..(y - rect.y0 + 1) * ow];
+            // moves the window to column x (from x - 1)
+            let step = |win: __m512i, ncols: &mut u32, x: usize| {
+                let mut win = win;
+                if x + r < w {
+                    let c = _mm512_loadu_si512(cols[x + r].as_ptr().cast());
+                    win = _mm512_add_epi16(win, c);
+                    *ncols += 1;
+                }
+                if x > r {
+                    let c = _mm512_loadu_si512(cols[x - r - 1].as_ptr().cast());
+                    win = _mm512_sub_epi16(win, c);
+                    *ncols -= 1;
+                }
+                win
+            };
+            // the table entries of the 32 counts, as four groups of eight gathered u64 (each
+            // lane of the result holds the sum of four of them)
+            let gathered = |win: __m512i| {
+                let g0 = _mm512_cvtepu16_epi64(_mm512_extracti32x4_epi32::<0>(win));
+                let g1 = _mm512_cvtepu16_epi64(_mm512_extracti32x4_epi32::<1>(win));
+                let g2 = _mm512_cvtepu16_epi64(_mm512_extracti32x4_epi32::<2>(win));
+                let g3 = _mm512_cvtepu16_epi64(_mm512_extracti32x4_epi32::<3>(win));
+                let t0 = _mm512_i64gather_epi64::<8>(g0, table.cast());
+                let t1 = _mm512_i64gather_epi64::<8>(g1, table.cast());
+                let t2 = _mm512_i64gather_epi64::<8>(g2, table.cast());
+                let t3 = _mm512_i64gather_epi64::<8>(g3, table.cast());
+                _mm512_add_epi64(_mm512_add_epi64(t0, t1), _mm512_add_epi64(t2, t3))
+            };
+            for (i, o) in orow.iter_mut().enumerate() {
+                if i > 0 {
+                    win = step(win, &mut ncols, rect.x0 + i);
+                }
+                let s = _mm512_reduce_add_epi64(gathered(win));
                 let n = (ncols * hy) as usize;
                 *o = (log2n[n] - s as f64 * inv_n[n]).max(0.0);
             }

@@ -3,8 +3,13 @@
 //!
 //! Per frame: L*a*b* (only the planes needed) over the *work rectangle* (the chips' area
 //! grown by the largest window radius, plus 8 px for Canny's own blur and gradient when edges
-//! are suppressed, clipped to the frame), the texture images over the chips' area, then
-//! chip statistics. Because windows are clipped to the frame (not to the ROI) and the work
+//! are suppressed, clipped to the frame); the whole-rectangle steps (integral images, Canny
+//! and its edge-count image, the quantised L*); then, one *band* (row of chips) at a time,
+//! the band's texture images and its chips' statistics, so that the statistics read values
+//! still in cache. Bands are split into contiguous runs, one per rayon worker. The hot loops
+//! are compiled twice, for baseline x86-64 and for AVX2, and chosen at run time
+//! (`multiversion`); both do the same IEEE operations in the same order (Rust never fuses a
+//! multiply and an add by itself), so they give the same values. Because windows are clipped to the frame (not to the ROI) and the work
 //! rectangle holds every pixel a chip pixel's window reaches, the texture values equal those
 //! of the filter run on the whole frame. The one exception is Canny ([`super::filters::canny`],
 //! a buffer-reusing copy of imageproc's): it runs on the work rectangle, so a weak edge whose

@@ -345,6 +345,8 @@ pub struct EntropyScratch {
     qt: Vec<u8>,
     /// Column histograms as bytes, `(w, 64)`, for the AVX-512 path.
     cols8: Vec<[u8; 64]>,
+    /// Column histograms of the AVX-512 path for large windows.
+    cols16: Vec<[u16; 32]>,
 }
 
 impl Default for EntropyScratch {
@@ -364,6 +366,7 @@ impl EntropyScratch {
             col: Vec::new(),
             qt: Vec::new(),
             cols8: Vec::new(),
+            cols16: Vec::new(),
         }
     }
     fn prepare(&mut self, max_count: usize, w: usize, levels: usize) {
@@ -405,9 +408,11 @@ impl EntropyScratch {
 /// down one row per output row) and the window changes by their difference, O(levels) per
 /// pixel whatever the window size.
 ///
-/// On CPUs with AVX-512 VBMI, windows of at most 127 pixels with at most 64 levels (the
-/// defaults: 5x5 and 11x11, 32 levels) take a vector path that gives the same values bit for
-/// bit; [`local_entropy_portable`] is the path for everything else.
+/// Two AVX-512 paths give the same values bit for bit: on CPUs with AVX-512 VBMI, windows of
+/// at most 127 pixels with at most 64 levels (the defaults: 5x5 and 11x11, 32 levels) sum
+/// the table by byte-plane lookups; with AVX-512 BW, larger windows with at most 32 levels
+/// (13x13 and up) keep u16 column histograms and gather the table entries.
+/// [`local_entropy_portable`] is the path for everything else.
 pub fn local_entropy(
     plane: QuantPlane<'_>,
     r: usize,
@@ -429,6 +434,21 @@ pub fn local_entropy(
             &scratch.log2n[..],
             &scratch.inv_n[..],
             &mut scratch.cols8,
+            out,
+        );
+        return;
+    }
+    if super::entropy_avx512::applicable_wide(side * side, plane.levels) {
+        scratch.prepare(side * side, 0, plane.levels);
+        super::entropy_avx512::local_entropy_wide(
+            plane.q,
+            (plane.w, plane.h),
+            r,
+            rect,
+            &scratch.clogc[..],
+            &scratch.log2n[..],
+            &scratch.inv_n[..],
+            &mut scratch.cols16,
             out,
         );
         return;
@@ -1086,7 +1106,7 @@ mod tests {
                 h,
                 levels,
             };
-            for r in [0usize, 1, 2, 4, 5] {
+            for r in [0usize, 1, 2, 4, 5, 6, 8, 16] {
                 let rect = Rect {
                     x0: 3,
                     y0: 5,
