@@ -90,8 +90,8 @@ type Group<'m> = (&'m [(VtiKind, RgbImage)], Vec<(usize, String)>);
 /// The frame, its reconstruction and the VTI maps in one picture.
 ///
 /// Layout ([`grid`]): row 0 holds "frame", "exemplar reconstruction" and one
-/// "<kind> (predicted)" cell per entry of `predicted`, in order. When `measured` is given, row 1
-/// holds its maps titled "<kind> (measured)", each in the column of the predicted map of the
+/// "`<kind> (predicted)`" cell per entry of `predicted`, in order. When `measured` is given, row 1
+/// holds its maps titled "`<kind> (measured)`", each in the column of the predicted map of the
 /// same kind (kinds missing from `predicted` get new columns on the right); its first two
 /// cells are empty. `truth` likewise makes the next row, titled "<kind> (truth)".
 pub fn panel(
