@@ -93,7 +93,7 @@ type Group<'m> = (&'m [(VtiKind, RgbImage)], Vec<(usize, String)>);
 /// "`<kind> (predicted)`" cell per entry of `predicted`, in order. When `measured` is given, row 1
 /// holds its maps titled "`<kind> (measured)`", each in the column of the predicted map of the
 /// same kind (kinds missing from `predicted` get new columns on the right); its first two
-/// cells are empty. `truth` likewise makes the next row, titled "<kind> (truth)".
+/// cells are empty. `truth` likewise makes the next row, titled "`<kind> (truth)`".
 pub fn panel(
     frame: &RgbImage,
     reconstruction: &RgbImage,
