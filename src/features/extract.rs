@@ -274,13 +274,11 @@ impl FeatureExtractor {
                 ..
             } = self;
             let lplane = &lab[0];
+            // Canny (whose stages run their rows in parallel) beside the serial integral
+            // images and the quantisation, so that two workers share the load
             rayon::join(
                 || {
-                    if stds.is_empty() {
-                        return;
-                    }
-                    integral.build(lplane, ww, wh);
-                    if suppress {
+                    if !stds.is_empty() && suppress {
                         l8.resize(lplane.len(), 0.0);
                         grey_levels(lplane, l8);
                         edge_px.resize(ww * wh, 0);
@@ -289,6 +287,9 @@ impl FeatureExtractor {
                     }
                 },
                 || {
+                    if !stds.is_empty() {
+                        integral.build(lplane, ww, wh);
+                    }
                     if !ents.is_empty() {
                         quant.resize(ww * wh, 0);
                         quantize(lplane, 0.0, 100.0, levels, quant);
