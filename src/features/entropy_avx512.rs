@@ -131,6 +131,30 @@ mod x86 {
     use super::{Rect, N, PLANES};
     use std::arch::x86_64::*;
 
+    /// Moves the column histograms `cols[cx0..cx1]` of the plane `q` (row length `w`) from
+    /// holding rows `from.0..from.1` to rows `to.0..to.1` (neither end moving up): the rows
+    /// that leave are taken out, those that enter are added, through `bump(column, bin, add)`.
+    #[inline(always)]
+    fn slide_columns<C>(
+        cols: &mut [C],
+        (q, w): (&[u8], usize),
+        (cx0, cx1): (usize, usize),
+        from: (usize, usize),
+        to: (usize, usize),
+        bump: impl Fn(&mut C, usize, bool),
+    ) {
+        for (rows, add) in [(from.0..to.0, false), (from.1..to.1, true)] {
+            for yy in rows {
+                for (c, &b) in cols[cx0..cx1]
+                    .iter_mut()
+                    .zip(&q[yy * w + cx0..yy * w + cx1])
+                {
+                    bump(c, b as usize, add);
+                }
+            }
+        }
+    }
+
     /// `clogc[c]` for the count `c` in every byte of `counts` (each below 128), summed in
     /// groups of eight bytes: eight u64 lanes, each the table sum of its eight bins. The
     /// table's byte planes `k` are `lo[k]` (entries 0..64) and `hi[k]` (64..128).
@@ -178,32 +202,15 @@ mod x86 {
         let cx1 = (rect.x1 + r).min(w);
         cols.clear();
         cols.resize(w, [0u8; 64]);
-        let (mut held_a, mut held_b) = (0usize, 0usize); // rows held in the column histograms
+        let mut held = (0usize, 0usize); // rows held in the column histograms
         for y in rect.y0..rect.y1 {
-            let ya = y.saturating_sub(r);
-            let yb = (y + r + 1).min(h);
-            let (from_a, from_b) = if y == rect.y0 {
-                (ya, ya)
-            } else {
-                (held_a, held_b)
-            };
-            for yy in from_a..ya {
-                for (c, &b) in cols[cx0..cx1]
-                    .iter_mut()
-                    .zip(&q[yy * w + cx0..yy * w + cx1])
-                {
-                    c[b as usize & 63] -= 1;
-                }
-            }
-            for yy in from_b..yb {
-                for (c, &b) in cols[cx0..cx1]
-                    .iter_mut()
-                    .zip(&q[yy * w + cx0..yy * w + cx1])
-                {
-                    c[b as usize & 63] += 1;
-                }
-            }
-            (held_a, held_b) = (ya, yb);
+            let (ya, yb) = (y.saturating_sub(r), (y + r + 1).min(h));
+            let from = if y == rect.y0 { (ya, ya) } else { held };
+            slide_columns(cols, (q, w), (cx0, cx1), from, (ya, yb), |c, b, add| {
+                let c = &mut c[b & 63];
+                *c = if add { *c + 1 } else { *c - 1 };
+            });
+            held = (ya, yb);
             let hy = (yb - ya) as u32;
             // the first window of the row
             let xa = rect.x0.saturating_sub(r);
@@ -362,32 +369,15 @@ mod x86 {
         let cx1 = (rect.x1 + r).min(w);
         cols.clear();
         cols.resize(w, [0u16; 32]);
-        let (mut held_a, mut held_b) = (0usize, 0usize); // rows held in the column histograms
+        let mut held = (0usize, 0usize); // rows held in the column histograms
         for y in rect.y0..rect.y1 {
-            let ya = y.saturating_sub(r);
-            let yb = (y + r + 1).min(h);
-            let (from_a, from_b) = if y == rect.y0 {
-                (ya, ya)
-            } else {
-                (held_a, held_b)
-            };
-            for yy in from_a..ya {
-                for (c, &b) in cols[cx0..cx1]
-                    .iter_mut()
-                    .zip(&q[yy * w + cx0..yy * w + cx1])
-                {
-                    c[b as usize & 31] -= 1;
-                }
-            }
-            for yy in from_b..yb {
-                for (c, &b) in cols[cx0..cx1]
-                    .iter_mut()
-                    .zip(&q[yy * w + cx0..yy * w + cx1])
-                {
-                    c[b as usize & 31] += 1;
-                }
-            }
-            (held_a, held_b) = (ya, yb);
+            let (ya, yb) = (y.saturating_sub(r), (y + r + 1).min(h));
+            let from = if y == rect.y0 { (ya, ya) } else { held };
+            slide_columns(cols, (q, w), (cx0, cx1), from, (ya, yb), |c, b, add| {
+                let c = &mut c[b & 31];
+                *c = if add { *c + 1 } else { *c - 1 };
+            });
+            held = (ya, yb);
             let hy = (yb - ya) as u32;
             let xa = rect.x0.saturating_sub(r);
             let xb = (rect.x0 + r + 1).min(w);
