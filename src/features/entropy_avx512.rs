@@ -19,21 +19,34 @@ const N: usize = 128;
 /// Byte planes of a table entry (entries are below 2^48 for counts below 128).
 const PLANES: usize = 6;
 
-/// Whether [`local_entropy`] can run here for windows of `area` pixels and `levels` levels.
-pub fn applicable(area: usize, levels: usize) -> bool {
+/// The AVX-512 paths.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Path {
+    /// [`local_entropy`]: windows of fewer than 128 pixels, at most 64 levels, AVX-512 VBMI.
+    BytePlanes,
+    /// [`local_entropy_wide`]: windows of fewer than 2^16 pixels, at most 32 levels,
+    /// AVX-512 BW (taken for the small windows too on CPUs without VBMI).
+    Gather,
+}
+
+/// Which AVX-512 path can run here for windows of `area` pixels and `levels` levels, if any.
+pub fn path(area: usize, levels: usize) -> Option<Path> {
     #[cfg(target_arch = "x86_64")]
     {
-        area < N
-            && levels <= 64
-            && std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("avx512bw")
-            && std::arch::is_x86_feature_detected!("avx512dq")
-            && std::arch::is_x86_feature_detected!("avx512vbmi")
+        use std::arch::is_x86_feature_detected as has;
+        let bw = has!("avx512f") && has!("avx512bw");
+        if area < N && levels <= 64 && bw && has!("avx512dq") && has!("avx512vbmi") {
+            Some(Path::BytePlanes)
+        } else if area < 1 << 16 && levels <= 32 && bw {
+            Some(Path::Gather)
+        } else {
+            None
+        }
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
         let _ = (area, levels);
-        false
+        None
     }
 }
 
@@ -41,7 +54,7 @@ pub fn applicable(area: usize, levels: usize) -> bool {
 /// `(2r+1) x (2r+1)` window clipped to the plane, for every pixel of `rect`, into `out`
 /// (`rect.area()`, row-major). `clogc[c] = round(c log2 c 2^32)`, `log2n[n]` and
 /// `inv_n[n] = 1 / (n 2^32)` as the portable path's tables (at least 128 entries each).
-/// `cols` is scratch. Call only when [`applicable`] holds for the window and levels.
+/// `cols` is scratch. Call only when [`path`] gives [`Path::BytePlanes`].
 #[allow(clippy::too_many_arguments)]
 pub fn local_entropy(
     q: &[u8],
@@ -63,7 +76,7 @@ pub fn local_entropy(
         }
     }
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: callers check `applicable`, which detected the CPU features the function needs.
+    // SAFETY: callers check `path`, which detected the CPU features the function needs.
     unsafe {
         x86::run(q, (w, h), levels, r, rect, &planes, log2n, inv_n, cols, out)
     }
@@ -73,30 +86,12 @@ pub fn local_entropy(
     }
 }
 
-/// Whether [`local_entropy_wide`] can run here for windows of `area` pixels and `levels`
-/// levels: windows of at least 128 pixels (smaller ones take [`local_entropy`]) whose counts
-/// fit 16 bits, at most 32 levels.
-pub fn applicable_wide(area: usize, levels: usize) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        (N..1 << 16).contains(&area)
-            && levels <= 32
-            && std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("avx512bw")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let _ = (area, levels);
-        false
-    }
-}
-
 /// [`local_entropy`] for large windows: each column keeps its histogram as 32 u16 counts (one
 /// 64-byte register), the window histogram moves by whole columns, and `s = sum_b clogc[c_b]`
 /// is gathered from the fixed-point table eight bins at a time (`vpgatherqq`). The same exact
 /// integer sum as the portable column path, so the same bits. `clogc`, `log2n` and `inv_n`
 /// must hold every count of a `(2r+1)^2` window (at most `2^16` entries). Call only when
-/// [`applicable_wide`] holds.
+/// [`path`] gives a path (either: this one runs wherever the byte-plane one does).
 #[allow(clippy::too_many_arguments)]
 pub fn local_entropy_wide(
     q: &[u8],
@@ -115,7 +110,7 @@ pub fn local_entropy_wide(
         "entropy tables shorter than the window"
     );
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: callers check `applicable_wide` (CPU features); the tables hold every count a
+    // SAFETY: callers check `path` (CPU features); the tables hold every count a
     // window can reach (asserted above), so every gathered index is in bounds.
     unsafe {
         x86::run_wide(q, (w, h), r, rect, clogc, log2n, inv_n, cols, out)

@@ -422,38 +422,50 @@ pub fn local_entropy(
 ) {
     let r = r.min(127);
     let side = 2 * r + 1;
-    if super::entropy_avx512::applicable(side * side, plane.levels) {
-        scratch.prepare(127, 0, plane.levels);
-        super::entropy_avx512::local_entropy(
-            plane.q,
-            (plane.w, plane.h),
-            plane.levels,
-            r,
-            rect,
-            &scratch.clogc[..],
-            &scratch.log2n[..],
-            &scratch.inv_n[..],
-            &mut scratch.cols8,
-            out,
-        );
-        return;
+    use super::entropy_avx512::{self as avx512, Path};
+    match avx512::path(side * side, plane.levels) {
+        Some(Path::BytePlanes) => {
+            scratch.prepare(127, 0, plane.levels);
+            avx512::local_entropy(
+                plane.q,
+                (plane.w, plane.h),
+                plane.levels,
+                r,
+                rect,
+                &scratch.clogc[..],
+                &scratch.log2n[..],
+                &scratch.inv_n[..],
+                &mut scratch.cols8,
+                out,
+            );
+        }
+        Some(Path::Gather) => local_entropy_gather(plane, r, rect, scratch, out),
+        None => local_entropy_portable(plane, r, rect, scratch, out),
     }
-    if super::entropy_avx512::applicable_wide(side * side, plane.levels) {
-        scratch.prepare(side * side, 0, plane.levels);
-        super::entropy_avx512::local_entropy_wide(
-            plane.q,
-            (plane.w, plane.h),
-            r,
-            rect,
-            &scratch.clogc[..],
-            &scratch.log2n[..],
-            &scratch.inv_n[..],
-            &mut scratch.cols16,
-            out,
-        );
-        return;
-    }
-    local_entropy_portable(plane, r, rect, scratch, out);
+}
+
+/// The AVX-512 gather path of [`local_entropy`]; call only where
+/// `entropy_avx512::path` gives a path.
+fn local_entropy_gather(
+    plane: QuantPlane<'_>,
+    r: usize,
+    rect: Rect,
+    scratch: &mut EntropyScratch,
+    out: &mut [f64],
+) {
+    let side = 2 * r + 1;
+    scratch.prepare(side * side, 0, plane.levels);
+    super::entropy_avx512::local_entropy_wide(
+        plane.q,
+        (plane.w, plane.h),
+        r,
+        rect,
+        &scratch.clogc[..],
+        &scratch.log2n[..],
+        &scratch.inv_n[..],
+        &mut scratch.cols16,
+        out,
+    );
 }
 
 /// [`local_entropy`] without the vector path, on any CPU.
@@ -1118,6 +1130,11 @@ mod tests {
                 local_entropy(plane, r, rect, &mut sc, &mut a);
                 local_entropy_portable(plane, r, rect, &mut sc, &mut b);
                 assert!(a == b, "levels {levels} r {r}");
+                // the gather path also takes small windows (on CPUs without VBMI)
+                if super::super::entropy_avx512::path(1, levels).is_some() && levels <= 32 {
+                    local_entropy_gather(plane, r, rect, &mut sc, &mut a);
+                    assert!(a == b, "gather path: levels {levels} r {r}");
+                }
             }
         }
     }
