@@ -123,14 +123,6 @@ impl Integral {
         if ow == 0 {
             return;
         }
-        // window width and its inverse per output column
-        let cols: Vec<(usize, usize, f64)> = (rect.x0..rect.x1)
-            .map(|x| {
-                let xa = x.saturating_sub(rx);
-                let xb = (x + rx + 1).min(w);
-                (xa, xb, 1.0 / (xb - xa) as f64)
-            })
-            .collect();
         let (s1, s2) = (&self.s1[..], &self.s2[..]);
         // interior columns, whose window is not clipped: contiguous slices (vectorises)
         let (lo, hi) = interior(rect, rx, w);
@@ -153,9 +145,10 @@ impl Integral {
                     let var = (t2 - t1 * t1 * inv_n) * inv_n;
                     var.max(0.0).sqrt()
                 };
+                // the clipped border columns (no allocation: a few per row)
                 for x in (rect.x0..lo).chain(hi..rect.x1) {
-                    let (xa, xb, inv_nx) = cols[x - rect.x0];
-                    orow[x - rect.x0] = std(xa, xb, inv_nx);
+                    let (xa, xb) = (x.saturating_sub(rx), (x + rx + 1).min(w));
+                    orow[x - rect.x0] = std(xa, xb, 1.0 / (xb - xa) as f64);
                 }
                 let n = hi - lo;
                 if n > 0 {
