@@ -421,6 +421,7 @@ impl FeatureExtractor {
             .for_each(|(t, ((rows, boxes), sc))| {
                 sc.std_values.resize_with(stds.len(), Vec::new);
                 sc.suppressed.resize_with(stds.len(), Vec::new);
+                sc.keep.resize_with(stds.len(), Vec::new);
                 sc.ent_values.resize_with(ents.len(), Vec::new);
                 sc.ent_scratch.resize_with(ents.len(), EntropyScratch::new);
                 for (jj, (rows, boxes)) in
@@ -445,6 +446,10 @@ impl FeatureExtractor {
                         } else {
                             m.iter_mut().for_each(|s| *s = false);
                         }
+                        // as weights (1 kept, 0 suppressed): the chip sums then vectorise
+                        let keep = &mut sc.keep[k];
+                        keep.clear();
+                        keep.extend(m.iter().map(|&s| f64::from(u8::from(!s))));
                     }
                     for (k, p) in ents.iter().enumerate() {
                         let v = &mut sc.ent_values[k];
@@ -464,9 +469,9 @@ impl FeatureExtractor {
                         let (bw, bh) = (b.w as usize, b.h as usize);
                         for (k, spec) in specs.iter().enumerate() {
                             // the plane, its row stride, and the index of the chip's first pixel
-                            let (values, mask, base, stride): (
+                            let (values, keep, base, stride): (
                                 &[f64],
-                                Option<&[bool]>,
+                                Option<&[f64]>,
                                 usize,
                                 usize,
                             ) = match refs[k] {
@@ -482,12 +487,12 @@ impl FeatureExtractor {
                                     _ => (&simple[i].values, None, oy * cwid + ox, cwid),
                                 },
                                 PlaneRef::Std(i) => {
-                                    (&sc.std_values[i], Some(&sc.suppressed[i][..]), ox, cwid)
+                                    (&sc.std_values[i], Some(&sc.keep[i][..]), ox, cwid)
                                 }
                                 PlaneRef::Ent(i) => (&sc.ent_values[i], None, ox, cwid),
                             };
                             let rows = (0..bh).map(|y| base + y * stride..base + y * stride + bw);
-                            row[k] = chip_stat(values, mask, rows, spec.stat, &mut sc.buf) as f32;
+                            row[k] = chip_stat(values, keep, rows, spec.stat, &mut sc.buf) as f32;
                         }
                     }
                 }
@@ -496,28 +501,29 @@ impl FeatureExtractor {
 }
 
 /// The statistic `s` of the values of `values` in the index ranges `rows`, leaving out those
-/// whose `mask` entry is true; when every value is masked, of all of them. `buf` is scratch.
+/// whose `keep` weight is 0 (weights are 0 or 1); when every value is left out, of all of
+/// them. `buf` is scratch.
 fn chip_stat(
     values: &[f64],
-    mask: Option<&[bool]>,
+    keep: Option<&[f64]>,
     rows: impl Iterator<Item = std::ops::Range<usize>> + Clone,
     s: ChipStat,
     buf: &mut Vec<f64>,
 ) -> f64 {
     if s != ChipStat::Median {
         // mean / std straight from the plane, no copy
-        return moments(values, mask, rows.clone(), s)
+        return moments(values, keep, rows.clone(), s)
             .or_else(|| moments(values, None, rows, s))
             .unwrap_or(0.0);
     }
     buf.clear();
     for rr in rows.clone() {
-        match mask {
-            Some(mk) => buf.extend(
+        match keep {
+            Some(k) => buf.extend(
                 values[rr.clone()]
                     .iter()
-                    .zip(&mk[rr])
-                    .filter(|(_, &m)| !m)
+                    .zip(&k[rr])
+                    .filter(|(_, &k)| k != 0.0)
                     .map(|(v, _)| *v),
             ),
             None => buf.extend_from_slice(&values[rr]),
@@ -539,6 +545,8 @@ fn chip_stat(
 struct BandScratch {
     std_values: Vec<Vec<f64>>,
     suppressed: Vec<Vec<bool>>,
+    /// `suppressed` as weights: 1.0 kept, 0.0 left out
+    keep: Vec<Vec<f64>>,
     ent_values: Vec<Vec<f64>>,
     ent_scratch: Vec<EntropyScratch>,
     buf: Vec<f64>,
@@ -562,30 +570,30 @@ fn grey_levels(l: &[f64], out: &mut [f32]) {
 /// wait on each other.
 const LANES: usize = 8;
 
-/// `sum_i f(v_i)` over the unmasked values of the rows into `LANES` lane sums.
+/// `sum_i k_i f(v_i)` over the rows into `LANES` lane sums, `k_i` the `keep` weights (1 when
+/// there are none).
 #[inline(always)]
 fn lane_sums(
     values: &[f64],
-    mask: Option<&[bool]>,
+    keep: Option<&[f64]>,
     rows: impl Iterator<Item = std::ops::Range<usize>>,
     f: impl Fn(f64) -> f64,
 ) -> [f64; LANES] {
     let mut acc = [0.0f64; LANES];
     for rr in rows {
         let v = &values[rr.clone()];
-        match mask {
-            Some(mk) => {
-                // a suppressed value adds exactly 0
-                let m = &mk[rr];
-                let (mut vc, mut mc) = (v.chunks_exact(LANES), m.chunks_exact(LANES));
-                for (v8, m8) in (&mut vc).zip(&mut mc) {
-                    for ((a, &x), &mm) in acc.iter_mut().zip(v8).zip(m8) {
-                        // branch-free: a suppressed value adds exactly 0 (values are finite)
-                        *a += f(x) * f64::from(u8::from(!mm));
+        match keep {
+            Some(k) => {
+                // a suppressed value adds exactly 0 (values are finite)
+                let k = &k[rr];
+                let (mut vc, mut kc) = (v.chunks_exact(LANES), k.chunks_exact(LANES));
+                for (v8, k8) in (&mut vc).zip(&mut kc) {
+                    for ((a, &x), &kk) in acc.iter_mut().zip(v8).zip(k8) {
+                        *a += f(x) * kk;
                     }
                 }
-                for (k, (&x, &mm)) in vc.remainder().iter().zip(mc.remainder()).enumerate() {
-                    acc[k] += f(x) * f64::from(u8::from(!mm));
+                for ((a, &x), &kk) in acc.iter_mut().zip(vc.remainder()).zip(kc.remainder()) {
+                    *a += f(x) * kk;
                 }
             }
             None => {
@@ -595,8 +603,8 @@ fn lane_sums(
                         *a += f(x);
                     }
                 }
-                for (k, &x) in vc.remainder().iter().enumerate() {
-                    acc[k] += f(x);
+                for (a, &x) in acc.iter_mut().zip(vc.remainder()) {
+                    *a += f(x);
                 }
             }
         }
@@ -610,33 +618,32 @@ fn total(acc: [f64; LANES]) -> f64 {
 }
 
 /// Mean or population std (two passes) of the values of `values` in the index ranges `rows`,
-/// leaving out those whose `mask` entry is true; `None` if no value is left (or for median).
-/// Compiled for AVX2 too, chosen at run time (the same operations, so the same values).
+/// weighted by `keep` (0 or 1: leaves values out); `None` if no value is left (or for
+/// median). Compiled for AVX2 too, chosen at run time (the same operations, so the same
+/// values).
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 fn moments(
     values: &[f64],
-    mask: Option<&[bool]>,
+    keep: Option<&[f64]>,
     rows: impl Iterator<Item = std::ops::Range<usize>> + Clone,
     s: ChipStat,
 ) -> Option<f64> {
     if s == ChipStat::Median {
         return None;
     }
-    let n = match mask {
-        Some(mk) => rows
-            .clone()
-            .map(|rr| mk[rr].iter().filter(|&&m| !m).count())
-            .sum::<usize>(),
-        None => rows.clone().map(|rr| rr.len()).sum(),
+    // the number of values kept (an exact integer: a sum of ones)
+    let n = match keep {
+        Some(_) => total(lane_sums(values, keep, rows.clone(), |_| 1.0)),
+        None => rows.clone().map(|rr| rr.len()).sum::<usize>() as f64,
     };
-    if n == 0 {
+    if n == 0.0 {
         return None;
     }
-    let mean = total(lane_sums(values, mask, rows.clone(), |v| v)) / n as f64;
+    let mean = total(lane_sums(values, keep, rows.clone(), |v| v)) / n;
     match s {
         ChipStat::Std => {
-            let ss = total(lane_sums(values, mask, rows, |v| (v - mean) * (v - mean)));
-            Some((ss / n as f64).sqrt())
+            let ss = total(lane_sums(values, keep, rows, |v| (v - mean) * (v - mean)));
+            Some((ss / n).sqrt())
         }
         _ => Some(mean),
     }
