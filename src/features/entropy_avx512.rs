@@ -126,27 +126,96 @@ mod x86 {
     use super::{Rect, N, PLANES};
     use std::arch::x86_64::*;
 
-    /// Moves the column histograms `cols[cx0..cx1]` of the plane `q` (row length `w`) from
-    /// holding rows `from.0..from.1` to rows `to.0..to.1` (neither end moving up): the rows
-    /// that leave are taken out, those that enter are added, through `bump(column, bin, add)`.
-    #[inline(always)]
-    fn slide_columns<C>(
-        cols: &mut [C],
-        (q, w): (&[u8], usize),
-        (cx0, cx1): (usize, usize),
-        from: (usize, usize),
-        to: (usize, usize),
-        bump: impl Fn(&mut C, usize, bool),
-    ) {
-        for (rows, add) in [(from.0..to.0, false), (from.1..to.1, true)] {
-            for yy in rows {
-                for (c, &b) in cols[cx0..cx1]
-                    .iter_mut()
-                    .zip(&q[yy * w + cx0..yy * w + cx1])
-                {
-                    bump(c, b as usize, add);
+    /// The output rows of `rect` one by one, each plane column's histogram (`cols[x]`) kept
+    /// over the rows of the current row's window: the rows that leave it are taken out, those
+    /// that enter are added, through `bump(column, bin, add)`.
+    struct ColumnWalk<'a, C> {
+        q: &'a [u8],
+        w: usize,
+        h: usize,
+        r: usize,
+        rect: Rect,
+        cols: &'a mut Vec<C>,
+        /// the columns the windows of `rect` touch
+        cx: (usize, usize),
+        /// rows held in the column histograms
+        held: (usize, usize),
+        /// the next output row
+        y: usize,
+    }
+
+    /// One output row `y`: its window's height `hy`, and the columns `xa..xb` of its first
+    /// window.
+    struct WindowRow {
+        y: usize,
+        hy: u32,
+        xa: usize,
+        xb: usize,
+    }
+
+    impl<'a, C: Copy> ColumnWalk<'a, C> {
+        fn new(
+            q: &'a [u8],
+            (w, h): (usize, usize),
+            r: usize,
+            rect: Rect,
+            cols: &'a mut Vec<C>,
+            zero: C,
+        ) -> Self {
+            cols.clear();
+            cols.resize(w, zero);
+            let cx = (rect.x0.saturating_sub(r), (rect.x1 + r).min(w));
+            let y = rect.y0;
+            ColumnWalk {
+                q,
+                w,
+                h,
+                r,
+                rect,
+                cols,
+                cx,
+                held: (0, 0),
+                y,
+            }
+        }
+
+        #[inline(always)]
+        fn next_row(&mut self, bump: impl Fn(&mut C, usize, bool)) -> Option<WindowRow> {
+            let (y, r, w) = (self.y, self.r, self.w);
+            if y >= self.rect.y1 {
+                return None;
+            }
+            let (ya, yb) = (y.saturating_sub(r), (y + r + 1).min(self.h));
+            let from = if y == self.rect.y0 {
+                (ya, ya)
+            } else {
+                self.held
+            };
+            let (cx0, cx1) = self.cx;
+            for (rows, add) in [(from.0..ya, false), (from.1..yb, true)] {
+                for yy in rows {
+                    for (c, &b) in self.cols[cx0..cx1]
+                        .iter_mut()
+                        .zip(&self.q[yy * w + cx0..yy * w + cx1])
+                    {
+                        bump(c, b as usize, add);
+                    }
                 }
             }
+            self.held = (ya, yb);
+            self.y += 1;
+            let xa = self.rect.x0.saturating_sub(r);
+            let xb = (self.rect.x0 + r + 1).min(w);
+            Some(WindowRow {
+                y,
+                hy: (yb - ya) as u32,
+                xa,
+                xb,
+            })
+        }
+
+        fn cols(&self) -> &[C] {
+            self.cols
         }
     }
 
@@ -192,24 +261,12 @@ mod x86 {
             hi[k] = _mm512_loadu_si512(planes[k][64..].as_ptr().cast());
         }
         let zero = _mm512_setzero_si512();
-        // columns that the windows of `rect` touch
-        let cx0 = rect.x0.saturating_sub(r);
-        let cx1 = (rect.x1 + r).min(w);
-        cols.clear();
-        cols.resize(w, [0u8; 64]);
-        let mut held = (0usize, 0usize); // rows held in the column histograms
-        for y in rect.y0..rect.y1 {
-            let (ya, yb) = (y.saturating_sub(r), (y + r + 1).min(h));
-            let from = if y == rect.y0 { (ya, ya) } else { held };
-            slide_columns(cols, (q, w), (cx0, cx1), from, (ya, yb), |c, b, add| {
-                let c = &mut c[b & 63];
-                *c = if add { *c + 1 } else { *c - 1 };
-            });
-            held = (ya, yb);
-            let hy = (yb - ya) as u32;
-            // the first window of the row
-            let xa = rect.x0.saturating_sub(r);
-            let xb = (rect.x0 + r + 1).min(w);
+        let mut walk = ColumnWalk::new(q, (w, h), r, rect, cols, [0u8; 64]);
+        while let Some(WindowRow { y, hy, xa, xb }) = walk.next_row(|c, b, add| {
+            let c = &mut c[b & 63];
+            *c = if add { *c + 1 } else { *c - 1 };
+        }) {
+            let cols = walk.cols();
             let mut ncols = (xb - xa) as u32;
             let orow = &mut out[(y - rect.y0) * ow..(y - rect.y0 + 1) * ow];
             if levels <= 32 {
@@ -360,22 +417,12 @@ mod x86 {
             return;
         }
         let table = clogc.as_ptr();
-        let cx0 = rect.x0.saturating_sub(r);
-        let cx1 = (rect.x1 + r).min(w);
-        cols.clear();
-        cols.resize(w, [0u16; 32]);
-        let mut held = (0usize, 0usize); // rows held in the column histograms
-        for y in rect.y0..rect.y1 {
-            let (ya, yb) = (y.saturating_sub(r), (y + r + 1).min(h));
-            let from = if y == rect.y0 { (ya, ya) } else { held };
-            slide_columns(cols, (q, w), (cx0, cx1), from, (ya, yb), |c, b, add| {
-                let c = &mut c[b & 31];
-                *c = if add { *c + 1 } else { *c - 1 };
-            });
-            held = (ya, yb);
-            let hy = (yb - ya) as u32;
-            let xa = rect.x0.saturating_sub(r);
-            let xb = (rect.x0 + r + 1).min(w);
+        let mut walk = ColumnWalk::new(q, (w, h), r, rect, cols, [0u16; 32]);
+        while let Some(WindowRow { y, hy, xa, xb }) = walk.next_row(|c, b, add| {
+            let c = &mut c[b & 31];
+            *c = if add { *c + 1 } else { *c - 1 };
+        }) {
+            let cols = walk.cols();
             let mut ncols = (xb - xa) as u32;
             let mut win = _mm512_setzero_si512();
             for c in &cols[xa..xb] {
