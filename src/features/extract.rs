@@ -19,8 +19,8 @@
 use super::chips::{chip_grid_into, ChipBox, Roi};
 use super::color::LabLut;
 use super::filters::{
-    canny, local_entropy, quantize, CannyScratch, EntropyScratch, Integral, MaskIntegral,
-    QuantPlane, Rect,
+    canny, lanes_total, local_entropy, quantize, CannyScratch, EntropyScratch, Integral,
+    MaskIntegral, QuantPlane, Rect,
 };
 use super::params::{ChipStat, FeatureConfig, FeatureImage};
 use image::RgbImage;
@@ -612,11 +612,6 @@ fn lane_sums(
     acc
 }
 
-/// The lanes added in a fixed order.
-fn total(acc: [f64; LANES]) -> f64 {
-    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
-}
-
 /// Mean or population std (two passes) of the values of `values` in the index ranges `rows`,
 /// weighted by `keep` (0 or 1: leaves values out); `None` if no value is left (or for
 /// median). Compiled for AVX2 too, chosen at run time (the same operations, so the same
@@ -633,16 +628,16 @@ fn moments(
     }
     // the number of values kept (an exact integer: a sum of ones)
     let n = match keep {
-        Some(_) => total(lane_sums(values, keep, rows.clone(), |_| 1.0)),
+        Some(_) => lanes_total(lane_sums(values, keep, rows.clone(), |_| 1.0)),
         None => rows.clone().map(|rr| rr.len()).sum::<usize>() as f64,
     };
     if n == 0.0 {
         return None;
     }
-    let mean = total(lane_sums(values, keep, rows.clone(), |v| v)) / n;
+    let mean = lanes_total(lane_sums(values, keep, rows.clone(), |v| v)) / n;
     match s {
         ChipStat::Std => {
-            let ss = total(lane_sums(values, keep, rows, |v| (v - mean) * (v - mean)));
+            let ss = lanes_total(lane_sums(values, keep, rows, |v| (v - mean) * (v - mean)));
             Some((ss / n).sqrt())
         }
         _ => Some(mean),

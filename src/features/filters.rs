@@ -197,6 +197,12 @@ pub(crate) fn lane_sum(v: &[f64]) -> f64 {
     for (a, x) in acc.iter_mut().zip(chunks.remainder()) {
         *a += x;
     }
+    lanes_total(acc)
+}
+
+/// Eight lane sums added in a fixed order (so a sum does not depend on the CPU's vector width).
+#[inline(always)]
+pub(crate) fn lanes_total(acc: [f64; 8]) -> f64 {
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
 }
 
