@@ -115,6 +115,55 @@ fn truncated_file_reads_up_to_the_cut_then_says_so() {
 }
 
 #[test]
+fn truncated_multi_chunk_file_loses_nothing_before_the_cut() {
+    // many small chunks: the complete ones are CRC-checked, the cut one is recovered (its
+    // records can be read up to the break because it is not compressed)
+    let layout = Layout {
+        chunk_size: Some(4096),
+        compression: None,
+        ..Layout::default()
+    };
+    let full = mcap_bytes(&drive(3.0), &layout);
+    let dir = tempfile::tempdir().unwrap();
+    let whole = save(dir.path(), "whole.mcap", &full);
+    let (all, err) = read_all(&mut open(&whole));
+    assert!(err.is_none(), "{err:?}");
+    // every message of this fixture becomes one event
+    let stream_messages = |bytes: &[u8]| {
+        mcap::MessageStream::new(bytes)
+            .unwrap()
+            .take_while(Result::is_ok)
+            .count()
+    };
+    assert_eq!(stream_messages(&full), all.len());
+    for frac in [0.35, 0.5, 0.7] {
+        let cut_at = (full.len() as f64 * frac) as usize;
+        let cut = save(dir.path(), "cut.mcap", &full[..cut_at]);
+        let (events, err) = read_all(&mut open(&cut));
+        let err = err.expect("a truncated file must end in an error");
+        assert!(err.to_string().contains("truncated"), "{err}");
+        assert!(
+            !events.is_empty() && events.len() <= all.len(),
+            "cut at {frac}: {} of {} events ({} bytes): {err}",
+            events.len(),
+            all.len(),
+            full.len()
+        );
+        // in order, none twice, none skipped: exactly the start of the whole drive
+        for (a, b) in events.iter().zip(&all) {
+            assert_eq!((kind(a), a.t_ns()), (kind(b), b.t_ns()));
+        }
+        // the messages of the cut chunk came out too: as many as the mcap crate's own
+        // reader (which does not check CRCs) finds before the break
+        assert_eq!(
+            events.len(),
+            stream_messages(&full[..cut_at]),
+            "cut at {frac}"
+        );
+    }
+}
+
+#[test]
 fn bad_chunk_crc_is_reported_as_corruption() {
     let mut msgs = drive(1.0);
     // A message whose payload holds a value found nowhere else in the file.
@@ -130,8 +179,22 @@ fn bad_chunk_crc_is_reported_as_corruption() {
     let dir = tempfile::tempdir().unwrap();
     let path = save(dir.path(), "crc.mcap", &bytes);
     let mut drive = open(&path);
-    let (_, err) = read_all(&mut drive);
+    let (events, err) = read_all(&mut drive);
     let err = err.expect("a bad CRC must end in an error");
+    // The bad chunk's messages never come out: the CRC is checked before any is yielded,
+    // so the flipped value (and everything else in that chunk) is not passed on as data.
+    let corrupted = events.iter().any(|e| match e {
+        LogEvent::Imu {
+            linear_acceleration,
+            ..
+        } => (linear_acceleration[1] - marker).abs() < 0.01 * marker,
+        _ => false,
+    });
+    assert!(!corrupted, "a message from the corrupt chunk was yielded");
+    let LogError::Mcap { messages_read, .. } = &err else {
+        panic!("expected LogError::Mcap, got {err:?}");
+    };
+    assert_eq!(*messages_read, events.len() as u64);
     assert!(
         matches!(
             &err,

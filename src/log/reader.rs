@@ -61,10 +61,29 @@ pub struct McapDecoder {
 }
 
 impl McapDecoder {
+    /// A decoder that checks each chunk's CRC before it yields any of the chunk's records, so
+    /// that a corrupt chunk passes on nothing. A chunk cut short (a truncated file) therefore
+    /// yields nothing either: see [`McapDecoder::streaming`].
     pub fn new(file_index: usize) -> Self {
-        let options = LinearReaderOptions::default()
-            .with_validate_chunk_crcs(true)
-            .with_record_length_limit(RECORD_LENGTH_LIMIT);
+        Self::with_options(
+            file_index,
+            LinearReaderOptions::default().with_prevalidate_chunk_crcs(true),
+        )
+    }
+
+    /// A decoder that yields a chunk's records as it decompresses them and checks the CRC at
+    /// the chunk's end: the records of a chunk cut short come out, but so would a corrupt
+    /// chunk's, before its error. [`StreamReader`] uses it only to recover the cut chunk of a
+    /// truncated file.
+    pub fn streaming(file_index: usize) -> Self {
+        Self::with_options(
+            file_index,
+            LinearReaderOptions::default().with_validate_chunk_crcs(true),
+        )
+    }
+
+    fn with_options(file_index: usize, options: LinearReaderOptions) -> Self {
+        let options = options.with_record_length_limit(RECORD_LENGTH_LIMIT);
         Self {
             reader: LinearReader::new_with_options(options),
             schemas: HashMap::new(),
@@ -180,13 +199,24 @@ pub struct ReadOptions {
 }
 
 /// Drives an [`McapDecoder`] from a blocking reader.
+///
+/// Chunks are CRC-checked before any of their messages come out. When a file ends inside a
+/// chunk (a recording cut short), the file is read again with a [`McapDecoder::streaming`]
+/// decoder, which skips what was already yielded and passes on the cut chunk's messages up to
+/// the break: they cannot be checked (the CRC is never reached), but they are not lost. From
+/// stdin the cut chunk cannot be read again, and its messages are dropped with the error.
 pub struct StreamReader {
     source: Source,
     input: Box<dyn Read + Send>,
     decoder: McapDecoder,
     options: ReadOptions,
+    file_index: usize,
     done: bool,
     messages: u64,
+    /// Events (messages and attachments) yielded so far.
+    yielded: u64,
+    /// Reading the file again to recover its cut chunk: events still to skip.
+    recovering: Option<u64>,
 }
 
 impl StreamReader {
@@ -212,9 +242,34 @@ impl StreamReader {
             input,
             decoder: McapDecoder::new(file_index),
             options,
+            file_index,
             done: false,
             messages: 0,
+            yielded: 0,
+            recovering: None,
         }
+    }
+
+    /// After `error`: when a file ended inside a chunk, starts reading it again from the top
+    /// with a streaming decoder (see the type's docs). True when the recovery started.
+    fn start_recovery(&mut self, error: &McapError) -> bool {
+        if !matches!(error, McapError::UnexpectedEof) || self.recovering.is_some() {
+            return false;
+        }
+        let Source::File(path) = &self.source else {
+            return false;
+        };
+        let Ok(file) = std::fs::File::open(path) else {
+            return false;
+        };
+        tracing::debug!(
+            "{}: the file ends inside a chunk; reading it again to recover that chunk's messages",
+            path.display()
+        );
+        self.input = Box::new(file);
+        self.decoder = McapDecoder::streaming(self.file_index);
+        self.recovering = Some(self.yielded);
+        true
     }
 
     pub fn source(&self) -> &Source {
@@ -231,6 +286,9 @@ impl StreamReader {
             let event = match self.decoder.next_event() {
                 Ok(e) => e,
                 Err(e) => {
+                    if self.start_recovery(&e) {
+                        continue;
+                    }
                     self.done = true;
                     return Err(LogError::Mcap {
                         path: self.source.to_string(),
@@ -270,11 +328,17 @@ impl StreamReader {
                     idle_since = None;
                     self.decoder.notify_read(got);
                 }
-                Some(e @ DecodeEvent::Message(_)) => {
-                    self.messages += 1;
+                Some(e) => {
+                    if let Some(skip) = self.recovering.as_mut().filter(|n| **n > 0) {
+                        *skip -= 1; // yielded before the break was found
+                        continue;
+                    }
+                    self.yielded += 1;
+                    if matches!(e, DecodeEvent::Message(_)) {
+                        self.messages += 1;
+                    }
                     return Ok(Some(e));
                 }
-                Some(e) => return Ok(Some(e)),
             }
         }
     }
