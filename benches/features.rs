@@ -4,7 +4,9 @@
 //! against frame size (320x240, 640x480, 1280x720, 1 thread, rows below 22.5% of the height).
 //!
 //! Throughput is in pixels of the frame. Run with `cargo bench --bench features`; set
-//! `TERRAMEM_BENCH_QUICK=1` for shorter measurement.
+//! `TERRAMEM_BENCH_QUICK=1` for shorter measurement. The thread-CPU table printed first is the
+//! mean of `TERRAMEM_BENCH_N` runs (default 30), or with `TERRAMEM_BENCH_STAT=min` the least
+//! wall time of single runs on one thread, which interference on a shared machine cannot lower.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use image::RgbImage;
@@ -73,6 +75,17 @@ fn cpu_ms(pool: &rayon::ThreadPool, n: usize, mut run: impl FnMut() + Send) -> f
         let Some(t0) = thread_cpu_ns() else {
             return f64::NAN;
         };
+        if std::env::var("TERRAMEM_BENCH_STAT").is_ok_and(|s| s == "min") {
+            // the least wall time of n single runs (the thread CPU clock is too coarse for
+            // one run here): interference on a shared machine only adds time
+            let mut best = f64::INFINITY;
+            for _ in 0..n {
+                let t = std::time::Instant::now();
+                run();
+                best = best.min(t.elapsed().as_secs_f64() * 1e3);
+            }
+            return best;
+        }
         for _ in 0..n {
             run();
         }

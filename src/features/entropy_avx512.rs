@@ -6,7 +6,7 @@
 //! Each column keeps its histogram (u8 counts over the window's rows, at most 64 levels) and
 //! the window histogram, one 64-byte register, moves by adding the entering column and
 //! subtracting the leaving one. Then `s = sum_b c_b log2 c_b` is summed afresh from the
-//! fixed-point table: its 48-bit entries are split into six byte planes, each looked up for
+//! fixed-point table: its 40-bit entries are split into five byte planes, each looked up for
 //! all 64 bins at once (`vpermi2b`, a 128-entry byte table, so counts must stay below 128:
 //! windows of at most 127 pixels), byte-summed (`vpsadbw`) and shifted into place. The sum is
 //! the exact integer the portable path keeps incrementally, so `H = log2 n - s / n` is the same
@@ -16,8 +16,9 @@ use super::filters::Rect;
 
 /// Fixed-point `c log2 c` entries needed: counts 0..=127.
 const N: usize = 128;
-/// Byte planes of a table entry (entries are below 2^48 for counts below 128).
-const PLANES: usize = 6;
+/// Byte planes of a table entry (entries are below 2^40 for counts below 128: 127 log2 127
+/// 2^30 < 2^40).
+const PLANES: usize = 5;
 
 /// The AVX-512 paths.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -52,8 +53,8 @@ pub fn path(area: usize, levels: usize) -> Option<Path> {
 
 /// Local entropy of the quantised plane `q` (`w * h`, values below `levels`) in the
 /// `(2r+1) x (2r+1)` window clipped to the plane, for every pixel of `rect`, into `out`
-/// (`rect.area()`, row-major). `clogc[c] = round(c log2 c 2^32)`, `log2n[n]` and
-/// `inv_n[n] = 1 / (n 2^32)` as the portable path's tables (at least 128 entries each).
+/// (`rect.area()`, row-major). `clogc[c] = round(c log2 c 2^30)`, `log2n[n]` and
+/// `inv_n[n] = 1 / (n 2^30)` as the portable path's tables (at least 128 entries each).
 /// `cols` is scratch. Call only when [`path`] gives [`Path::BytePlanes`].
 #[allow(clippy::too_many_arguments)]
 pub fn local_entropy(
@@ -192,6 +193,21 @@ mod x86 {
                 self.held
             };
             let (cx0, cx1) = self.cx;
+            if ya == from.0 + 1 && yb == from.1 + 1 {
+                // the steady state, one row out and one in: both in one pass over the columns
+                let (yo, yi) = (from.0, from.1);
+                for ((c, &bo), &bi) in self.cols[cx0..cx1]
+                    .iter_mut()
+                    .zip(&self.q[yo * w + cx0..yo * w + cx1])
+                    .zip(&self.q[yi * w + cx0..yi * w + cx1])
+                {
+                    bump(c, bo as usize, false);
+                    bump(c, bi as usize, true);
+                }
+                self.held = (ya, yb);
+                self.y += 1;
+                return Some(self.window_row(y));
+            }
             for (rows, add) in [(from.0..ya, false), (from.1..yb, true)] {
                 for yy in rows {
                     for (c, &b) in self.cols[cx0..cx1]
@@ -204,14 +220,18 @@ mod x86 {
             }
             self.held = (ya, yb);
             self.y += 1;
-            let xa = self.rect.x0.saturating_sub(r);
-            let xb = (self.rect.x0 + r + 1).min(w);
-            Some(WindowRow {
+            Some(self.window_row(y))
+        }
+
+        /// Row `y`'s window (with the rows held now).
+        fn window_row(&self, y: usize) -> WindowRow {
+            let (r, w) = (self.r, self.w);
+            WindowRow {
                 y,
-                hy: (yb - ya) as u32,
-                xa,
-                xb,
-            })
+                hy: (self.held.1 - self.held.0) as u32,
+                xa: self.rect.x0.saturating_sub(r),
+                xb: (self.rect.x0 + r + 1).min(w),
+            }
         }
 
         fn cols(&self) -> &[C] {

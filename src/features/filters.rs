@@ -318,8 +318,10 @@ pub struct QuantPlane<'a> {
 
 /// Fixed-point scale of the `c log2 c` table: sums of table entries are exact integers, so the
 /// running sum never drifts and its add chain is a 1-cycle integer add. Each entry is rounded
-/// to 2^-33, so `sum c log2 c / n` is off by at most 2^-33 (a window has at most n nonzero bins).
-const CLOGC_SCALE: f64 = 4_294_967_296.0; // 2^32
+/// to 2^-31, so `sum c log2 c / n` is off by at most 2^-31 < 4.7e-10 (a window has at most n
+/// nonzero bins). 2^30 keeps the entries of counts below 128 under 2^40 (five bytes), which the
+/// AVX-512 byte-plane path needs.
+const CLOGC_SCALE: f64 = 1_073_741_824.0; // 2^30
 
 /// Size of the fixed-point tables: counts are at most `255 * 255 < 2^16` (windows up to 255),
 /// so a table index masked to 16 bits never leaves the table and needs no bounds check.
@@ -328,13 +330,14 @@ const TABLE: usize = 1 << 16;
 /// Reusable buffers for [`local_entropy`].
 #[derive(Clone, Debug)]
 pub struct EntropyScratch {
-    /// `round(c log2(c) 2^32)` for `c = 0..filled` (zero beyond), `(TABLE,)`.
+    /// `round(c log2(c) 2^30)` for `c = 0..filled` (zero beyond), `(TABLE,)`.
     clogc: Box<[i64; TABLE]>,
     /// `clogc[c + 1] - clogc[c]` (one load per pixel added), `(TABLE,)`.
     up: Box<[i64; TABLE]>,
-    /// `log2(n)` for `n = 0..filled` (`log2 0` stored as 0, never used), `(TABLE,)`.
+    /// `log2(n)` as `clogc[n] / (n 2^30)` for `n = 0..filled` (`log2 0` stored as 0, never
+    /// used), `(TABLE,)`.
     log2n: Box<[f64; TABLE]>,
-    /// `1 / (n 2^32)` for `n = 0..filled`, `(TABLE,)`.
+    /// `1 / (n 2^30)` for `n = 0..filled`, `(TABLE,)`.
     inv_n: Box<[f64; TABLE]>,
     /// Entries of the tables filled so far.
     filled: usize,
@@ -381,12 +384,14 @@ impl EntropyScratch {
             for c in self.filled..m {
                 self.clogc[c] = clogc(c);
                 self.up[c] = clogc(c + 1) - clogc(c);
-                self.log2n[c] = if c == 0 { 0.0 } else { (c as f64).log2() };
                 self.inv_n[c] = if c == 0 {
                     0.0
                 } else {
                     1.0 / (c as f64 * CLOGC_SCALE)
                 };
+                // log2 c as the table has it (within 2^-31 of it): a window of one bin, whose
+                // s is `clogc[n]`, then gives exactly 0
+                self.log2n[c] = self.clogc[c] as f64 * self.inv_n[c];
             }
             self.filled = m;
         }
