@@ -1,6 +1,8 @@
 //! Benchmark of the agent's per-frame prediction (the shared `FramePredictor` path): one
 //! decoded 640×480 frame → chips → features → normalisation → VTI from a bank of 200
-//! exemplars, on one thread. Target: ≤ 5 ms median.
+//! exemplars, on one thread. Target: ≤ 5 ms median. Before criterion's figures it prints the
+//! median and least wall time of `TERRAMEM_BENCH_N` (default 100) single frames per region;
+//! `TERRAMEM_BENCH_TABLE_ONLY=1` stops there.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use image::{Rgb, RgbImage};
@@ -104,7 +106,34 @@ fn predict(c: &mut Criterion) {
             .expect("predict")
             .chips
             .len();
-        eprintln!("{name}: {n} chips");
+        // single-frame wall times, as the issue states the target (the median), with the
+        // least beside it (what interference from other work on the machine cannot raise)
+        let runs: usize = std::env::var("TERRAMEM_BENCH_N")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(100);
+        let mut ms: Vec<f64> = (0..runs.max(1))
+            .map(|_| {
+                pool.install(|| {
+                    let t = std::time::Instant::now();
+                    black_box(
+                        p.predict(&bank, black_box(&img), roi, 0, 0)
+                            .expect("predict"),
+                    );
+                    t.elapsed().as_secs_f64() * 1e3
+                })
+            })
+            .collect();
+        ms.sort_by(f64::total_cmp);
+        eprintln!(
+            "{name}: {n} chips; {} single frames: median {:.2} ms, least {:.2} ms",
+            ms.len(),
+            ms[ms.len() / 2],
+            ms[0]
+        );
+        if std::env::var("TERRAMEM_BENCH_TABLE_ONLY").is_ok() {
+            continue;
+        }
         g.bench_function(name, |b| {
             b.iter(|| {
                 pool.install(|| {
@@ -115,6 +144,9 @@ fn predict(c: &mut Criterion) {
                 })
             })
         });
+    }
+    if std::env::var("TERRAMEM_BENCH_TABLE_ONLY").is_ok() {
+        return;
     }
     // The bank's share alone: 208 normalised chips against the exemplars.
     let roi = Roi::paper_crop(640, 480);

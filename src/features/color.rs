@@ -21,15 +21,18 @@ const EPSILON: f32 = (6.0 / 29.0) * (6.0 / 29.0) * (6.0 / 29.0);
 const KAPPA: f32 = 841.0 / 108.0;
 const DELTA: f32 = 4.0 / 29.0;
 
-/// Cube root for `t` in `(EPSILON, ~1.1]`: bit-trick start and two Newton steps in f32, then one
-/// in f64 (relative error below 1e-7, checked against `f64::cbrt` in the tests).
+/// Cube root for `t` in `(EPSILON, ~1.1]`, without a division: the inverse cube root
+/// `r = t^(-1/3)` from a bit-trick start (within about 4 %) and Newton steps
+/// `r (4 - t r^3) / 3`, two in f32 and one in f64, then `t r^2` rounded once to f32 (relative
+/// error below 6e-8, checked against `f64::cbrt` in the tests).
 #[inline]
 fn fast_cbrt(t: f32) -> f32 {
-    let mut y = f32::from_bits(t.to_bits() / 3 + 709_921_077);
-    y = (2.0 * y + t / (y * y)) * (1.0 / 3.0);
-    y = (2.0 * y + t / (y * y)) * (1.0 / 3.0);
-    let (yd, td) = (y as f64, t as f64);
-    ((2.0 * yd + td / (yd * yd)) * (1.0 / 3.0)) as f32
+    let mut r = f32::from_bits(0x54a2_1d2a - t.to_bits() / 3);
+    r = r * (4.0 - t * (r * r * r)) * (1.0 / 3.0);
+    r = r * (4.0 - t * (r * r * r)) * (1.0 / 3.0);
+    let (rd, td) = (r as f64, t as f64);
+    let rd = rd * (4.0 - td * (rd * rd * rd)) * (1.0 / 3.0);
+    (td * (rd * rd)) as f32
 }
 
 #[inline]
@@ -198,7 +201,7 @@ mod tests {
         while t < 1.2 {
             let got = fast_cbrt(t as f32) as f64;
             let want = (t as f32 as f64).cbrt();
-            assert!(((got - want) / want).abs() < 2e-7, "{t}: {got} vs {want}");
+            assert!(((got - want) / want).abs() < 6.0e-8, "{t}: {got} vs {want}");
             t *= 1.0001;
         }
     }

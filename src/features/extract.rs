@@ -420,7 +420,6 @@ impl FeatureExtractor {
             .enumerate()
             .for_each(|(t, ((rows, boxes), sc))| {
                 sc.std_values.resize_with(stds.len(), Vec::new);
-                sc.suppressed.resize_with(stds.len(), Vec::new);
                 sc.keep.resize_with(stds.len(), Vec::new);
                 sc.ent_values.resize_with(ents.len(), Vec::new);
                 sc.ent_scratch.resize_with(ents.len(), EntropyScratch::new);
@@ -439,17 +438,14 @@ impl FeatureExtractor {
                         let v = &mut sc.std_values[k];
                         v.resize(area, 0.0);
                         integral.std_into(p.rx, p.ry, band, v);
-                        let m = &mut sc.suppressed[k];
-                        m.resize(area, false);
-                        if suppress {
-                            edges.any_into(p.rx, p.ry, band, m);
-                        } else {
-                            m.iter_mut().for_each(|s| *s = false);
-                        }
                         // as weights (1 kept, 0 suppressed): the chip sums then vectorise
                         let keep = &mut sc.keep[k];
-                        keep.clear();
-                        keep.extend(m.iter().map(|&s| f64::from(u8::from(!s))));
+                        keep.resize(area, 1.0);
+                        if suppress {
+                            edges.keep_into(p.rx, p.ry, band, keep);
+                        } else {
+                            keep.fill(1.0);
+                        }
                     }
                     for (k, p) in ents.iter().enumerate() {
                         let v = &mut sc.ent_values[k];
@@ -544,8 +540,7 @@ fn chip_stat(
 #[derive(Debug, Default)]
 struct BandScratch {
     std_values: Vec<Vec<f64>>,
-    suppressed: Vec<Vec<bool>>,
-    /// `suppressed` as weights: 1.0 kept, 0.0 left out
+    /// per std image, the edge suppression as weights: 1.0 kept, 0.0 left out
     keep: Vec<Vec<f64>>,
     ent_values: Vec<Vec<f64>>,
     ent_scratch: Vec<EntropyScratch>,

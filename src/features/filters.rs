@@ -39,6 +39,15 @@ impl Rect {
     }
 }
 
+/// Zeroes the first row and the first column of the row-major `s` (rows of `stride`).
+fn zero_border<T: Copy + Default>(s: &mut [T], stride: usize) {
+    let first = stride.min(s.len());
+    s[..first].fill(T::default());
+    for row in s.chunks_exact_mut(stride.max(1)) {
+        row[0] = T::default();
+    }
+}
+
 /// Integral images of `v - c` and `(v - c)^2` (f64), where `c` is the plane's mean (centring
 /// keeps the sums small, so the variance `E[v^2] - E[v]^2` loses little precision).
 /// Layout `(h + 1, w + 1)` row-major with a zero first row and column.
@@ -61,10 +70,12 @@ impl Integral {
         self.w = w;
         self.h = h;
         let stride = w + 1;
-        self.s1.clear();
-        self.s1.resize(stride * (h + 1), 0.0);
-        self.s2.clear();
-        self.s2.resize(stride * (h + 1), 0.0);
+        // every entry is written below except the zero first row and column: only those are
+        // zeroed (clearing the whole 2 x 8 (w + 1)(h + 1) bytes cost a pass over memory)
+        for s in [&mut self.s1, &mut self.s2] {
+            s.resize(stride * (h + 1), 0.0);
+            zero_border(s, stride);
+        }
         if w == 0 || h == 0 {
             return;
         }
@@ -232,8 +243,8 @@ impl MaskIntegral {
         self.w = w;
         self.h = h;
         let stride = w + 1;
-        self.s.clear();
         self.s.resize(stride * (h + 1), 0);
+        zero_border(&mut self.s, stride);
         for y in 0..h {
             // the row's running count, then the row above added in (vectorises)
             let (above, cur) = self.s.split_at_mut((y + 1) * stride);
@@ -252,6 +263,33 @@ impl MaskIntegral {
     /// For each pixel of `rect`: true if the window of half-size `(rx, ry)` (clipped) holds a
     /// marked pixel.
     pub fn any_into(&self, rx: usize, ry: usize, rect: Rect, out: &mut [bool]) {
+        self.window_marks(rx, ry, rect, out, |m| m, any_interior);
+    }
+
+    /// [`MaskIntegral::any_into`] as chip-statistic weights: 0.0 where the window holds a
+    /// marked pixel (left out), 1.0 elsewhere (kept).
+    pub fn keep_into(&self, rx: usize, ry: usize, rect: Rect, out: &mut [f64]) {
+        self.window_marks(
+            rx,
+            ry,
+            rect,
+            out,
+            |m| f64::from(u8::from(!m)),
+            keep_interior,
+        );
+    }
+
+    /// `mark(whether the window holds a marked pixel)` for each pixel of `rect`; `run` does
+    /// the same for a run of windows inside the plane, from their corner slices.
+    fn window_marks<T>(
+        &self,
+        rx: usize,
+        ry: usize,
+        rect: Rect,
+        out: &mut [T],
+        mark: impl Fn(bool) -> T,
+        run: impl Fn([&[u32]; 4], &mut [T]),
+    ) {
         let (w, h) = (self.w, self.h);
         let stride = w + 1;
         let ow = rect.width();
@@ -267,13 +305,13 @@ impl MaskIntegral {
             for x in (rect.x0..lo).chain(hi..rect.x1) {
                 let xa = x.saturating_sub(rx);
                 let xb = (x + rx + 1).min(w);
-                orow[x - rect.x0] = b[xb] + a[xa] - b[xa] - a[xb] > 0;
+                orow[x - rect.x0] = mark(b[xb] + a[xa] - b[xa] - a[xb] > 0);
             }
             let n = hi - lo;
             if n > 0 {
                 // interior: contiguous slices (vectorises); the sum wraps the same way
                 let (m, p) = (lo - rx, lo + rx + 1);
-                any_interior(
+                run(
                     [&a[m..m + n], &a[p..p + n], &b[m..m + n], &b[p..p + n]],
                     &mut orow[lo - rect.x0..hi - rect.x0],
                 );
@@ -289,6 +327,16 @@ fn any_interior(s: [&[u32]; 4], out: &mut [bool]) {
     let it = s[3].iter().zip(s[0]).zip(s[2].iter().zip(s[1]));
     for (o, ((&bb, &aa), (&ba, &ab))) in out.iter_mut().zip(it) {
         *o = bb.wrapping_add(aa).wrapping_sub(ba).wrapping_sub(ab) > 0;
+    }
+}
+
+/// [`any_interior`] as weights: 0.0 where the window counts a marked pixel, else 1.0.
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn keep_interior(s: [&[u32]; 4], out: &mut [f64]) {
+    let it = s[3].iter().zip(s[0]).zip(s[2].iter().zip(s[1]));
+    for (o, ((&bb, &aa), (&ba, &ab))) in out.iter_mut().zip(it) {
+        let count = bb.wrapping_add(aa).wrapping_sub(ba).wrapping_sub(ab);
+        *o = f64::from(u8::from(count == 0));
     }
 }
 
@@ -1038,6 +1086,8 @@ mod tests {
             let rect = random_rect(&mut rng, w, h);
             let mut out = vec![false; rect.area()];
             mi.any_into(rx, ry, rect, &mut out);
+            let mut keep = vec![0.5; rect.area()];
+            mi.keep_into(rx, ry, rect, &mut keep);
             for y in rect.y0..rect.y1 {
                 for x in rect.x0..rect.x1 {
                     let mut want = false;
@@ -1046,7 +1096,9 @@ mod tests {
                             want |= m[yy * w + xx] != 0;
                         }
                     }
-                    assert_eq!(out[(y - rect.y0) * rect.width() + x - rect.x0], want);
+                    let i = (y - rect.y0) * rect.width() + x - rect.x0;
+                    assert_eq!(out[i], want);
+                    assert_eq!(keep[i], if want { 0.0 } else { 1.0 });
                 }
             }
         }
