@@ -244,11 +244,23 @@ mod x86 {
     /// table's byte planes `k` are `lo[k]` (entries 0..64) and `hi[k]` (64..128).
     #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
     #[inline]
-    fn table_sums(lo: &[__m512i; PLANES], hi: &[__m512i; PLANES], counts: __m512i) -> __m512i {
+    fn table_sums(
+        lo: &[__m512i; PLANES],
+        hi: &[__m512i; PLANES],
+        counts: __m512i,
+        small: bool,
+    ) -> __m512i {
         let zero = _mm512_setzero_si512();
         let mut acc = zero;
+        // counts below 64 need only the low half of the table: a one-table permute, which
+        // costs less than the two-table one
+        let small = small || _mm512_test_epi8_mask(counts, _mm512_set1_epi8(0x40)) == 0;
         for k in 0..PLANES {
-            let bytes = _mm512_permutex2var_epi8(lo[k], counts, hi[k]);
+            let bytes = if small {
+                _mm512_permutexvar_epi8(counts, lo[k])
+            } else {
+                _mm512_permutex2var_epi8(lo[k], counts, hi[k])
+            };
             let sums = _mm512_sad_epu8(bytes, zero);
             acc = _mm512_add_epi64(acc, _mm512_sll_epi64(sums, _mm_set_epi64x(0, 8 * k as i64)));
         }
@@ -281,6 +293,7 @@ mod x86 {
             hi[k] = _mm512_loadu_si512(planes[k][64..].as_ptr().cast());
         }
         let zero = _mm512_setzero_si512();
+        let small = (2 * r + 1) * (2 * r + 1) < 64;
         let mut walk = ColumnWalk::new(q, (w, h), r, rect, cols, [0u8; 64]);
         while let Some(WindowRow { y, hy, xa, xb }) = walk.next_row(|c, b, add| {
             let c = &mut c[b & 63];
@@ -332,7 +345,7 @@ mod x86 {
                         let w1 = step(win, &mut ncols, x + 1);
                         ns[2 * k + 1] = (ncols * hy) as usize;
                         let both = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(win), w1);
-                        *acc = table_sums(&lo, &hi, both);
+                        *acc = table_sums(&lo, &hi, both, small);
                         win = w1;
                     }
                     let [a, b, c, d] = accs;
@@ -380,7 +393,7 @@ mod x86 {
                         (win, None)
                     };
                     let both = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(win), win1);
-                    let acc = table_sums(&lo, &hi, both);
+                    let acc = table_sums(&lo, &hi, both, small);
                     let s0 = half(_mm512_castsi512_si256(acc));
                     orow[i] = (log2n[n0] - s0 as f64 * inv_n[n0]).max(0.0);
                     if let Some((nc, w1)) = n1 {
@@ -412,7 +425,7 @@ mod x86 {
                         ncols -= 1;
                     }
                 }
-                let s = _mm512_reduce_add_epi64(table_sums(&lo, &hi, win));
+                let s = _mm512_reduce_add_epi64(table_sums(&lo, &hi, win, small));
                 let n = (ncols * hy) as usize;
                 *o = (log2n[n] - s as f64 * inv_n[n]).max(0.0);
             }
