@@ -69,13 +69,7 @@ pub fn local_entropy(
     cols: &mut Vec<[u8; 64]>,
     out: &mut [f64],
 ) {
-    // byte planes of the table, plane k holding byte k of every entry
-    let mut planes = [[0u8; N]; PLANES];
-    for (c, &v) in clogc.iter().take(N).enumerate() {
-        for (k, p) in planes.iter_mut().enumerate() {
-            p[c] = (v >> (8 * k)) as u8;
-        }
-    }
+    let planes = byte_planes(clogc);
     #[cfg(target_arch = "x86_64")]
     // SAFETY: callers check `path`, which detected the CPU features the function needs.
     unsafe {
@@ -91,8 +85,11 @@ pub fn local_entropy(
 /// 64-byte register), the window histogram moves by whole columns, and `s = sum_b clogc[c_b]`
 /// is gathered from the fixed-point table eight bins at a time (`vpgatherqq`). The same exact
 /// integer sum as the portable column path, so the same bits. `clogc`, `log2n` and `inv_n`
-/// must hold every count of a `(2r+1)^2` window (at most `2^16` entries). Call only when
-/// [`path`] gives a path (either: this one runs wherever the byte-plane one does).
+/// must hold every count of a `(2r+1)^2` window (at most `2^16` entries). With `bytes`, on
+/// CPUs with AVX-512 VBMI, a pixel whose counts are all below 128 is summed by byte planes
+/// instead (as [`local_entropy`]; the same integer), which is about twice as fast as the
+/// gathers. Call only when [`path`] gives a path (either: this one runs wherever the
+/// byte-plane one does).
 #[allow(clippy::too_many_arguments)]
 pub fn local_entropy_wide(
     q: &[u8],
@@ -103,6 +100,7 @@ pub fn local_entropy_wide(
     log2n: &[f64],
     inv_n: &[f64],
     cols: &mut Vec<[u16; 32]>,
+    bytes: bool,
     out: &mut [f64],
 ) {
     let side = 2 * r + 1;
@@ -111,15 +109,35 @@ pub fn local_entropy_wide(
         "entropy tables shorter than the window"
     );
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: callers check `path` (CPU features); the tables hold every count a
-    // window can reach (asserted above), so every gathered index is in bounds.
-    unsafe {
-        x86::run_wide(q, (w, h), r, rect, clogc, log2n, inv_n, cols, out)
+    {
+        use std::arch::is_x86_feature_detected as has;
+        if bytes && has!("avx512dq") && has!("avx512vbmi") {
+            let planes = byte_planes(clogc);
+            // SAFETY: as below, and the CPU has the byte permutes (detected just above).
+            unsafe {
+                x86::run_wide_bytes(q, (w, h), r, rect, clogc, log2n, inv_n, &planes, cols, out)
+            }
+        } else {
+            // SAFETY: callers check `path` (CPU features); the tables hold every count a
+            // window can reach (asserted above), so every gathered index is in bounds.
+            unsafe { x86::run_wide(q, (w, h), r, rect, clogc, log2n, inv_n, cols, out) }
+        }
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        let _ = (q, w, h, r, rect, clogc, log2n, inv_n, cols, out);
+        let _ = (q, w, h, r, rect, clogc, log2n, inv_n, cols, bytes, out);
     }
+}
+
+/// The byte planes of the table's first [`N`] entries: plane `k` holds byte `k` of each.
+fn byte_planes(clogc: &[i64]) -> [[u8; N]; PLANES] {
+    let mut planes = [[0u8; N]; PLANES];
+    for (c, &v) in clogc.iter().take(N).enumerate() {
+        for (k, p) in planes.iter_mut().enumerate() {
+            p[c] = (v >> (8 * k)) as u8;
+        }
+    }
+    planes
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -445,6 +463,65 @@ mod x86 {
         cols: &mut Vec<[u16; 32]>,
         out: &mut [f64],
     ) {
+        wide_body::<false>(q, (w, h), r, rect, clogc, log2n, inv_n, None, cols, out)
+    }
+
+    /// [`run_wide`] where a pixel's counts are all below 128: they are narrowed to bytes and
+    /// the table is looked up by byte planes as in [`run`] (the same exact integer sum), the
+    /// gathers kept for the pixels with a larger count.
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn run_wide_bytes(
+        q: &[u8],
+        (w, h): (usize, usize),
+        r: usize,
+        rect: Rect,
+        clogc: &[i64],
+        log2n: &[f64],
+        inv_n: &[f64],
+        planes: &[[u8; N]; PLANES],
+        cols: &mut Vec<[u16; 32]>,
+        out: &mut [f64],
+    ) {
+        wide_body::<true>(
+            q,
+            (w, h),
+            r,
+            rect,
+            clogc,
+            log2n,
+            inv_n,
+            Some(planes),
+            cols,
+            out,
+        )
+    }
+
+    /// The loop of [`run_wide`] and [`run_wide_bytes`] (inlined into each, so compiled with
+    /// its CPU features; `BYTES` selects the byte-plane lookup, which needs VBMI).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn wide_body<const BYTES: bool>(
+        q: &[u8],
+        (w, h): (usize, usize),
+        r: usize,
+        rect: Rect,
+        clogc: &[i64],
+        log2n: &[f64],
+        inv_n: &[f64],
+        planes: Option<&[[u8; N]; PLANES]>,
+        cols: &mut Vec<[u16; 32]>,
+        out: &mut [f64],
+    ) {
+        let mut lo = [_mm512_setzero_si512(); PLANES];
+        let mut hi = [_mm512_setzero_si512(); PLANES];
+        if let Some(planes) = planes.filter(|_| BYTES) {
+            for k in 0..PLANES {
+                lo[k] = _mm512_loadu_si512(planes[k].as_ptr().cast());
+                hi[k] = _mm512_loadu_si512(planes[k][64..].as_ptr().cast());
+            }
+        }
+        let below_128 = _mm512_set1_epi16(127);
         let ow = rect.width();
         if ow == 0 || rect.height() == 0 {
             return;
@@ -494,7 +571,12 @@ mod x86 {
                 if i > 0 {
                     win = step(win, &mut ncols, rect.x0 + i);
                 }
-                let s = _mm512_reduce_add_epi64(gathered(win));
+                let s = if BYTES && _mm512_cmpgt_epu16_mask(win, below_128) == 0 {
+                    let bytes = _mm512_zextsi256_si512(_mm512_cvtepi16_epi8(win));
+                    _mm512_reduce_add_epi64(table_sums(&lo, &hi, bytes, false))
+                } else {
+                    _mm512_reduce_add_epi64(gathered(win))
+                };
                 let n = (ncols * hy) as usize;
                 *o = (log2n[n] - s as f64 * inv_n[n]).max(0.0);
             }

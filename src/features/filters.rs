@@ -491,7 +491,7 @@ pub fn local_entropy(
                 out,
             );
         }
-        Some(Path::Gather) => local_entropy_gather(plane, r, rect, scratch, out),
+        Some(Path::Gather) => local_entropy_gather(plane, r, rect, scratch, true, out),
         None => local_entropy_portable(plane, r, rect, scratch, out),
     }
 }
@@ -503,6 +503,7 @@ fn local_entropy_gather(
     r: usize,
     rect: Rect,
     scratch: &mut EntropyScratch,
+    bytes: bool,
     out: &mut [f64],
 ) {
     let side = 2 * r + 1;
@@ -516,6 +517,7 @@ fn local_entropy_gather(
         &scratch.log2n[..],
         &scratch.inv_n[..],
         &mut scratch.cols16,
+        bytes,
         out,
     );
 }
@@ -1187,9 +1189,13 @@ mod tests {
                 local_entropy_portable(plane, r, rect, &mut sc, &mut b);
                 assert!(a == b, "levels {levels} r {r}");
                 // the gather path also takes small windows (on CPUs without VBMI)
+                // (with and without the byte-plane lookups for small counts)
                 if super::super::entropy_avx512::path(1, levels).is_some() && levels <= 32 {
-                    local_entropy_gather(plane, r, rect, &mut sc, &mut a);
-                    assert!(a == b, "gather path: levels {levels} r {r}");
+                    for bytes in [false, true] {
+                        a.fill(-1.0);
+                        local_entropy_gather(plane, r, rect, &mut sc, bytes, &mut a);
+                        assert!(a == b, "gather path: levels {levels} r {r} bytes {bytes}");
+                    }
                 }
             }
         }
