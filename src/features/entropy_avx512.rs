@@ -12,7 +12,7 @@
 //! the exact integer the portable path keeps incrementally, so `H = log2 n - s / n` is the same
 //! f64 operation on the same operands.
 
-use super::filters::Rect;
+use super::filters::{QuantPlane, Rect};
 
 /// Fixed-point `c log2 c` entries needed: counts 0..=127.
 const N: usize = 128;
@@ -51,81 +51,67 @@ pub fn path(area: usize, levels: usize) -> Option<Path> {
     }
 }
 
-/// Local entropy of the quantised plane `q` (`w * h`, values below `levels`) in the
-/// `(2r+1) x (2r+1)` window clipped to the plane, for every pixel of `rect`, into `out`
-/// (`rect.area()`, row-major). `clogc[c] = round(c log2 c 2^30)`, `log2n[n]` and
-/// `inv_n[n] = 1 / (n 2^30)` as the portable path's tables (at least 128 entries each).
-/// `cols` is scratch. Call only when [`path`] gives [`Path::BytePlanes`].
-#[allow(clippy::too_many_arguments)]
-pub fn local_entropy(
-    q: &[u8],
-    (w, h): (usize, usize),
-    levels: usize,
-    r: usize,
-    rect: Rect,
-    clogc: &[i64],
-    log2n: &[f64],
-    inv_n: &[f64],
-    cols: &mut Vec<[u8; 64]>,
-    out: &mut [f64],
-) {
-    let planes = byte_planes(clogc);
+/// What the AVX-512 paths read: the quantised plane, the window half-size `r` (windows are
+/// `(2r+1) x (2r+1)`, clipped to the plane), the pixels to compute (`rect`, written row-major
+/// into `out`), and the portable path's tables: `clogc[c] = round(c log2 c 2^30)`,
+/// `log2n[n]` and `inv_n[n] = 1 / (n 2^30)`.
+#[derive(Clone, Copy, Debug)]
+pub struct Input<'a> {
+    pub plane: QuantPlane<'a>,
+    pub r: usize,
+    pub rect: Rect,
+    pub clogc: &'a [i64],
+    pub log2n: &'a [f64],
+    pub inv_n: &'a [f64],
+}
+
+/// Local entropy of `inp.plane` (values below its `levels`) for every pixel of `inp.rect`,
+/// into `out` (`rect.area()`). The tables need at least 128 entries each. `cols` is scratch.
+/// Call only when [`path`] gives [`Path::BytePlanes`].
+pub fn local_entropy(inp: Input<'_>, cols: &mut Vec<[u8; 64]>, out: &mut [f64]) {
+    let planes = byte_planes(inp.clogc);
     #[cfg(target_arch = "x86_64")]
     // SAFETY: callers check `path`, which detected the CPU features the function needs.
     unsafe {
-        x86::run(q, (w, h), levels, r, rect, &planes, log2n, inv_n, cols, out)
+        x86::run(inp, &planes, cols, out)
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        let _ = (q, w, h, levels, r, rect, planes, log2n, inv_n, cols, out);
+        let _ = (inp, planes, cols, out);
     }
 }
 
 /// [`local_entropy`] for large windows: each column keeps its histogram as 32 u16 counts (one
 /// 64-byte register), the window histogram moves by whole columns, and `s = sum_b clogc[c_b]`
 /// is gathered from the fixed-point table eight bins at a time (`vpgatherqq`). The same exact
-/// integer sum as the portable column path, so the same bits. `clogc`, `log2n` and `inv_n`
-/// must hold every count of a `(2r+1)^2` window (at most `2^16` entries). With `bytes`, on
-/// CPUs with AVX-512 VBMI, a pixel whose counts are all below 128 is summed by byte planes
-/// instead (as [`local_entropy`]; the same integer), which is about twice as fast as the
-/// gathers. Call only when [`path`] gives a path (either: this one runs wherever the
-/// byte-plane one does).
-#[allow(clippy::too_many_arguments)]
-pub fn local_entropy_wide(
-    q: &[u8],
-    (w, h): (usize, usize),
-    r: usize,
-    rect: Rect,
-    clogc: &[i64],
-    log2n: &[f64],
-    inv_n: &[f64],
-    cols: &mut Vec<[u16; 32]>,
-    bytes: bool,
-    out: &mut [f64],
-) {
-    let side = 2 * r + 1;
+/// integer sum as the portable column path, so the same bits. The tables must hold every
+/// count of a `(2r+1)^2` window (at most `2^16` entries). With `bytes`, on CPUs with AVX-512
+/// VBMI, a pixel whose counts are all below 128 is summed by byte planes instead (as
+/// [`local_entropy`]; the same integer), about twice as fast as the gathers. Call only when
+/// [`path`] gives a path (either: this one runs wherever the byte-plane one does).
+pub fn local_entropy_wide(inp: Input<'_>, cols: &mut Vec<[u16; 32]>, bytes: bool, out: &mut [f64]) {
+    let side = 2 * inp.r + 1;
+    let n = side * side;
     assert!(
-        clogc.len() > side * side && log2n.len() > side * side && inv_n.len() > side * side,
+        inp.clogc.len() > n && inp.log2n.len() > n && inp.inv_n.len() > n,
         "entropy tables shorter than the window"
     );
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::is_x86_feature_detected as has;
         if bytes && has!("avx512dq") && has!("avx512vbmi") {
-            let planes = byte_planes(clogc);
+            let planes = byte_planes(inp.clogc);
             // SAFETY: as below, and the CPU has the byte permutes (detected just above).
-            unsafe {
-                x86::run_wide_bytes(q, (w, h), r, rect, clogc, log2n, inv_n, &planes, cols, out)
-            }
+            unsafe { x86::run_wide_bytes(inp, &planes, cols, out) }
         } else {
             // SAFETY: callers check `path` (CPU features); the tables hold every count a
             // window can reach (asserted above), so every gathered index is in bounds.
-            unsafe { x86::run_wide(q, (w, h), r, rect, clogc, log2n, inv_n, cols, out) }
+            unsafe { x86::run_wide(inp, cols, out) }
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        let _ = (q, w, h, r, rect, clogc, log2n, inv_n, cols, bytes, out);
+        let _ = (inp, cols, bytes, out);
     }
 }
 
@@ -142,7 +128,7 @@ fn byte_planes(clogc: &[i64]) -> [[u8; N]; PLANES] {
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Rect, N, PLANES};
+    use super::{Input, QuantPlane, Rect, N, PLANES};
     use std::arch::x86_64::*;
 
     /// The output rows of `rect` one by one, each plane column's histogram (`cols[x]`) kept
@@ -213,12 +199,21 @@ mod x86 {
             let (cx0, cx1) = self.cx;
             if ya == from.0 + 1 && yb == from.1 + 1 {
                 // the steady state, one row out and one in: both in one pass over the columns
+                // (four columns a step: the loop's own instructions were a third of it)
                 let (yo, yi) = (from.0, from.1);
-                for ((c, &bo), &bi) in self.cols[cx0..cx1]
-                    .iter_mut()
-                    .zip(&self.q[yo * w + cx0..yo * w + cx1])
-                    .zip(&self.q[yi * w + cx0..yi * w + cx1])
-                {
+                let cols = &mut self.cols[cx0..cx1];
+                let out_row = &self.q[yo * w + cx0..yo * w + cx1];
+                let in_row = &self.q[yi * w + cx0..yi * w + cx1];
+                let mut c4 = cols.chunks_exact_mut(4);
+                let (mut o4, mut i4) = (out_row.chunks_exact(4), in_row.chunks_exact(4));
+                for ((c, o), i) in (&mut c4).zip(&mut o4).zip(&mut i4) {
+                    for k in 0..4 {
+                        bump(&mut c[k], o[k] as usize, false);
+                        bump(&mut c[k], i[k] as usize, true);
+                    }
+                }
+                let rest = o4.remainder().iter().zip(i4.remainder());
+                for (c, (&bo, &bi)) in c4.into_remainder().iter_mut().zip(rest) {
                     bump(c, bo as usize, false);
                     bump(c, bi as usize, true);
                 }
@@ -286,19 +281,20 @@ mod x86 {
     }
 
     #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
-    #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn run(
-        q: &[u8],
-        (w, h): (usize, usize),
-        levels: usize,
-        r: usize,
-        rect: Rect,
+        inp: Input<'_>,
         planes: &[[u8; N]; PLANES],
-        log2n: &[f64],
-        inv_n: &[f64],
         cols: &mut Vec<[u8; 64]>,
         out: &mut [f64],
     ) {
+        let Input {
+            plane: QuantPlane { q, w, h, levels },
+            r,
+            rect,
+            log2n,
+            inv_n,
+            ..
+        } = inp;
         let ow = rect.width();
         if ow == 0 || rect.height() == 0 {
             return;
@@ -451,68 +447,40 @@ mod x86 {
     }
 
     #[target_feature(enable = "avx512f,avx512bw")]
-    #[allow(clippy::too_many_arguments)]
-    pub(super) unsafe fn run_wide(
-        q: &[u8],
-        (w, h): (usize, usize),
-        r: usize,
-        rect: Rect,
-        clogc: &[i64],
-        log2n: &[f64],
-        inv_n: &[f64],
-        cols: &mut Vec<[u16; 32]>,
-        out: &mut [f64],
-    ) {
-        wide_body::<false>(q, (w, h), r, rect, clogc, log2n, inv_n, None, cols, out)
+    pub(super) unsafe fn run_wide(inp: Input<'_>, cols: &mut Vec<[u16; 32]>, out: &mut [f64]) {
+        wide_body::<false>(inp, None, cols, out)
     }
 
     /// [`run_wide`] where a pixel's counts are all below 128: they are narrowed to bytes and
     /// the table is looked up by byte planes as in [`run`] (the same exact integer sum), the
     /// gathers kept for the pixels with a larger count.
     #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
-    #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn run_wide_bytes(
-        q: &[u8],
-        (w, h): (usize, usize),
-        r: usize,
-        rect: Rect,
-        clogc: &[i64],
-        log2n: &[f64],
-        inv_n: &[f64],
+        inp: Input<'_>,
         planes: &[[u8; N]; PLANES],
         cols: &mut Vec<[u16; 32]>,
         out: &mut [f64],
     ) {
-        wide_body::<true>(
-            q,
-            (w, h),
-            r,
-            rect,
-            clogc,
-            log2n,
-            inv_n,
-            Some(planes),
-            cols,
-            out,
-        )
+        wide_body::<true>(inp, Some(planes), cols, out)
     }
 
     /// The loop of [`run_wide`] and [`run_wide_bytes`] (inlined into each, so compiled with
     /// its CPU features; `BYTES` selects the byte-plane lookup, which needs VBMI).
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
     unsafe fn wide_body<const BYTES: bool>(
-        q: &[u8],
-        (w, h): (usize, usize),
-        r: usize,
-        rect: Rect,
-        clogc: &[i64],
-        log2n: &[f64],
-        inv_n: &[f64],
+        inp: Input<'_>,
         planes: Option<&[[u8; N]; PLANES]>,
         cols: &mut Vec<[u16; 32]>,
         out: &mut [f64],
     ) {
+        let Input {
+            plane: QuantPlane { q, w, h, .. },
+            r,
+            rect,
+            clogc,
+            log2n,
+            inv_n,
+        } = inp;
         let mut lo = [_mm512_setzero_si512(); PLANES];
         let mut hi = [_mm512_setzero_si512(); PLANES];
         if let Some(planes) = planes.filter(|_| BYTES) {

@@ -419,6 +419,37 @@ impl EntropyScratch {
             cols16: Vec::new(),
         }
     }
+    /// The AVX-512 paths' input over this scratch's tables, with its byte and u16 column
+    /// buffers.
+    fn avx512_parts<'a>(
+        &'a mut self,
+        plane: QuantPlane<'a>,
+        r: usize,
+        rect: Rect,
+    ) -> (
+        super::entropy_avx512::Input<'a>,
+        &'a mut Vec<[u8; 64]>,
+        &'a mut Vec<[u16; 32]>,
+    ) {
+        let EntropyScratch {
+            clogc,
+            log2n,
+            inv_n,
+            cols8,
+            cols16,
+            ..
+        } = self;
+        let inp = super::entropy_avx512::Input {
+            plane,
+            r,
+            rect,
+            clogc: &clogc[..],
+            log2n: &log2n[..],
+            inv_n: &inv_n[..],
+        };
+        (inp, cols8, cols16)
+    }
+
     fn prepare(&mut self, max_count: usize, w: usize, levels: usize) {
         let m = (max_count + 2).min(TABLE);
         if self.filled < m {
@@ -478,18 +509,8 @@ pub fn local_entropy(
     match avx512::path(side * side, plane.levels) {
         Some(Path::BytePlanes) => {
             scratch.prepare(127, 0, plane.levels);
-            avx512::local_entropy(
-                plane.q,
-                (plane.w, plane.h),
-                plane.levels,
-                r,
-                rect,
-                &scratch.clogc[..],
-                &scratch.log2n[..],
-                &scratch.inv_n[..],
-                &mut scratch.cols8,
-                out,
-            );
+            let (inp, cols, _) = scratch.avx512_parts(plane, r, rect);
+            avx512::local_entropy(inp, cols, out);
         }
         Some(Path::Gather) => local_entropy_gather(plane, r, rect, scratch, true, out),
         None => local_entropy_portable(plane, r, rect, scratch, out),
@@ -508,18 +529,8 @@ fn local_entropy_gather(
 ) {
     let side = 2 * r + 1;
     scratch.prepare(side * side, 0, plane.levels);
-    super::entropy_avx512::local_entropy_wide(
-        plane.q,
-        (plane.w, plane.h),
-        r,
-        rect,
-        &scratch.clogc[..],
-        &scratch.log2n[..],
-        &scratch.inv_n[..],
-        &mut scratch.cols16,
-        bytes,
-        out,
-    );
+    let (inp, _, cols) = scratch.avx512_parts(plane, r, rect);
+    super::entropy_avx512::local_entropy_wide(inp, cols, bytes, out);
 }
 
 /// [`local_entropy`] without the vector path, on any CPU.
