@@ -3,8 +3,9 @@
 //!
 //! Per frame: L*a*b* (only the planes needed) over the *work rectangle* (the chips' area
 //! grown by the largest window radius, plus 8 px for Canny's own blur and gradient when edges
-//! are suppressed, clipped to the frame); the whole-rectangle steps (integral images, Canny
-//! and its edge-count image, the quantised L*); then, one *band* (row of chips) at a time,
+//! are suppressed, clipped to the frame), with Canny's grey levels and the quantised L* made
+//! from each row of L* as it is computed; the whole-rectangle steps (integral images, Canny
+//! and its edge-count image); then, one *band* (row of chips) at a time,
 //! the band's texture images and its chips' statistics, so that the statistics read values
 //! still in cache. Bands are split into contiguous runs, one per rayon worker. The hot loops
 //! are compiled twice, for baseline x86-64 and for AVX2, and chosen at run time
@@ -257,7 +258,6 @@ impl FeatureExtractor {
         };
         self.lab_planes(frame, wr);
 
-        let levels = self.config.entropy_levels() as usize;
         let suppress = self.config.suppress_edges();
         let (low, high) = (self.config.canny_low(), self.config.canny_high());
         {
@@ -268,19 +268,16 @@ impl FeatureExtractor {
                 l8,
                 edge_px,
                 canny_sc,
-                quant,
                 stds,
-                ents,
                 ..
             } = self;
             let lplane = &lab[0];
             // Canny (whose stages run their rows in parallel) beside the serial integral
-            // images and the quantisation, so that two workers share the load
+            // images, so that two workers share the load (the grey levels and the quantised
+            // L* came with L*, row by row)
             rayon::join(
                 || {
                     if !stds.is_empty() && suppress {
-                        l8.resize(lplane.len(), 0.0);
-                        grey_levels(lplane, l8);
                         edge_px.resize(ww * wh, 0);
                         canny(l8, ww, wh, low, high, canny_sc, edge_px);
                         edges.build(edge_px, ww, wh);
@@ -290,10 +287,6 @@ impl FeatureExtractor {
                     if !stds.is_empty() {
                         integral.build(lplane, ww, wh);
                     }
-                    if !ents.is_empty() {
-                        quant.resize(ww * wh, 0);
-                        quantize(lplane, 0.0, 100.0, levels, quant);
-                    }
                 },
             );
         }
@@ -302,11 +295,27 @@ impl FeatureExtractor {
         Ok(&self.grid)
     }
 
-    /// L*, a*, b* (as needed) over the work rectangle `wr` of the frame.
+    /// L*, a*, b* (as needed) over the work rectangle `wr` of the frame, and from L*, row by
+    /// row while it is in cache, Canny's grey levels and the quantised L* (as needed).
     fn lab_planes(&mut self, frame: &RgbImage, wr: Rect) {
         let (ww, wh) = (wr.width(), wr.height());
         let fw = frame.width() as usize;
         let raw = frame.as_raw();
+        let grey_on = !self.stds.is_empty() && self.config.suppress_edges();
+        let quant_on = !self.ents.is_empty();
+        let levels = self.config.entropy_levels() as usize;
+        // sized even when unused, so that their rows can be zipped with L*'s
+        self.l8.resize(ww * wh, 0.0);
+        self.quant.resize(ww * wh, 0);
+        let (l8, quant) = (&mut self.l8, &mut self.quant);
+        let derived = |lr: &[f64], gr: &mut [f32], qr: &mut [u8]| {
+            if grey_on {
+                grey_levels(lr, gr);
+            }
+            if quant_on {
+                quantize(lr, 0.0, 100.0, levels, qr);
+            }
+        };
         let lut = &self.lut;
         let [lp, ap, bp] = &mut self.lab;
         let need = self.need_lab;
@@ -327,20 +336,26 @@ impl FeatureExtractor {
             lp.par_chunks_mut(ww)
                 .zip(ap.par_chunks_mut(ww))
                 .zip(bp.par_chunks_mut(ww))
+                .zip(l8.par_chunks_mut(ww).zip(quant.par_chunks_mut(ww)))
                 .enumerate()
-                .for_each(|(y, ((lr, ar), br))| {
-                    for (((px, l), a), b) in row_px(y).zip(lr).zip(ar).zip(br) {
+                .for_each(|(y, (((lr, ar), br), (gr, qr)))| {
+                    for (((px, l), a), b) in row_px(y).zip(&mut *lr).zip(ar).zip(br) {
                         let [lv, av, bv] = lut.lab([px[0], px[1], px[2]]);
                         *l = lv as f64;
                         *a = av as f64;
                         *b = bv as f64;
                     }
+                    derived(lr, gr, qr);
                 });
         } else if need[0] {
-            lp.par_chunks_mut(ww).enumerate().for_each(|(y, lr)| {
-                let s = 3 * ((wr.y0 + y) * fw + wr.x0);
-                lut.l_row(&raw[s..s + 3 * ww], lr);
-            });
+            lp.par_chunks_mut(ww)
+                .zip(l8.par_chunks_mut(ww).zip(quant.par_chunks_mut(ww)))
+                .enumerate()
+                .for_each(|(y, (lr, (gr, qr)))| {
+                    let s = 3 * ((wr.y0 + y) * fw + wr.x0);
+                    lut.l_row(&raw[s..s + 3 * ww], lr);
+                    derived(lr, gr, qr);
+                });
         }
     }
 
