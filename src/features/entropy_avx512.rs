@@ -8,7 +8,8 @@
 //! subtracting the leaving one. Then `s = sum_b c_b log2 c_b` is summed afresh from the
 //! fixed-point table: its 40-bit entries are split into five byte planes, each looked up for
 //! all 64 bins at once (`vpermi2b`, a 128-entry byte table, so counts must stay below 128:
-//! windows of at most 127 pixels), byte-summed (`vpsadbw`) and shifted into place. The sum is
+//! windows of at most 127 pixels; the one-table `vpermb`, which costs less, when every count
+//! is below 64), byte-summed (`vpsadbw`) and shifted into place. The sum is
 //! the exact integer the portable path keeps incrementally, so `H = log2 n - s / n` is the same
 //! f64 operation on the same operands.
 
