@@ -48,6 +48,39 @@ fn zero_border<T: Copy + Default>(s: &mut [T], stride: usize) {
     }
 }
 
+/// Rows `y..y + G` of the integral images `s1` (of `v - c`) and `s2` (of `(v - c)^2`) of
+/// `plane` (`w` wide; integral rows are `w + 1` long with a zero first column), from row `y`
+/// of the integral images, which must be complete. The row above each entry is the previous
+/// row of the group, still in a register, or memory for the group's first row.
+#[inline(always)]
+fn integral_rows<const G: usize>(
+    s1: &mut [f64],
+    s2: &mut [f64],
+    plane: &[f64],
+    w: usize,
+    y: usize,
+    c: f64,
+) {
+    let stride = w + 1;
+    let (top1, below1) = s1.split_at_mut((y + 1) * stride);
+    let (top2, below2) = s2.split_at_mut((y + 1) * stride);
+    let (above1, above2) = (&top1[y * stride..], &top2[y * stride..]);
+    let rows = &plane[y * w..(y + G) * w];
+    let (mut r1, mut r2) = ([0.0f64; G], [0.0f64; G]);
+    for x in 0..w {
+        let (mut a1, mut a2) = (above1[x + 1], above2[x + 1]);
+        for k in 0..G {
+            let v = rows[k * w + x] - c;
+            r1[k] += v;
+            r2[k] += v * v;
+            a1 += r1[k]; // (addition commutes exactly: the same value as row sum + above)
+            a2 += r2[k];
+            below1[k * stride + x + 1] = a1;
+            below2[k * stride + x + 1] = a2;
+        }
+    }
+}
+
 /// Integral images of `v - c` and `(v - c)^2` (f64), where `c` is the plane's mean (centring
 /// keeps the sums small, so the variance `E[v^2] - E[v]^2` loses little precision).
 /// Layout `(h + 1, w + 1)` row-major with a zero first row and column.
@@ -80,48 +113,18 @@ impl Integral {
             return;
         }
         let c = lane_sum(plane) / (w * h) as f64;
-        // Each row's running sums first (four rows walked together, so their chains of
-        // additions do not wait on each other), then the row above added in (vectorises):
-        // entry `(y + 1, x + 1)` is `above + running row sum`, the same value as one scan.
+        // Four rows at a time (the last few one by one), each with its running row sums
+        // (independent chains of additions); entry `(y + 1, x + 1)` is `row sum + the entry
+        // above`, the same value as one scan, written once.
         let mut y = 0;
         while y < h {
-            let g = (h - y).min(4);
-            let (_, below1) = self.s1.split_at_mut((y + 1) * stride);
-            let (_, below2) = self.s2.split_at_mut((y + 1) * stride);
-            let rows = &plane[y * w..(y + g) * w];
-            if g == 4 {
-                let (mut r1, mut r2) = ([0.0f64; 4], [0.0f64; 4]);
-                for x in 0..w {
-                    for k in 0..4 {
-                        let v = rows[k * w + x] - c;
-                        r1[k] += v;
-                        r2[k] += v * v;
-                        below1[k * stride + x + 1] = r1[k];
-                        below2[k * stride + x + 1] = r2[k];
-                    }
-                }
+            if h - y >= 4 {
+                integral_rows::<4>(&mut self.s1, &mut self.s2, plane, w, y, c);
+                y += 4;
             } else {
-                for k in 0..g {
-                    let (mut r1, mut r2) = (0.0f64, 0.0f64);
-                    for x in 0..w {
-                        let v = rows[k * w + x] - c;
-                        r1 += v;
-                        r2 += v * v;
-                        below1[k * stride + x + 1] = r1;
-                        below2[k * stride + x + 1] = r2;
-                    }
-                }
+                integral_rows::<1>(&mut self.s1, &mut self.s2, plane, w, y, c);
+                y += 1;
             }
-            for yy in y..y + g {
-                for s in [&mut self.s1, &mut self.s2] {
-                    let (above, cur) = s.split_at_mut((yy + 1) * stride);
-                    let above = &above[yy * stride..];
-                    for (c, a) in cur[1..stride].iter_mut().zip(&above[1..stride]) {
-                        *c += *a; // (addition commutes exactly: the same value as above + row sum)
-                    }
-                }
-            }
-            y += g;
         }
     }
 
