@@ -263,36 +263,9 @@ impl MaskIntegral {
         }
     }
 
-    /// For each pixel of `rect`: true if the window of half-size `(rx, ry)` (clipped) holds a
-    /// marked pixel.
-    pub fn any_into(&self, rx: usize, ry: usize, rect: Rect, out: &mut [bool]) {
-        self.window_marks(rx, ry, rect, out, |m| m, any_interior);
-    }
-
-    /// [`MaskIntegral::any_into`] as chip-statistic weights: 0.0 where the window holds a
-    /// marked pixel (left out), 1.0 elsewhere (kept).
+    /// For each pixel of `rect`, as a chip-statistic weight: 0.0 where the window of half-size
+    /// `(rx, ry)` (clipped) holds a marked pixel (left out), 1.0 elsewhere (kept).
     pub fn keep_into(&self, rx: usize, ry: usize, rect: Rect, out: &mut [f64]) {
-        self.window_marks(
-            rx,
-            ry,
-            rect,
-            out,
-            |m| f64::from(u8::from(!m)),
-            keep_interior,
-        );
-    }
-
-    /// `mark(whether the window holds a marked pixel)` for each pixel of `rect`; `run` does
-    /// the same for a run of windows inside the plane, from their corner slices.
-    fn window_marks<T>(
-        &self,
-        rx: usize,
-        ry: usize,
-        rect: Rect,
-        out: &mut [T],
-        mark: impl Fn(bool) -> T,
-        run: impl Fn([&[u32]; 4], &mut [T]),
-    ) {
         let (w, h) = (self.w, self.h);
         let stride = w + 1;
         let ow = rect.width();
@@ -308,13 +281,14 @@ impl MaskIntegral {
             for x in (rect.x0..lo).chain(hi..rect.x1) {
                 let xa = x.saturating_sub(rx);
                 let xb = (x + rx + 1).min(w);
-                orow[x - rect.x0] = mark(b[xb] + a[xa] - b[xa] - a[xb] > 0);
+                let count = b[xb] + a[xa] - b[xa] - a[xb];
+                orow[x - rect.x0] = f64::from(u8::from(count == 0));
             }
             let n = hi - lo;
             if n > 0 {
                 // interior: contiguous slices (vectorises); the sum wraps the same way
                 let (m, p) = (lo - rx, lo + rx + 1);
-                run(
+                keep_interior(
                     [&a[m..m + n], &a[p..p + n], &b[m..m + n], &b[p..p + n]],
                     &mut orow[lo - rect.x0..hi - rect.x0],
                 );
@@ -324,16 +298,8 @@ impl MaskIntegral {
 }
 
 /// Whether the window whose corners in the mask's integral image are `s = [top-left,
-/// top-right, bottom-left, bottom-right]` counts a marked pixel; compiled for AVX2 too.
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
-fn any_interior(s: [&[u32]; 4], out: &mut [bool]) {
-    let it = s[3].iter().zip(s[0]).zip(s[2].iter().zip(s[1]));
-    for (o, ((&bb, &aa), (&ba, &ab))) in out.iter_mut().zip(it) {
-        *o = bb.wrapping_add(aa).wrapping_sub(ba).wrapping_sub(ab) > 0;
-    }
-}
-
-/// [`any_interior`] as weights: 0.0 where the window counts a marked pixel, else 1.0.
+/// top-right, bottom-left, bottom-right]` counts a marked pixel, as a weight: 0.0 if it does,
+/// else 1.0; compiled for AVX2 too.
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 fn keep_interior(s: [&[u32]; 4], out: &mut [f64]) {
     let it = s[3].iter().zip(s[0]).zip(s[2].iter().zip(s[1]));
@@ -1088,7 +1054,7 @@ mod tests {
     }
 
     #[test]
-    fn mask_any_matches_brute_force() {
+    fn mask_keep_weights_match_brute_force() {
         let mut rng = Xoshiro256Plus::seed_from_u64(5);
         let mut mi = MaskIntegral::new();
         for _ in 0..30 {
@@ -1100,8 +1066,6 @@ mod tests {
             mi.build(&m, w, h);
             let (rx, ry) = (rng.gen_range(0..6), rng.gen_range(0..6));
             let rect = random_rect(&mut rng, w, h);
-            let mut out = vec![false; rect.area()];
-            mi.any_into(rx, ry, rect, &mut out);
             let mut keep = vec![0.5; rect.area()];
             mi.keep_into(rx, ry, rect, &mut keep);
             for y in rect.y0..rect.y1 {
@@ -1113,7 +1077,6 @@ mod tests {
                         }
                     }
                     let i = (y - rect.y0) * rect.width() + x - rect.x0;
-                    assert_eq!(out[i], want);
                     assert_eq!(keep[i], if want { 0.0 } else { 1.0 });
                 }
             }
