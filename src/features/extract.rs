@@ -502,7 +502,12 @@ impl FeatureExtractor {
                                 }
                                 PlaneRef::Ent(i) => (&sc.ent_values[i], None, ox, cwid),
                             };
-                            let rows = (0..bh).map(|y| base + y * stride..base + y * stride + bw);
+                            let rows = ChipRows {
+                                base,
+                                stride,
+                                bw,
+                                bh,
+                            };
                             row[k] = chip_stat(values, keep, rows, spec.stat, &mut sc.buf) as f32;
                         }
                     }
@@ -511,22 +516,46 @@ impl FeatureExtractor {
     }
 }
 
-/// The statistic `s` of the values of `values` in the index ranges `rows`, leaving out those
+/// Where a chip's values lie in a plane: `bh` rows of `bw` values, the first at `base`, rows
+/// `stride` apart.
+#[derive(Clone, Copy, Debug)]
+struct ChipRows {
+    base: usize,
+    stride: usize,
+    bw: usize,
+    bh: usize,
+}
+
+impl ChipRows {
+    /// The index ranges of the rows.
+    fn ranges(self) -> impl Iterator<Item = std::ops::Range<usize>> + Clone {
+        let ChipRows {
+            base,
+            stride,
+            bw,
+            bh,
+        } = self;
+        (0..bh).map(move |y| base + y * stride..base + y * stride + bw)
+    }
+}
+
+/// The statistic `s` of the values of `values` in the rows `rows`, leaving out those
 /// whose `keep` weight is 0 (weights are 0 or 1); when every value is left out, of all of
 /// them. `buf` is scratch.
 fn chip_stat(
     values: &[f64],
     keep: Option<&[f64]>,
-    rows: impl Iterator<Item = std::ops::Range<usize>> + Clone,
+    rows: ChipRows,
     s: ChipStat,
     buf: &mut Vec<f64>,
 ) -> f64 {
     if s != ChipStat::Median {
         // mean / std straight from the plane, no copy
-        return moments(values, keep, rows.clone(), s)
+        return moments(values, keep, rows, s)
             .or_else(|| moments(values, None, rows, s))
             .unwrap_or(0.0);
     }
+    let rows = rows.ranges();
     buf.clear();
     for rr in rows.clone() {
         match keep {
@@ -580,17 +609,49 @@ fn grey_levels(l: &[f64], out: &mut [f32]) {
 /// wait on each other.
 const LANES: usize = 8;
 
-/// `sum_i k_i f(v_i)` over the rows into `LANES` lane sums, `k_i` the `keep` weights (1 when
-/// there are none).
+/// The chip width with its own loop: the default chip size.
+const WIDE: usize = 24;
+
+/// What a chip sum adds for each value `v`: 1 (counting), `v`, or `(v - mean)^2`.
+#[derive(Clone, Copy, Debug)]
+enum Term {
+    One,
+    Value,
+    Dev(f64),
+}
+
+impl Term {
+    #[inline(always)]
+    fn of(self, v: f64) -> f64 {
+        match self {
+            Term::One => 1.0,
+            Term::Value => v,
+            Term::Dev(m) => (v - m) * (v - m),
+        }
+    }
+}
+
+/// `sum_i k_i t(v_i)` over the chip's rows, `k_i` the `keep` weights (1 when there are none),
+/// added in a fixed order. Chips of the default width ([`WIDE`]) take their own loop.
 #[inline(always)]
-fn lane_sums(
-    values: &[f64],
-    keep: Option<&[f64]>,
-    rows: impl Iterator<Item = std::ops::Range<usize>>,
-    f: impl Fn(f64) -> f64,
-) -> [f64; LANES] {
+fn chip_sum(values: &[f64], keep: Option<&[f64]>, rows: ChipRows, t: Term) -> f64 {
+    if rows.bw != WIDE {
+        return lanes_total(lane_sums(values, keep, rows, t));
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (detected just above)
+        return fold_wide(unsafe { wide_sums_avx2(values, keep, rows, t) });
+    }
+    fold_wide(wide_sums(values, keep, rows, t))
+}
+
+/// `sum_i k_i t(v_i)` over the rows into `LANES` lane sums (value `i` of a row into lane
+/// `i % LANES`).
+#[inline(always)]
+fn lane_sums(values: &[f64], keep: Option<&[f64]>, rows: ChipRows, t: Term) -> [f64; LANES] {
     let mut acc = [0.0f64; LANES];
-    for rr in rows {
+    for rr in rows.ranges() {
         let v = &values[rr.clone()];
         match keep {
             Some(k) => {
@@ -599,22 +660,22 @@ fn lane_sums(
                 let (mut vc, mut kc) = (v.chunks_exact(LANES), k.chunks_exact(LANES));
                 for (v8, k8) in (&mut vc).zip(&mut kc) {
                     for ((a, &x), &kk) in acc.iter_mut().zip(v8).zip(k8) {
-                        *a += f(x) * kk;
+                        *a += t.of(x) * kk;
                     }
                 }
                 for ((a, &x), &kk) in acc.iter_mut().zip(vc.remainder()).zip(kc.remainder()) {
-                    *a += f(x) * kk;
+                    *a += t.of(x) * kk;
                 }
             }
             None => {
                 let mut vc = v.chunks_exact(LANES);
                 for v8 in &mut vc {
                     for (a, &x) in acc.iter_mut().zip(v8) {
-                        *a += f(x);
+                        *a += t.of(x);
                     }
                 }
                 for (a, &x) in acc.iter_mut().zip(vc.remainder()) {
-                    *a += f(x);
+                    *a += t.of(x);
                 }
             }
         }
@@ -622,32 +683,137 @@ fn lane_sums(
     acc
 }
 
-/// Mean or population std (two passes) of the values of `values` in the index ranges `rows`,
+/// [`lane_sums`] for rows of [`WIDE`] values, each value `i` into lane `i` of [`WIDE`]: one
+/// set of eight lanes was bound by the additions' latency (three per row, each waiting on the
+/// last).
+fn wide_sums(values: &[f64], keep: Option<&[f64]>, rows: ChipRows, t: Term) -> [f64; WIDE] {
+    let mut acc = [0.0f64; WIDE];
+    for rr in rows.ranges() {
+        let v = &values[rr.clone()];
+        match keep {
+            Some(k) => {
+                for ((a, &x), &kk) in acc.iter_mut().zip(v).zip(&k[rr]) {
+                    *a += t.of(x) * kk;
+                }
+            }
+            None => {
+                for (a, &x) in acc.iter_mut().zip(v) {
+                    *a += t.of(x);
+                }
+            }
+        }
+    }
+    acc
+}
+
+/// [`wide_sums`] in AVX2 registers (the same operations in the same order, so the same
+/// values; written out because the compiler vectorised the portable loop across rows, which
+/// took shuffles).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn wide_sums_avx2(
+    values: &[f64],
+    keep: Option<&[f64]>,
+    rows: ChipRows,
+    t: Term,
+) -> [f64; WIDE] {
+    use std::arch::x86_64::*;
+    /// The loop for one term (`term` of four values) and one weighting, inlined into each
+    /// call below so that neither is decided per value.
+    #[inline(always)]
+    unsafe fn run(
+        values: &[f64],
+        keep: Option<&[f64]>,
+        rows: ChipRows,
+        term: impl Fn(__m256d) -> __m256d,
+    ) -> [f64; WIDE] {
+        let mut acc = [_mm256_setzero_pd(); WIDE / 4];
+        let ChipRows {
+            base, stride, bh, ..
+        } = rows;
+        for y in 0..bh {
+            let s = base + y * stride;
+            let v = &values[s..s + WIDE];
+            match keep {
+                Some(k) => {
+                    let k = &k[s..s + WIDE];
+                    for (j, a) in acc.iter_mut().enumerate() {
+                        // SAFETY: `v` and `k` hold WIDE values: lanes 4j..4j+4 are in bounds
+                        let (x, kk) = unsafe {
+                            (
+                                _mm256_loadu_pd(v.as_ptr().add(4 * j)),
+                                _mm256_loadu_pd(k.as_ptr().add(4 * j)),
+                            )
+                        };
+                        *a = _mm256_add_pd(*a, _mm256_mul_pd(term(x), kk));
+                    }
+                }
+                None => {
+                    for (j, a) in acc.iter_mut().enumerate() {
+                        // SAFETY: as above
+                        let x = unsafe { _mm256_loadu_pd(v.as_ptr().add(4 * j)) };
+                        *a = _mm256_add_pd(*a, term(x));
+                    }
+                }
+            }
+        }
+        let mut out = [0.0f64; WIDE];
+        for (j, a) in acc.iter().enumerate() {
+            // SAFETY: `out` holds WIDE values
+            unsafe { _mm256_storeu_pd(out.as_mut_ptr().add(4 * j), *a) };
+        }
+        out
+    }
+    // SAFETY (each call): the caller's CPU has AVX2
+    match (t, keep) {
+        (Term::One, _) => unsafe { run(values, keep, rows, |_| _mm256_set1_pd(1.0)) },
+        (Term::Value, Some(_)) => unsafe { run(values, keep, rows, |x| x) },
+        (Term::Value, None) => unsafe { run(values, None, rows, |x| x) },
+        (Term::Dev(m), _) => {
+            let mean = _mm256_set1_pd(m);
+            let dev = |x| {
+                let d = _mm256_sub_pd(x, mean);
+                _mm256_mul_pd(d, d)
+            };
+            match keep {
+                Some(_) => unsafe { run(values, keep, rows, dev) },
+                None => unsafe { run(values, None, rows, dev) },
+            }
+        }
+    }
+}
+
+/// The [`WIDE`] lanes of [`wide_sums`] added in a fixed order.
+#[inline(always)]
+fn fold_wide(w: [f64; WIDE]) -> f64 {
+    let mut acc = [0.0f64; LANES];
+    for (i, a) in acc.iter_mut().enumerate() {
+        *a = (w[i] + w[LANES + i]) + w[2 * LANES + i];
+    }
+    lanes_total(acc)
+}
+
+/// Mean or population std (two passes) of the values of `values` in the chip's rows,
 /// weighted by `keep` (0 or 1: leaves values out); `None` if no value is left (or for
 /// median). Compiled for AVX2 too, chosen at run time (the same operations, so the same
 /// values).
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
-fn moments(
-    values: &[f64],
-    keep: Option<&[f64]>,
-    rows: impl Iterator<Item = std::ops::Range<usize>> + Clone,
-    s: ChipStat,
-) -> Option<f64> {
+fn moments(values: &[f64], keep: Option<&[f64]>, rows: ChipRows, s: ChipStat) -> Option<f64> {
     if s == ChipStat::Median {
         return None;
     }
     // the number of values kept (an exact integer: a sum of ones)
     let n = match keep {
-        Some(_) => lanes_total(lane_sums(values, keep, rows.clone(), |_| 1.0)),
-        None => rows.clone().map(|rr| rr.len()).sum::<usize>() as f64,
+        Some(_) => chip_sum(values, keep, rows, Term::One),
+        None => (rows.bw * rows.bh) as f64,
     };
     if n == 0.0 {
         return None;
     }
-    let mean = lanes_total(lane_sums(values, keep, rows.clone(), |v| v)) / n;
+    let mean = chip_sum(values, keep, rows, Term::Value) / n;
     match s {
         ChipStat::Std => {
-            let ss = lanes_total(lane_sums(values, keep, rows, |v| (v - mean) * (v - mean)));
+            let ss = chip_sum(values, keep, rows, Term::Dev(mean));
             Some((ss / n).sqrt())
         }
         _ => Some(mean),
