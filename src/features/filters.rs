@@ -858,14 +858,14 @@ fn blur_h_row(row: &[f32], k: &[f32; 2 * CANNY_R + 1], o: &mut [f32]) {
         trunc_u8(acc)
     };
     if w > 2 * R {
-        let inner = &mut o[R..w - R];
-        inner.iter_mut().for_each(|v| *v = 0.0);
-        for (j, kv) in k.iter().enumerate() {
-            for (ov, v) in inner.iter_mut().zip(&row[j..j + w - 2 * R]) {
-                *ov += kv * v;
+        // each output's taps summed in a register (one store per pixel, not one per tap)
+        for (ov, win) in o[R..w - R].iter_mut().zip(row.windows(2 * R + 1)) {
+            let mut acc = 0.0f32;
+            for (kv, v) in k.iter().zip(win) {
+                acc += kv * v;
             }
+            *ov = trunc_u8(acc);
         }
-        inner.iter_mut().for_each(|v| *v = trunc_u8(*v));
         for (x, ov) in o.iter_mut().enumerate().take(R) {
             *ov = edge(x);
         }
@@ -883,13 +883,16 @@ fn blur_h_row(row: &[f32], k: &[f32; 2 * CANNY_R + 1], o: &mut [f32]) {
 /// the caller), in imageproc's order.
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 fn blur_v_row(src: [&[f32]; 2 * CANNY_R + 1], k: &[f32; 2 * CANNY_R + 1], o: &mut [f32]) {
-    o.iter_mut().for_each(|v| *v = 0.0);
-    for (s, kv) in src.iter().zip(k) {
-        for (ov, sv) in o.iter_mut().zip(*s) {
-            *ov += sv * kv;
+    let n = o.len();
+    let src: [&[f32]; 2 * CANNY_R + 1] = std::array::from_fn(|j| &src[j][..n]);
+    // each output's taps summed in a register (one store per pixel, not one per tap)
+    for (i, ov) in o.iter_mut().enumerate() {
+        let mut acc = 0.0f32;
+        for (s, kv) in src.iter().zip(k) {
+            acc += s[i] * kv;
         }
+        *ov = trunc_u8(acc);
     }
-    o.iter_mut().for_each(|v| *v = trunc_u8(*v));
 }
 
 /// 3x3 Sobel gradients and magnitude of one row from the rows above, at and below (`rows`,
