@@ -775,13 +775,26 @@ impl ExemplarBank {
                 *d += t * t;
             }
         }
-        let (mut j, mut dmin) = (0usize, f32::INFINITY);
-        for (i, &d) in d2.iter().enumerate() {
-            if d < dmin {
-                dmin = d;
-                j = i;
+        // the nearest: the least distance in eight lanes (vectorises; NaN never wins), then
+        // the first exemplar at it
+        let mut lanes = [f32::INFINITY; 8];
+        let mut chunks = d2.chunks_exact(8);
+        for c in &mut chunks {
+            for (l, &d) in lanes.iter_mut().zip(c) {
+                *l = if d < *l { d } else { *l };
             }
         }
+        for (l, &d) in lanes.iter_mut().zip(chunks.remainder()) {
+            *l = if d < *l { d } else { *l };
+        }
+        let dmin = lanes
+            .iter()
+            .fold(f32::INFINITY, |a, &b| if b < a { b } else { a });
+        let j = if dmin < f32::INFINITY {
+            d2.iter().position(|&d| d == dmin).unwrap_or(0)
+        } else {
+            0
+        };
         let m = self.params.fuzzifier;
         let u = if dmin.is_nan() || dmin <= 0.0 {
             1.0
