@@ -21,18 +21,26 @@ const EPSILON: f32 = (6.0 / 29.0) * (6.0 / 29.0) * (6.0 / 29.0);
 const KAPPA: f32 = 841.0 / 108.0;
 const DELTA: f32 = 4.0 / 29.0;
 
-/// Cube root for `t` in `(EPSILON, ~1.1]`, without a division: the inverse cube root
-/// `r = t^(-1/3)` from a bit-trick start (within about 4 %) and Newton steps
-/// `r (4 - t r^3) / 3`, two in f32 and one in f64, then `t r^2` rounded once to f32 (relative
-/// error below 6e-8, checked against `f64::cbrt` in the tests).
+/// Cube root for `t` in `(EPSILON, ~1.1]`, without a division and all in f32: the inverse
+/// cube root `r = t^(-1/3)` from a bit-trick start (within about 4 %), one Newton step
+/// `r (4 - t r^3) / 3` (to about 2e-3), and one second-order step `r (1 + e/3 + 2e^2/9)`,
+/// `e = 1 - t r^3` (to about 1e-8 before rounding); then `t r^2`. Relative error below 4e-7
+/// (a few f32 ulps; L* to within 5e-5), checked against `f64::cbrt` over the whole range in
+/// the tests. (The previous start, two Newton steps in f32 and one in f64, was within 6e-8 and
+/// cost more.)
 #[inline]
 fn fast_cbrt(t: f32) -> f32 {
-    let mut r = f32::from_bits(0x54a2_1d2a - t.to_bits() / 3);
+    // the bits' third through f32 (exact enough for a start): vector conversions exist for
+    // i32 <-> f32, not for an integer division
+    let third = (t.to_bits() as i32) as f32 * (1.0 / 3.0);
+    // SAFETY: `third` is an i32 divided by 3, so it is finite and within i32 range whatever
+    // `t` is (the unchecked cast skips the saturation checks, which lets this vectorise)
+    let third = unsafe { third.to_int_unchecked::<i32>() };
+    let mut r = f32::from_bits(0x54a2_1d2a_u32.wrapping_sub(third as u32));
     r = r * (4.0 - t * (r * r * r)) * (1.0 / 3.0);
-    r = r * (4.0 - t * (r * r * r)) * (1.0 / 3.0);
-    let (rd, td) = (r as f64, t as f64);
-    let rd = rd * (4.0 - td * (rd * rd * rd)) * (1.0 / 3.0);
-    (td * (rd * rd)) as f32
+    let e = 1.0 - t * (r * r * r);
+    r = r + r * (e * ((1.0 / 3.0) + e * (2.0 / 9.0)));
+    t * (r * r)
 }
 
 #[inline]
@@ -118,6 +126,11 @@ impl LabLut {
 /// time; the same operations, so the same values).
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 fn l_row(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (detected just above)
+        return unsafe { l_row_avx2(t, rgb, out) };
+    }
     let (t0, t1, t2) = (&t[0], &t[1], &t[2]);
     let mut px = rgb.chunks_exact(24);
     let mut blocks = out.chunks_exact_mut(8);
@@ -142,6 +155,99 @@ fn l_row(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
         .zip(px.remainder().chunks_exact(3))
     {
         let y = t0[p[0] as usize] + t1[p[1] as usize] + t2[p[2] as usize];
+        *o = (116.0 * lab_f(y) - 16.0) as f64;
+    }
+}
+
+/// [`l_row`] in AVX2 registers, eight pixels at a time: Y by gathers from the table rows `t`,
+/// then [`fast_cbrt`] and the rest of [`lab_f`] written out, the same IEEE operations in the
+/// same order, so the same values. (The compiler vectorised the portable loop four lanes
+/// wide, with spills, and built the vector of Y from scalar lookups by a chain of inserts.)
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn l_row_avx2(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
+    use std::arch::x86_64::*;
+    let n = out.len().min(rgb.len() / 3);
+    let blocks = n / 8;
+    let set = _mm256_set1_ps;
+    for i in 0..blocks {
+        let p = &rgb[24 * i..24 * i + 24];
+        // SAFETY: bytes 0..16 and 8..24 of `p` are in bounds
+        let (lo, hi) = unsafe {
+            (
+                _mm_loadu_si128(p.as_ptr().cast()),
+                _mm_loadu_si128(p.as_ptr().add(8).cast()),
+            )
+        };
+        // channel `c` of pixels 0..4 (bytes 3k + c of `lo`) and 4..8 (bytes 3k + c - 8 of
+        // `hi`), each byte zero-extended into a 32-bit lane
+        let idx = |c: i8| {
+            let z = -1;
+            let m_lo = _mm_setr_epi8(c, z, z, z, 3 + c, z, z, z, 6 + c, z, z, z, 9 + c, z, z, z);
+            let m_hi = _mm_setr_epi8(
+                4 + c,
+                z,
+                z,
+                z,
+                7 + c,
+                z,
+                z,
+                z,
+                10 + c,
+                z,
+                z,
+                z,
+                13 + c,
+                z,
+                z,
+                z,
+            );
+            _mm256_set_m128i(_mm_shuffle_epi8(hi, m_hi), _mm_shuffle_epi8(lo, m_lo))
+        };
+        // SAFETY: every index is a byte, below the tables' 256 entries
+        let gather =
+            |tab: &[f32; 256], c: i8| unsafe { _mm256_i32gather_ps::<4>(tab.as_ptr(), idx(c)) };
+        let y = _mm256_add_ps(
+            _mm256_add_ps(gather(&t[0], 0), gather(&t[1], 1)),
+            gather(&t[2], 2),
+        );
+        // fast_cbrt(max(y, EPSILON)), step by step
+        let tv = _mm256_max_ps(y, set(EPSILON));
+        let third = _mm256_mul_ps(_mm256_cvtepi32_ps(_mm256_castps_si256(tv)), set(1.0 / 3.0));
+        let mut r = _mm256_castsi256_ps(_mm256_sub_epi32(
+            _mm256_set1_epi32(0x54a2_1d2a),
+            _mm256_cvttps_epi32(third),
+        ));
+        let cube = |r: __m256| _mm256_mul_ps(_mm256_mul_ps(r, r), r);
+        r = _mm256_mul_ps(
+            _mm256_mul_ps(r, _mm256_sub_ps(set(4.0), _mm256_mul_ps(tv, cube(r)))),
+            set(1.0 / 3.0),
+        );
+        let e = _mm256_sub_ps(set(1.0), _mm256_mul_ps(tv, cube(r)));
+        let poly = _mm256_mul_ps(
+            e,
+            _mm256_add_ps(set(1.0 / 3.0), _mm256_mul_ps(e, set(2.0 / 9.0))),
+        );
+        r = _mm256_add_ps(r, _mm256_mul_ps(r, poly));
+        let c = _mm256_mul_ps(tv, _mm256_mul_ps(r, r));
+        let lin = _mm256_add_ps(_mm256_mul_ps(set(KAPPA), y), set(DELTA));
+        let f = _mm256_blendv_ps(lin, c, _mm256_cmp_ps::<_CMP_GT_OQ>(y, set(EPSILON)));
+        let l = _mm256_sub_ps(_mm256_mul_ps(set(116.0), f), set(16.0));
+        let o = &mut out[8 * i..8 * i + 8];
+        // SAFETY: `o` holds eight values
+        unsafe {
+            _mm256_storeu_pd(o.as_mut_ptr(), _mm256_cvtps_pd(_mm256_castps256_ps128(l)));
+            _mm256_storeu_pd(
+                o.as_mut_ptr().add(4),
+                _mm256_cvtps_pd(_mm256_extractf128_ps::<1>(l)),
+            );
+        }
+    }
+    for (o, p) in out[8 * blocks..n]
+        .iter_mut()
+        .zip(rgb[24 * blocks..].chunks_exact(3))
+    {
+        let y = t[0][p[0] as usize] + t[1][p[1] as usize] + t[2][p[2] as usize];
         *o = (116.0 * lab_f(y) - 16.0) as f64;
     }
 }
@@ -197,12 +303,38 @@ mod tests {
 
     #[test]
     fn fast_cbrt_is_accurate() {
-        let mut t = EPSILON as f64;
-        while t < 1.2 {
-            let got = fast_cbrt(t as f32) as f64;
-            let want = (t as f32 as f64).cbrt();
-            assert!(((got - want) / want).abs() < 6.0e-8, "{t}: {got} vs {want}");
-            t *= 1.0001;
+        // every f32 from EPSILON to 1.2 in steps of 97 ulps (about 100,000 values)
+        let (mut bits, mut worst) = (EPSILON.to_bits(), 0.0f64);
+        while f32::from_bits(bits) < 1.2 {
+            let t = f32::from_bits(bits);
+            let got = fast_cbrt(t) as f64;
+            let want = (t as f64).cbrt();
+            worst = worst.max(((got - want) / want).abs());
+            bits += 97;
+        }
+        eprintln!("fast_cbrt: worst relative error {worst:.2e}");
+        assert!(worst < 5.0e-7, "worst relative error {worst:e}");
+    }
+
+    #[test]
+    fn l_row_is_the_same_on_every_path() {
+        // the AVX2 path (taken here when the CPU has it) against the scalar definition, bit
+        // for bit, over every value of each channel and random pixels
+        let lut = LabLut::new();
+        let mut rng = rand_xoshiro::Xoshiro256Plus::seed_from_u64(9);
+        let mut rgb: Vec<u8> = (0..=255u8)
+            .flat_map(|v| [v, v, v, v, 0, 0, 0, v, 0, 0, 0, v])
+            .collect();
+        rgb.extend((0..3 * 1001).map(|_| rng.gen::<u8>()));
+        let n = rgb.len() / 3;
+        let mut out = vec![-1.0; n];
+        lut.l_row(&rgb, &mut out);
+        for (o, p) in out.iter().zip(rgb.chunks_exact(3)) {
+            assert_eq!(
+                o.to_bits(),
+                (lut.l([p[0], p[1], p[2]]) as f64).to_bits(),
+                "{p:?}"
+            );
         }
     }
 
