@@ -1226,6 +1226,44 @@ mod tests {
     }
 
     #[test]
+    fn chip_sums_match_plain_sums_and_agree_on_every_path() {
+        let mut rng = Xoshiro256Plus::seed_from_u64(12);
+        let (stride, bh) = (61usize, 24usize);
+        let values: Vec<f64> = (0..stride * (bh + 2))
+            .map(|_| rng.gen_range(-3.0..40.0))
+            .collect();
+        let keep: Vec<f64> = (0..values.len())
+            .map(|_| f64::from(u8::from(rng.gen_bool(0.7))))
+            .collect();
+        for bw in [WIDE, 7, 16, 25] {
+            let rows = ChipRows {
+                base: stride + 3,
+                stride,
+                bw,
+                bh,
+            };
+            for t in [Term::One, Term::Value, Term::Dev(11.5)] {
+                for k in [None, Some(&keep[..])] {
+                    let plain: f64 = rows
+                        .ranges()
+                        .flatten()
+                        .map(|i| t.of(values[i]) * k.map_or(1.0, |k| k[i]))
+                        .sum();
+                    let got = chip_sum(&values, k, rows, t);
+                    assert!(
+                        (got - plain).abs() <= 1e-12 * plain.abs().max(1.0),
+                        "{bw} {t:?}"
+                    );
+                    if bw == WIDE {
+                        let portable = fold_wide(wide_sums(&values, k, rows, t));
+                        assert_eq!(got.to_bits(), portable.to_bits(), "{t:?}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn autotraits() {
         fn has<T: Send + Sync + Sized + Unpin>() {}
         has::<FeatureExtractor>();
