@@ -342,17 +342,62 @@ mod x86 {
                         _mm_add_epi64(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
                     _mm_cvtsi128_si64(_mm_add_epi64(t, _mm_unpackhi_epi64(t, t)))
                 };
+                // the four registers of two windows' table sums (each pixel's sum spread over
+                // four u64 lanes) reduced together by a transpose (unpack, 128-bit lane
+                // shuffle, add) into one register of the eight pixels' sums
+                let reduce8 = |[a, b, c, d]: [__m512i; 4]| {
+                    let t0 =
+                        _mm512_add_epi64(_mm512_unpacklo_epi64(a, b), _mm512_unpackhi_epi64(a, b));
+                    let t1 =
+                        _mm512_add_epi64(_mm512_unpacklo_epi64(c, d), _mm512_unpackhi_epi64(c, d));
+                    // lanes: pixels 0 2 1 3 4 6 5 7
+                    let u = _mm512_add_epi64(
+                        _mm512_shuffle_i64x2::<0x88>(t0, t1),
+                        _mm512_shuffle_i64x2::<0xDD>(t0, t1),
+                    );
+                    _mm512_permutexvar_epi64(_mm512_set_epi64(7, 5, 6, 4, 3, 1, 2, 0), u)
+                };
+                // H of eight sums over windows of `n` pixels, in f64 vector operations: the
+                // same operations in the same order as the scalar `log2n[n] - s * inv_n[n]`,
+                // so the same bits
+                let entropy8 = |sums: __m512i, lg: __m512d, iv: __m512d| {
+                    let hv = _mm512_sub_pd(lg, _mm512_mul_pd(_mm512_cvtepi64_pd(sums), iv));
+                    _mm512_max_pd(hv, _mm512_setzero_pd())
+                };
+                // windows not clipped by the plane's sides: every step adds one column and
+                // takes one away, and all hold the same number of pixels
+                let full = (2 * r + 1) as u32;
+                let n_full = (full * hy) as usize;
+                let (lg_full, iv_full) =
+                    (_mm512_set1_pd(log2n[n_full]), _mm512_set1_pd(inv_n[n_full]));
+                let slide = |win: __m256i, x: usize| {
+                    let win = _mm256_add_epi8(win, _mm256_loadu_si256(cols[x + r].as_ptr().cast()));
+                    _mm256_sub_epi8(win, _mm256_loadu_si256(cols[x - r - 1].as_ptr().cast()))
+                };
                 let mut i = 0;
-                // eight pixels at a time: four registers of two windows' table sums (each
-                // pixel's sum spread over four u64 lanes), reduced together by a transpose
-                // (unpack, 128-bit lane shuffle, add) into one register of eight sums; then
-                // H for the eight in f64 vector operations, the same operations in the same
-                // order as the scalar `log2n[n] - s * inv_n[n]`, so the same bits
+                // eight pixels at a time
                 while i + 8 <= ow {
+                    let x0 = rect.x0 + i;
+                    let orow8 = &mut orow[i..i + 8];
+                    if i > 0 && ncols == full && x0 > r && x0 + 7 + r < w {
+                        // all eight windows whole: no side checks, one n
+                        let mut accs = [zero; 4];
+                        for (k, acc) in accs.iter_mut().enumerate() {
+                            let w0 = slide(win, x0 + 2 * k);
+                            let w1 = slide(w0, x0 + 2 * k + 1);
+                            let both = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(w0), w1);
+                            *acc = table_sums(&lo, &hi, both, small);
+                            win = w1;
+                        }
+                        let hv = entropy8(reduce8(accs), lg_full, iv_full);
+                        _mm512_storeu_pd(orow8.as_mut_ptr(), hv);
+                        i += 8;
+                        continue;
+                    }
                     let mut accs = [zero; 4];
                     let mut ns = [0usize; 8];
                     for (k, acc) in accs.iter_mut().enumerate() {
-                        let x = rect.x0 + i + 2 * k;
+                        let x = x0 + 2 * k;
                         if i + 2 * k > 0 {
                             win = step(win, &mut ncols, x);
                         }
@@ -363,31 +408,14 @@ mod x86 {
                         *acc = table_sums(&lo, &hi, both, small);
                         win = w1;
                     }
-                    let [a, b, c, d] = accs;
-                    let t0 =
-                        _mm512_add_epi64(_mm512_unpacklo_epi64(a, b), _mm512_unpackhi_epi64(a, b));
-                    let t1 =
-                        _mm512_add_epi64(_mm512_unpacklo_epi64(c, d), _mm512_unpackhi_epi64(c, d));
-                    // lanes: pixels 0 2 1 3 4 6 5 7
-                    let u = _mm512_add_epi64(
-                        _mm512_shuffle_i64x2::<0x88>(t0, t1),
-                        _mm512_shuffle_i64x2::<0xDD>(t0, t1),
-                    );
-                    let sums =
-                        _mm512_permutexvar_epi64(_mm512_set_epi64(7, 5, 6, 4, 3, 1, 2, 0), u);
-                    let sf = _mm512_cvtepi64_pd(sums);
-                    let orow8 = &mut orow[i..i + 8];
+                    let sums = reduce8(accs);
                     if ns.iter().all(|&n| n == ns[0]) {
                         let n = ns[0];
-                        let hv = _mm512_sub_pd(
-                            _mm512_set1_pd(log2n[n]),
-                            _mm512_mul_pd(sf, _mm512_set1_pd(inv_n[n])),
-                        );
-                        let hv = _mm512_max_pd(hv, _mm512_setzero_pd());
+                        let hv = entropy8(sums, _mm512_set1_pd(log2n[n]), _mm512_set1_pd(inv_n[n]));
                         _mm512_storeu_pd(orow8.as_mut_ptr(), hv);
                     } else {
                         let mut sv = [0.0f64; 8];
-                        _mm512_storeu_pd(sv.as_mut_ptr(), sf);
+                        _mm512_storeu_pd(sv.as_mut_ptr(), _mm512_cvtepi64_pd(sums));
                         for ((o, &n), sk) in orow8.iter_mut().zip(&ns).zip(sv) {
                             *o = (log2n[n] - sk * inv_n[n]).max(0.0);
                         }
