@@ -5,8 +5,8 @@
 //! grown by the largest window radius, plus 8 px for Canny's own blur and gradient when edges
 //! are suppressed, clipped to the frame), with Canny's grey levels and the quantised L* made
 //! from each row of L* as it is computed; the whole-rectangle steps (integral images, Canny
-//! and its edge-count image); then, one *band* (row of chips) at a time,
-//! the band's texture images and its chips' statistics, so that the statistics read values
+//! and its edge mask); then, one *band* (row of chips) at a time,
+//! the band's texture images, edge weights (the mask dilated by each window) and its chips' statistics, so that the statistics read values
 //! still in cache. Bands are split into contiguous runs, one per rayon worker. The hot loops
 //! are compiled twice, for baseline x86-64 and for AVX2, and chosen at run time
 //! (`multiversion`); both do the same IEEE operations in the same order (Rust never fuses a
@@ -21,7 +21,7 @@ use super::chips::{chip_grid_into, ChipBox, Roi};
 use super::color::LabLut;
 use super::filters::{
     canny, lanes_total, local_entropy, quantize, CannyScratch, EntropyScratch, Integral,
-    MaskIntegral, QuantPlane, Rect,
+    MaskDilation, QuantPlane, Rect,
 };
 use super::params::{ChipStat, FeatureConfig, FeatureImage};
 use image::RgbImage;
@@ -116,7 +116,7 @@ pub struct FeatureExtractor {
     grid: ChipGrid,
     lab: [Vec<f64>; 3],
     integral: Integral,
-    edges: MaskIntegral,
+    edges: MaskDilation,
     /// 8-bit L* (`round(2.55 L*)`) as f32, work rectangle
     l8: Vec<f32>,
     /// Canny edges (1 = edge), work rectangle
@@ -197,7 +197,7 @@ impl FeatureExtractor {
             grid: ChipGrid::default(),
             lab: [Vec::new(), Vec::new(), Vec::new()],
             integral: Integral::new(),
-            edges: MaskIntegral::new(),
+            edges: MaskDilation::new(),
             l8: Vec::new(),
             edge_px: Vec::new(),
             canny_sc: CannyScratch::new(),
@@ -457,7 +457,7 @@ impl FeatureExtractor {
                         let keep = &mut sc.keep[k];
                         keep.resize(area, 1.0);
                         if suppress {
-                            edges.keep_into(p.rx, p.ry, band, keep);
+                            edges.keep_into(p.rx, p.ry, band, &mut sc.dilate, keep);
                         } else {
                             keep.fill(1.0);
                         }
@@ -588,6 +588,8 @@ struct BandScratch {
     keep: Vec<Vec<f64>>,
     ent_values: Vec<Vec<f64>>,
     ent_scratch: Vec<EntropyScratch>,
+    /// the edge mask's dilation
+    dilate: Vec<u8>,
     buf: Vec<f64>,
 }
 

@@ -228,15 +228,17 @@ fn interior(rect: Rect, r: usize, w: usize) -> (usize, usize) {
     (lo, hi)
 }
 
-/// Integral image (u32 counts) of a 0/1 mask, to ask "is any marked pixel in this window".
+/// A 0/1 mask, to ask "is any marked pixel in this window" by dilating it: the OR over the
+/// window's columns, then over its rows, each by doubling (the OR of spans 1, 2, 4, ... and
+/// one last overlapping span), in bytes over the whole block of rows asked at once.
 #[derive(Clone, Debug, Default)]
-pub struct MaskIntegral {
+pub struct MaskDilation {
     w: usize,
     h: usize,
-    s: Vec<u32>,
+    m: Vec<u8>,
 }
 
-impl MaskIntegral {
+impl MaskDilation {
     pub fn new() -> Self {
         Self::default()
     }
@@ -245,67 +247,77 @@ impl MaskIntegral {
     pub fn build(&mut self, mask: &[u8], w: usize, h: usize) {
         self.w = w;
         self.h = h;
-        let stride = w + 1;
-        self.s.resize(stride * (h + 1), 0);
-        zero_border(&mut self.s, stride);
-        for y in 0..h {
-            // the row's running count, then the row above added in (vectorises)
-            let (above, cur) = self.s.split_at_mut((y + 1) * stride);
-            let above = &above[y * stride..];
-            let mut run = 0u32;
-            for (c, &m) in cur[1..stride].iter_mut().zip(&mask[y * w..(y + 1) * w]) {
-                run += (m != 0) as u32;
-                *c = run;
-            }
-            for (c, a) in cur[1..stride].iter_mut().zip(&above[1..stride]) {
-                *c += *a;
-            }
-        }
+        self.m.clear();
+        self.m
+            .extend(mask[..w * h].iter().map(|&v| u8::from(v != 0)));
     }
 
     /// For each pixel of `rect`, as a chip-statistic weight: 0.0 where the window of half-size
-    /// `(rx, ry)` (clipped) holds a marked pixel (left out), 1.0 elsewhere (kept).
-    pub fn keep_into(&self, rx: usize, ry: usize, rect: Rect, out: &mut [f64]) {
+    /// `(rx, ry)` (clipped to the mask) holds a marked pixel (left out), 1.0 elsewhere (kept).
+    /// `scratch` is reused between calls.
+    pub fn keep_into(
+        &self,
+        rx: usize,
+        ry: usize,
+        rect: Rect,
+        scratch: &mut Vec<u8>,
+        out: &mut [f64],
+    ) {
         let (w, h) = (self.w, self.h);
-        let stride = w + 1;
-        let ow = rect.width();
-        if ow == 0 {
+        let (ow, oh) = (rect.width(), rect.height());
+        if ow == 0 || oh == 0 {
             return;
         }
-        let (lo, hi) = interior(rect, rx, w);
-        for (j, orow) in out[..rect.area()].chunks_mut(ow).enumerate() {
-            let y = rect.y0 + j;
-            let ya = y.saturating_sub(ry) * stride;
-            let yb = (y + ry + 1).min(h) * stride;
-            let (a, b) = (&self.s[ya..ya + stride], &self.s[yb..yb + stride]);
-            for x in (rect.x0..lo).chain(hi..rect.x1) {
-                let xa = x.saturating_sub(rx);
-                let xb = (x + rx + 1).min(w);
-                let count = b[xb] + a[xa] - b[xa] - a[xb];
-                orow[x - rect.x0] = f64::from(u8::from(count == 0));
+        // the block the windows reach: row r is mask row rect.y0 - ry + r, column c mask
+        // column rect.x0 - rx + c, 0 outside the mask (which is the clipping)
+        let (pw, ph) = (ow + 2 * rx, oh + 2 * ry);
+        let len = pw * ph;
+        scratch.clear();
+        scratch.resize(2 * len, 0);
+        let (mut cur, mut next) = scratch.split_at_mut(len);
+        let (sa, sb) = (rect.x0.saturating_sub(rx), (rect.x1 + rx).min(w));
+        let col = sa + rx - rect.x0;
+        for (r, row) in cur.chunks_exact_mut(pw).enumerate() {
+            let Some(y) = (rect.y0 + r).checked_sub(ry).filter(|&y| y < h) else {
+                continue;
+            };
+            row[col..col + sb - sa].copy_from_slice(&self.m[y * w + sa..y * w + sb]);
+        }
+        // along the rows, then down the columns (a step of a whole block row)
+        for (width, step) in [(2 * rx + 1, 1), (2 * ry + 1, pw)] {
+            let mut span = 1;
+            while span < width {
+                let shift = span.min(width - span);
+                or_shifted(cur, shift * step, next);
+                std::mem::swap(&mut cur, &mut next);
+                span += shift;
             }
-            let n = hi - lo;
-            if n > 0 {
-                // interior: contiguous slices (vectorises); the sum wraps the same way
-                let (m, p) = (lo - rx, lo + rx + 1);
-                keep_interior(
-                    [&a[m..m + n], &a[p..p + n], &b[m..m + n], &b[p..p + n]],
-                    &mut orow[lo - rect.x0..hi - rect.x0],
-                );
-            }
+        }
+        for (orow, drow) in out[..rect.area()]
+            .chunks_exact_mut(ow)
+            .zip(cur.chunks_exact(pw))
+        {
+            weights_from(&drow[..ow], orow);
         }
     }
 }
 
-/// Whether the window whose corners in the mask's integral image are `s = [top-left,
-/// top-right, bottom-left, bottom-right]` counts a marked pixel, as a weight: 0.0 if it does,
-/// else 1.0; compiled for AVX2 too.
+/// `out[i] = v[i] | v[i + shift]` (and `v[i]` where `i + shift` is past the end); compiled for
+/// AVX2 too.
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
-fn keep_interior(s: [&[u32]; 4], out: &mut [f64]) {
-    let it = s[3].iter().zip(s[0]).zip(s[2].iter().zip(s[1]));
-    for (o, ((&bb, &aa), (&ba, &ab))) in out.iter_mut().zip(it) {
-        let count = bb.wrapping_add(aa).wrapping_sub(ba).wrapping_sub(ab);
-        *o = f64::from(u8::from(count == 0));
+fn or_shifted(v: &[u8], shift: usize, out: &mut [u8]) {
+    let n = v.len().saturating_sub(shift);
+    for ((o, &a), &b) in out[..n].iter_mut().zip(&v[..n]).zip(&v[shift..]) {
+        *o = a | b;
+    }
+    out[n..].copy_from_slice(&v[n..]);
+}
+
+/// Weights from a dilated 0/1 mask: 1.0 where it is 0 (kept), 0.0 where it is 1.
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn weights_from(marked: &[u8], out: &mut [f64]) {
+    for (o, &m) in out.iter_mut().zip(marked) {
+        *o = f64::from(1 - m);
     }
 }
 
@@ -1059,7 +1071,8 @@ mod tests {
     #[test]
     fn mask_keep_weights_match_brute_force() {
         let mut rng = Xoshiro256Plus::seed_from_u64(5);
-        let mut mi = MaskIntegral::new();
+        let mut mi = MaskDilation::new();
+        let mut scratch = Vec::new();
         for _ in 0..30 {
             let w = rng.gen_range(1..40);
             let h = rng.gen_range(1..40);
@@ -1070,7 +1083,7 @@ mod tests {
             let (rx, ry) = (rng.gen_range(0..6), rng.gen_range(0..6));
             let rect = random_rect(&mut rng, w, h);
             let mut keep = vec![0.5; rect.area()];
-            mi.keep_into(rx, ry, rect, &mut keep);
+            mi.keep_into(rx, ry, rect, &mut scratch, &mut keep);
             for y in rect.y0..rect.y1 {
                 for x in rect.x0..rect.x1 {
                     let mut want = false;
