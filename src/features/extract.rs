@@ -455,11 +455,11 @@ impl FeatureExtractor {
                         integral.std_into(p.rx, p.ry, band, v);
                         // as weights (1 kept, 0 suppressed): the chip sums then vectorise
                         let keep = &mut sc.keep[k];
-                        keep.resize(area, 1.0);
+                        keep.resize(area, 1);
                         if suppress {
                             edges.keep_into(p.rx, p.ry, band, &mut sc.dilate, keep);
                         } else {
-                            keep.fill(1.0);
+                            keep.fill(1);
                         }
                     }
                     for (k, p) in ents.iter().enumerate() {
@@ -482,7 +482,7 @@ impl FeatureExtractor {
                             // the plane, its row stride, and the index of the chip's first pixel
                             let (values, keep, base, stride): (
                                 &[f64],
-                                Option<&[f64]>,
+                                Option<&[u8]>,
                                 usize,
                                 usize,
                             ) = match refs[k] {
@@ -544,7 +544,7 @@ impl ChipRows {
 /// them. `buf` is scratch.
 fn chip_stat(
     values: &[f64],
-    keep: Option<&[f64]>,
+    keep: Option<&[u8]>,
     rows: ChipRows,
     s: ChipStat,
     buf: &mut Vec<f64>,
@@ -563,7 +563,7 @@ fn chip_stat(
                 values[rr.clone()]
                     .iter()
                     .zip(&k[rr])
-                    .filter(|(_, &k)| k != 0.0)
+                    .filter(|(_, &k)| k != 0)
                     .map(|(v, _)| *v),
             ),
             None => buf.extend_from_slice(&values[rr]),
@@ -584,8 +584,8 @@ fn chip_stat(
 #[derive(Debug, Default)]
 struct BandScratch {
     std_values: Vec<Vec<f64>>,
-    /// per std image, the edge suppression as weights: 1.0 kept, 0.0 left out
-    keep: Vec<Vec<f64>>,
+    /// per std image, the edge suppression as weights: 1 kept, 0 left out
+    keep: Vec<Vec<u8>>,
     ent_values: Vec<Vec<f64>>,
     ent_scratch: Vec<EntropyScratch>,
     /// the edge mask's dilation
@@ -636,7 +636,7 @@ impl Term {
 /// `sum_i k_i t(v_i)` over the chip's rows, `k_i` the `keep` weights (1 when there are none),
 /// added in a fixed order. Chips of the default width ([`WIDE`]) take their own loop.
 #[inline(always)]
-fn chip_sum(values: &[f64], keep: Option<&[f64]>, rows: ChipRows, t: Term) -> f64 {
+fn chip_sum(values: &[f64], keep: Option<&[u8]>, rows: ChipRows, t: Term) -> f64 {
     if rows.bw != WIDE {
         return lanes_total(lane_sums(values, keep, rows, t));
     }
@@ -651,7 +651,7 @@ fn chip_sum(values: &[f64], keep: Option<&[f64]>, rows: ChipRows, t: Term) -> f6
 /// `sum_i k_i t(v_i)` over the rows into `LANES` lane sums (value `i` of a row into lane
 /// `i % LANES`).
 #[inline(always)]
-fn lane_sums(values: &[f64], keep: Option<&[f64]>, rows: ChipRows, t: Term) -> [f64; LANES] {
+fn lane_sums(values: &[f64], keep: Option<&[u8]>, rows: ChipRows, t: Term) -> [f64; LANES] {
     let mut acc = [0.0f64; LANES];
     for rr in rows.ranges() {
         let v = &values[rr.clone()];
@@ -662,11 +662,11 @@ fn lane_sums(values: &[f64], keep: Option<&[f64]>, rows: ChipRows, t: Term) -> [
                 let (mut vc, mut kc) = (v.chunks_exact(LANES), k.chunks_exact(LANES));
                 for (v8, k8) in (&mut vc).zip(&mut kc) {
                     for ((a, &x), &kk) in acc.iter_mut().zip(v8).zip(k8) {
-                        *a += t.of(x) * kk;
+                        *a += t.of(x) * f64::from(kk);
                     }
                 }
                 for ((a, &x), &kk) in acc.iter_mut().zip(vc.remainder()).zip(kc.remainder()) {
-                    *a += t.of(x) * kk;
+                    *a += t.of(x) * f64::from(kk);
                 }
             }
             None => {
@@ -688,14 +688,14 @@ fn lane_sums(values: &[f64], keep: Option<&[f64]>, rows: ChipRows, t: Term) -> [
 /// [`lane_sums`] for rows of [`WIDE`] values, each value `i` into lane `i` of [`WIDE`]: one
 /// set of eight lanes was bound by the additions' latency (three per row, each waiting on the
 /// last).
-fn wide_sums(values: &[f64], keep: Option<&[f64]>, rows: ChipRows, t: Term) -> [f64; WIDE] {
+fn wide_sums(values: &[f64], keep: Option<&[u8]>, rows: ChipRows, t: Term) -> [f64; WIDE] {
     let mut acc = [0.0f64; WIDE];
     for rr in rows.ranges() {
         let v = &values[rr.clone()];
         match keep {
             Some(k) => {
                 for ((a, &x), &kk) in acc.iter_mut().zip(v).zip(&k[rr]) {
-                    *a += t.of(x) * kk;
+                    *a += t.of(x) * f64::from(kk);
                 }
             }
             None => {
@@ -715,7 +715,7 @@ fn wide_sums(values: &[f64], keep: Option<&[f64]>, rows: ChipRows, t: Term) -> [
 #[target_feature(enable = "avx2")]
 unsafe fn wide_sums_avx2(
     values: &[f64],
-    keep: Option<&[f64]>,
+    keep: Option<&[u8]>,
     rows: ChipRows,
     t: Term,
 ) -> [f64; WIDE] {
@@ -725,7 +725,7 @@ unsafe fn wide_sums_avx2(
     #[inline(always)]
     unsafe fn run(
         values: &[f64],
-        keep: Option<&[f64]>,
+        keep: Option<&[u8]>,
         rows: ChipRows,
         term: impl Fn(__m256d) -> __m256d,
     ) -> [f64; WIDE] {
@@ -741,10 +741,12 @@ unsafe fn wide_sums_avx2(
                     let k = &k[s..s + WIDE];
                     for (j, a) in acc.iter_mut().enumerate() {
                         // SAFETY: `v` and `k` hold WIDE values: lanes 4j..4j+4 are in bounds
+                        // (the four weight bytes read as one unaligned i32)
                         let (x, kk) = unsafe {
+                            let k4 = k.as_ptr().add(4 * j).cast::<i32>().read_unaligned();
                             (
                                 _mm256_loadu_pd(v.as_ptr().add(4 * j)),
-                                _mm256_loadu_pd(k.as_ptr().add(4 * j)),
+                                _mm256_cvtepi32_pd(_mm_cvtepu8_epi32(_mm_cvtsi32_si128(k4))),
                             )
                         };
                         *a = _mm256_add_pd(*a, _mm256_mul_pd(term(x), kk));
@@ -800,7 +802,7 @@ fn fold_wide(w: [f64; WIDE]) -> f64 {
 /// median). Compiled for AVX2 too, chosen at run time (the same operations, so the same
 /// values).
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
-fn moments(values: &[f64], keep: Option<&[f64]>, rows: ChipRows, s: ChipStat) -> Option<f64> {
+fn moments(values: &[f64], keep: Option<&[u8]>, rows: ChipRows, s: ChipStat) -> Option<f64> {
     if s == ChipStat::Median {
         return None;
     }
@@ -1234,8 +1236,8 @@ mod tests {
         let values: Vec<f64> = (0..stride * (bh + 2))
             .map(|_| rng.gen_range(-3.0..40.0))
             .collect();
-        let keep: Vec<f64> = (0..values.len())
-            .map(|_| f64::from(u8::from(rng.gen_bool(0.7))))
+        let keep: Vec<u8> = (0..values.len())
+            .map(|_| u8::from(rng.gen_bool(0.7)))
             .collect();
         for bw in [WIDE, 7, 16, 25] {
             let rows = ChipRows {
@@ -1249,7 +1251,7 @@ mod tests {
                     let plain: f64 = rows
                         .ranges()
                         .flatten()
-                        .map(|i| t.of(values[i]) * k.map_or(1.0, |k| k[i]))
+                        .map(|i| t.of(values[i]) * k.map_or(1.0, |k| f64::from(k[i])))
                         .sum();
                     let got = chip_sum(&values, k, rows, t);
                     assert!(

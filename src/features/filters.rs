@@ -252,8 +252,8 @@ impl MaskDilation {
             .extend(mask[..w * h].iter().map(|&v| u8::from(v != 0)));
     }
 
-    /// For each pixel of `rect`, as a chip-statistic weight: 0.0 where the window of half-size
-    /// `(rx, ry)` (clipped to the mask) holds a marked pixel (left out), 1.0 elsewhere (kept).
+    /// For each pixel of `rect`, as a chip-statistic weight: 0 where the window of half-size
+    /// `(rx, ry)` (clipped to the mask) holds a marked pixel (left out), 1 elsewhere (kept).
     /// `scratch` is reused between calls.
     pub fn keep_into(
         &self,
@@ -261,7 +261,7 @@ impl MaskDilation {
         ry: usize,
         rect: Rect,
         scratch: &mut Vec<u8>,
-        out: &mut [f64],
+        out: &mut [u8],
     ) {
         let (w, h) = (self.w, self.h);
         let (ow, oh) = (rect.width(), rect.height());
@@ -297,7 +297,9 @@ impl MaskDilation {
             .chunks_exact_mut(ow)
             .zip(cur.chunks_exact(pw))
         {
-            weights_from(&drow[..ow], orow);
+            for (o, &d) in orow.iter_mut().zip(drow) {
+                *o = 1 - d;
+            }
         }
     }
 }
@@ -311,14 +313,6 @@ fn or_shifted(v: &[u8], shift: usize, out: &mut [u8]) {
         *o = a | b;
     }
     out[n..].copy_from_slice(&v[n..]);
-}
-
-/// Weights from a dilated 0/1 mask: 1.0 where it is 0 (kept), 0.0 where it is 1.
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
-fn weights_from(marked: &[u8], out: &mut [f64]) {
-    for (o, &m) in out.iter_mut().zip(marked) {
-        *o = f64::from(1 - m);
-    }
 }
 
 /// Quantises values in `[lo, hi]` to `levels` equal bins `0..levels` (values outside clamp to
@@ -1082,7 +1076,7 @@ mod tests {
             mi.build(&m, w, h);
             let (rx, ry) = (rng.gen_range(0..6), rng.gen_range(0..6));
             let rect = random_rect(&mut rng, w, h);
-            let mut keep = vec![0.5; rect.area()];
+            let mut keep = vec![7u8; rect.area()];
             mi.keep_into(rx, ry, rect, &mut scratch, &mut keep);
             for y in rect.y0..rect.y1 {
                 for x in rect.x0..rect.x1 {
@@ -1093,7 +1087,7 @@ mod tests {
                         }
                     }
                     let i = (y - rect.y0) * rect.width() + x - rect.x0;
-                    assert_eq!(keep[i], if want { 0.0 } else { 1.0 });
+                    assert_eq!(keep[i], u8::from(!want));
                 }
             }
         }
