@@ -614,11 +614,12 @@ const LANES: usize = 8;
 /// The chip width with its own loop: the default chip size.
 const WIDE: usize = 24;
 
-/// What a chip sum adds for each value `v`: 1 (counting), `v`, or `(v - mean)^2`.
-#[derive(Clone, Copy, Debug)]
+/// What a chip sum adds for each value `v`: 1 (counting), `v`, `v - s`, or `(v - m)^2`.
+#[derive(Clone, Copy, Debug, PartialEq)]
 enum Term {
     One,
     Value,
+    Shifted(f64),
     Dev(f64),
 }
 
@@ -628,57 +629,48 @@ impl Term {
         match self {
             Term::One => 1.0,
             Term::Value => v,
+            Term::Shifted(s) => v - s,
             Term::Dev(m) => (v - m) * (v - m),
         }
     }
 }
 
-/// `sum_i k_i t(v_i)` over the chip's rows, `k_i` the `keep` weights (1 when there are none),
-/// added in a fixed order. Chips of the default width ([`WIDE`]) take their own loop.
+/// `sum_i k_i t(v_i)` over the chip's rows for the two terms `t`, `k_i` the `keep` weights (1
+/// when there are none), each added in a fixed order; one pass over the values. Chips of the
+/// default width ([`WIDE`]) take their own loop.
 #[inline(always)]
-fn chip_sum(values: &[f64], keep: Option<&[u8]>, rows: ChipRows, t: Term) -> f64 {
+fn chip_sums(values: &[f64], keep: Option<&[u8]>, rows: ChipRows, t: [Term; 2]) -> [f64; 2] {
     if rows.bw != WIDE {
-        return lanes_total(lane_sums(values, keep, rows, t));
+        return lane_sums(values, keep, rows, t).map(lanes_total);
     }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (detected just above)
-        return fold_wide(unsafe { wide_sums_avx2(values, keep, rows, t) });
+        if let Some(w) = unsafe { wide_sums_avx2(values, keep, rows, t) } {
+            return w.map(fold_wide);
+        }
     }
-    fold_wide(wide_sums(values, keep, rows, t))
+    wide_sums(values, keep, rows, t).map(fold_wide)
 }
 
-/// `sum_i k_i t(v_i)` over the rows into `LANES` lane sums (value `i` of a row into lane
-/// `i % LANES`).
+/// `sum_i k_i t(v_i)` over the rows into `LANES` lane sums per term (value `i` of a row into
+/// lane `i % LANES`).
 #[inline(always)]
-fn lane_sums(values: &[f64], keep: Option<&[u8]>, rows: ChipRows, t: Term) -> [f64; LANES] {
-    let mut acc = [0.0f64; LANES];
+fn lane_sums(
+    values: &[f64],
+    keep: Option<&[u8]>,
+    rows: ChipRows,
+    t: [Term; 2],
+) -> [[f64; LANES]; 2] {
+    let mut acc = [[0.0f64; LANES]; 2];
     for rr in rows.ranges() {
         let v = &values[rr.clone()];
-        match keep {
-            Some(k) => {
-                // a suppressed value adds exactly 0 (values are finite)
-                let k = &k[rr];
-                let (mut vc, mut kc) = (v.chunks_exact(LANES), k.chunks_exact(LANES));
-                for (v8, k8) in (&mut vc).zip(&mut kc) {
-                    for ((a, &x), &kk) in acc.iter_mut().zip(v8).zip(k8) {
-                        *a += t.of(x) * f64::from(kk);
-                    }
-                }
-                for ((a, &x), &kk) in acc.iter_mut().zip(vc.remainder()).zip(kc.remainder()) {
-                    *a += t.of(x) * f64::from(kk);
-                }
-            }
-            None => {
-                let mut vc = v.chunks_exact(LANES);
-                for v8 in &mut vc {
-                    for (a, &x) in acc.iter_mut().zip(v8) {
-                        *a += t.of(x);
-                    }
-                }
-                for (a, &x) in acc.iter_mut().zip(vc.remainder()) {
-                    *a += t.of(x);
-                }
+        // a suppressed value adds exactly 0 (values are finite)
+        let k = |i: usize| keep.map_or(1.0, |k| f64::from(k[rr.start + i]));
+        for (i, &x) in v.iter().enumerate() {
+            let kk = k(i);
+            for (a, t) in acc.iter_mut().zip(t) {
+                a[i % LANES] += t.of(x) * kk;
             }
         }
     }
@@ -688,20 +680,19 @@ fn lane_sums(values: &[f64], keep: Option<&[u8]>, rows: ChipRows, t: Term) -> [f
 /// [`lane_sums`] for rows of [`WIDE`] values, each value `i` into lane `i` of [`WIDE`]: one
 /// set of eight lanes was bound by the additions' latency (three per row, each waiting on the
 /// last).
-fn wide_sums(values: &[f64], keep: Option<&[u8]>, rows: ChipRows, t: Term) -> [f64; WIDE] {
-    let mut acc = [0.0f64; WIDE];
+fn wide_sums(
+    values: &[f64],
+    keep: Option<&[u8]>,
+    rows: ChipRows,
+    t: [Term; 2],
+) -> [[f64; WIDE]; 2] {
+    let mut acc = [[0.0f64; WIDE]; 2];
     for rr in rows.ranges() {
         let v = &values[rr.clone()];
-        match keep {
-            Some(k) => {
-                for ((a, &x), &kk) in acc.iter_mut().zip(v).zip(&k[rr]) {
-                    *a += t.of(x) * f64::from(kk);
-                }
-            }
-            None => {
-                for (a, &x) in acc.iter_mut().zip(v) {
-                    *a += t.of(x);
-                }
+        for (i, &x) in v.iter().enumerate() {
+            let kk = keep.map_or(1.0, |k| f64::from(k[rr.start + i]));
+            for (a, t) in acc.iter_mut().zip(t) {
+                a[i] += t.of(x) * kk;
             }
         }
     }
@@ -710,26 +701,26 @@ fn wide_sums(values: &[f64], keep: Option<&[u8]>, rows: ChipRows, t: Term) -> [f
 
 /// [`wide_sums`] in AVX2 registers (the same operations in the same order, so the same
 /// values; written out because the compiler vectorised the portable loop across rows, which
-/// took shuffles).
+/// took shuffles), for the pairs of terms [`moments`] asks for; `None` for others.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn wide_sums_avx2(
     values: &[f64],
     keep: Option<&[u8]>,
     rows: ChipRows,
-    t: Term,
-) -> [f64; WIDE] {
+    t: [Term; 2],
+) -> Option<[[f64; WIDE]; 2]> {
     use std::arch::x86_64::*;
-    /// The loop for one term (`term` of four values) and one weighting, inlined into each
-    /// call below so that neither is decided per value.
+    /// The loop for one pair of terms (`term` of four values) and one weighting, inlined into
+    /// each call below so that neither is decided per value.
     #[inline(always)]
     unsafe fn run(
         values: &[f64],
         keep: Option<&[u8]>,
         rows: ChipRows,
-        term: impl Fn(__m256d) -> __m256d,
-    ) -> [f64; WIDE] {
-        let mut acc = [_mm256_setzero_pd(); WIDE / 4];
+        term: impl Fn(__m256d) -> [__m256d; 2],
+    ) -> [[f64; WIDE]; 2] {
+        let mut acc = [[_mm256_setzero_pd(); WIDE / 4]; 2];
         let ChipRows {
             base, stride, bh, ..
         } = rows;
@@ -739,7 +730,7 @@ unsafe fn wide_sums_avx2(
             match keep {
                 Some(k) => {
                     let k = &k[s..s + WIDE];
-                    for (j, a) in acc.iter_mut().enumerate() {
+                    for j in 0..WIDE / 4 {
                         // SAFETY: `v` and `k` hold WIDE values: lanes 4j..4j+4 are in bounds
                         // (the four weight bytes read as one unaligned i32)
                         let (x, kk) = unsafe {
@@ -749,42 +740,53 @@ unsafe fn wide_sums_avx2(
                                 _mm256_cvtepi32_pd(_mm_cvtepu8_epi32(_mm_cvtsi32_si128(k4))),
                             )
                         };
-                        *a = _mm256_add_pd(*a, _mm256_mul_pd(term(x), kk));
+                        for (a, tx) in acc.iter_mut().zip(term(x)) {
+                            a[j] = _mm256_add_pd(a[j], _mm256_mul_pd(tx, kk));
+                        }
                     }
                 }
                 None => {
-                    for (j, a) in acc.iter_mut().enumerate() {
+                    for j in 0..WIDE / 4 {
                         // SAFETY: as above
                         let x = unsafe { _mm256_loadu_pd(v.as_ptr().add(4 * j)) };
-                        *a = _mm256_add_pd(*a, term(x));
+                        for (a, tx) in acc.iter_mut().zip(term(x)) {
+                            a[j] = _mm256_add_pd(a[j], tx);
+                        }
                     }
                 }
             }
         }
-        let mut out = [0.0f64; WIDE];
-        for (j, a) in acc.iter().enumerate() {
-            // SAFETY: `out` holds WIDE values
-            unsafe { _mm256_storeu_pd(out.as_mut_ptr().add(4 * j), *a) };
+        let mut out = [[0.0f64; WIDE]; 2];
+        for (o, a) in out.iter_mut().zip(&acc) {
+            for (j, a) in a.iter().enumerate() {
+                // SAFETY: `o` holds WIDE values
+                unsafe { _mm256_storeu_pd(o.as_mut_ptr().add(4 * j), *a) };
+            }
         }
         out
     }
-    // SAFETY (each call): the caller's CPU has AVX2
-    match (t, keep) {
-        (Term::One, _) => unsafe { run(values, keep, rows, |_| _mm256_set1_pd(1.0)) },
-        (Term::Value, Some(_)) => unsafe { run(values, keep, rows, |x| x) },
-        (Term::Value, None) => unsafe { run(values, None, rows, |x| x) },
-        (Term::Dev(m), _) => {
-            let mean = _mm256_set1_pd(m);
-            let dev = |x| {
-                let d = _mm256_sub_pd(x, mean);
-                _mm256_mul_pd(d, d)
-            };
-            match keep {
-                Some(_) => unsafe { run(values, keep, rows, dev) },
-                None => unsafe { run(values, None, rows, dev) },
-            }
+    let one = _mm256_set1_pd(1.0);
+    let dev = |m: f64| {
+        let m = _mm256_set1_pd(m);
+        move |x| {
+            let d = _mm256_sub_pd(x, m);
+            _mm256_mul_pd(d, d)
         }
-    }
+    };
+    // SAFETY (each call): the caller's CPU has AVX2
+    Some(match (t, keep) {
+        ([Term::One, Term::Value], _) => unsafe { run(values, keep, rows, |x| [one, x]) },
+        ([Term::Value, Term::One], None) => unsafe { run(values, None, rows, |x| [x, one]) },
+        ([Term::Dev(m), Term::One], Some(_)) => {
+            let dev = dev(m);
+            unsafe { run(values, keep, rows, |x| [dev(x), one]) }
+        }
+        ([Term::Shifted(s), Term::Dev(m)], None) if s == m => {
+            let (sv, dev) = (_mm256_set1_pd(s), dev(m));
+            unsafe { run(values, None, rows, |x| [_mm256_sub_pd(x, sv), dev(x)]) }
+        }
+        _ => return None,
+    })
 }
 
 /// The [`WIDE`] lanes of [`wide_sums`] added in a fixed order.
@@ -797,30 +799,43 @@ fn fold_wide(w: [f64; WIDE]) -> f64 {
     lanes_total(acc)
 }
 
-/// Mean or population std (two passes) of the values of `values` in the chip's rows,
-/// weighted by `keep` (0 or 1: leaves values out); `None` if no value is left (or for
-/// median). Compiled for AVX2 too, chosen at run time (the same operations, so the same
-/// values).
+/// Mean or population std of the values of `values` in the chip's rows, weighted by `keep`
+/// (0 or 1: leaves values out); `None` if no value is left (or for median). Weighted: the
+/// count and the sum in one pass, then the squared deviations from the mean. Unweighted std:
+/// one pass over the values shifted by the chip's first value `s`, `var = E[(v-s)^2] -
+/// E[v-s]^2` (the shift keeps the cancellation small: values within a chip are close).
+/// Compiled for AVX2 too, chosen at run time (the same operations, so the same values).
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 fn moments(values: &[f64], keep: Option<&[u8]>, rows: ChipRows, s: ChipStat) -> Option<f64> {
-    if s == ChipStat::Median {
+    if s == ChipStat::Median || rows.bw * rows.bh == 0 {
         return None;
     }
-    // the number of values kept (an exact integer: a sum of ones)
-    let n = match keep {
-        Some(_) => chip_sum(values, keep, rows, Term::One),
-        None => (rows.bw * rows.bh) as f64,
-    };
-    if n == 0.0 {
-        return None;
-    }
-    let mean = chip_sum(values, keep, rows, Term::Value) / n;
-    match s {
-        ChipStat::Std => {
-            let ss = chip_sum(values, keep, rows, Term::Dev(mean));
-            Some((ss / n).sqrt())
+    match keep {
+        Some(_) => {
+            // the number kept is an exact integer (a sum of ones)
+            let [n, sum] = chip_sums(values, keep, rows, [Term::One, Term::Value]);
+            if n == 0.0 {
+                return None;
+            }
+            let mean = sum / n;
+            if s == ChipStat::Std {
+                let [ss, _] = chip_sums(values, keep, rows, [Term::Dev(mean), Term::One]);
+                return Some((ss / n).sqrt());
+            }
+            Some(mean)
         }
-        _ => Some(mean),
+        None => {
+            let n = (rows.bw * rows.bh) as f64;
+            if s == ChipStat::Std {
+                let shift = values[rows.base];
+                let t = [Term::Shifted(shift), Term::Dev(shift)];
+                let [s1, s2] = chip_sums(values, None, rows, t);
+                let m = s1 / n;
+                return Some((s2 / n - m * m).max(0.0).sqrt());
+            }
+            let [sum, _] = chip_sums(values, None, rows, [Term::Value, Term::One]);
+            Some(sum / n)
+        }
     }
 }
 
@@ -1239,6 +1254,13 @@ mod tests {
         let keep: Vec<u8> = (0..values.len())
             .map(|_| u8::from(rng.gen_bool(0.7)))
             .collect();
+        let pairs = [
+            [Term::One, Term::Value],
+            [Term::Value, Term::One],
+            [Term::Dev(11.5), Term::One],
+            [Term::Shifted(9.0), Term::Dev(9.0)],
+            [Term::Value, Term::Dev(2.0)],
+        ];
         for bw in [WIDE, 7, 16, 25] {
             let rows = ChipRows {
                 base: stride + 3,
@@ -1246,25 +1268,57 @@ mod tests {
                 bw,
                 bh,
             };
-            for t in [Term::One, Term::Value, Term::Dev(11.5)] {
+            for t in pairs {
                 for k in [None, Some(&keep[..])] {
-                    let plain: f64 = rows
-                        .ranges()
-                        .flatten()
-                        .map(|i| t.of(values[i]) * k.map_or(1.0, |k| f64::from(k[i])))
-                        .sum();
-                    let got = chip_sum(&values, k, rows, t);
-                    assert!(
-                        (got - plain).abs() <= 1e-12 * plain.abs().max(1.0),
-                        "{bw} {t:?}"
-                    );
+                    let got = chip_sums(&values, k, rows, t);
+                    for (g, term) in got.iter().zip(t) {
+                        let plain: f64 = rows
+                            .ranges()
+                            .flatten()
+                            .map(|i| term.of(values[i]) * k.map_or(1.0, |k| f64::from(k[i])))
+                            .sum();
+                        assert!(
+                            (g - plain).abs() <= 1e-12 * plain.abs().max(1.0),
+                            "{bw} {t:?}"
+                        );
+                    }
                     if bw == WIDE {
-                        let portable = fold_wide(wide_sums(&values, k, rows, t));
-                        assert_eq!(got.to_bits(), portable.to_bits(), "{t:?}");
+                        let portable = wide_sums(&values, k, rows, t).map(fold_wide);
+                        assert_eq!(got.map(f64::to_bits), portable.map(f64::to_bits), "{t:?}");
                     }
                 }
             }
         }
+    }
+
+    #[test]
+    fn chip_std_single_pass_matches_two_pass() {
+        let mut rng = Xoshiro256Plus::seed_from_u64(13);
+        for (lo, hi) in [(0.0, 5.0), (3.9, 4.1), (1000.0, 1000.5)] {
+            let values: Vec<f64> = (0..24 * 24).map(|_| rng.gen_range(lo..hi)).collect();
+            let rows = ChipRows {
+                base: 0,
+                stride: 24,
+                bw: 24,
+                bh: 24,
+            };
+            let got = moments(&values, None, rows, ChipStat::Std).expect("std");
+            let n = values.len() as f64;
+            let m = values.iter().sum::<f64>() / n;
+            let want = (values.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / n).sqrt();
+            assert!(
+                (got - want).abs() <= 1e-9 * want,
+                "{lo}..{hi}: {got} vs {want}"
+            );
+        }
+        let flat = vec![2.5; 24 * 24];
+        let rows = ChipRows {
+            base: 0,
+            stride: 24,
+            bw: 24,
+            bh: 24,
+        };
+        assert_eq!(moments(&flat, None, rows, ChipStat::Std), Some(0.0));
     }
 
     #[test]
