@@ -678,8 +678,9 @@ pub struct CannyScratch {
     blur: Vec<f32>,
     mag: Vec<f32>,
     thin: Vec<f32>,
-    gx: Vec<f32>,
-    gy: Vec<f32>,
+    /// the gradient direction, quantised (see [`Sector`]); 32-bit, as wide as the magnitudes,
+    /// so that the selects in non-maximum suppression vectorise
+    dir: Vec<u32>,
     stack: Vec<usize>,
 }
 
@@ -729,16 +730,10 @@ pub fn canny(
     k.iter_mut().for_each(|v| *v /= ks);
     let n = w * h;
     // every element of these is overwritten below (thin: interior by NMS, frame zeroed here)
-    for b in [
-        &mut sc.tmp,
-        &mut sc.blur,
-        &mut sc.mag,
-        &mut sc.thin,
-        &mut sc.gx,
-        &mut sc.gy,
-    ] {
+    for b in [&mut sc.tmp, &mut sc.blur, &mut sc.mag, &mut sc.thin] {
         b.resize(n, 0.0);
     }
+    sc.dir.resize(n, 0);
     sc.thin[..w].iter_mut().for_each(|v| *v = 0.0);
     sc.thin[n - w..].iter_mut().for_each(|v| *v = 0.0);
     for y in 1..h - 1 {
@@ -767,21 +762,20 @@ pub fn canny(
             });
             blur_v_row(src, &k, o);
         });
-    // Sobel (borders clamped) and magnitude
+    // Sobel (borders clamped): magnitude and direction sector
     let b = &sc.blur;
-    sc.gx
+    sc.dir
         .par_chunks_mut(w)
-        .zip(sc.gy.par_chunks_mut(w))
         .zip(sc.mag.par_chunks_mut(w))
         .with_min_len(ROWS)
         .enumerate()
-        .for_each(|(y, ((gxr, gyr), mr))| {
+        .for_each(|(y, (dr, mr))| {
             let row = |y: usize| &b[y * w..(y + 1) * w];
             let (rm, rc, rp) = (row(y.saturating_sub(1)), row(y), row((y + 1).min(h - 1)));
-            sobel_row([rm, rc, rp], gxr, gyr, mr);
+            sobel_row([rm, rc, rp], dr, mr);
         });
     // non-maximum suppression (the one-pixel frame stays 0)
-    let (m, gx, gy) = (&sc.mag, &sc.gx, &sc.gy);
+    let (m, dir) = (&sc.mag, &sc.dir);
     sc.thin[w..n - w]
         .par_chunks_mut(w)
         .with_min_len(ROWS)
@@ -798,10 +792,7 @@ pub fn canny(
                 [&up[..nn], &up[1..nn + 1], &up[2..nn + 2]],
                 [&mid[..nn], &mid[1..nn + 1], &mid[2..nn + 2]],
                 [&down[..nn], &down[1..nn + 1], &down[2..nn + 2]],
-                (
-                    &gx[y * w + 1..y * w + 1 + nn],
-                    &gy[y * w + 1..y * w + 1 + nn],
-                ),
+                &dir[y * w + 1..y * w + 1 + nn],
                 low,
                 &mut t[1..1 + nn],
             );
@@ -901,68 +892,100 @@ fn blur_v_row(src: [&[f32]; 2 * CANNY_R + 1], k: &[f32; 2 * CANNY_R + 1], o: &mu
     }
 }
 
-/// 3x3 Sobel gradients and magnitude of one row from the rows above, at and below (`rows`,
-/// clamped at the image's top and bottom by the caller; columns clamped here). gx, gy are
-/// integers <= 1020 in magnitude, so `sqrt(gx^2 + gy^2)` is exact to f32 rounding, as
-/// imageproc's `hypot`.
+/// The gradient direction quantised as non-maximum suppression uses it: the neighbours
+/// across the edge are left and right (`Horizontal`: the gradient within 22.5 degrees of the
+/// x axis), above and below (`Vertical`: within 22.5 degrees of the y axis), or on a
+/// diagonal, down-right and up-left where gx and gy have the same sign (`Same`), else
+/// down-left and up-right (`Opposite`). Stored as its `u32` value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u32)]
+enum Sector {
+    Horizontal = 0,
+    Vertical = 1,
+    Same = 2,
+    Opposite = 3,
+}
+
+/// The [`Sector`] of the gradient `(x, y)`, as its `u32` value.
+#[inline(always)]
+fn sector(x: f32, y: f32) -> u32 {
+    const TAN_22_5: f32 = 0.414_213_57;
+    const TAN_67_5: f32 = 2.414_213_6;
+    let (ax, ay) = (x.abs(), y.abs());
+    let sector = if ay < TAN_22_5 * ax {
+        Sector::Horizontal
+    } else if ay >= TAN_67_5 * ax {
+        Sector::Vertical
+    } else if (x > 0.0) == (y > 0.0) {
+        Sector::Same
+    } else {
+        Sector::Opposite
+    };
+    sector as u32
+}
+
+/// 3x3 Sobel gradients of one row from the rows above, at and below (`rows`, clamped at the
+/// image's top and bottom by the caller; columns clamped here): their magnitude into `mr`
+/// and their [`Sector`] into `dr`. gx, gy are integers <= 1020 in magnitude, so
+/// `sqrt(gx^2 + gy^2)` is exact to f32 rounding, as imageproc's `hypot`.
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
-fn sobel_row(rows: [&[f32]; 3], gxr: &mut [f32], gyr: &mut [f32], mr: &mut [f32]) {
+fn sobel_row(rows: [&[f32]; 3], dr: &mut [u32], mr: &mut [f32]) {
     let [rm, rc, rp] = rows;
     let w = rc.len();
     // interior: no clamping, slices walked in step (vectorises)
     for x in 1..w - 1 {
         let gx = (rm[x + 1] - rm[x - 1]) + 2.0 * (rc[x + 1] - rc[x - 1]) + (rp[x + 1] - rp[x - 1]);
         let gy = (rp[x - 1] - rm[x - 1]) + 2.0 * (rp[x] - rm[x]) + (rp[x + 1] - rm[x + 1]);
-        gxr[x] = gx;
-        gyr[x] = gy;
+        dr[x] = sector(gx, gy);
         mr[x] = (gx * gx + gy * gy).sqrt();
     }
     for x in [0, w - 1] {
         let (xm, xp) = (x.saturating_sub(1), (x + 1).min(w - 1));
         let gx = (rm[xp] - rm[xm]) + 2.0 * (rc[xp] - rc[xm]) + (rp[xp] - rp[xm]);
         let gy = (rp[xm] - rm[xm]) + 2.0 * (rp[x] - rm[x]) + (rp[xp] - rm[xp]);
-        gxr[x] = gx;
-        gyr[x] = gy;
+        dr[x] = sector(gx, gy);
         mr[x] = (gx * gx + gy * gy).sqrt();
     }
 }
 
 /// Non-maximum suppression of one row: `up`, `mid`, `down` are the magnitude rows above, at
 /// and below, each as the slices starting one left of, at and one right of the output pixels;
-/// `g` the gradients at the output pixels. A pixel keeps its magnitude if it is at least
-/// `low` and at least both neighbours across its gradient direction (quantised to 0, 45, 90
-/// or 135 degrees), else 0. Compiled for AVX2 too, chosen at run time.
+/// `dir` the gradients' [`Sector`]s at the output pixels. A pixel keeps its magnitude if it is
+/// at least `low` and at least both neighbours across its gradient direction, else 0.
+/// Compiled for AVX2 too, chosen at run time.
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 fn nms_row(
     up: [&[f32]; 3],
     mid: [&[f32]; 3],
     down: [&[f32]; 3],
-    (gx, gy): (&[f32], &[f32]),
+    dir: &[u32],
     low: f32,
     out: &mut [f32],
 ) {
-    const TAN_22_5: f32 = 0.414_213_57;
-    const TAN_67_5: f32 = 2.414_213_6;
     let n = out.len();
     let (ul, uc, ur) = (&up[0][..n], &up[1][..n], &up[2][..n]);
     let (ml, mc, mr) = (&mid[0][..n], &mid[1][..n], &mid[2][..n]);
     let (dl, dc, dr) = (&down[0][..n], &down[1][..n], &down[2][..n]);
-    let (gx, gy) = (&gx[..n], &gy[..n]);
+    let dir = &dir[..n];
     for i in 0..n {
         let g = mc[i];
-        let (x, y) = (gx[i], gy[i]);
-        let (ax, ay) = (x.abs(), y.abs());
-        let horizontal = ay < TAN_22_5 * ax;
-        let vertical = ay >= TAN_67_5 * ax;
-        let same_sign = (x > 0.0) == (y > 0.0);
-        // diagonal neighbours: down-right and up-left, or down-left and up-right
-        let (d1, d2) = if same_sign {
-            (dr[i], ul[i])
-        } else {
-            (dl[i], ur[i])
-        };
-        let (v1, v2) = if vertical { (uc[i], dc[i]) } else { (d1, d2) };
-        let (c1, c2) = if horizontal { (ml[i], mr[i]) } else { (v1, v2) };
+        let d = dir[i];
+        // every neighbour loaded, then chosen (choosing the address instead does not
+        // vectorise)
+        let [ul, uc, ur, ml, mr, dl, dc, dr] =
+            [ul[i], uc[i], ur[i], ml[i], mr[i], dl[i], dc[i], dr[i]];
+        let same = d == Sector::Same as u32;
+        let (d1, d2) = (if same { dr } else { dl }, if same { ul } else { ur });
+        let vertical = d == Sector::Vertical as u32;
+        let (v1, v2) = (
+            if vertical { uc } else { d1 },
+            if vertical { dc } else { d2 },
+        );
+        let horizontal = d == Sector::Horizontal as u32;
+        let (c1, c2) = (
+            if horizontal { ml } else { v1 },
+            if horizontal { mr } else { v2 },
+        );
         out[i] = if g >= low && g >= c1 && g >= c2 {
             g
         } else {
