@@ -4,17 +4,22 @@
 //! Per frame: L*a*b* (only the planes needed) over the *work rectangle* (the chips' area
 //! grown by the largest window radius, plus 8 px for Canny's own blur and gradient when edges
 //! are suppressed, clipped to the frame), with Canny's grey levels and the quantised L* made
-//! from each row of L* as it is computed; the whole-rectangle steps (integral images, Canny
-//! and its edge mask); then, one *band* (row of chips) at a time,
-//! the band's texture images, edge weights (the mask dilated by each window) and its chips' statistics, so that the statistics read values
-//! still in cache. Bands are split into contiguous runs, one per rayon worker. The hot loops
-//! are compiled twice, for baseline x86-64 and for AVX2, and chosen at run time
-//! (`multiversion`); both do the same IEEE operations in the same order (Rust never fuses a
-//! multiply and an add by itself), so they give the same values. Because windows are clipped to the frame (not to the ROI) and the work
-//! rectangle holds every pixel a chip pixel's window reaches, the texture values equal those
-//! of the filter run on the whole frame. The one exception is Canny ([`super::filters::canny`],
-//! a buffer-reusing copy of imageproc's): it runs on the work rectangle, so a weak edge whose
-//! hysteresis link to a strong edge lies outside it is lost.
+//! from each row of L* as it is computed; Canny and its edge mask over the whole rectangle;
+//! then, one *band* (row of chips) at a time, the band's texture images, its edge weights
+//! (the mask dilated by each window) and its chips' statistics, so that the statistics read
+//! values still in cache. Bands are split into contiguous runs, one per rayon worker. The
+//! integral images for the std texture roll down with the bands on one worker (only the rows
+//! in reach are held, in cache) and are built whole beside Canny on more; every row is
+//! computed the same way, so the features do not depend on the number of workers (tested).
+//!
+//! The hot loops are compiled twice, for baseline x86-64 and for AVX2, and chosen at run time
+//! (`multiversion`), or written out in AVX2 beside a portable loop; both do the same IEEE
+//! operations in the same order (Rust never fuses a multiply and an add by itself), so they
+//! give the same values. Because windows are clipped to the frame (not to the ROI) and the
+//! work rectangle holds every pixel a chip pixel's window reaches, the texture values equal
+//! those of the filter run on the whole frame. The one exception is Canny
+//! ([`super::filters::canny`], a buffer-reusing copy of imageproc's): it runs on the work
+//! rectangle, so a weak edge whose hysteresis link to a strong edge lies outside it is lost.
 //! `bright` and `grad` are computed on the whole frame (equalisation is a whole-frame step).
 
 use super::chips::{chip_grid_into, ChipBox, Roi};
@@ -115,6 +120,7 @@ pub struct FeatureExtractor {
     margin: usize,
     grid: ChipGrid,
     lab: [Vec<f64>; 3],
+    /// the integral images of L*, whole (when more than one worker computes the bands)
     integral: Integral,
     edges: MaskDilation,
     /// 8-bit L* (`round(2.55 L*)`) as f32, work rectangle
@@ -260,6 +266,10 @@ impl FeatureExtractor {
 
         let suppress = self.config.suppress_edges();
         let (low, high) = (self.config.canny_low(), self.config.canny_high());
+        // On one worker the integral images roll down the plane with the bands (in cache);
+        // on more, they are built whole beside Canny, so that two workers share the load. Both
+        // compute every row the same way, so the values do not depend on the worker count.
+        let rolling = rayon::current_num_threads() == 1;
         {
             let Self {
                 lab,
@@ -272,8 +282,7 @@ impl FeatureExtractor {
                 ..
             } = self;
             let lplane = &lab[0];
-            // Canny (whose stages run their rows in parallel) beside the serial integral
-            // images, so that two workers share the load (the grey levels and the quantised
+            // (Canny's stages run their rows in parallel; the grey levels and the quantised
             // L* came with L*, row by row)
             rayon::join(
                 || {
@@ -284,14 +293,14 @@ impl FeatureExtractor {
                     }
                 },
                 || {
-                    if !stds.is_empty() {
+                    if !stds.is_empty() && !rolling {
                         integral.build(lplane, ww, wh);
                     }
                 },
             );
         }
         self.two_stage_planes(frame, c);
-        self.bands(c, cw, (ww, wh), nx as usize);
+        self.bands(c, cw, (ww, wh), nx as usize, rolling);
         Ok(&self.grid)
     }
 
@@ -394,8 +403,9 @@ impl FeatureExtractor {
     /// The texture images and chip statistics, one band (row of chips) at a time, so that a
     /// band's texture values are still in cache when its chips' statistics read them. Bands
     /// are split into contiguous runs, one per rayon worker. `c` is the chips' area in frame
-    /// coordinates, `cw` in work-rectangle coordinates; `nx` chips per band.
-    fn bands(&mut self, c: Rect, cw: Rect, (ww, wh): (usize, usize), nx: usize) {
+    /// coordinates, `cw` in work-rectangle coordinates; `nx` chips per band; `rolling`: the
+    /// worker computes the integral images as it goes down (else they were built whole).
+    fn bands(&mut self, c: Rect, cw: Rect, (ww, wh): (usize, usize), nx: usize, rolling: bool) {
         let nf = self.config.n_features();
         let cs = self.config.chip_size() as usize;
         let n_bands = cw.height() / cs;
@@ -423,6 +433,17 @@ impl FeatureExtractor {
             band_scratch,
             ..
         } = self;
+        // the integral images, rolling (`rolling`, one worker): held are the rows the band's
+        // windows reach, plus a group of four being computed
+        let lplane = &lab[0][..];
+        let rolling = rolling && !stds.is_empty();
+        let centre = if rolling {
+            Integral::centre(lplane)
+        } else {
+            0.0
+        };
+        let ry_max = stds.iter().map(|p| p.ry).max().unwrap_or(0);
+        let cap = cs + 2 * ry_max + 1 + 4;
         let specs = config.specs();
         let ChipGrid { boxes, features } = grid;
         let Some(rows) = features.as_slice_mut() else {
@@ -438,6 +459,9 @@ impl FeatureExtractor {
                 sc.keep.resize_with(stds.len(), Vec::new);
                 sc.ent_values.resize_with(ents.len(), Vec::new);
                 sc.ent_scratch.resize_with(ents.len(), EntropyScratch::new);
+                if rolling {
+                    sc.integral.start(ww, wh, centre, cap);
+                }
                 for (jj, (rows, boxes)) in
                     rows.chunks_mut(nx * nf).zip(boxes.chunks(nx)).enumerate()
                 {
@@ -449,10 +473,14 @@ impl FeatureExtractor {
                         y1: cw.y0 + (j + 1) * cs,
                     };
                     let area = band.area();
+                    if rolling {
+                        sc.integral.advance(lplane, band.y1 + ry_max);
+                    }
+                    let ii = if rolling { &sc.integral } else { &*integral };
                     for (k, p) in stds.iter().enumerate() {
                         let v = &mut sc.std_values[k];
                         v.resize(area, 0.0);
-                        integral.std_into(p.rx, p.ry, band, v);
+                        ii.std_into(p.rx, p.ry, band, v);
                         // as weights (1 kept, 0 suppressed): the chip sums then vectorise
                         let keep = &mut sc.keep[k];
                         keep.resize(area, 1);
@@ -588,6 +616,8 @@ struct BandScratch {
     keep: Vec<Vec<u8>>,
     ent_values: Vec<Vec<f64>>,
     ent_scratch: Vec<EntropyScratch>,
+    /// the integral images of L*, rolling down the worker's bands
+    integral: Integral,
     /// the edge mask's dilation
     dilate: Vec<u8>,
     buf: Vec<f64>,
@@ -1136,6 +1166,41 @@ mod tests {
         let (_, want_off) = brute_features(&frame, Roi::full(90, 70), &cfg_off);
         assert_ne!(want, want_off, "the test frame must have Canny edges");
         check_against_brute(&frame, Roi::full(90, 70), cfg);
+    }
+
+    #[test]
+    fn the_same_features_on_any_number_of_workers() {
+        // one worker rolls the integral images down the bands; more build them whole beside
+        // Canny; the bands are split differently: the values must not change, bit for bit
+        let frame = test_frame(320, 240, 21);
+        let cfg = FeatureParams::new()
+            .feature_names(&[
+                "L_mean",
+                "std5_mean",
+                "std11_mean",
+                "stdv9_mean",
+                "ent5_std",
+            ])
+            .check()
+            .expect("config");
+        let mut want: Option<Vec<u32>> = None;
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("pool");
+            let mut fx = FeatureExtractor::new(cfg.clone());
+            let got: Vec<u32> = pool.install(|| {
+                let g = fx
+                    .extract(&frame, Roi::paper_crop(320, 240))
+                    .expect("extract");
+                g.features().iter().map(|v| v.to_bits()).collect()
+            });
+            match &want {
+                None => want = Some(got),
+                Some(w) => assert_eq!(&got, w, "{threads} workers"),
+            }
+        }
     }
 
     #[test]

@@ -48,23 +48,21 @@ fn zero_border<T: Copy + Default>(s: &mut [T], stride: usize) {
     }
 }
 
-/// Rows `y..y + G` of the integral images `s1` (of `v - c`) and `s2` (of `(v - c)^2`) of
-/// `plane` (`w` wide; integral rows are `w + 1` long with a zero first column), from row `y`
-/// of the integral images, which must be complete. The row above each entry is the previous
-/// row of the group, still in a register, or memory for the group's first row.
+/// Rows `y + 1..=y + G` of the integral images (`below1`, `below2`: `G` rows of `w + 1`, each
+/// with its zero first column) of `plane` (`w` wide), from integral row `y` (`above1`,
+/// `above2`), which must be complete: rows `y..y + G` of the plane, centred by `c`. The row
+/// above each entry is the previous row of the group, still in a register, or memory for the
+/// group's first row.
 #[inline(always)]
 fn integral_rows<const G: usize>(
-    s1: &mut [f64],
-    s2: &mut [f64],
+    (above1, above2): (&[f64], &[f64]),
+    (below1, below2): (&mut [f64], &mut [f64]),
     plane: &[f64],
     w: usize,
     y: usize,
     c: f64,
 ) {
     let stride = w + 1;
-    let (top1, below1) = s1.split_at_mut((y + 1) * stride);
-    let (top2, below2) = s2.split_at_mut((y + 1) * stride);
-    let (above1, above2) = (&top1[y * stride..], &top2[y * stride..]);
     let rows = &plane[y * w..(y + G) * w];
     let (mut r1, mut r2) = ([0.0f64; G], [0.0f64; G]);
     for x in 0..w {
@@ -81,13 +79,42 @@ fn integral_rows<const G: usize>(
     }
 }
 
+/// `g` consecutive rows of `stride` starting at row slot `b` of `s` (mutable), and the row at
+/// slot `a` (outside them).
+fn rows_and_above(
+    s: &mut [f64],
+    stride: usize,
+    a: usize,
+    b: usize,
+    g: usize,
+) -> (&[f64], &mut [f64]) {
+    if a < b {
+        let (top, below) = s.split_at_mut(b * stride);
+        (&top[a * stride..(a + 1) * stride], &mut below[..g * stride])
+    } else {
+        let (below, top) = s.split_at_mut(a * stride);
+        (&top[..stride], &mut below[b * stride..(b + g) * stride])
+    }
+}
+
 /// Integral images of `v - c` and `(v - c)^2` (f64), where `c` is the plane's mean (centring
-/// keeps the sums small, so the variance `E[v^2] - E[v]^2` loses little precision).
-/// Layout `(h + 1, w + 1)` row-major with a zero first row and column.
+/// keeps the sums small, so the variance `E[v^2] - E[v]^2` loses little precision). Integral
+/// row `i` (of `h + 1`; `w + 1` entries, the first 0) sums the plane's rows above `i`.
+///
+/// Either whole ([`Integral::build`]) or rolling ([`Integral::start`], then
+/// [`Integral::advance`] row by row down the plane): the rolling one holds only its last
+/// `cap` rows, in a ring, so that they stay in cache (the whole images of a frame are
+/// megabytes). Both compute each row from the one above in the same way, so they hold the
+/// same values.
 #[derive(Clone, Debug, Default)]
 pub struct Integral {
     w: usize,
     h: usize,
+    c: f64,
+    /// rows held (ring slots)
+    cap: usize,
+    /// integral rows `0..=built` are computed; the last `cap` of them are held
+    built: usize,
     s1: Vec<f64>,
     s2: Vec<f64>,
 }
@@ -97,47 +124,90 @@ impl Integral {
         Self::default()
     }
 
-    /// Builds from `plane` (`w * h` values, row-major). Reuses its buffers.
+    /// The centring value [`Integral`] uses for `plane`: its mean.
+    pub fn centre(plane: &[f64]) -> f64 {
+        if plane.is_empty() {
+            0.0
+        } else {
+            lane_sum(plane) / plane.len() as f64
+        }
+    }
+
+    /// Builds the whole images from `plane` (`w * h` values, row-major). Reuses its buffers.
     pub fn build(&mut self, plane: &[f64], w: usize, h: usize) {
         debug_assert_eq!(plane.len(), w * h);
+        self.start(w, h, Self::centre(plane), h + 1);
+        self.advance(plane, h);
+    }
+
+    /// Starts rolling images of a `w x h` plane centred by `c`, holding `cap` rows (at least
+    /// 5: the row a group of four is computed from, and the group); only row 0 is computed.
+    pub fn start(&mut self, w: usize, h: usize, c: f64, cap: usize) {
+        let cap = cap.max(5);
         self.w = w;
         self.h = h;
+        self.c = c;
+        self.cap = cap;
+        self.built = 0;
         let stride = w + 1;
-        // every entry is written below except the zero first row and column: only those are
-        // zeroed (clearing the whole 2 x 8 (w + 1)(h + 1) bytes cost a pass over memory)
+        // every entry of a computed row is written except its zero first column: only those
+        // and row 0 are zeroed (clearing the whole buffers cost a pass over memory)
         for s in [&mut self.s1, &mut self.s2] {
-            s.resize(stride * (h + 1), 0.0);
+            s.resize(stride * cap, 0.0);
             zero_border(s, stride);
         }
-        if w == 0 || h == 0 {
+    }
+
+    /// Computes the integral rows down to `upto` (at most `h`) from `plane`, the plane given to
+    /// [`Integral::start`] (`w * h` values); rows more than `cap` above drop out.
+    pub fn advance(&mut self, plane: &[f64], upto: usize) {
+        let (w, cap, stride) = (self.w, self.cap, self.w + 1);
+        let upto = upto.min(self.h);
+        if w == 0 {
+            self.built = self.built.max(upto);
             return;
         }
-        let c = lane_sum(plane) / (w * h) as f64;
-        // Four rows at a time (the last few one by one), each with its running row sums
-        // (independent chains of additions); entry `(y + 1, x + 1)` is `row sum + the entry
-        // above`, the same value as one scan, written once.
-        let mut y = 0;
-        while y < h {
-            if h - y >= 4 {
-                integral_rows::<4>(&mut self.s1, &mut self.s2, plane, w, y, c);
-                y += 4;
+        // Four rows at a time where they lie together in the ring (the others one by one),
+        // each with its running row sums (independent chains of additions); entry
+        // `(y + 1, x + 1)` is `row sum + the entry above`, the same value as one scan.
+        while self.built < upto {
+            let y = self.built;
+            let (a, b) = (y % cap, (y + 1) % cap);
+            let g = if upto - y >= 4 && b + 4 <= cap { 4 } else { 1 };
+            let (above1, below1) = rows_and_above(&mut self.s1, stride, a, b, g);
+            let (above2, below2) = rows_and_above(&mut self.s2, stride, a, b, g);
+            let (above, below) = ((above1, above2), (below1, below2));
+            if g == 4 {
+                integral_rows::<4>(above, below, plane, w, y, self.c);
             } else {
-                integral_rows::<1>(&mut self.s1, &mut self.s2, plane, w, y, c);
-                y += 1;
+                integral_rows::<1>(above, below, plane, w, y, self.c);
             }
+            self.built += g;
         }
+    }
+
+    /// Integral row `i`'s two images (it must be held).
+    fn row(&self, i: usize) -> (&[f64], &[f64]) {
+        debug_assert!(
+            i <= self.built && i + self.cap > self.built,
+            "row {i} not held"
+        );
+        let (stride, k) = (self.w + 1, i % self.cap);
+        (
+            &self.s1[k * stride..(k + 1) * stride],
+            &self.s2[k * stride..(k + 1) * stride],
+        )
     }
 
     /// Local standard deviation (population, divisor n) over windows of half-size `(rx, ry)`
     /// for every pixel of `rect`, into `out` (`rect.area()` values). Rows run in parallel.
+    /// The integral rows the windows reach must be held (computed, and within the last `cap`).
     pub fn std_into(&self, rx: usize, ry: usize, rect: Rect, out: &mut [f64]) {
         let (w, h) = (self.w, self.h);
-        let stride = w + 1;
         let ow = rect.width();
         if ow == 0 {
             return;
         }
-        let (s1, s2) = (&self.s1[..], &self.s2[..]);
         // interior columns, whose window is not clipped: contiguous slices (vectorises)
         let (lo, hi) = interior(rect, rx, w);
         let inv_nx_in = 1.0 / (2 * rx + 1) as f64;
@@ -148,10 +218,8 @@ impl Integral {
                 let y = rect.y0 + j;
                 let ya = y.saturating_sub(ry);
                 let yb = (y + ry + 1).min(h);
-                let (ra, rb) = (ya * stride, yb * stride);
                 let inv_ny = 1.0 / (yb - ya) as f64;
-                let (a1, b1) = (&s1[ra..ra + stride], &s1[rb..rb + stride]);
-                let (a2, b2) = (&s2[ra..ra + stride], &s2[rb..rb + stride]);
+                let ((a1, a2), (b1, b2)) = (self.row(ya), self.row(yb));
                 let std = |xa: usize, xb: usize, inv_nx: f64| {
                     let inv_n = inv_nx * inv_ny;
                     let t1 = b1[xb] - b1[xa] - a1[xb] + a1[xa];
