@@ -671,7 +671,7 @@ impl Term {
 #[inline(always)]
 fn chip_sums(values: &[f64], keep: Option<&[u8]>, rows: ChipRows, t: [Term; 2]) -> [f64; 2] {
     if rows.bw != WIDE {
-        return lane_sums(values, keep, rows, t).map(lanes_total);
+        return lane_sums::<LANES>(values, keep, rows, t).map(lanes_total);
     }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
@@ -683,24 +683,23 @@ fn chip_sums(values: &[f64], keep: Option<&[u8]>, rows: ChipRows, t: [Term; 2]) 
     wide_sums(values, keep, rows, t).map(fold_wide)
 }
 
-/// `sum_i k_i t(v_i)` over the rows into `LANES` lane sums per term (value `i` of a row into
-/// lane `i % LANES`).
+/// `sum_i k_i t(v_i)` over the rows into `L` lane sums per term (value `i` of a row into lane
+/// `i % L`).
 #[inline(always)]
-fn lane_sums(
+fn lane_sums<const L: usize>(
     values: &[f64],
     keep: Option<&[u8]>,
     rows: ChipRows,
     t: [Term; 2],
-) -> [[f64; LANES]; 2] {
-    let mut acc = [[0.0f64; LANES]; 2];
+) -> [[f64; L]; 2] {
+    let mut acc = [[0.0f64; L]; 2];
     for rr in rows.ranges() {
         let v = &values[rr.clone()];
-        // a suppressed value adds exactly 0 (values are finite)
-        let k = |i: usize| keep.map_or(1.0, |k| f64::from(k[rr.start + i]));
         for (i, &x) in v.iter().enumerate() {
-            let kk = k(i);
+            // a suppressed value adds exactly 0 (values are finite)
+            let kk = keep.map_or(1.0, |k| f64::from(k[rr.start + i]));
             for (a, t) in acc.iter_mut().zip(t) {
-                a[i % LANES] += t.of(x) * kk;
+                a[i % L] += t.of(x) * kk;
             }
         }
     }
@@ -716,17 +715,7 @@ fn wide_sums(
     rows: ChipRows,
     t: [Term; 2],
 ) -> [[f64; WIDE]; 2] {
-    let mut acc = [[0.0f64; WIDE]; 2];
-    for rr in rows.ranges() {
-        let v = &values[rr.clone()];
-        for (i, &x) in v.iter().enumerate() {
-            let kk = keep.map_or(1.0, |k| f64::from(k[rr.start + i]));
-            for (a, t) in acc.iter_mut().zip(t) {
-                a[i] += t.of(x) * kk;
-            }
-        }
-    }
-    acc
+    lane_sums::<WIDE>(values, keep, rows, t)
 }
 
 /// [`wide_sums`] in AVX2 registers (the same operations in the same order, so the same
