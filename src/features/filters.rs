@@ -186,11 +186,14 @@ impl Integral {
         }
     }
 
-    /// Integral row `i`'s two images (it must be held).
+    /// Integral row `i`'s two images. Panics if it is not held (a caller's bug: the ring
+    /// slot would hold another row).
     fn row(&self, i: usize) -> (&[f64], &[f64]) {
-        debug_assert!(
+        assert!(
             i <= self.built && i + self.cap > self.built,
-            "row {i} not held"
+            "integral row {i} not held (rows {}..={} are)",
+            (self.built + 1).saturating_sub(self.cap),
+            self.built
         );
         let (stride, k) = (self.w + 1, i % self.cap);
         (
