@@ -1,7 +1,9 @@
 //! Local entropy on CPUs with AVX-512: the same values as the portable paths of
 //! [`super::filters::local_entropy`], bit for bit. [`local_entropy`] (AVX-512 VBMI) for the
-//! small windows the default features use; [`local_entropy_wide`] (AVX-512 BW) for windows of
-//! 128 pixels and more, at most 32 levels, described at the function.
+//! small windows the default features use; [`local_entropy_wide`] (AVX-512 BW, and VBMI and
+//! VBMI2 for its byte-plane lookups) for windows of 128 pixels and more, at most 32 levels,
+//! described at the function. Both can go on from one band of rows to the next with the
+//! column histograms the last band left (`Input::held`).
 //!
 //! Each column keeps its histogram (u8 counts over the window's rows, at most 64 levels) and
 //! the window histogram, one 64-byte register, moves by adding the entering column and
@@ -14,6 +16,18 @@
 //! f64 operation on the same operands.
 
 use super::filters::{QuantPlane, Rect};
+
+/// Byte indices for `vpermt2b` that take the low byte of each u16 of two registers: bytes
+/// 0, 2, ..., 62 of the first, then of the second (indices 64 and up).
+const EVEN_BYTES: [u8; 64] = {
+    let mut t = [0u8; 64];
+    let mut i = 0;
+    while i < 64 {
+        t[i] = 2 * i as u8;
+        i += 1;
+    }
+    t
+};
 
 /// Fixed-point `c log2 c` entries needed: counts 0..=127.
 const N: usize = 128;
@@ -56,6 +70,10 @@ pub fn path(area: usize, levels: usize) -> Option<Path> {
 /// `(2r+1) x (2r+1)`, clipped to the plane), the pixels to compute (`rect`, written row-major
 /// into `out`), and the portable path's tables: `clogc[c] = round(c log2 c 2^30)`,
 /// `log2n[n]` and `inv_n[n] = 1 / (n 2^30)`.
+///
+/// `held` continues a band: the rows `ya..yb` that the column histograms (the `cols` given
+/// with it) already hold, for this plane, `r` and the columns of `rect`, as the previous call
+/// over the rows just above `rect` returned them. `None` starts afresh.
 #[derive(Clone, Copy, Debug)]
 pub struct Input<'a> {
     pub plane: QuantPlane<'a>,
@@ -64,21 +82,29 @@ pub struct Input<'a> {
     pub clogc: &'a [i64],
     pub log2n: &'a [f64],
     pub inv_n: &'a [f64],
+    pub held: Option<(usize, usize)>,
 }
 
 /// Local entropy of `inp.plane` (values below its `levels`) for every pixel of `inp.rect`,
-/// into `out` (`rect.area()`). The tables need at least 128 entries each. `cols` is scratch.
-/// Call only when [`path`] gives [`Path::BytePlanes`].
-pub fn local_entropy(inp: Input<'_>, cols: &mut Vec<[u8; 64]>, out: &mut [f64]) {
-    let planes = byte_planes(inp.clogc);
+/// into `out` (`rect.area()`). The tables need at least 128 entries each, and `planes` is
+/// [`byte_planes`] of `inp.clogc`. `cols` holds the column histograms. Returns the rows they
+/// hold at the end, for the next band's `inp.held` (`None` when there are none). Call only
+/// when [`path`] gives [`Path::BytePlanes`].
+pub fn local_entropy(
+    inp: Input<'_>,
+    planes: &BytePlanes,
+    cols: &mut Vec<[u8; 64]>,
+    out: &mut [f64],
+) -> Option<(usize, usize)> {
     #[cfg(target_arch = "x86_64")]
     // SAFETY: callers check `path`, which detected the CPU features the function needs.
     unsafe {
-        x86::run(inp, &planes, cols, out)
+        x86::run(inp, planes, cols, out)
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
         let _ = (inp, planes, cols, out);
+        None
     }
 }
 
@@ -87,10 +113,18 @@ pub fn local_entropy(inp: Input<'_>, cols: &mut Vec<[u8; 64]>, out: &mut [f64]) 
 /// is gathered from the fixed-point table eight bins at a time (`vpgatherqq`). The same exact
 /// integer sum as the portable column path, so the same bits. The tables must hold every
 /// count of a `(2r+1)^2` window (at most `2^16` entries). With `bytes`, on CPUs with AVX-512
-/// VBMI, a pixel whose counts are all below 128 is summed by byte planes instead (as
-/// [`local_entropy`]; the same integer), about twice as fast as the gathers. Call only when
-/// [`path`] gives a path (either: this one runs wherever the byte-plane one does).
-pub fn local_entropy_wide(inp: Input<'_>, cols: &mut Vec<[u16; 32]>, bytes: bool, out: &mut [f64]) {
+/// VBMI and VBMI2, a pixel's counts below 128 are summed by byte planes instead (as
+/// [`local_entropy`], two pixels a register), and only its larger counts (at most `n / 128`)
+/// are gathered: the same integer. Call only when
+/// [`path`] gives a path (either: this one runs wherever the byte-plane one does). Bands
+/// continue as in [`local_entropy`].
+pub fn local_entropy_wide(
+    inp: Input<'_>,
+    planes: &BytePlanes,
+    cols: &mut Vec<[u16; 32]>,
+    bytes: bool,
+    out: &mut [f64],
+) -> Option<(usize, usize)> {
     let side = 2 * inp.r + 1;
     let n = side * side;
     assert!(
@@ -100,10 +134,10 @@ pub fn local_entropy_wide(inp: Input<'_>, cols: &mut Vec<[u16; 32]>, bytes: bool
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::is_x86_feature_detected as has;
-        if bytes && has!("avx512dq") && has!("avx512vbmi") {
-            let planes = byte_planes(inp.clogc);
-            // SAFETY: as below, and the CPU has the byte permutes (detected just above).
-            unsafe { x86::run_wide_bytes(inp, &planes, cols, out) }
+        if bytes && has!("avx512dq") && has!("avx512vbmi") && has!("avx512vbmi2") {
+            // SAFETY: as below, and the CPU has the byte permutes and the word compress
+            // (detected just above).
+            unsafe { x86::run_wide_bytes(inp, planes, cols, out) }
         } else {
             // SAFETY: callers check `path` (CPU features); the tables hold every count a
             // window can reach (asserted above), so every gathered index is in bounds.
@@ -112,12 +146,16 @@ pub fn local_entropy_wide(inp: Input<'_>, cols: &mut Vec<[u16; 32]>, bytes: bool
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        let _ = (inp, cols, bytes, out);
+        let _ = (inp, planes, cols, bytes, out);
+        None
     }
 }
 
+/// The table's first [`N`] entries as byte planes: plane `k` holds byte `k` of each.
+pub type BytePlanes = [[u8; N]; PLANES];
+
 /// The byte planes of the table's first [`N`] entries: plane `k` holds byte `k` of each.
-fn byte_planes(clogc: &[i64]) -> [[u8; N]; PLANES] {
+pub fn byte_planes(clogc: &[i64]) -> BytePlanes {
     let mut planes = [[0u8; N]; PLANES];
     for (c, &v) in clogc.iter().take(N).enumerate() {
         for (k, p) in planes.iter_mut().enumerate() {
@@ -129,7 +167,7 @@ fn byte_planes(clogc: &[i64]) -> [[u8; N]; PLANES] {
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Input, QuantPlane, Rect, N, PLANES};
+    use super::{BytePlanes, Input, QuantPlane, Rect, EVEN_BYTES, PLANES};
     use std::arch::x86_64::*;
 
     /// The output rows of `rect` one by one, each plane column's histogram (`cols[x]`) kept
@@ -148,6 +186,8 @@ mod x86 {
         held: (usize, usize),
         /// the next output row
         y: usize,
+        /// whether the histograms start empty (not continuing a band)
+        fresh: bool,
     }
 
     /// One output row `y`: its window's height `hy`, and the columns `xa..xb` of its first
@@ -167,9 +207,13 @@ mod x86 {
             rect: Rect,
             cols: &'a mut Vec<C>,
             zero: C,
+            held: Option<(usize, usize)>,
         ) -> Self {
-            cols.clear();
-            cols.resize(w, zero);
+            let held = held.filter(|_| cols.len() == w);
+            if held.is_none() {
+                cols.clear();
+                cols.resize(w, zero);
+            }
             let cx = (rect.x0.saturating_sub(r), (rect.x1 + r).min(w));
             let y = rect.y0;
             ColumnWalk {
@@ -180,8 +224,9 @@ mod x86 {
                 rect,
                 cols,
                 cx,
-                held: (0, 0),
+                held: held.unwrap_or((0, 0)),
                 y,
+                fresh: held.is_none(),
             }
         }
 
@@ -192,7 +237,7 @@ mod x86 {
                 return None;
             }
             let (ya, yb) = (y.saturating_sub(r), (y + r + 1).min(self.h));
-            let from = if y == self.rect.y0 {
+            let from = if self.fresh && y == self.rect.y0 {
                 (ya, ya)
             } else {
                 self.held
@@ -251,6 +296,11 @@ mod x86 {
         fn cols(&self) -> &[C] {
             self.cols
         }
+
+        /// The rows the column histograms hold.
+        fn held(&self) -> (usize, usize) {
+            self.held
+        }
     }
 
     /// `clogc[c]` for the count `c` in every byte of `counts` (each below 128), summed in
@@ -281,24 +331,75 @@ mod x86 {
         acc
     }
 
+    /// The four registers of eight windows' table sums (each window's sum spread over four
+    /// u64 lanes, two windows a register, as [`table_sums`] gives them for two windows' bytes)
+    /// reduced together by a transpose (unpack, 128-bit lane shuffle, add) into one register
+    /// of the eight windows' sums.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    fn reduce8([a, b, c, d]: [__m512i; 4]) -> __m512i {
+        let t0 = _mm512_add_epi64(_mm512_unpacklo_epi64(a, b), _mm512_unpackhi_epi64(a, b));
+        let t1 = _mm512_add_epi64(_mm512_unpacklo_epi64(c, d), _mm512_unpackhi_epi64(c, d));
+        // lanes: pixels 0 2 1 3 4 6 5 7
+        let u = _mm512_add_epi64(
+            _mm512_shuffle_i64x2::<0x88>(t0, t1),
+            _mm512_shuffle_i64x2::<0xDD>(t0, t1),
+        );
+        _mm512_permutexvar_epi64(_mm512_set_epi64(7, 5, 6, 4, 3, 1, 2, 0), u)
+    }
+
+    /// H of eight sums over windows of `n` pixels (`lg = log2 n`, `iv = 1 / (n 2^30)`), in f64
+    /// vector operations: the same operations in the same order as the scalar
+    /// `log2n[n] - s * inv_n[n]`, so the same bits.
+    #[inline(always)]
+    unsafe fn entropy8(sums: __m512i, lg: __m512d, iv: __m512d) -> __m512d {
+        let hv = _mm512_sub_pd(lg, _mm512_mul_pd(_mm512_cvtepi64_pd(sums), iv));
+        _mm512_max_pd(hv, _mm512_setzero_pd())
+    }
+
+    /// Writes the entropy of eight windows (their table sums `sums`, their pixel counts `ns`)
+    /// to `orow8`: in one vector when the counts agree, else pixel by pixel.
+    #[inline(always)]
+    unsafe fn store_entropy8(
+        orow8: &mut [f64],
+        sums: __m512i,
+        ns: &[usize; 8],
+        log2n: &[f64],
+        inv_n: &[f64],
+    ) {
+        let orow8 = &mut orow8[..8];
+        if ns.iter().all(|&n| n == ns[0]) {
+            let n = ns[0];
+            let hv = entropy8(sums, _mm512_set1_pd(log2n[n]), _mm512_set1_pd(inv_n[n]));
+            _mm512_storeu_pd(orow8.as_mut_ptr(), hv);
+        } else {
+            let mut sv = [0.0f64; 8];
+            _mm512_storeu_pd(sv.as_mut_ptr(), _mm512_cvtepi64_pd(sums));
+            for ((o, &n), sk) in orow8.iter_mut().zip(ns).zip(sv) {
+                *o = (log2n[n] - sk * inv_n[n]).max(0.0);
+            }
+        }
+    }
+
     #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
     pub(super) unsafe fn run(
         inp: Input<'_>,
-        planes: &[[u8; N]; PLANES],
+        planes: &BytePlanes,
         cols: &mut Vec<[u8; 64]>,
         out: &mut [f64],
-    ) {
+    ) -> Option<(usize, usize)> {
         let Input {
             plane: QuantPlane { q, w, h, levels },
             r,
             rect,
             log2n,
             inv_n,
+            held,
             ..
         } = inp;
         let ow = rect.width();
         if ow == 0 || rect.height() == 0 {
-            return;
+            return None;
         }
         // the two 64-byte halves of each plane's 128-entry table
         let mut lo = [_mm512_setzero_si512(); PLANES];
@@ -309,7 +410,7 @@ mod x86 {
         }
         let zero = _mm512_setzero_si512();
         let small = (2 * r + 1) * (2 * r + 1) < 64;
-        let mut walk = ColumnWalk::new(q, (w, h), r, rect, cols, [0u8; 64]);
+        let mut walk = ColumnWalk::new(q, (w, h), r, rect, cols, [0u8; 64], held);
         while let Some(WindowRow { y, hy, xa, xb }) = walk.next_row(|c, b, add| {
             let c = &mut c[b & 63];
             *c = if add { *c + 1 } else { *c - 1 };
@@ -341,28 +442,6 @@ mod x86 {
                     let t =
                         _mm_add_epi64(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
                     _mm_cvtsi128_si64(_mm_add_epi64(t, _mm_unpackhi_epi64(t, t)))
-                };
-                // the four registers of two windows' table sums (each pixel's sum spread over
-                // four u64 lanes) reduced together by a transpose (unpack, 128-bit lane
-                // shuffle, add) into one register of the eight pixels' sums
-                let reduce8 = |[a, b, c, d]: [__m512i; 4]| {
-                    let t0 =
-                        _mm512_add_epi64(_mm512_unpacklo_epi64(a, b), _mm512_unpackhi_epi64(a, b));
-                    let t1 =
-                        _mm512_add_epi64(_mm512_unpacklo_epi64(c, d), _mm512_unpackhi_epi64(c, d));
-                    // lanes: pixels 0 2 1 3 4 6 5 7
-                    let u = _mm512_add_epi64(
-                        _mm512_shuffle_i64x2::<0x88>(t0, t1),
-                        _mm512_shuffle_i64x2::<0xDD>(t0, t1),
-                    );
-                    _mm512_permutexvar_epi64(_mm512_set_epi64(7, 5, 6, 4, 3, 1, 2, 0), u)
-                };
-                // H of eight sums over windows of `n` pixels, in f64 vector operations: the
-                // same operations in the same order as the scalar `log2n[n] - s * inv_n[n]`,
-                // so the same bits
-                let entropy8 = |sums: __m512i, lg: __m512d, iv: __m512d| {
-                    let hv = _mm512_sub_pd(lg, _mm512_mul_pd(_mm512_cvtepi64_pd(sums), iv));
-                    _mm512_max_pd(hv, _mm512_setzero_pd())
                 };
                 // windows not clipped by the plane's sides: every step adds one column and
                 // takes one away, and all hold the same number of pixels
@@ -408,18 +487,7 @@ mod x86 {
                         *acc = table_sums(&lo, &hi, both, small);
                         win = w1;
                     }
-                    let sums = reduce8(accs);
-                    if ns.iter().all(|&n| n == ns[0]) {
-                        let n = ns[0];
-                        let hv = entropy8(sums, _mm512_set1_pd(log2n[n]), _mm512_set1_pd(inv_n[n]));
-                        _mm512_storeu_pd(orow8.as_mut_ptr(), hv);
-                    } else {
-                        let mut sv = [0.0f64; 8];
-                        _mm512_storeu_pd(sv.as_mut_ptr(), _mm512_cvtepi64_pd(sums));
-                        for ((o, &n), sk) in orow8.iter_mut().zip(&ns).zip(sv) {
-                            *o = (log2n[n] - sk * inv_n[n]).max(0.0);
-                        }
-                    }
+                    store_entropy8(orow8, reduce8(accs), &ns, log2n, inv_n);
                     i += 8;
                 }
                 while i < ow {
@@ -473,110 +541,250 @@ mod x86 {
                 *o = (log2n[n] - s as f64 * inv_n[n]).max(0.0);
             }
         }
+        Some(walk.held())
     }
 
-    #[target_feature(enable = "avx512f,avx512bw")]
-    pub(super) unsafe fn run_wide(inp: Input<'_>, cols: &mut Vec<[u16; 32]>, out: &mut [f64]) {
-        wide_body::<false>(inp, None, cols, out)
+    /// Moves a wide path's window (32 u16 counts) along a row of its column histograms.
+    struct WideStep<'a> {
+        cols: &'a [[u16; 32]],
+        r: usize,
+        w: usize,
     }
 
-    /// [`run_wide`] where a pixel's counts are all below 128: they are narrowed to bytes and
-    /// the table is looked up by byte planes as in [`run`] (the same exact integer sum), the
-    /// gathers kept for the pixels with a larger count.
-    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
-    pub(super) unsafe fn run_wide_bytes(
-        inp: Input<'_>,
-        planes: &[[u8; N]; PLANES],
-        cols: &mut Vec<[u16; 32]>,
-        out: &mut [f64],
-    ) {
-        wide_body::<true>(inp, Some(planes), cols, out)
+    impl WideStep<'_> {
+        /// The window at column `x`, from the window at `x - 1` (`ncols` columns wide).
+        #[inline(always)]
+        unsafe fn step(&self, win: __m512i, ncols: &mut u32, x: usize) -> __m512i {
+            let (cols, r) = (self.cols, self.r);
+            let mut win = win;
+            if x + r < self.w {
+                win = _mm512_add_epi16(win, _mm512_loadu_si512(cols[x + r].as_ptr().cast()));
+                *ncols += 1;
+            }
+            if x > r {
+                win = _mm512_sub_epi16(win, _mm512_loadu_si512(cols[x - r - 1].as_ptr().cast()));
+                *ncols -= 1;
+            }
+            win
+        }
+
+        /// [`Self::step`] for a window whole on both sides before and after the move.
+        #[inline(always)]
+        unsafe fn slide(&self, win: __m512i, x: usize) -> __m512i {
+            let cols = self.cols;
+            let win = _mm512_add_epi16(win, _mm512_loadu_si512(cols[x + self.r].as_ptr().cast()));
+            _mm512_sub_epi16(
+                win,
+                _mm512_loadu_si512(cols[x - self.r - 1].as_ptr().cast()),
+            )
+        }
+
+        /// Whether the eight windows from column `x0` (the window at `x0 - 1` being `ncols`
+        /// columns wide) are all whole, so [`Self::slide`] moves to each.
+        #[inline(always)]
+        fn whole8(&self, x0: usize, ncols: u32) -> bool {
+            let r = self.r;
+            ncols as usize == 2 * r + 1 && x0 > r && x0 + 7 + r < self.w
+        }
     }
 
-    /// The loop of [`run_wide`] and [`run_wide_bytes`] (inlined into each, so compiled with
-    /// its CPU features; `BYTES` selects the byte-plane lookup, which needs VBMI).
+    /// The walk the wide paths share: over the output rows, with u16 column histograms.
+    /// `each_row(y, hy, win, ncols, step)` computes row `y` (window height `hy`) from its
+    /// first window's histogram `win`, `ncols` columns wide.
     #[inline(always)]
-    unsafe fn wide_body<const BYTES: bool>(
+    unsafe fn wide_rows(
         inp: Input<'_>,
-        planes: Option<&[[u8; N]; PLANES]>,
         cols: &mut Vec<[u16; 32]>,
-        out: &mut [f64],
-    ) {
+        mut each_row: impl FnMut(usize, u32, __m512i, u32, &WideStep<'_>),
+    ) -> Option<(usize, usize)> {
         let Input {
             plane: QuantPlane { q, w, h, .. },
             r,
             rect,
-            clogc,
-            log2n,
-            inv_n,
+            held,
+            ..
         } = inp;
-        let mut lo = [_mm512_setzero_si512(); PLANES];
-        let mut hi = [_mm512_setzero_si512(); PLANES];
-        if let Some(planes) = planes.filter(|_| BYTES) {
-            for k in 0..PLANES {
-                lo[k] = _mm512_loadu_si512(planes[k].as_ptr().cast());
-                hi[k] = _mm512_loadu_si512(planes[k][64..].as_ptr().cast());
-            }
+        if rect.width() == 0 || rect.height() == 0 {
+            return None;
         }
-        let below_128 = _mm512_set1_epi16(127);
-        let ow = rect.width();
-        if ow == 0 || rect.height() == 0 {
-            return;
-        }
-        let table = clogc.as_ptr();
-        let mut walk = ColumnWalk::new(q, (w, h), r, rect, cols, [0u16; 32]);
+        let mut walk = ColumnWalk::new(q, (w, h), r, rect, cols, [0u16; 32], held);
         while let Some(WindowRow { y, hy, xa, xb }) = walk.next_row(|c, b, add| {
             let c = &mut c[b & 31];
             *c = if add { *c + 1 } else { *c - 1 };
         }) {
             let cols = walk.cols();
-            let mut ncols = (xb - xa) as u32;
             let mut win = _mm512_setzero_si512();
             for c in &cols[xa..xb] {
                 win = _mm512_add_epi16(win, _mm512_loadu_si512(c.as_ptr().cast()));
             }
+            each_row(y, hy, win, (xb - xa) as u32, &WideStep { cols, r, w });
+        }
+        Some(walk.held())
+    }
+
+    /// The gather path: every pixel's 32 table entries gathered as four groups of eight u64.
+    #[target_feature(enable = "avx512f,avx512bw")]
+    pub(super) unsafe fn run_wide(
+        inp: Input<'_>,
+        cols: &mut Vec<[u16; 32]>,
+        out: &mut [f64],
+    ) -> Option<(usize, usize)> {
+        let Input {
+            rect,
+            clogc,
+            log2n,
+            inv_n,
+            ..
+        } = inp;
+        let ow = rect.width();
+        let table = clogc.as_ptr();
+        // the table entries of the 32 counts, as four groups of eight gathered u64 (each lane
+        // of the result holds the sum of four of them)
+        let gathered = |win: __m512i| {
+            let g0 = _mm512_cvtepu16_epi64(_mm512_extracti32x4_epi32::<0>(win));
+            let g1 = _mm512_cvtepu16_epi64(_mm512_extracti32x4_epi32::<1>(win));
+            let g2 = _mm512_cvtepu16_epi64(_mm512_extracti32x4_epi32::<2>(win));
+            let g3 = _mm512_cvtepu16_epi64(_mm512_extracti32x4_epi32::<3>(win));
+            let t0 = _mm512_i64gather_epi64::<8>(g0, table.cast());
+            let t1 = _mm512_i64gather_epi64::<8>(g1, table.cast());
+            let t2 = _mm512_i64gather_epi64::<8>(g2, table.cast());
+            let t3 = _mm512_i64gather_epi64::<8>(g3, table.cast());
+            _mm512_add_epi64(_mm512_add_epi64(t0, t1), _mm512_add_epi64(t2, t3))
+        };
+        wide_rows(inp, cols, |y, hy, mut win, mut ncols, step| {
             let orow = &mut out[(y - rect.y0) * ow..(y - rect.y0 + 1) * ow];
-            // moves the window to column x (from x - 1)
-            let step = |win: __m512i, ncols: &mut u32, x: usize| {
-                let mut win = win;
-                if x + r < w {
-                    let c = _mm512_loadu_si512(cols[x + r].as_ptr().cast());
-                    win = _mm512_add_epi16(win, c);
-                    *ncols += 1;
-                }
-                if x > r {
-                    let c = _mm512_loadu_si512(cols[x - r - 1].as_ptr().cast());
-                    win = _mm512_sub_epi16(win, c);
-                    *ncols -= 1;
-                }
-                win
-            };
-            // the table entries of the 32 counts, as four groups of eight gathered u64 (each
-            // lane of the result holds the sum of four of them)
-            let gathered = |win: __m512i| {
-                let g0 = _mm512_cvtepu16_epi64(_mm512_extracti32x4_epi32::<0>(win));
-                let g1 = _mm512_cvtepu16_epi64(_mm512_extracti32x4_epi32::<1>(win));
-                let g2 = _mm512_cvtepu16_epi64(_mm512_extracti32x4_epi32::<2>(win));
-                let g3 = _mm512_cvtepu16_epi64(_mm512_extracti32x4_epi32::<3>(win));
-                let t0 = _mm512_i64gather_epi64::<8>(g0, table.cast());
-                let t1 = _mm512_i64gather_epi64::<8>(g1, table.cast());
-                let t2 = _mm512_i64gather_epi64::<8>(g2, table.cast());
-                let t3 = _mm512_i64gather_epi64::<8>(g3, table.cast());
-                _mm512_add_epi64(_mm512_add_epi64(t0, t1), _mm512_add_epi64(t2, t3))
-            };
             for (i, o) in orow.iter_mut().enumerate() {
                 if i > 0 {
-                    win = step(win, &mut ncols, rect.x0 + i);
+                    win = step.step(win, &mut ncols, rect.x0 + i);
                 }
-                let s = if BYTES && _mm512_cmpgt_epu16_mask(win, below_128) == 0 {
-                    let bytes = _mm512_zextsi256_si512(_mm512_cvtepi16_epi8(win));
-                    _mm512_reduce_add_epi64(table_sums(&lo, &hi, bytes, false))
-                } else {
-                    _mm512_reduce_add_epi64(gathered(win))
-                };
+                let s = _mm512_reduce_add_epi64(gathered(win));
                 let n = (ncols * hy) as usize;
                 *o = (log2n[n] - s as f64 * inv_n[n]).max(0.0);
             }
+        })
+    }
+
+    /// [`run_wide`] by byte planes, as in [`run`]: each window's counts below 128 are narrowed
+    /// to bytes (two windows a register, eight windows reduced together), and the table
+    /// entries of the few counts of 128 and more (at most `n / 128` bins a window) are added
+    /// one by one. The same exact integer sum, so the same bits, with no gathers.
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi,avx512vbmi2")]
+    pub(super) unsafe fn run_wide_bytes(
+        inp: Input<'_>,
+        planes: &BytePlanes,
+        cols: &mut Vec<[u16; 32]>,
+        out: &mut [f64],
+    ) -> Option<(usize, usize)> {
+        let Input {
+            rect,
+            clogc,
+            log2n,
+            inv_n,
+            ..
+        } = inp;
+        let mut lo = [_mm512_setzero_si512(); PLANES];
+        let mut hi = [_mm512_setzero_si512(); PLANES];
+        for k in 0..PLANES {
+            lo[k] = _mm512_loadu_si512(planes[k].as_ptr().cast());
+            hi[k] = _mm512_loadu_si512(planes[k][64..].as_ptr().cast());
         }
+        let below_128 = _mm512_set1_epi16(127);
+        let ow = rect.width();
+        // a window's counts as bytes, those of 128 and more zeroed (entry 0 is 0), and the
+        // table entries of those large counts gathered (at most eight: windows below 1152
+        // pixels; any more are added to `extra`)
+        let narrow = |win: __m512i, extra: &mut i64| {
+            let large = _mm512_cmpgt_epu16_mask(win, below_128);
+            let mut g = _mm512_setzero_si512();
+            if large != 0 {
+                let idx = _mm512_maskz_compress_epi16(large, win);
+                let idx = _mm512_cvtepu16_epi64(_mm512_castsi512_si128(idx));
+                let k = large.count_ones();
+                let m8 = if k >= 8 { 0xff } else { (1u8 << k) - 1 };
+                g = _mm512_mask_i64gather_epi64::<8>(g, m8, idx, clogc.as_ptr().cast());
+                if k > 8 {
+                    let mut c = [0u16; 32];
+                    _mm512_storeu_si512(c.as_mut_ptr().cast(), win);
+                    let mut m = large;
+                    for _ in 0..8 {
+                        m &= m - 1;
+                    }
+                    while m != 0 {
+                        *extra += clogc[c[m.trailing_zeros() as usize] as usize];
+                        m &= m - 1;
+                    }
+                }
+            }
+            (large, g)
+        };
+        // two windows' gathered entries folded into four lanes each, as `table_sums` lays out
+        // two windows
+        let fold = |a: __m512i, b: __m512i| {
+            _mm512_add_epi64(
+                _mm512_shuffle_i64x2::<0x44>(a, b),
+                _mm512_shuffle_i64x2::<0xEE>(a, b),
+            )
+        };
+        // two windows' counts as the bytes of one register (the low byte of each u16, one byte
+        // permute), the large counts zeroed
+        let even_bytes = _mm512_loadu_si512(EVEN_BYTES.as_ptr().cast());
+        let pair = |a: __m512i, la: __mmask32, b: __m512i, lb: __mmask32| {
+            let keep = !(la as u64 | (lb as u64) << 32);
+            _mm512_maskz_permutex2var_epi8(keep, a, even_bytes, b)
+        };
+        wide_rows(inp, cols, |y, hy, mut win, mut ncols, step| {
+            let orow = &mut out[(y - rect.y0) * ow..(y - rect.y0 + 1) * ow];
+            let mut i = 0;
+            let n_full = (2 * inp.r + 1) * hy as usize;
+            let (lg_full, iv_full) = (_mm512_set1_pd(log2n[n_full]), _mm512_set1_pd(inv_n[n_full]));
+            while i + 8 <= ow {
+                let mut accs = [_mm512_setzero_si512(); 4];
+                let mut ns = [0usize; 8];
+                let mut extra = [0i64; 8];
+                // all eight windows whole: no side checks, one n
+                let whole = i > 0 && step.whole8(rect.x0 + i, ncols);
+                for (k, acc) in accs.iter_mut().enumerate() {
+                    let (j, x) = (i + 2 * k, rect.x0 + i + 2 * k);
+                    if whole {
+                        win = step.slide(win, x);
+                    } else if j > 0 {
+                        win = step.step(win, &mut ncols, x);
+                    }
+                    ns[2 * k] = (ncols * hy) as usize;
+                    let w0 = win;
+                    let (l0, g0) = narrow(w0, &mut extra[2 * k]);
+                    win = if whole {
+                        step.slide(win, x + 1)
+                    } else {
+                        step.step(win, &mut ncols, x + 1)
+                    };
+                    ns[2 * k + 1] = (ncols * hy) as usize;
+                    let (l1, g1) = narrow(win, &mut extra[2 * k + 1]);
+                    let bytes = pair(w0, l0, win, l1);
+                    *acc = _mm512_add_epi64(table_sums(&lo, &hi, bytes, false), fold(g0, g1));
+                }
+                let sums =
+                    _mm512_add_epi64(reduce8(accs), _mm512_loadu_si512(extra.as_ptr().cast()));
+                if whole {
+                    let hv = entropy8(sums, lg_full, iv_full);
+                    _mm512_storeu_pd(orow[i..i + 8].as_mut_ptr(), hv);
+                } else {
+                    store_entropy8(&mut orow[i..i + 8], sums, &ns, log2n, inv_n);
+                }
+                i += 8;
+            }
+            for (j, o) in orow.iter_mut().enumerate().skip(i) {
+                if j > 0 {
+                    win = step.step(win, &mut ncols, rect.x0 + j);
+                }
+                let mut s = 0i64;
+                let (large, g) = narrow(win, &mut s);
+                let bytes = pair(win, large, _mm512_setzero_si512(), !0);
+                s += _mm512_reduce_add_epi64(table_sums(&lo, &hi, bytes, false));
+                s += _mm512_reduce_add_epi64(g);
+                let n = (ncols * hy) as usize;
+                *o = (log2n[n] - s as f64 * inv_n[n]).max(0.0);
+            }
+        })
     }
 }

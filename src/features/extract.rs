@@ -25,7 +25,7 @@
 use super::chips::{chip_grid_into, ChipBox, Roi};
 use super::color::LabLut;
 use super::filters::{
-    canny, lanes_total, local_entropy, quantize, CannyScratch, EntropyScratch, Integral,
+    canny, lanes_total, local_entropy_band, quantize, CannyScratch, EntropyScratch, Integral,
     MaskDilation, QuantPlane, Rect,
 };
 use super::params::{ChipStat, FeatureConfig, FeatureImage};
@@ -459,6 +459,9 @@ impl FeatureExtractor {
                 sc.keep.resize_with(stds.len(), Vec::new);
                 sc.ent_values.resize_with(ents.len(), Vec::new);
                 sc.ent_scratch.resize_with(ents.len(), EntropyScratch::new);
+                // a new frame: the entropy's column histograms go on only from band to band
+                // of this worker's run of bands
+                sc.ent_scratch.iter_mut().for_each(EntropyScratch::forget);
                 if rolling {
                     sc.integral.start(ww, wh, centre, cap);
                 }
@@ -499,7 +502,7 @@ impl FeatureExtractor {
                             h: wh,
                             levels,
                         };
-                        local_entropy(plane, p.r, band, &mut sc.ent_scratch[k], v);
+                        local_entropy_band(plane, p.r, band, &mut sc.ent_scratch[k], v);
                     }
                     for (row, b) in rows.chunks_mut(nf).zip(boxes) {
                         // the chip's column in the chips' area, and its first row

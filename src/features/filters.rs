@@ -443,6 +443,22 @@ pub struct EntropyScratch {
     cols8: Vec<[u8; 64]>,
     /// Column histograms of the AVX-512 path for large windows.
     cols16: Vec<[u16; 32]>,
+    /// The AVX-512 byte-plane paths' table (built once the table has its first 128 entries).
+    planes: Option<Box<super::entropy_avx512::BytePlanes>>,
+    /// The band the AVX-512 column histograms were left at, for [`local_entropy_band`].
+    follow: Option<Follow>,
+}
+
+/// Where [`local_entropy_band`] left the column histograms: the plane (its address and
+/// shape), the window, the columns and the path, the next row, and the rows held.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Follow {
+    plane: (usize, usize, usize, usize),
+    r: usize,
+    x: (usize, usize),
+    wide: bool,
+    next_y: usize,
+    held: (usize, usize),
 }
 
 impl Default for EntropyScratch {
@@ -463,28 +479,56 @@ impl EntropyScratch {
             qt: Vec::new(),
             cols8: Vec::new(),
             cols16: Vec::new(),
+            planes: None,
+            follow: None,
         }
+    }
+
+    /// Forgets the band [`local_entropy_band`] left off at: the next call starts afresh. Call
+    /// it whenever the plane's contents change (a new frame in the same buffer).
+    pub fn forget(&mut self) {
+        self.follow = None;
     }
     /// The AVX-512 paths' input over this scratch's tables, with its byte and u16 column
     /// buffers.
+    /// (Continuing the band [`Self::follow`] left, when it is the one above `rect`: same plane,
+    /// window, columns and path.)
     fn avx512_parts<'a>(
         &'a mut self,
         plane: QuantPlane<'a>,
         r: usize,
         rect: Rect,
+        wide: bool,
     ) -> (
         super::entropy_avx512::Input<'a>,
+        &'a super::entropy_avx512::BytePlanes,
         &'a mut Vec<[u8; 64]>,
         &'a mut Vec<[u16; 32]>,
     ) {
+        let key = Follow {
+            plane: (plane.q.as_ptr() as usize, plane.w, plane.h, plane.levels),
+            r,
+            x: (rect.x0, rect.x1),
+            wide,
+            next_y: rect.y0,
+            held: (0, 0),
+        };
+        let held = self
+            .follow
+            .take()
+            .filter(|f| Follow { held: (0, 0), ..*f } == key)
+            .map(|f| f.held);
         let EntropyScratch {
             clogc,
             log2n,
             inv_n,
             cols8,
             cols16,
+            planes,
             ..
         } = self;
+        let planes =
+            planes.get_or_insert_with(|| Box::new(super::entropy_avx512::byte_planes(&clogc[..])));
         let inp = super::entropy_avx512::Input {
             plane,
             r,
@@ -492,12 +536,33 @@ impl EntropyScratch {
             clogc: &clogc[..],
             log2n: &log2n[..],
             inv_n: &inv_n[..],
+            held,
         };
-        (inp, cols8, cols16)
+        (inp, planes, cols8, cols16)
+    }
+
+    /// Records where an AVX-512 path left the column histograms (`held`, from its return).
+    fn left_at(
+        &mut self,
+        plane: QuantPlane<'_>,
+        r: usize,
+        rect: Rect,
+        wide: bool,
+        held: Option<(usize, usize)>,
+    ) {
+        self.follow = held.map(|held| Follow {
+            plane: (plane.q.as_ptr() as usize, plane.w, plane.h, plane.levels),
+            r,
+            x: (rect.x0, rect.x1),
+            wide,
+            next_y: rect.y1,
+            held,
+        });
     }
 
     fn prepare(&mut self, max_count: usize, w: usize, levels: usize) {
-        let m = (max_count + 2).min(TABLE);
+        // at least the 128 entries the byte planes take
+        let m = (max_count.max(127) + 2).min(TABLE);
         if self.filled < m {
             let clogc = |c: usize| {
                 if c == 0 {
@@ -539,10 +604,29 @@ impl EntropyScratch {
 ///
 /// Two AVX-512 paths give the same values bit for bit: on CPUs with AVX-512 VBMI, windows of
 /// at most 127 pixels with at most 64 levels (the defaults: 5x5 and 11x11, 32 levels) sum
-/// the table by byte-plane lookups; with AVX-512 BW, larger windows with at most 32 levels
-/// (13x13 and up) keep u16 column histograms and gather the table entries.
+/// the table by byte-plane lookups; larger windows with at most 32 levels (13x13 and up)
+/// keep u16 column histograms, look up their counts below 128 by byte planes (with AVX-512
+/// VBMI and VBMI2) and gather the table entries of the others (all of them with AVX-512 BW
+/// alone).
 /// [`local_entropy_portable`] is the path for everything else.
 pub fn local_entropy(
+    plane: QuantPlane<'_>,
+    r: usize,
+    rect: Rect,
+    scratch: &mut EntropyScratch,
+    out: &mut [f64],
+) {
+    scratch.forget();
+    local_entropy_band(plane, r, rect, scratch, out);
+    scratch.forget();
+}
+
+/// [`local_entropy`] for a plane computed band by band, top to bottom: when `rect` starts
+/// on the row after the last call's `rect` (with the same plane, `r` and columns), the
+/// AVX-512 paths go on with the column histograms that call left, instead of filling them
+/// again from the window's `2r+1` rows. The values are the same bits either way. Call
+/// [`EntropyScratch::forget`] whenever the plane's contents change.
+pub fn local_entropy_band(
     plane: QuantPlane<'_>,
     r: usize,
     rect: Rect,
@@ -555,11 +639,15 @@ pub fn local_entropy(
     match avx512::path(side * side, plane.levels) {
         Some(Path::BytePlanes) => {
             scratch.prepare(127, 0, plane.levels);
-            let (inp, cols, _) = scratch.avx512_parts(plane, r, rect);
-            avx512::local_entropy(inp, cols, out);
+            let (inp, planes, cols, _) = scratch.avx512_parts(plane, r, rect, false);
+            let held = avx512::local_entropy(inp, planes, cols, out);
+            scratch.left_at(plane, r, rect, false, held);
         }
         Some(Path::Gather) => local_entropy_gather(plane, r, rect, scratch, true, out),
-        None => local_entropy_portable(plane, r, rect, scratch, out),
+        None => {
+            scratch.forget();
+            local_entropy_portable(plane, r, rect, scratch, out)
+        }
     }
 }
 
@@ -575,8 +663,9 @@ fn local_entropy_gather(
 ) {
     let side = 2 * r + 1;
     scratch.prepare(side * side, 0, plane.levels);
-    let (inp, _, cols) = scratch.avx512_parts(plane, r, rect);
-    super::entropy_avx512::local_entropy_wide(inp, cols, bytes, out);
+    let (inp, planes, _, cols) = scratch.avx512_parts(plane, r, rect, true);
+    let held = super::entropy_avx512::local_entropy_wide(inp, planes, cols, bytes, out);
+    scratch.left_at(plane, r, rect, true, held);
 }
 
 /// [`local_entropy`] without the vector path, on any CPU.
@@ -1278,6 +1367,84 @@ mod tests {
                         assert!(a == b, "gather path: levels {levels} r {r} bytes {bytes}");
                     }
                 }
+            }
+        }
+    }
+
+    /// Band by band (`local_entropy_band`, the column histograms going on from one band to
+    /// the next) gives the same bits as one call over the whole rectangle. When the plane's
+    /// contents change between two bands (a new frame in the same buffer) and the scratch is
+    /// told (`forget`), the next band is computed from the new contents.
+    #[test]
+    fn entropy_band_by_band_equals_one_call() {
+        let mut rng = Xoshiro256Plus::seed_from_u64(21);
+        let (w, h) = (97, 131);
+        let levels = 32;
+        let smooth = |rng: &mut Xoshiro256Plus, f: f64| -> Vec<u8> {
+            (0..w * h)
+                .map(|i| {
+                    let (x, y) = ((i % w) as f64, (i / w) as f64);
+                    let v = (x * 0.06 * f).sin() * (y * 0.04).cos() * 0.45 + 0.5;
+                    let v = v + rng.gen_range(-0.08..0.08);
+                    (v.clamp(0.0, 0.999) * levels as f64) as u8
+                })
+                .collect()
+        };
+        let (first, second) = (smooth(&mut rng, 1.0), smooth(&mut rng, 1.7));
+        let mut sc = EntropyScratch::new();
+        let mut band_sc = EntropyScratch::new();
+        let whole = |q: &[u8], r: usize, rect: Rect, sc: &mut EntropyScratch| {
+            let plane = QuantPlane { q, w, h, levels };
+            let mut out = vec![0.0; rect.area()];
+            local_entropy(plane, r, rect, sc, &mut out);
+            out
+        };
+        for r in [1usize, 2, 5, 8, 16, 20] {
+            for band_h in [1usize, 7, 24] {
+                let (x0, x1) = (2, w - 3);
+                let n_bands = (h - 4) / band_h;
+                let rect = Rect {
+                    x0,
+                    y0: 4,
+                    x1,
+                    y1: 4 + band_h * n_bands,
+                };
+                let want_first = whole(&first, r, rect, &mut sc);
+                let want_second = whole(&second, r, rect, &mut sc);
+                // one buffer: the first plane for the first half of the bands, then the second
+                let mut q = first.clone();
+                let mut got = Vec::with_capacity(rect.area());
+                for j in 0..n_bands {
+                    if j == n_bands / 2 {
+                        q.copy_from_slice(&second);
+                        band_sc.forget();
+                    }
+                    let band = Rect {
+                        x0,
+                        x1,
+                        y0: rect.y0 + j * band_h,
+                        y1: rect.y0 + (j + 1) * band_h,
+                    };
+                    let plane = QuantPlane {
+                        q: &q,
+                        w,
+                        h,
+                        levels,
+                    };
+                    let mut v = vec![-1.0; band.area()];
+                    local_entropy_band(plane, r, band, &mut band_sc, &mut v);
+                    got.extend_from_slice(&v);
+                }
+                let split = (n_bands / 2) * band_h * rect.width();
+                assert!(
+                    got[..split] == want_first[..split],
+                    "r {r} band height {band_h}"
+                );
+                assert!(
+                    got[split..] == want_second[split..],
+                    "r {r} band height {band_h}, after the plane changed"
+                );
+                band_sc.forget();
             }
         }
     }
