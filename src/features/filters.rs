@@ -1449,6 +1449,33 @@ mod tests {
         }
     }
 
+    /// Windows with more than eight counts of 128 and more (vertical stripes four pixels
+    /// wide under 41x41 and 49x49 windows: ten or more bins of 164 and more): the wide path
+    /// gathers eight and adds the rest one by one; the same bits as the portable path.
+    #[test]
+    fn entropy_many_large_counts_equals_portable() {
+        let (w, h) = (150, 90);
+        let q: Vec<u8> = (0..w * h).map(|i| ((i % w) / 4 % 32) as u8).collect();
+        let plane = QuantPlane {
+            q: &q,
+            w,
+            h,
+            levels: 32,
+        };
+        let mut sc = EntropyScratch::new();
+        for r in [20usize, 24] {
+            let rect = Rect::full(w, h);
+            let mut a = vec![0.0; rect.area()];
+            let mut b = vec![1.0; rect.area()];
+            local_entropy(plane, r, rect, &mut sc, &mut a);
+            local_entropy_portable(plane, r, rect, &mut sc, &mut b);
+            assert!(a == b, "r {r}");
+            // a whole window there holds ten or more bins of 164 and more pixels
+            let y = h / 2;
+            assert!(a[y * w + w / 2] > 3.0, "{}", a[y * w + w / 2]);
+        }
+    }
+
     #[test]
     fn entropy_zero_on_flat_and_near_log2_levels_on_noise() {
         let mut sc = EntropyScratch::new();
