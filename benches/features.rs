@@ -102,14 +102,23 @@ fn cpu_table() {
         .unwrap_or(30);
     let f = frame(640, 480);
     if let Ok(names) = std::env::var("TERRAMEM_BENCH_PROFILE") {
-        // for a profiler: only `names` (comma-separated features) over the ground band
+        // for a profiler: only `names` (comma-separated features) over the ground band, of a
+        // 640x480 frame or of `TERRAMEM_BENCH_SIZE` (such as 1280x720)
         let names: Vec<&str> = names.split(',').collect();
+        let (w, h) = std::env::var("TERRAMEM_BENCH_SIZE")
+            .ok()
+            .and_then(|s| {
+                let (w, h) = s.split_once('x')?;
+                Some((w.parse().ok()?, h.parse().ok()?))
+            })
+            .unwrap_or((640, 480));
+        let f = frame(w, h);
         let mut fx =
             FeatureExtractor::new(FeatureParams::new().feature_names(&names).check().unwrap());
         let ms = cpu_ms(&p1, n, || {
-            fx.extract(&f, ground_roi(640, 480)).unwrap();
+            fx.extract(&f, ground_roi(w, h)).unwrap();
         });
-        println!("  {names:?} over the ground band: {ms:.2} ms");
+        println!("  {names:?} over the ground band of {w}x{h}: {ms:.2} ms");
         return;
     }
     println!("thread CPU ms per frame, 1 thread, mean of {n}:");

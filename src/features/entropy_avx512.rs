@@ -93,13 +93,17 @@ pub struct Input<'a> {
 pub fn local_entropy(
     inp: Input<'_>,
     planes: &BytePlanes,
-    cols: &mut Vec<[u8; 64]>,
+    cols: &mut ByteColumns,
     out: &mut [f64],
 ) -> Option<(usize, usize)> {
     #[cfg(target_arch = "x86_64")]
     // SAFETY: callers check `path`, which detected the CPU features the function needs.
     unsafe {
-        x86::run(inp, planes, cols, out)
+        if inp.plane.levels <= 32 {
+            x86::run::<32>(inp, planes, &mut cols.narrow, out)
+        } else {
+            x86::run::<64>(inp, planes, &mut cols.full, out)
+        }
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -149,6 +153,14 @@ pub fn local_entropy_wide(
         let _ = (inp, planes, cols, bytes, out);
         None
     }
+}
+
+/// The byte column histograms of [`local_entropy`]: 32 bytes a column for at most 32 levels
+/// (half the cache of 64: a 640-pixel row's columns take 20 KiB), else 64.
+#[derive(Clone, Debug, Default)]
+pub struct ByteColumns {
+    narrow: Vec<[u8; 32]>,
+    full: Vec<[u8; 64]>,
 }
 
 /// The table's first [`N`] entries as byte planes: plane `k` holds byte `k` of each.
@@ -381,11 +393,12 @@ mod x86 {
         }
     }
 
+    /// [`super::local_entropy`] with `L`-byte column histograms: 32 (at most 32 levels) or 64.
     #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
-    pub(super) unsafe fn run(
+    pub(super) unsafe fn run<const L: usize>(
         inp: Input<'_>,
         planes: &BytePlanes,
-        cols: &mut Vec<[u8; 64]>,
+        cols: &mut Vec<[u8; L]>,
         out: &mut [f64],
     ) -> Option<(usize, usize)> {
         let Input {
@@ -410,15 +423,19 @@ mod x86 {
         }
         let zero = _mm512_setzero_si512();
         let small = (2 * r + 1) * (2 * r + 1) < 64;
-        let mut walk = ColumnWalk::new(q, (w, h), r, rect, cols, [0u8; 64], held);
+        assert!(
+            L == 64 || (L == 32 && levels <= 32),
+            "{L}-byte columns for {levels} levels"
+        );
+        let mut walk = ColumnWalk::new(q, (w, h), r, rect, cols, [0u8; L], held);
         while let Some(WindowRow { y, hy, xa, xb }) = walk.next_row(|c, b, add| {
-            let c = &mut c[b & 63];
+            let c = &mut c[b & (L - 1)];
             *c = if add { *c + 1 } else { *c - 1 };
         }) {
             let cols = walk.cols();
             let mut ncols = (xb - xa) as u32;
             let orow = &mut out[(y - rect.y0) * ow..(y - rect.y0 + 1) * ow];
-            if levels <= 32 {
+            if L == 32 || levels <= 32 {
                 // 32 bins: two pixels' windows share one register, one in each half
                 let mut win = _mm256_setzero_si256();
                 for c in &cols[xa..xb] {
@@ -518,6 +535,7 @@ mod x86 {
                 }
                 continue;
             }
+            // (64-byte columns: `L` is 64 here)
             let mut win = zero;
             for c in &cols[xa..xb] {
                 win = _mm512_add_epi8(win, _mm512_loadu_si512(c.as_ptr().cast()));

@@ -439,8 +439,8 @@ pub struct EntropyScratch {
     col: Vec<u32>,
     /// The quantised plane transposed, `(w, h)`: a column's pixels are contiguous.
     qt: Vec<u8>,
-    /// Column histograms as bytes, `(w, 64)`, for the AVX-512 path.
-    cols8: Vec<[u8; 64]>,
+    /// Column histograms as bytes, for the AVX-512 path.
+    cols8: super::entropy_avx512::ByteColumns,
     /// Column histograms of the AVX-512 path for large windows.
     cols16: Vec<[u16; 32]>,
     /// The AVX-512 byte-plane paths' table (built once the table has its first 128 entries).
@@ -477,7 +477,7 @@ impl EntropyScratch {
             filled: 0,
             col: Vec::new(),
             qt: Vec::new(),
-            cols8: Vec::new(),
+            cols8: Default::default(),
             cols16: Vec::new(),
             planes: None,
             follow: None,
@@ -502,7 +502,7 @@ impl EntropyScratch {
     ) -> (
         super::entropy_avx512::Input<'a>,
         &'a super::entropy_avx512::BytePlanes,
-        &'a mut Vec<[u8; 64]>,
+        &'a mut super::entropy_avx512::ByteColumns,
         &'a mut Vec<[u16; 32]>,
     ) {
         let key = Follow {
