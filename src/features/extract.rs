@@ -130,6 +130,8 @@ pub struct FeatureExtractor {
     canny_sc: CannyScratch,
     quant: Vec<u8>,
     band_scratch: Vec<BandScratch>,
+    /// the widest tile of a band, in pixels ([`TILE_PX`]; tests change it)
+    tile_px: usize,
 }
 
 impl FeatureExtractor {
@@ -209,6 +211,7 @@ impl FeatureExtractor {
             canny_sc: CannyScratch::new(),
             quant: Vec::new(),
             band_scratch: Vec::new(),
+            tile_px: TILE_PX,
             config,
         }
     }
@@ -431,6 +434,7 @@ impl FeatureExtractor {
             quant,
             grid,
             band_scratch,
+            tile_px,
             ..
         } = self;
         // the integral images, rolling (`rolling`, one worker): held are the rows the band's
@@ -450,6 +454,10 @@ impl FeatureExtractor {
             return;
         };
         let cwid = cw.width();
+        // wide bands go in tiles of whole chips, at most `tile_px` wide, so that a tile's
+        // texture images, edge weights and entropy columns stay in cache whatever the width
+        let tile_chips = nx.div_ceil((nx * cs).div_ceil((*tile_px).max(1)));
+        let n_tiles = nx.div_ceil(tile_chips);
         rows.par_chunks_mut(per_worker * nx * nf)
             .zip(boxes.par_chunks(per_worker * nx))
             .zip(band_scratch.par_iter_mut())
@@ -458,9 +466,10 @@ impl FeatureExtractor {
                 sc.std_values.resize_with(stds.len(), Vec::new);
                 sc.keep.resize_with(stds.len(), Vec::new);
                 sc.ent_values.resize_with(ents.len(), Vec::new);
-                sc.ent_scratch.resize_with(ents.len(), EntropyScratch::new);
-                // a new frame: the entropy's column histograms go on only from band to band
-                // of this worker's run of bands
+                // one entropy scratch per image and tile: each tile's column histograms go on
+                // from band to band of this worker's run of bands (in this frame only)
+                sc.ent_scratch
+                    .resize_with(ents.len() * n_tiles, EntropyScratch::new);
                 sc.ent_scratch.iter_mut().for_each(EntropyScratch::forget);
                 if rolling {
                     sc.integral.start(ww, wh, centre, cap);
@@ -469,83 +478,98 @@ impl FeatureExtractor {
                     rows.chunks_mut(nx * nf).zip(boxes.chunks(nx)).enumerate()
                 {
                     let j = t * per_worker + jj;
-                    let band = Rect {
-                        x0: cw.x0,
-                        x1: cw.x1,
-                        y0: cw.y0 + j * cs,
-                        y1: cw.y0 + (j + 1) * cs,
-                    };
-                    let area = band.area();
+                    let (y0, y1) = (cw.y0 + j * cs, cw.y0 + (j + 1) * cs);
                     if rolling {
-                        sc.integral.advance(lplane, band.y1 + ry_max);
+                        sc.integral.advance(lplane, y1 + ry_max);
                     }
                     let ii = if rolling { &sc.integral } else { &*integral };
-                    for (k, p) in stds.iter().enumerate() {
-                        let v = &mut sc.std_values[k];
-                        v.resize(area, 0.0);
-                        ii.std_into(p.rx, p.ry, band, v);
-                        // as weights (1 kept, 0 suppressed): the chip sums then vectorise
-                        let keep = &mut sc.keep[k];
-                        keep.resize(area, 1);
-                        if suppress {
-                            edges.keep_into(p.rx, p.ry, band, &mut sc.dilate, keep);
-                        } else {
-                            keep.fill(1);
-                        }
-                    }
-                    for (k, p) in ents.iter().enumerate() {
-                        let v = &mut sc.ent_values[k];
-                        v.resize(area, 0.0);
-                        let plane = QuantPlane {
-                            q: quant,
-                            w: ww,
-                            h: wh,
-                            levels,
+                    for ti in 0..n_tiles {
+                        let (c0, c1) = (ti * tile_chips, ((ti + 1) * tile_chips).min(nx));
+                        let tile = Rect {
+                            x0: cw.x0 + c0 * cs,
+                            x1: cw.x0 + c1 * cs,
+                            y0,
+                            y1,
                         };
-                        local_entropy_band(plane, p.r, band, &mut sc.ent_scratch[k], v);
-                    }
-                    for (row, b) in rows.chunks_mut(nf).zip(boxes) {
-                        // the chip's column in the chips' area, and its first row
-                        let ox = b.x as usize - c.x0;
-                        let oy = b.y as usize - c.y0;
-                        let (bw, bh) = (b.w as usize, b.h as usize);
-                        for (k, spec) in specs.iter().enumerate() {
-                            // the plane, its row stride, and the index of the chip's first pixel
-                            let (values, keep, base, stride): (
-                                &[f64],
-                                Option<&[u8]>,
-                                usize,
-                                usize,
-                            ) = match refs[k] {
-                                PlaneRef::Simple(i) => match simple[i].image {
-                                    FeatureImage::L | FeatureImage::A | FeatureImage::B => {
-                                        let plane = match simple[i].image {
-                                            FeatureImage::L => &lab[0],
-                                            FeatureImage::A => &lab[1],
-                                            _ => &lab[2],
-                                        };
-                                        (plane, None, (oy + cw.y0) * ww + cw.x0 + ox, ww)
+                        let (area, twid) = (tile.area(), tile.width());
+                        for (k, p) in stds.iter().enumerate() {
+                            let v = &mut sc.std_values[k];
+                            v.resize(area, 0.0);
+                            ii.std_into(p.rx, p.ry, tile, v);
+                            // as weights (1 kept, 0 suppressed): the chip sums then vectorise
+                            let keep = &mut sc.keep[k];
+                            keep.resize(area, 1);
+                            if suppress {
+                                edges.keep_into(p.rx, p.ry, tile, &mut sc.dilate, keep);
+                            } else {
+                                keep.fill(1);
+                            }
+                        }
+                        for (k, p) in ents.iter().enumerate() {
+                            let v = &mut sc.ent_values[k];
+                            v.resize(area, 0.0);
+                            let plane = QuantPlane {
+                                q: quant,
+                                w: ww,
+                                h: wh,
+                                levels,
+                            };
+                            let esc = &mut sc.ent_scratch[ti * ents.len() + k];
+                            local_entropy_band(plane, p.r, tile, esc, v);
+                        }
+                        let tile_rows = rows[c0 * nf..c1 * nf].chunks_mut(nf);
+                        for (row, b) in tile_rows.zip(&boxes[c0..c1]) {
+                            // the chip's column in the chips' area and in the tile, its first row
+                            let ox = b.x as usize - c.x0;
+                            let tx = ox - c0 * cs;
+                            let oy = b.y as usize - c.y0;
+                            let (bw, bh) = (b.w as usize, b.h as usize);
+                            for (k, spec) in specs.iter().enumerate() {
+                                // the plane, its row stride, and the index of the chip's first
+                                // pixel
+                                let (values, keep, base, stride): (
+                                    &[f64],
+                                    Option<&[u8]>,
+                                    usize,
+                                    usize,
+                                ) = match refs[k] {
+                                    PlaneRef::Simple(i) => match simple[i].image {
+                                        FeatureImage::L | FeatureImage::A | FeatureImage::B => {
+                                            let plane = match simple[i].image {
+                                                FeatureImage::L => &lab[0],
+                                                FeatureImage::A => &lab[1],
+                                                _ => &lab[2],
+                                            };
+                                            (plane, None, (oy + cw.y0) * ww + cw.x0 + ox, ww)
+                                        }
+                                        _ => (&simple[i].values, None, oy * cwid + ox, cwid),
+                                    },
+                                    PlaneRef::Std(i) => {
+                                        (&sc.std_values[i], Some(&sc.keep[i][..]), tx, twid)
                                     }
-                                    _ => (&simple[i].values, None, oy * cwid + ox, cwid),
-                                },
-                                PlaneRef::Std(i) => {
-                                    (&sc.std_values[i], Some(&sc.keep[i][..]), ox, cwid)
-                                }
-                                PlaneRef::Ent(i) => (&sc.ent_values[i], None, ox, cwid),
-                            };
-                            let rows = ChipRows {
-                                base,
-                                stride,
-                                bw,
-                                bh,
-                            };
-                            row[k] = chip_stat(values, keep, rows, spec.stat, &mut sc.buf) as f32;
+                                    PlaneRef::Ent(i) => (&sc.ent_values[i], None, tx, twid),
+                                };
+                                let rows = ChipRows {
+                                    base,
+                                    stride,
+                                    bw,
+                                    bh,
+                                };
+                                row[k] =
+                                    chip_stat(values, keep, rows, spec.stat, &mut sc.buf) as f32;
+                            }
                         }
                     }
                 }
             });
     }
 }
+
+/// The widest tile of a band, in pixels: a band wider than this is computed in tiles of whole
+/// chips (texture images, then the tile's chips), so that a tile's texture rows, edge weights
+/// and entropy column histograms stay in cache however wide the frame. The values are the
+/// same bits with any tiling (tested).
+const TILE_PX: usize = 768;
 
 /// Where a chip's values lie in a plane: `bh` rows of `bw` values, the first at `base`, rows
 /// `stride` apart.
@@ -1191,6 +1215,45 @@ mod tests {
             match &want {
                 None => want = Some(got),
                 Some(w) => assert_eq!(&got, w, "{threads} workers"),
+            }
+        }
+    }
+
+    /// Bands in tiles (frames wider than `TILE_PX`): the same features as brute force, and
+    /// the same bits with any tile width, on one worker and on two.
+    #[test]
+    fn tiled_bands_match_brute_force_and_any_tiling() {
+        let frame = test_frame(1700, 56, 5);
+        let names = [
+            "L_mean",
+            "std5_mean",
+            "std11_mean",
+            "ent5_std",
+            "ent11_std",
+            "ent17_std",
+        ];
+        let cfg = FeatureParams::new()
+            .feature_names(&names)
+            .check()
+            .expect("config");
+        check_against_brute(&frame, Roi::full(1700, 56), cfg.clone());
+        let mut want: Option<Vec<u32>> = None;
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("pool");
+            for tile_px in [usize::MAX, TILE_PX, 300, 24, 1] {
+                let mut fx = FeatureExtractor::new(cfg.clone());
+                fx.tile_px = tile_px;
+                let got: Vec<u32> = pool.install(|| {
+                    let g = fx.extract(&frame, Roi::full(1700, 56)).expect("extract");
+                    g.features().iter().map(|v| v.to_bits()).collect()
+                });
+                match &want {
+                    None => want = Some(got),
+                    Some(w) => assert_eq!(&got, w, "{threads} workers, tiles of {tile_px} px"),
+                }
             }
         }
     }
