@@ -834,13 +834,11 @@ pub fn local_entropy_portable(
 /// Reusable buffers for [`canny`].
 #[derive(Clone, Debug, Default)]
 pub struct CannyScratch {
-    tmp: Vec<f32>,
-    blur: Vec<f32>,
-    mag: Vec<f32>,
-    thin: Vec<f32>,
-    /// the gradient direction, quantised (see [`Sector`]); 32-bit, as wide as the magnitudes,
-    /// so that the selects in non-maximum suppression vectorise
-    dir: Vec<u32>,
+    /// one pipeline per strip of rows
+    pipes: Vec<CannyPipe>,
+    /// per pixel, from the suppressed magnitude `t`: bit 1 `t >= high` (a seed), bit 0
+    /// `t >= low && t > 0` (joins an edge); 0 on the one-pixel frame
+    class: Vec<u8>,
     stack: Vec<usize>,
 }
 
@@ -862,6 +860,13 @@ impl CannyScratch {
 /// direction sectors come from tangent comparisons instead of `atan2` in degrees, which can
 /// disagree for gradients within float rounding of a sector boundary. Input values should be
 /// integers in 0..=255 (an 8-bit image as f32) for the result to match imageproc.
+///
+/// The first four steps run row by row down strips of rows (one strip per rayon worker),
+/// each stage's rows in a small ring (8 blurred-across rows, 4 of the others): a pixel's
+/// values stay in cache from one step to the next instead of passing through five whole
+/// planes, and the buffers are a few rows plus one byte a pixel (0.4 MB at 640x480, not
+/// 6 MB). The strips' results are the same bits as whole-plane passes (tested). On this
+/// project's 2-core test machine the speed came out the same, within 1 %.
 pub fn canny(
     img: &[f32],
     w: usize,
@@ -875,9 +880,40 @@ pub fn canny(
     if w < 3 || h < 3 {
         return;
     }
+    let k = canny_kernel();
+    let n = w * h;
+    let CannyScratch {
+        pipes,
+        class,
+        stack,
+    } = sc;
+    class.resize(n, 0);
+    class[..w].iter_mut().for_each(|v| *v = 0);
+    class[n - w..].iter_mut().for_each(|v| *v = 0);
+    // strips of the interior rows 1..h-1, one per worker (at least 32 rows each: a strip
+    // recomputes the few rows above it that its windows reach)
+    let inner = h - 2;
+    let workers = rayon::current_num_threads().max(1);
+    let per = inner.div_ceil(workers).max(32);
+    let strips = inner.div_ceil(per);
+    if pipes.len() < strips {
+        pipes.resize_with(strips, CannyPipe::default);
+    }
+    class[w..n - w]
+        .par_chunks_mut(per * w)
+        .zip(pipes.par_iter_mut())
+        .enumerate()
+        .for_each(|(i, (cls, pipe))| {
+            let y0 = 1 + i * per;
+            pipe.run(img, (w, h), &k, (low, high), y0, cls);
+        });
+    hysteresis(w, h, class, stack, out);
+}
+
+/// imageproc's 7-tap Gaussian kernel for sigma 1.4, computed the same way.
+fn canny_kernel() -> [f32; 2 * CANNY_R + 1] {
     const SIGMA: f32 = 1.4;
-    const R: usize = CANNY_R; // ceil(2 sigma)
-                              // imageproc's kernel, computed the same way
+    const R: usize = CANNY_R;
     let mut k = [0.0f32; 2 * R + 1];
     for i in 0..=R {
         let x = i as f32;
@@ -888,99 +924,34 @@ pub fn canny(
     }
     let ks: f32 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= ks);
-    let n = w * h;
-    // every element of these is overwritten below (thin: interior by NMS, frame zeroed here)
-    for b in [&mut sc.tmp, &mut sc.blur, &mut sc.mag, &mut sc.thin] {
-        b.resize(n, 0.0);
-    }
-    sc.dir.resize(n, 0);
-    sc.thin[..w].iter_mut().for_each(|v| *v = 0.0);
-    sc.thin[n - w..].iter_mut().for_each(|v| *v = 0.0);
-    for y in 1..h - 1 {
-        sc.thin[y * w] = 0.0;
-        sc.thin[y * w + w - 1] = 0.0;
-    }
-    // Each stage runs its rows in parallel (rows of at least 16 per job); the row functions
-    // are compiled for AVX2 too and chosen at run time.
-    const ROWS: usize = 16;
-    // horizontal blur
-    sc.tmp
-        .par_chunks_mut(w)
-        .with_min_len(ROWS)
-        .enumerate()
-        .for_each(|(y, o)| blur_h_row(&img[y * w..(y + 1) * w], &k, o));
-    // vertical blur
-    let tmp = &sc.tmp;
-    sc.blur
-        .par_chunks_mut(w)
-        .with_min_len(ROWS)
-        .enumerate()
-        .for_each(|(y, o)| {
-            let src: [&[f32]; 2 * R + 1] = std::array::from_fn(|j| {
-                let yy = (y + j).saturating_sub(R).min(h - 1);
-                &tmp[yy * w..(yy + 1) * w]
-            });
-            blur_v_row(src, &k, o);
-        });
-    // Sobel (borders clamped): magnitude and direction sector
-    let b = &sc.blur;
-    sc.dir
-        .par_chunks_mut(w)
-        .zip(sc.mag.par_chunks_mut(w))
-        .with_min_len(ROWS)
-        .enumerate()
-        .for_each(|(y, (dr, mr))| {
-            let row = |y: usize| &b[y * w..(y + 1) * w];
-            let (rm, rc, rp) = (row(y.saturating_sub(1)), row(y), row((y + 1).min(h - 1)));
-            sobel_row([rm, rc, rp], dr, mr);
-        });
-    // non-maximum suppression (the one-pixel frame stays 0)
-    let (m, dir) = (&sc.mag, &sc.dir);
-    sc.thin[w..n - w]
-        .par_chunks_mut(w)
-        .with_min_len(ROWS)
-        .enumerate()
-        .for_each(|(j, t)| {
-            let y = j + 1;
-            let nn = w - 2;
-            let (up, mid, down) = (
-                &m[(y - 1) * w..y * w],
-                &m[y * w..(y + 1) * w],
-                &m[(y + 1) * w..(y + 2) * w],
-            );
-            nms_row(
-                [&up[..nn], &up[1..nn + 1], &up[2..nn + 2]],
-                [&mid[..nn], &mid[1..nn + 1], &mid[2..nn + 2]],
-                [&down[..nn], &down[1..nn + 1], &down[2..nn + 2]],
-                &dir[y * w + 1..y * w + 1 + nn],
-                low,
-                &mut t[1..1 + nn],
-            );
-        });
-    // hysteresis
-    let t = &sc.thin;
-    let stack = &mut sc.stack;
+    k
+}
+
+/// Canny's hysteresis over the classes (see [`CannyScratch::class`]) of a `w x h` image,
+/// whose one-pixel frame is 0: from every seed (scanned row by row, runs of 16 with none
+/// skipped) into the neighbours that join, imageproc's six-neighbour set; marks `out` (1 =
+/// edge).
+fn hysteresis(w: usize, h: usize, class: &[u8], stack: &mut Vec<usize>, out: &mut [u8]) {
+    let seed = |i: usize| class[i] & 2 != 0;
+    let joins = |i: usize| class[i] & 1 != 0;
     stack.clear();
     for y in 1..h - 1 {
-        // runs of 16 pixels that hold no strong edge are skipped (checked branch-free)
+        // runs of 16 pixels that hold no seed are skipped (checked branch-free)
         for x0 in (1..w - 1).step_by(16) {
             let x1 = (x0 + 16).min(w - 1);
-            if !t[y * w + x0..y * w + x1]
-                .iter()
-                .fold(false, |a, &v| a | (v >= high))
-            {
+            if class[y * w + x0..y * w + x1].iter().fold(0, |a, &c| a | c) & 2 == 0 {
                 continue;
             }
             for x in x0..x1 {
                 let i = y * w + x;
-                if t[i] >= high && out[i] == 0 {
+                if seed(i) && out[i] == 0 {
                     out[i] = 1;
                     stack.push(i);
                     while let Some(j) = stack.pop() {
                         // imageproc's neighbour set (it leaves out the pixels above and above-right)
                         for nb in [j + 1, j + w + 1, j + w, j - w - 1, j - 1, j + w - 1] {
-                            // the one-pixel frame of `thin` is 0, so neighbours stay in the image
-                            if t[nb] >= low && t[nb] > 0.0 && out[nb] == 0 {
+                            // the one-pixel frame joins nothing, so neighbours stay in the image
+                            if joins(nb) && out[nb] == 0 {
                                 out[nb] = 1;
                                 stack.push(nb);
                             }
@@ -988,6 +959,105 @@ pub fn canny(
                     }
                 }
             }
+        }
+    }
+}
+
+/// Rows of the blurred-across image a pipeline holds (a blurred row reads 7).
+const TMP_RING: usize = 8;
+/// Rows of the blurred, magnitude and direction images a pipeline holds (each step reads 3).
+const RING: usize = 4;
+
+/// One strip's Canny rows: each stage's latest rows in a ring, computed as the next stage
+/// asks for them.
+#[derive(Clone, Debug, Default)]
+struct CannyPipe {
+    /// the horizontal blur, [`TMP_RING`] rows
+    tmp: Vec<f32>,
+    /// the vertical blur of `tmp`, [`RING`] rows
+    blur: Vec<f32>,
+    /// the Sobel magnitude and direction sector ([`Sector`]; 32-bit, as wide as the
+    /// magnitudes, so that the selects in non-maximum suppression vectorise), [`RING`] rows
+    mag: Vec<f32>,
+    dir: Vec<u32>,
+    /// the next row each ring computes
+    next: (usize, usize, usize),
+}
+
+impl CannyPipe {
+    /// The classes (see [`CannyScratch::class`]) of the rows from `y0` (at least 1) into
+    /// `cls` (whole rows, none past row `h - 2`).
+    fn run(
+        &mut self,
+        img: &[f32],
+        (w, h): (usize, usize),
+        k: &[f32; 2 * CANNY_R + 1],
+        (low, high): (f32, f32),
+        y0: usize,
+        cls: &mut [u8],
+    ) {
+        const R: usize = CANNY_R;
+        self.tmp.resize(TMP_RING * w, 0.0);
+        self.blur.resize(RING * w, 0.0);
+        self.mag.resize(RING * w, 0.0);
+        self.dir.resize(RING * w, 0);
+        // the first rows the strip reads: magnitudes from the row above, blurred rows from
+        // the one above that, blurred-across rows from R above that (clamped at the top)
+        let first_blur = y0.saturating_sub(2);
+        self.next = (first_blur.saturating_sub(R), first_blur, y0 - 1);
+        let ring = |v: &[f32], n: usize, y: usize| -> std::ops::Range<usize> {
+            let i = y % n;
+            debug_assert!(v.len() >= (i + 1) * w);
+            i * w..(i + 1) * w
+        };
+        for (j, crow) in cls.chunks_exact_mut(w).enumerate() {
+            let y = y0 + j;
+            // magnitudes up to row y + 1, each from blurred rows up to one below it, each
+            // from blurred-across rows up to R below it
+            while self.next.2 <= y + 1 {
+                let ym = self.next.2;
+                while self.next.1 <= (ym + 1).min(h - 1) {
+                    let yb = self.next.1;
+                    while self.next.0 <= (yb + R).min(h - 1) {
+                        let yt = self.next.0;
+                        let o = ring(&self.tmp, TMP_RING, yt);
+                        blur_h_row(&img[yt * w..(yt + 1) * w], k, &mut self.tmp[o]);
+                        self.next.0 += 1;
+                    }
+                    let tmp = &self.tmp;
+                    let src: [&[f32]; 2 * R + 1] = std::array::from_fn(|t| {
+                        let yy = (yb + t).saturating_sub(R).min(h - 1);
+                        &tmp[ring(tmp, TMP_RING, yy)]
+                    });
+                    let o = ring(&self.blur, RING, yb);
+                    blur_v_row(src, k, &mut self.blur[o]);
+                    self.next.1 += 1;
+                }
+                let b = &self.blur;
+                let row = |yy: usize| &b[ring(b, RING, yy)];
+                let rows = [row(ym.saturating_sub(1)), row(ym), row((ym + 1).min(h - 1))];
+                let o = ring(&self.mag, RING, ym);
+                sobel_row(rows, &mut self.dir[o.clone()], &mut self.mag[o]);
+                self.next.2 += 1;
+            }
+            let nn = w - 2;
+            let m = &self.mag;
+            let (up, mid, down) = (
+                &m[ring(m, RING, y - 1)],
+                &m[ring(m, RING, y)],
+                &m[ring(m, RING, y + 1)],
+            );
+            let dir = &self.dir[ring(m, RING, y)];
+            nms_row(
+                [&up[..nn], &up[1..nn + 1], &up[2..nn + 2]],
+                [&mid[..nn], &mid[1..nn + 1], &mid[2..nn + 2]],
+                [&down[..nn], &down[1..nn + 1], &down[2..nn + 2]],
+                &dir[1..1 + nn],
+                (low, high),
+                &mut crow[1..1 + nn],
+            );
+            crow[0] = 0;
+            crow[w - 1] = 0;
         }
     }
 }
@@ -1110,18 +1180,21 @@ fn sobel_row(rows: [&[f32]; 3], dr: &mut [u32], mr: &mut [f32]) {
 
 /// Non-maximum suppression of one row: `up`, `mid`, `down` are the magnitude rows above, at
 /// and below, each as the slices starting one left of, at and one right of the output pixels;
-/// `dir` the gradients' [`Sector`]s at the output pixels. A pixel keeps its magnitude if it is
-/// at least `low` and at least both neighbours across its gradient direction, else 0.
-/// Compiled for AVX2 too, chosen at run time.
+/// `dir` the gradients' [`Sector`]s at the output pixels. A pixel keeps its magnitude `t` if
+/// it is at least `low` and at least both neighbours across its gradient direction, else `t`
+/// is 0; written as its class (see [`CannyScratch::class`]) for `(low, high)`. Compiled for
+/// AVX2 too, chosen at run time.
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 fn nms_row(
     up: [&[f32]; 3],
     mid: [&[f32]; 3],
     down: [&[f32]; 3],
     dir: &[u32],
-    low: f32,
-    out: &mut [f32],
+    (low, high): (f32, f32),
+    out: &mut [u8],
 ) {
+    // a suppressed pixel (t = 0) joins nothing, and is a seed only when high <= 0
+    let zero = ((0.0 >= high) as u8) << 1;
     let n = out.len();
     let (ul, uc, ur) = (&up[0][..n], &up[1][..n], &up[2][..n]);
     let (ml, mc, mr) = (&mid[0][..n], &mid[1][..n], &mid[2][..n]);
@@ -1146,10 +1219,12 @@ fn nms_row(
             if horizontal { ml } else { v1 },
             if horizontal { mr } else { v2 },
         );
+        // kept, t = g >= low: it joins when g > 0
+        let kept = (((g >= high) as u8) << 1) | (g > 0.0) as u8;
         out[i] = if g >= low && g >= c1 && g >= c2 {
-            g
+            kept
         } else {
-            0.0
+            zero
         };
     }
 }
@@ -1519,6 +1594,193 @@ mod tests {
         for v in out {
             assert!(v > 4.95 && v <= 5.0, "{v}");
         }
+    }
+
+    /// The buffers of [`canny_planes`].
+    #[derive(Default)]
+    struct PlaneScratch {
+        tmp: Vec<f32>,
+        blur: Vec<f32>,
+        mag: Vec<f32>,
+        thin: Vec<f32>,
+        dir: Vec<u32>,
+        stack: Vec<usize>,
+    }
+
+    /// [`canny`] as whole-plane passes, one step after the other (the implementation before
+    /// the row pipelines), for the pipelines to be checked against, bit for bit.
+    fn canny_planes(
+        img: &[f32],
+        w: usize,
+        h: usize,
+        low: f32,
+        high: f32,
+        sc: &mut PlaneScratch,
+        out: &mut [u8],
+    ) {
+        out[..w * h].iter_mut().for_each(|v| *v = 0);
+        if w < 3 || h < 3 {
+            return;
+        }
+        const SIGMA: f32 = 1.4;
+        const R: usize = CANNY_R; // ceil(2 sigma)
+                                  // imageproc's kernel, computed the same way
+        let mut k = [0.0f32; 2 * R + 1];
+        for i in 0..=R {
+            let x = i as f32;
+            let v = (SIGMA * (2.0 * std::f32::consts::PI).sqrt()).recip()
+                * (-x.powi(2) / (2.0 * SIGMA.powi(2))).exp();
+            k[R + i] = v;
+            k[R - i] = v;
+        }
+        let ks: f32 = k.iter().sum();
+        k.iter_mut().for_each(|v| *v /= ks);
+        let n = w * h;
+        // every element of these is overwritten below (thin: interior by NMS, frame zeroed here)
+        for b in [&mut sc.tmp, &mut sc.blur, &mut sc.mag, &mut sc.thin] {
+            b.resize(n, 0.0);
+        }
+        sc.dir.resize(n, 0);
+        sc.thin[..w].iter_mut().for_each(|v| *v = 0.0);
+        sc.thin[n - w..].iter_mut().for_each(|v| *v = 0.0);
+        for y in 1..h - 1 {
+            sc.thin[y * w] = 0.0;
+            sc.thin[y * w + w - 1] = 0.0;
+        }
+        // Each stage runs its rows in parallel (rows of at least 16 per job); the row functions
+        // are compiled for AVX2 too and chosen at run time.
+        const ROWS: usize = 16;
+        // horizontal blur
+        sc.tmp
+            .par_chunks_mut(w)
+            .with_min_len(ROWS)
+            .enumerate()
+            .for_each(|(y, o)| blur_h_row(&img[y * w..(y + 1) * w], &k, o));
+        // vertical blur
+        let tmp = &sc.tmp;
+        sc.blur
+            .par_chunks_mut(w)
+            .with_min_len(ROWS)
+            .enumerate()
+            .for_each(|(y, o)| {
+                let src: [&[f32]; 2 * R + 1] = std::array::from_fn(|j| {
+                    let yy = (y + j).saturating_sub(R).min(h - 1);
+                    &tmp[yy * w..(yy + 1) * w]
+                });
+                blur_v_row(src, &k, o);
+            });
+        // Sobel (borders clamped): magnitude and direction sector
+        let b = &sc.blur;
+        sc.dir
+            .par_chunks_mut(w)
+            .zip(sc.mag.par_chunks_mut(w))
+            .with_min_len(ROWS)
+            .enumerate()
+            .for_each(|(y, (dr, mr))| {
+                let row = |y: usize| &b[y * w..(y + 1) * w];
+                let (rm, rc, rp) = (row(y.saturating_sub(1)), row(y), row((y + 1).min(h - 1)));
+                sobel_row([rm, rc, rp], dr, mr);
+            });
+        // non-maximum suppression (the one-pixel frame stays 0), written plainly
+        let (m, dir) = (&sc.mag, &sc.dir);
+        for y in 1..h - 1 {
+            for x in 1..w - 1 {
+                let at = |dx: isize, dy: isize| {
+                    m[(y as isize + dy) as usize * w + (x as isize + dx) as usize]
+                };
+                let (c1, c2) = match dir[y * w + x] {
+                    d if d == Sector::Horizontal as u32 => (at(-1, 0), at(1, 0)),
+                    d if d == Sector::Vertical as u32 => (at(0, -1), at(0, 1)),
+                    d if d == Sector::Same as u32 => (at(1, 1), at(-1, -1)),
+                    _ => (at(-1, 1), at(1, -1)),
+                };
+                let g = m[y * w + x];
+                sc.thin[y * w + x] = if g >= low && g >= c1 && g >= c2 {
+                    g
+                } else {
+                    0.0
+                };
+            }
+        }
+        // hysteresis
+        let t = &sc.thin;
+        let stack = &mut sc.stack;
+        stack.clear();
+        for y in 1..h - 1 {
+            // runs of 16 pixels that hold no strong edge are skipped (checked branch-free)
+            for x0 in (1..w - 1).step_by(16) {
+                let x1 = (x0 + 16).min(w - 1);
+                if !t[y * w + x0..y * w + x1]
+                    .iter()
+                    .fold(false, |a, &v| a | (v >= high))
+                {
+                    continue;
+                }
+                for x in x0..x1 {
+                    let i = y * w + x;
+                    if t[i] >= high && out[i] == 0 {
+                        out[i] = 1;
+                        stack.push(i);
+                        while let Some(j) = stack.pop() {
+                            // imageproc's neighbour set (it leaves out the pixels above and above-right)
+                            for nb in [j + 1, j + w + 1, j + w, j - w - 1, j - 1, j + w - 1] {
+                                // the one-pixel frame of `thin` is 0, so neighbours stay in the image
+                                if t[nb] >= low && t[nb] > 0.0 && out[nb] == 0 {
+                                    out[nb] = 1;
+                                    stack.push(nb);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The row pipelines give the same edges as whole-plane passes, bit for bit, on any
+    /// number of workers (strips), sizes from 3 rows up, and the thresholds' corner cases.
+    #[test]
+    fn canny_pipelines_equal_whole_plane_passes() {
+        let mut rng = Xoshiro256Plus::seed_from_u64(31);
+        let mut sc = CannyScratch::new();
+        let mut psc = PlaneScratch::default();
+        let mut with_edges = 0;
+        for trial in 0..24 {
+            let (w, h) = if trial < 4 {
+                [(3, 3), (5, 3), (3, 9), (4, 200)][trial]
+            } else {
+                (rng.gen_range(3..150), rng.gen_range(3..260))
+            };
+            let (fx, fy) = (rng.gen_range(0.05..0.4), rng.gen_range(0.05..0.4));
+            let img: Vec<f32> = (0..w * h)
+                .map(|i| {
+                    let (x, y) = ((i % w) as f32, (i / w) as f32);
+                    let v =
+                        128.0 + 70.0 * (x * fx).sin() * (y * fy).cos() + rng.gen_range(-30.0..30.0);
+                    v.clamp(0.0, 255.0).trunc()
+                })
+                .collect();
+            let (lo, hi) = [(50.0, 100.0), (20.0, 60.0), (0.0, 0.0), (80.0, 40.0)][trial % 4];
+            let mut want = vec![7u8; w * h];
+            canny_planes(&img, w, h, lo, hi, &mut psc, &mut want);
+            with_edges += want.contains(&1) as usize;
+            for threads in [1, 2, 3, 5] {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .expect("pool");
+                let mut got = vec![9u8; w * h];
+                pool.install(|| canny(&img, w, h, lo, hi, &mut sc, &mut got));
+                assert!(
+                    got == want,
+                    "{w}x{h}, thresholds {lo} {hi}, {threads} workers"
+                );
+            }
+        }
+        assert!(
+            with_edges >= 16,
+            "only {with_edges} of 24 test images have edges"
+        );
     }
 
     #[test]
