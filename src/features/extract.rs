@@ -25,8 +25,8 @@
 use super::chips::{chip_grid_into, ChipBox, Roi};
 use super::color::LabLut;
 use super::filters::{
-    canny, lanes_total, local_entropy_band, quantize, CannyScratch, EntropyScratch, Integral,
-    MaskDilation, QuantPlane, Rect,
+    canny, lane_sum, lanes_total, local_entropy_band, quantize, CannyScratch, EntropyScratch,
+    Integral, MaskDilation, QuantPlane, Rect,
 };
 use super::params::{ChipStat, FeatureConfig, FeatureImage};
 use image::RgbImage;
@@ -125,6 +125,9 @@ pub struct FeatureExtractor {
     edges: MaskDilation,
     /// 8-bit L* (`round(2.55 L*)`) as f32, work rectangle
     l8: Vec<f32>,
+    /// per row of L*, the sum of its values (taken while the row is in cache), for the
+    /// integral images' centring value
+    l_row_sums: Vec<f64>,
     /// Canny edges (1 = edge), work rectangle
     edge_px: Vec<u8>,
     canny_sc: CannyScratch,
@@ -207,6 +210,7 @@ impl FeatureExtractor {
             integral: Integral::new(),
             edges: MaskDilation::new(),
             l8: Vec::new(),
+            l_row_sums: Vec::new(),
             edge_px: Vec::new(),
             canny_sc: CannyScratch::new(),
             quant: Vec::new(),
@@ -273,6 +277,7 @@ impl FeatureExtractor {
         // on more, they are built whole beside Canny, so that two workers share the load. Both
         // compute every row the same way, so the values do not depend on the worker count.
         let rolling = rayon::current_num_threads() == 1;
+        let centre = self.l_centre();
         {
             let Self {
                 lab,
@@ -297,13 +302,13 @@ impl FeatureExtractor {
                 },
                 || {
                     if !stds.is_empty() && !rolling {
-                        integral.build(lplane, ww, wh);
+                        integral.build_centred(lplane, ww, wh, centre);
                     }
                 },
             );
         }
         self.two_stage_planes(frame, c);
-        self.bands(c, cw, (ww, wh), nx as usize, rolling);
+        self.bands(c, cw, (ww, wh), nx as usize, (rolling, centre));
         Ok(&self.grid)
     }
 
@@ -319,8 +324,10 @@ impl FeatureExtractor {
         // sized even when unused, so that their rows can be zipped with L*'s
         self.l8.resize(ww * wh, 0.0);
         self.quant.resize(ww * wh, 0);
-        let (l8, quant) = (&mut self.l8, &mut self.quant);
-        let derived = |lr: &[f64], gr: &mut [f32], qr: &mut [u8]| {
+        self.l_row_sums.resize(wh, 0.0);
+        let (l8, quant, sums) = (&mut self.l8, &mut self.quant, &mut self.l_row_sums);
+        let derived = |lr: &[f64], gr: &mut [f32], qr: &mut [u8], sum: &mut f64| {
+            *sum = lane_sum(lr);
             if grey_on {
                 grey_levels(lr, gr);
             }
@@ -349,25 +356,38 @@ impl FeatureExtractor {
                 .zip(ap.par_chunks_mut(ww))
                 .zip(bp.par_chunks_mut(ww))
                 .zip(l8.par_chunks_mut(ww).zip(quant.par_chunks_mut(ww)))
+                .zip(sums.par_iter_mut())
                 .enumerate()
-                .for_each(|(y, (((lr, ar), br), (gr, qr)))| {
+                .for_each(|(y, ((((lr, ar), br), (gr, qr)), sum))| {
                     for (((px, l), a), b) in row_px(y).zip(&mut *lr).zip(ar).zip(br) {
                         let [lv, av, bv] = lut.lab([px[0], px[1], px[2]]);
                         *l = lv as f64;
                         *a = av as f64;
                         *b = bv as f64;
                     }
-                    derived(lr, gr, qr);
+                    derived(lr, gr, qr, sum);
                 });
         } else if need[0] {
             lp.par_chunks_mut(ww)
                 .zip(l8.par_chunks_mut(ww).zip(quant.par_chunks_mut(ww)))
+                .zip(sums.par_iter_mut())
                 .enumerate()
-                .for_each(|(y, (lr, (gr, qr)))| {
+                .for_each(|(y, ((lr, (gr, qr)), sum))| {
                     let s = 3 * ((wr.y0 + y) * fw + wr.x0);
                     lut.l_row(&raw[s..s + 3 * ww], lr);
-                    derived(lr, gr, qr);
+                    derived(lr, gr, qr, sum);
                 });
+        }
+    }
+
+    /// The integral images' centring value: the mean of the L* plane, from the row sums
+    /// [`Self::lab_planes`] took (added in row order, so the same on any number of workers).
+    fn l_centre(&self) -> f64 {
+        let n = self.lab[0].len();
+        if n == 0 || self.l_row_sums.is_empty() {
+            0.0
+        } else {
+            self.l_row_sums.iter().sum::<f64>() / n as f64
         }
     }
 
@@ -407,8 +427,16 @@ impl FeatureExtractor {
     /// band's texture values are still in cache when its chips' statistics read them. Bands
     /// are split into contiguous runs, one per rayon worker. `c` is the chips' area in frame
     /// coordinates, `cw` in work-rectangle coordinates; `nx` chips per band; `rolling`: the
-    /// worker computes the integral images as it goes down (else they were built whole).
-    fn bands(&mut self, c: Rect, cw: Rect, (ww, wh): (usize, usize), nx: usize, rolling: bool) {
+    /// worker computes the integral images as it goes down (else they were built whole),
+    /// centred by `centre` ([`Self::l_centre`]).
+    fn bands(
+        &mut self,
+        c: Rect,
+        cw: Rect,
+        (ww, wh): (usize, usize),
+        nx: usize,
+        (rolling, centre): (bool, f64),
+    ) {
         let nf = self.config.n_features();
         let cs = self.config.chip_size() as usize;
         let n_bands = cw.height() / cs;
@@ -441,11 +469,6 @@ impl FeatureExtractor {
         // windows reach, plus a group of four being computed
         let lplane = &lab[0][..];
         let rolling = rolling && !stds.is_empty();
-        let centre = if rolling {
-            Integral::centre(lplane)
-        } else {
-            0.0
-        };
         let ry_max = stds.iter().map(|p| p.ry).max().unwrap_or(0);
         let cap = cs + 2 * ry_max + 1 + 4;
         let specs = config.specs();

@@ -135,8 +135,13 @@ impl Integral {
 
     /// Builds the whole images from `plane` (`w * h` values, row-major). Reuses its buffers.
     pub fn build(&mut self, plane: &[f64], w: usize, h: usize) {
+        self.build_centred(plane, w, h, Self::centre(plane));
+    }
+
+    /// [`Self::build`] centred by `c` (the plane's mean, or near it, known already).
+    pub fn build_centred(&mut self, plane: &[f64], w: usize, h: usize, c: f64) {
         debug_assert_eq!(plane.len(), w * h);
-        self.start(w, h, Self::centre(plane), h + 1);
+        self.start(w, h, c, h + 1);
         self.advance(plane, h);
     }
 
