@@ -1627,19 +1627,8 @@ mod tests {
         if w < 3 || h < 3 {
             return;
         }
-        const SIGMA: f32 = 1.4;
-        const R: usize = CANNY_R; // ceil(2 sigma)
-                                  // imageproc's kernel, computed the same way
-        let mut k = [0.0f32; 2 * R + 1];
-        for i in 0..=R {
-            let x = i as f32;
-            let v = (SIGMA * (2.0 * std::f32::consts::PI).sqrt()).recip()
-                * (-x.powi(2) / (2.0 * SIGMA.powi(2))).exp();
-            k[R + i] = v;
-            k[R - i] = v;
-        }
-        let ks: f32 = k.iter().sum();
-        k.iter_mut().for_each(|v| *v /= ks);
+        const R: usize = CANNY_R;
+        let k = canny_kernel();
         let n = w * h;
         // every element of these is overwritten below (thin: interior by NMS, frame zeroed here)
         for b in [&mut sc.tmp, &mut sc.blur, &mut sc.mag, &mut sc.thin] {
