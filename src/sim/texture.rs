@@ -183,7 +183,8 @@ impl MipTexture {
         let w11 = (wu * wv) >> 8;
         let w10 = wu - w11;
         let w01 = wv - w11;
-        let w00 = 256 - wu - wv + w11;
+        // (256 + w11 >= wu + wv: (256 - wu)(256 - wv) >= 0; in this order no step goes below 0)
+        let w00 = 256 + w11 - wu - wv;
         let i0 = (u0 & mask) as usize;
         let i1 = ((u0 + 1) & mask) as usize;
         let j0 = ((v0 & mask) as usize) * s;
