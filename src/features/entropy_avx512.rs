@@ -535,7 +535,8 @@ mod x86 {
                 }
                 continue;
             }
-            // (64-byte columns: `L` is 64 here)
+            // 64-byte columns: `L` is 64 here (the branch above takes every row when it is 32)
+            debug_assert_eq!(L, 64);
             let mut win = zero;
             for c in &cols[xa..xb] {
                 win = _mm512_add_epi8(win, _mm512_loadu_si512(c.as_ptr().cast()));

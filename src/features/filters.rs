@@ -426,6 +426,16 @@ const CLOGC_SCALE: f64 = 1_073_741_824.0; // 2^30
 /// so a table index masked to 16 bits never leaves the table and needs no bounds check.
 const TABLE: usize = 1 << 16;
 
+/// A table of [`TABLE`] zeros, allocated on the heap directly (`Box::new([0; TABLE])` builds
+/// the 512 KiB array on the stack first in unoptimised builds, which overflowed test threads'
+/// stacks).
+fn zeroed_table<T: Copy + Default>() -> Box<[T; TABLE]> {
+    match vec![T::default(); TABLE].into_boxed_slice().try_into() {
+        Ok(table) => table,
+        Err(_) => unreachable!("a vec of TABLE elements is a [T; TABLE]"),
+    }
+}
+
 /// Reusable buffers for [`local_entropy`].
 #[derive(Clone, Debug)]
 pub struct EntropyScratch {
@@ -475,10 +485,10 @@ impl Default for EntropyScratch {
 impl EntropyScratch {
     pub fn new() -> Self {
         EntropyScratch {
-            clogc: Box::new([0; TABLE]),
-            up: Box::new([0; TABLE]),
-            log2n: Box::new([0.0; TABLE]),
-            inv_n: Box::new([0.0; TABLE]),
+            clogc: zeroed_table(),
+            up: zeroed_table(),
+            log2n: zeroed_table(),
+            inv_n: zeroed_table(),
             filled: 0,
             col: Vec::new(),
             qt: Vec::new(),
