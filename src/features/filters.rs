@@ -876,7 +876,7 @@ impl CannyScratch {
 /// disagree for gradients within float rounding of a sector boundary. Input values should be
 /// integers in 0..=255 (an 8-bit image as f32) for the result to match imageproc.
 ///
-/// The first four steps run row by row down strips of rows (one strip per rayon worker),
+/// The first four steps run row by row down strips of rows (four per rayon worker, one on one),
 /// each stage's rows in a small ring (8 blurred-across rows, 4 of the others): a pixel's
 /// values stay in cache from one step to the next instead of passing through five whole
 /// planes, and the buffers are a few rows plus one byte a pixel (0.4 MB at 640x480, not
@@ -905,11 +905,13 @@ pub fn canny(
     class.resize(n, 0);
     class[..w].iter_mut().for_each(|v| *v = 0);
     class[n - w..].iter_mut().for_each(|v| *v = 0);
-    // strips of the interior rows 1..h-1, one per worker (at least 32 rows each: a strip
-    // recomputes the few rows above it that its windows reach)
+    // strips of the interior rows 1..h-1: one on one worker; on more, four a worker, so that
+    // a worker that comes late (the integral images run beside Canny) still takes its share.
+    // At least 32 rows each: a strip recomputes the few rows above it that its windows reach.
     let inner = h - 2;
     let workers = rayon::current_num_threads().max(1);
-    let per = inner.div_ceil(workers).max(32);
+    let n_strips = if workers == 1 { 1 } else { 4 * workers };
+    let per = inner.div_ceil(n_strips).max(32);
     let strips = inner.div_ceil(per);
     if pipes.len() < strips {
         pipes.resize_with(strips, CannyPipe::default);
