@@ -28,7 +28,7 @@ use super::filters::{
     canny, lane_sum, lanes_total, local_entropy_band, quantize, CannyScratch, EntropyScratch,
     Integral, MaskDilation, QuantPlane, Rect,
 };
-use super::params::{ChipStat, FeatureConfig, FeatureImage};
+use super::params::{ChipStat, FeatureConfig, FeatureImage, FeatureSpec};
 use image::RgbImage;
 use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis};
 use rayon::prelude::*;
@@ -471,12 +471,19 @@ impl FeatureExtractor {
         let rolling = rolling && !stds.is_empty();
         let ry_max = stds.iter().map(|p| p.ry).max().unwrap_or(0);
         let cap = cs + 2 * ry_max + 1 + 4;
-        let specs = config.specs();
         let ChipGrid { boxes, features } = grid;
         let Some(rows) = features.as_slice_mut() else {
             return;
         };
-        let cwid = cw.width();
+        let chips = ChipPlanes {
+            specs: config.specs(),
+            refs,
+            simple,
+            lab,
+            c,
+            cw,
+            ww,
+        };
         // wide bands go in tiles of whole chips, at most `tile_px` wide, so that a tile's
         // texture images, edge weights and entropy columns stay in cache whatever the width
         let tile_chips = nx.div_ceil((nx * cs).div_ceil((*tile_px).max(1)));
@@ -486,14 +493,15 @@ impl FeatureExtractor {
             .zip(band_scratch.par_iter_mut())
             .enumerate()
             .for_each(|(t, ((rows, boxes), sc))| {
-                sc.std_values.resize_with(stds.len(), Vec::new);
-                sc.keep.resize_with(stds.len(), Vec::new);
-                sc.ent_values.resize_with(ents.len(), Vec::new);
+                let ts = &mut sc.tile;
+                ts.std_values.resize_with(stds.len(), Vec::new);
+                ts.keep.resize_with(stds.len(), Vec::new);
+                ts.ent_values.resize_with(ents.len(), Vec::new);
                 // one entropy scratch per image and tile: each tile's column histograms go on
                 // from band to band of this worker's run of bands (in this frame only)
-                sc.ent_scratch
+                ts.ent_scratch
                     .resize_with(ents.len() * n_tiles, EntropyScratch::new);
-                sc.ent_scratch.iter_mut().for_each(EntropyScratch::forget);
+                ts.ent_scratch.iter_mut().for_each(EntropyScratch::forget);
                 if rolling {
                     sc.integral.start(ww, wh, centre, cap);
                 }
@@ -514,73 +522,23 @@ impl FeatureExtractor {
                             y0,
                             y1,
                         };
-                        let (area, twid) = (tile.area(), tile.width());
-                        for (k, p) in stds.iter().enumerate() {
-                            let v = &mut sc.std_values[k];
-                            v.resize(area, 0.0);
-                            ii.std_into(p.rx, p.ry, tile, v);
-                            // as weights (1 kept, 0 suppressed): the chip sums then vectorise
-                            let keep = &mut sc.keep[k];
-                            keep.resize(area, 1);
-                            if suppress {
-                                edges.keep_into(p.rx, p.ry, tile, &mut sc.dilate, keep);
-                            } else {
-                                keep.fill(1);
-                            }
-                        }
-                        for (k, p) in ents.iter().enumerate() {
-                            let v = &mut sc.ent_values[k];
-                            v.resize(area, 0.0);
-                            let plane = QuantPlane {
-                                q: quant,
-                                w: ww,
-                                h: wh,
-                                levels,
-                            };
-                            let esc = &mut sc.ent_scratch[ti * ents.len() + k];
-                            local_entropy_band(plane, p.r, tile, esc, v);
-                        }
+                        let quant = QuantPlane {
+                            q: quant,
+                            w: ww,
+                            h: wh,
+                            levels,
+                        };
+                        let texture = TileTexture {
+                            stds,
+                            ents,
+                            ii,
+                            edges: suppress.then_some(&*edges),
+                            quant,
+                        };
+                        sc.tile.tile_images(&texture, tile, ti);
                         let tile_rows = rows[c0 * nf..c1 * nf].chunks_mut(nf);
                         for (row, b) in tile_rows.zip(&boxes[c0..c1]) {
-                            // the chip's column in the chips' area and in the tile, its first row
-                            let ox = b.x as usize - c.x0;
-                            let tx = ox - c0 * cs;
-                            let oy = b.y as usize - c.y0;
-                            let (bw, bh) = (b.w as usize, b.h as usize);
-                            for (k, spec) in specs.iter().enumerate() {
-                                // the plane, its row stride, and the index of the chip's first
-                                // pixel
-                                let (values, keep, base, stride): (
-                                    &[f64],
-                                    Option<&[u8]>,
-                                    usize,
-                                    usize,
-                                ) = match refs[k] {
-                                    PlaneRef::Simple(i) => match simple[i].image {
-                                        FeatureImage::L | FeatureImage::A | FeatureImage::B => {
-                                            let plane = match simple[i].image {
-                                                FeatureImage::L => &lab[0],
-                                                FeatureImage::A => &lab[1],
-                                                _ => &lab[2],
-                                            };
-                                            (plane, None, (oy + cw.y0) * ww + cw.x0 + ox, ww)
-                                        }
-                                        _ => (&simple[i].values, None, oy * cwid + ox, cwid),
-                                    },
-                                    PlaneRef::Std(i) => {
-                                        (&sc.std_values[i], Some(&sc.keep[i][..]), tx, twid)
-                                    }
-                                    PlaneRef::Ent(i) => (&sc.ent_values[i], None, tx, twid),
-                                };
-                                let rows = ChipRows {
-                                    base,
-                                    stride,
-                                    bw,
-                                    bh,
-                                };
-                                row[k] =
-                                    chip_stat(values, keep, rows, spec.stat, &mut sc.buf) as f32;
-                            }
+                            chips.stats(b, tile, &mut sc.tile, row);
                         }
                     }
                 }
@@ -593,6 +551,98 @@ impl FeatureExtractor {
 /// and entropy column histograms stay in cache however wide the frame. The values are the
 /// same bits with any tiling (tested).
 const TILE_PX: usize = 768;
+
+/// What a tile's texture images are computed from: the std and entropy images asked for,
+/// the integral images of L\* (holding the tile's rows), the dilated Canny edges (`None`:
+/// no suppression) and the quantised L\*.
+struct TileTexture<'a> {
+    stds: &'a [StdPlane],
+    ents: &'a [EntPlane],
+    ii: &'a Integral,
+    edges: Option<&'a MaskDilation>,
+    quant: QuantPlane<'a>,
+}
+
+impl TileScratch {
+    /// The texture images of `tile` (tile `ti` of its band): each std image with its edge
+    /// weights, each entropy image (going on from the tile above's column histograms).
+    fn tile_images(&mut self, t: &TileTexture<'_>, tile: Rect, ti: usize) {
+        let area = tile.area();
+        for (k, p) in t.stds.iter().enumerate() {
+            let v = &mut self.std_values[k];
+            v.resize(area, 0.0);
+            t.ii.std_into(p.rx, p.ry, tile, v);
+            // as weights (1 kept, 0 suppressed): the chip sums then vectorise
+            let keep = &mut self.keep[k];
+            keep.resize(area, 1);
+            match t.edges {
+                Some(edges) => edges.keep_into(p.rx, p.ry, tile, &mut self.dilate, keep),
+                None => keep.fill(1),
+            }
+        }
+        for (k, p) in t.ents.iter().enumerate() {
+            let v = &mut self.ent_values[k];
+            v.resize(area, 0.0);
+            let esc = &mut self.ent_scratch[ti * t.ents.len() + k];
+            local_entropy_band(t.quant, p.r, tile, esc, v);
+        }
+    }
+}
+
+/// Where the chips' statistics read their values: the features asked for and the plane each
+/// reads, the whole-frame planes (L\*a\*b\* over the work rectangle, `ww` wide; the
+/// two-stage planes over the chips' area), and the chips' area `c` in frame and `cw` in
+/// work-rectangle coordinates.
+struct ChipPlanes<'a> {
+    specs: &'a [FeatureSpec],
+    refs: &'a [PlaneRef],
+    simple: &'a [SimplePlane],
+    lab: &'a [Vec<f64>; 3],
+    c: Rect,
+    cw: Rect,
+    ww: usize,
+}
+
+impl ChipPlanes<'_> {
+    /// The features of the chip `b`, which lies in `tile` (work-rectangle coordinates), whose
+    /// texture images `sc` holds, into `row`.
+    fn stats(&self, b: &ChipBox, tile: Rect, sc: &mut TileScratch, row: &mut [f32]) {
+        let (c, cw, ww) = (self.c, self.cw, self.ww);
+        let cwid = cw.width();
+        // the chip's column and first row in the chips' area, and its column in the tile
+        let ox = b.x as usize - c.x0;
+        let oy = b.y as usize - c.y0;
+        let tx = cw.x0 + ox - tile.x0;
+        let twid = tile.width();
+        let (bw, bh) = (b.w as usize, b.h as usize);
+        for (k, spec) in self.specs.iter().enumerate() {
+            // the plane, its row stride, and the index of the chip's first pixel
+            let (values, keep, base, stride): (&[f64], Option<&[u8]>, usize, usize) =
+                match self.refs[k] {
+                    PlaneRef::Simple(i) => match self.simple[i].image {
+                        FeatureImage::L | FeatureImage::A | FeatureImage::B => {
+                            let plane = match self.simple[i].image {
+                                FeatureImage::L => &self.lab[0],
+                                FeatureImage::A => &self.lab[1],
+                                _ => &self.lab[2],
+                            };
+                            (plane, None, (oy + cw.y0) * ww + cw.x0 + ox, ww)
+                        }
+                        _ => (&self.simple[i].values, None, oy * cwid + ox, cwid),
+                    },
+                    PlaneRef::Std(i) => (&sc.std_values[i], Some(&sc.keep[i][..]), tx, twid),
+                    PlaneRef::Ent(i) => (&sc.ent_values[i], None, tx, twid),
+                };
+            let rows = ChipRows {
+                base,
+                stride,
+                bw,
+                bh,
+            };
+            row[k] = chip_stat(values, keep, rows, spec.stat, &mut sc.buf) as f32;
+        }
+    }
+}
 
 /// Where a chip's values lie in a plane: `bh` rows of `bw` values, the first at `base`, rows
 /// `stride` apart.
@@ -661,13 +711,20 @@ fn chip_stat(
 /// Per-worker buffers for the bands: the band's texture images and scratch.
 #[derive(Debug, Default)]
 struct BandScratch {
+    /// the integral images of L*, rolling down the worker's bands
+    integral: Integral,
+    tile: TileScratch,
+}
+
+/// A worker's buffers for one tile at a time: its texture images and scratch.
+#[derive(Debug, Default)]
+struct TileScratch {
     std_values: Vec<Vec<f64>>,
     /// per std image, the edge suppression as weights: 1 kept, 0 left out
     keep: Vec<Vec<u8>>,
     ent_values: Vec<Vec<f64>>,
+    /// per tile of a band and entropy image
     ent_scratch: Vec<EntropyScratch>,
-    /// the integral images of L*, rolling down the worker's bands
-    integral: Integral,
     /// the edge mask's dilation
     dilate: Vec<u8>,
     buf: Vec<f64>,
