@@ -464,16 +464,34 @@ pub struct EntropyScratch {
     follow: Option<Follow>,
 }
 
-/// Where [`local_entropy_band`] left the column histograms: the plane (its address and
-/// shape), the window, the columns and the path, the next row, and the rows held.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Where [`local_entropy_band`] left the column histograms: for which computation, the next
+/// row, and the rows held.
+#[derive(Clone, Copy, Debug)]
 struct Follow {
+    key: BandKey,
+    next_y: usize,
+    held: (usize, usize),
+}
+
+/// What column histograms left by one band are good for: the plane (its address and shape),
+/// the window, the columns of the band and the path.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct BandKey {
     plane: (usize, usize, usize, usize),
     r: usize,
     x: (usize, usize),
     wide: bool,
-    next_y: usize,
-    held: (usize, usize),
+}
+
+impl BandKey {
+    fn new(plane: QuantPlane<'_>, r: usize, rect: Rect, wide: bool) -> Self {
+        BandKey {
+            plane: (plane.q.as_ptr() as usize, plane.w, plane.h, plane.levels),
+            r,
+            x: (rect.x0, rect.x1),
+            wide,
+        }
+    }
 }
 
 impl Default for EntropyScratch {
@@ -520,18 +538,11 @@ impl EntropyScratch {
         &'a mut super::entropy_avx512::ByteColumns,
         &'a mut Vec<[u16; 32]>,
     ) {
-        let key = Follow {
-            plane: (plane.q.as_ptr() as usize, plane.w, plane.h, plane.levels),
-            r,
-            x: (rect.x0, rect.x1),
-            wide,
-            next_y: rect.y0,
-            held: (0, 0),
-        };
+        let key = BandKey::new(plane, r, rect, wide);
         let held = self
             .follow
             .take()
-            .filter(|f| Follow { held: (0, 0), ..*f } == key)
+            .filter(|f| f.key == key && f.next_y == rect.y0)
             .map(|f| f.held);
         let EntropyScratch {
             clogc,
@@ -566,10 +577,7 @@ impl EntropyScratch {
         held: Option<(usize, usize)>,
     ) {
         self.follow = held.map(|held| Follow {
-            plane: (plane.q.as_ptr() as usize, plane.w, plane.h, plane.levels),
-            r,
-            x: (rect.x0, rect.x1),
-            wide,
+            key: BandKey::new(plane, r, rect, wide),
             next_y: rect.y1,
             held,
         });
