@@ -122,15 +122,63 @@ impl LabLut {
     }
 }
 
-/// [`LabLut::l_row`] over the Y row `t` of the table (compiled for AVX2 too, chosen at run
-/// time; the same operations, so the same values).
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
-fn l_row(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (detected just above)
-        return unsafe { l_row_avx2(t, rgb, out) };
+/// The ways [`l_row`] can run, the fastest first; they give the same values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum LRowPath {
+    /// [`l_row_avx512`]: AVX-512 F, BW and VBMI
+    Avx512,
+    /// [`l_row_avx2`]
+    Avx2,
+    /// [`l_row_portable`]
+    Portable,
+}
+
+impl LRowPath {
+    /// Whether this CPU can take the path.
+    fn available(self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::is_x86_feature_detected as has;
+            match self {
+                LRowPath::Avx512 => has!("avx512f") && has!("avx512bw") && has!("avx512vbmi"),
+                LRowPath::Avx2 => has!("avx2"),
+                LRowPath::Portable => true,
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            self == LRowPath::Portable
+        }
     }
+
+    /// [`l_row`] on this path; the portable one where the CPU lacks the path's features.
+    fn run(self, t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if self.available() {
+            match self {
+                // SAFETY: the CPU has the path's features (`available`)
+                LRowPath::Avx512 => return unsafe { l_row_avx512(t, rgb, out) },
+                // SAFETY: as above
+                LRowPath::Avx2 => return unsafe { l_row_avx2(t, rgb, out) },
+                LRowPath::Portable => {}
+            }
+        }
+        l_row_portable(t, rgb, out)
+    }
+}
+
+/// [`LabLut::l_row`] over the Y row `t` of the table, on the fastest path this CPU has.
+fn l_row(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
+    let path = [LRowPath::Avx512, LRowPath::Avx2]
+        .into_iter()
+        .find(|p| p.available())
+        .unwrap_or(LRowPath::Portable);
+    path.run(t, rgb, out)
+}
+
+/// [`l_row`] without vector intrinsics, in blocks of 8 with the cube root taken branch-free
+/// (so the compiler can vectorise it).
+fn l_row_portable(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
     let (t0, t1, t2) = (&t[0], &t[1], &t[2]);
     let mut px = rgb.chunks_exact(24);
     let mut blocks = out.chunks_exact_mut(8);
@@ -252,6 +300,79 @@ unsafe fn l_row_avx2(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
     }
 }
 
+/// [`l_row_avx2`] sixteen pixels at a time in AVX-512 registers: each channel's bytes put in
+/// the low bytes of the 32-bit lanes by one byte permute (VBMI), the same gathers and the
+/// same IEEE operations in the same order, so the same values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vbmi")]
+unsafe fn l_row_avx512(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
+    use std::arch::x86_64::*;
+    let n = out.len().min(rgb.len() / 3);
+    let blocks = n / 16;
+    let set = _mm512_set1_ps;
+    // byte 4k of the result takes byte 3k + c of the 48 loaded; the others are zeroed
+    let idx = |c: u8| {
+        let mut b = [0u8; 64];
+        for k in 0..16 {
+            b[4 * k] = 3 * k as u8 + c;
+        }
+        // SAFETY: 64 bytes read from a 64-byte array
+        unsafe { _mm512_loadu_si512(b.as_ptr().cast()) }
+    };
+    let (i0, i1, i2) = (idx(0), idx(1), idx(2));
+    let low_bytes: __mmask64 = 0x1111_1111_1111_1111;
+    for i in 0..blocks {
+        let p = &rgb[48 * i..48 * i + 48];
+        // SAFETY: the mask reads bytes 0..48 of `p` only
+        let px = unsafe { _mm512_maskz_loadu_epi8((1u64 << 48) - 1, p.as_ptr().cast()) };
+        // SAFETY: every index is a byte, below the tables' 256 entries
+        let gather = |tab: &[f32; 256], ix: __m512i| unsafe {
+            _mm512_i32gather_ps::<4>(
+                _mm512_maskz_permutexvar_epi8(low_bytes, ix, px),
+                tab.as_ptr(),
+            )
+        };
+        let y = _mm512_add_ps(
+            _mm512_add_ps(gather(&t[0], i0), gather(&t[1], i1)),
+            gather(&t[2], i2),
+        );
+        let tv = _mm512_max_ps(y, set(EPSILON));
+        let third = _mm512_mul_ps(_mm512_cvtepi32_ps(_mm512_castps_si512(tv)), set(1.0 / 3.0));
+        let mut r = _mm512_castsi512_ps(_mm512_sub_epi32(
+            _mm512_set1_epi32(0x54a2_1d2a),
+            _mm512_cvttps_epi32(third),
+        ));
+        let cube = |r: __m512| _mm512_mul_ps(_mm512_mul_ps(r, r), r);
+        r = _mm512_mul_ps(
+            _mm512_mul_ps(r, _mm512_sub_ps(set(4.0), _mm512_mul_ps(tv, cube(r)))),
+            set(1.0 / 3.0),
+        );
+        let e = _mm512_sub_ps(set(1.0), _mm512_mul_ps(tv, cube(r)));
+        let poly = _mm512_mul_ps(
+            e,
+            _mm512_add_ps(set(1.0 / 3.0), _mm512_mul_ps(e, set(2.0 / 9.0))),
+        );
+        r = _mm512_add_ps(r, _mm512_mul_ps(r, poly));
+        let c = _mm512_mul_ps(tv, _mm512_mul_ps(r, r));
+        let lin = _mm512_add_ps(_mm512_mul_ps(set(KAPPA), y), set(DELTA));
+        let f = _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(y, set(EPSILON)), lin, c);
+        let l = _mm512_sub_ps(_mm512_mul_ps(set(116.0), f), set(16.0));
+        let o = &mut out[16 * i..16 * i + 16];
+        // SAFETY: `o` holds sixteen values
+        unsafe {
+            _mm512_storeu_pd(o.as_mut_ptr(), _mm512_cvtps_pd(_mm512_castps512_ps256(l)));
+            _mm512_storeu_pd(
+                o.as_mut_ptr().add(8),
+                _mm512_cvtps_pd(_mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(
+                    _mm512_castps_pd(l),
+                ))),
+            );
+        }
+    }
+    // SAFETY: the CPU has AVX-512, so AVX2 too
+    unsafe { l_row_avx2(t, &rgb[48 * blocks..], &mut out[16 * blocks..n]) }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -318,23 +439,28 @@ mod tests {
 
     #[test]
     fn l_row_is_the_same_on_every_path() {
-        // the AVX2 path (taken here when the CPU has it) against the scalar definition, bit
-        // for bit, over every value of each channel and random pixels
+        // each path this CPU has against the scalar definition, bit for bit, over every value
+        // of each channel and random pixels, at lengths that leave every block remainder
         let lut = LabLut::new();
         let mut rng = rand_xoshiro::Xoshiro256Plus::seed_from_u64(9);
         let mut rgb: Vec<u8> = (0..=255u8)
             .flat_map(|v| [v, v, v, v, 0, 0, 0, v, 0, 0, 0, v])
             .collect();
         rgb.extend((0..3 * 1001).map(|_| rng.gen::<u8>()));
-        let n = rgb.len() / 3;
-        let mut out = vec![-1.0; n];
-        lut.l_row(&rgb, &mut out);
-        for (o, p) in out.iter().zip(rgb.chunks_exact(3)) {
-            assert_eq!(
-                o.to_bits(),
-                (lut.l([p[0], p[1], p[2]]) as f64).to_bits(),
-                "{p:?}"
-            );
+        let paths = [LRowPath::Avx512, LRowPath::Avx2, LRowPath::Portable];
+        for path in paths.into_iter().filter(|p| p.available()) {
+            for n in [rgb.len() / 3, 1024 + 15, 16, 9, 1, 0] {
+                let rgb = &rgb[..3 * n];
+                let mut out = vec![-1.0; n];
+                path.run(&lut.tab[1], rgb, &mut out);
+                for (o, p) in out.iter().zip(rgb.chunks_exact(3)) {
+                    assert_eq!(
+                        o.to_bits(),
+                        (lut.l([p[0], p[1], p[2]]) as f64).to_bits(),
+                        "{path:?}, {n} pixels: {p:?}"
+                    );
+                }
+            }
         }
     }
 
