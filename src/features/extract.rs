@@ -124,7 +124,7 @@ pub struct FeatureExtractor {
     integral: Integral,
     edges: MaskDilation,
     /// 8-bit L* (`round(2.55 L*)`) as f32, work rectangle
-    l8: Vec<f32>,
+    l8: Vec<u8>,
     /// per row of L*, the sum of its values (taken while the row is in cache), for the
     /// integral images' centring value
     l_row_sums: Vec<f64>,
@@ -322,11 +322,11 @@ impl FeatureExtractor {
         let quant_on = !self.ents.is_empty();
         let levels = self.config.entropy_levels() as usize;
         // sized even when unused, so that their rows can be zipped with L*'s
-        self.l8.resize(ww * wh, 0.0);
+        self.l8.resize(ww * wh, 0);
         self.quant.resize(ww * wh, 0);
         self.l_row_sums.resize(wh, 0.0);
         let (l8, quant, sums) = (&mut self.l8, &mut self.quant, &mut self.l_row_sums);
-        let derived = |lr: &[f64], gr: &mut [f32], qr: &mut [u8], sum: &mut f64| {
+        let derived = |lr: &[f64], gr: &mut [u8], qr: &mut [u8], sum: &mut f64| {
             *sum = lane_sum(lr);
             if grey_on {
                 grey_levels(lr, gr);
@@ -730,17 +730,17 @@ struct TileScratch {
     buf: Vec<f64>,
 }
 
-/// 8-bit grey levels `round(2.55 L*)` of an L* plane, as f32 (Canny's input). Rounds half up
+/// 8-bit grey levels `round(2.55 L*)` of an L* plane (Canny's input). Rounds half up
 /// by truncation (values are >= 0): `f64::round` is a libm call on baseline x86-64.
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 #[allow(clippy::manual_clamp)] // `clamp` keeps NaN; `max` maps it to 0, which the cast needs
-fn grey_levels(l: &[f64], out: &mut [f32]) {
+fn grey_levels(l: &[f64], out: &mut [u8]) {
     for (o, &v) in out.iter_mut().zip(l) {
         // `max` maps NaN to 0 (as `clamp(..) as u8` did), so the value is in 0.5..=255.5
         let g = (v * 2.55).max(0.0).min(255.0) + 0.5;
         // SAFETY: `g` is finite and within 0.5..=255.5, so it fits an i32 (no saturation
         // needed, which lets this vectorise)
-        *o = unsafe { g.to_int_unchecked::<i32>() } as u8 as f32;
+        *o = unsafe { g.to_int_unchecked::<i32>() } as u8;
     }
 }
 

@@ -871,7 +871,7 @@ impl CannyScratch {
     }
 }
 
-/// Canny edges of `img` (`w * h` grey values on the 0..255 scale) into `out` (1 = edge).
+/// Canny edges of `img` (`w * h` 8-bit grey values) into `out` (1 = edge).
 ///
 /// A re-implementation of `imageproc::edges::canny` 0.27 that reuses its buffers and runs
 /// several times faster, step by step the same: Gaussian blur sigma 1.4 (imageproc's 7-tap
@@ -881,8 +881,7 @@ impl CannyScratch {
 /// `>= high` into neighbours `>= low` with imageproc's six-neighbour set. Thresholds are on
 /// imageproc's scale (absolute gradient magnitude, 0 to about 1140). The one difference:
 /// direction sectors come from tangent comparisons instead of `atan2` in degrees, which can
-/// disagree for gradients within float rounding of a sector boundary. Input values should be
-/// integers in 0..=255 (an 8-bit image as f32) for the result to match imageproc.
+/// disagree for gradients within float rounding of a sector boundary.
 ///
 /// The first four steps run row by row down strips of rows (four per rayon worker, one on one),
 /// each stage's rows in a small ring (8 blurred-across rows, 4 of the others): a pixel's
@@ -891,7 +890,7 @@ impl CannyScratch {
 /// 6 MB). The strips' results are the same bits as whole-plane passes (tested). On this
 /// project's 2-core test machine the speed came out the same, within 1 %.
 pub fn canny(
-    img: &[f32],
+    img: &[u8],
     w: usize,
     h: usize,
     low: f32,
@@ -997,6 +996,8 @@ const RING: usize = 4;
 /// asks for them.
 #[derive(Clone, Debug, Default)]
 struct CannyPipe {
+    /// the input row being blurred across, as f32
+    row: Vec<f32>,
     /// the horizontal blur, [`TMP_RING`] rows
     tmp: Vec<f32>,
     /// the vertical blur of `tmp`, [`RING`] rows
@@ -1014,7 +1015,7 @@ impl CannyPipe {
     /// `cls` (whole rows, none past row `h - 2`).
     fn run(
         &mut self,
-        img: &[f32],
+        img: &[u8],
         (w, h): (usize, usize),
         k: &[f32; 2 * CANNY_R + 1],
         (low, high): (f32, f32),
@@ -1022,6 +1023,7 @@ impl CannyPipe {
         cls: &mut [u8],
     ) {
         const R: usize = CANNY_R;
+        self.row.resize(w, 0.0);
         self.tmp.resize(TMP_RING * w, 0.0);
         self.blur.resize(RING * w, 0.0);
         self.mag.resize(RING * w, 0.0);
@@ -1046,7 +1048,11 @@ impl CannyPipe {
                     while self.next.0 <= (yb + R).min(h - 1) {
                         let yt = self.next.0;
                         let o = ring(&self.tmp, TMP_RING, yt);
-                        blur_h_row(&img[yt * w..(yt + 1) * w], k, &mut self.tmp[o]);
+                        let row = &mut self.row[..w];
+                        for (f, &v) in row.iter_mut().zip(&img[yt * w..(yt + 1) * w]) {
+                            *f = f32::from(v);
+                        }
+                        blur_h_row(row, k, &mut self.tmp[o]);
                         self.next.0 += 1;
                     }
                     let tmp = &self.tmp;
@@ -1766,17 +1772,18 @@ mod tests {
                 (rng.gen_range(3..150), rng.gen_range(3..260))
             };
             let (fx, fy) = (rng.gen_range(0.05..0.4), rng.gen_range(0.05..0.4));
-            let img: Vec<f32> = (0..w * h)
+            let img: Vec<u8> = (0..w * h)
                 .map(|i| {
                     let (x, y) = ((i % w) as f32, (i / w) as f32);
                     let v =
                         128.0 + 70.0 * (x * fx).sin() * (y * fy).cos() + rng.gen_range(-30.0..30.0);
-                    v.clamp(0.0, 255.0).trunc()
+                    v.clamp(0.0, 255.0) as u8
                 })
                 .collect();
             let (lo, hi) = [(50.0, 100.0), (20.0, 60.0), (0.0, 0.0), (80.0, 40.0)][trial % 4];
             let mut want = vec![7u8; w * h];
-            canny_planes(&img, w, h, lo, hi, &mut psc, &mut want);
+            let img_f: Vec<f32> = img.iter().map(|&v| f32::from(v)).collect();
+            canny_planes(&img_f, w, h, lo, hi, &mut psc, &mut want);
             with_edges += want.contains(&1) as usize;
             for threads in [1, 2, 3, 5] {
                 let pool = rayon::ThreadPoolBuilder::new()
@@ -1826,9 +1833,8 @@ mod tests {
                 lo,
                 hi,
             );
-            let f: Vec<f32> = img.iter().map(|&v| v as f32).collect();
             let mut got = vec![0u8; w * h];
-            canny(&f, w, h, lo, hi, &mut sc, &mut got);
+            canny(&img, w, h, lo, hi, &mut sc, &mut got);
             for (g, wv) in got.iter().zip(want.as_raw()) {
                 let (g, wv) = (*g != 0, *wv != 0);
                 both += (g && wv) as usize;
@@ -1845,10 +1851,10 @@ mod tests {
         let (w, h) = (40, 30);
         let mut sc = CannyScratch::new();
         let mut out = vec![0u8; w * h];
-        canny(&vec![77.0; w * h], w, h, 10.0, 20.0, &mut sc, &mut out);
+        canny(&vec![77; w * h], w, h, 10.0, 20.0, &mut sc, &mut out);
         assert!(out.iter().all(|&v| v == 0));
-        let step: Vec<f32> = (0..w * h)
-            .map(|i| if i % w < 20 { 20.0 } else { 220.0 })
+        let step: Vec<u8> = (0..w * h)
+            .map(|i| if i % w < 20 { 20 } else { 220 })
             .collect();
         canny(&step, w, h, 100.0, 200.0, &mut sc, &mut out);
         for y in 1..h - 1 {
