@@ -48,33 +48,129 @@ fn zero_border<T: Copy + Default>(s: &mut [T], stride: usize) {
     }
 }
 
-/// Rows `y + 1..=y + G` of the integral images (`below1`, `below2`: `G` rows of `w + 1`, each
-/// with its zero first column) of `plane` (`w` wide), from integral row `y` (`above1`,
-/// `above2`), which must be complete: rows `y..y + G` of the plane, centred by `c`. The row
-/// above each entry is the previous row of the group, still in a register, or memory for the
-/// group's first row.
-#[inline(always)]
-fn integral_rows<const G: usize>(
+/// Values summed a block at a time along an integral row.
+const SCAN: usize = 8;
+
+/// Integral row `y + 1` (`below1`, `below2`: `w + 1` entries, the first a zero) of the
+/// plane row `row` (`w` values, centred by `c`) from integral row `y` (`above1`, `above2`):
+/// entry `x + 1` is the sum of `row[..=x] - c` (and of its squares) plus the entry above.
+///
+/// The row sums are taken in blocks of [`SCAN`] values, each block's sums in three steps
+/// (every value plus the one 1, then 2, then 4 before it) and then the running sum of the
+/// blocks before it: a fixed order of additions, so every path gives the same bits. The
+/// AVX-512 path runs a block in one register (the additions of one value after another
+/// waited on each other); this one the same operations, lane by lane.
+fn integral_row(
     (above1, above2): (&[f64], &[f64]),
     (below1, below2): (&mut [f64], &mut [f64]),
-    plane: &[f64],
-    w: usize,
-    y: usize,
+    row: &[f64],
     c: f64,
 ) {
-    let stride = w + 1;
-    let rows = &plane[y * w..(y + G) * w];
-    let (mut r1, mut r2) = ([0.0f64; G], [0.0f64; G]);
-    for x in 0..w {
-        let (mut a1, mut a2) = (above1[x + 1], above2[x + 1]);
-        for k in 0..G {
-            let v = rows[k * w + x] - c;
-            r1[k] += v;
-            r2[k] += v * v;
-            a1 += r1[k]; // (addition commutes exactly: the same value as row sum + above)
-            a2 += r2[k];
-            below1[k * stride + x + 1] = a1;
-            below2[k * stride + x + 1] = a2;
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512 F (detected just above)
+        return unsafe { integral_row_avx512((above1, above2), (below1, below2), row, c) };
+    }
+    integral_row_portable((above1, above2), (below1, below2), row, c)
+}
+
+/// [`integral_row`] without vector intrinsics.
+fn integral_row_portable(
+    (above1, above2): (&[f64], &[f64]),
+    (below1, below2): (&mut [f64], &mut [f64]),
+    row: &[f64],
+    c: f64,
+) {
+    let w = row.len();
+    let (mut carry1, mut carry2) = (0.0f64, 0.0f64);
+    for x0 in (0..w).step_by(SCAN) {
+        let n = (w - x0).min(SCAN);
+        // values past the row's end are 0 (they add exactly nothing to the lanes before)
+        let mut d1 = [0.0f64; SCAN];
+        let mut d2 = [0.0f64; SCAN];
+        for i in 0..n {
+            let d = row[x0 + i] - c;
+            d1[i] = d;
+            d2[i] = d * d;
+        }
+        for d in [&mut d1, &mut d2] {
+            for shift in [1, 2, 4] {
+                let before = *d;
+                for i in 0..SCAN {
+                    d[i] += if i >= shift { before[i - shift] } else { 0.0 };
+                }
+            }
+        }
+        for i in 0..SCAN {
+            d1[i] += carry1;
+            d2[i] += carry2;
+        }
+        (carry1, carry2) = (d1[SCAN - 1], d2[SCAN - 1]);
+        for i in 0..n {
+            let x = x0 + i + 1;
+            below1[x] = d1[i] + above1[x];
+            below2[x] = d2[i] + above2[x];
+        }
+    }
+}
+
+/// [`integral_row`] in AVX-512 registers, a block of [`SCAN`] values in each.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn integral_row_avx512(
+    (above1, above2): (&[f64], &[f64]),
+    (below1, below2): (&mut [f64], &mut [f64]),
+    row: &[f64],
+    c: f64,
+) {
+    use std::arch::x86_64::*;
+    let w = row.len();
+    assert!(above1.len() > w && above2.len() > w && below1.len() > w && below2.len() > w);
+    let zero = _mm512_setzero_pd();
+    let cv = _mm512_set1_pd(c);
+    // each lane plus the lane 1, 2 and 4 before it (zero before lane 0)
+    let scan = |d: __m512d| {
+        let d = _mm512_add_pd(
+            d,
+            _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(
+                _mm512_castpd_si512(d),
+                _mm512_castpd_si512(zero),
+            )),
+        );
+        let d = _mm512_add_pd(
+            d,
+            _mm512_castsi512_pd(_mm512_alignr_epi64::<6>(
+                _mm512_castpd_si512(d),
+                _mm512_castpd_si512(zero),
+            )),
+        );
+        _mm512_add_pd(
+            d,
+            _mm512_castsi512_pd(_mm512_alignr_epi64::<4>(
+                _mm512_castpd_si512(d),
+                _mm512_castpd_si512(zero),
+            )),
+        )
+    };
+    let last = _mm512_set1_epi64(SCAN as i64 - 1);
+    let (mut carry1, mut carry2) = (zero, zero);
+    for x0 in (0..w).step_by(SCAN) {
+        let n = (w - x0).min(SCAN);
+        let m: __mmask8 = if n == SCAN { 0xff } else { (1u8 << n) - 1 };
+        // SAFETY: the mask reads and writes only the block's `n` values, all in bounds
+        // (asserted above: the integral rows hold `w + 1`)
+        unsafe {
+            let v = _mm512_maskz_loadu_pd(m, row.as_ptr().add(x0));
+            let d1 = _mm512_maskz_sub_pd(m, v, cv);
+            let d2 = _mm512_mul_pd(d1, d1);
+            let s1 = _mm512_add_pd(scan(d1), carry1);
+            let s2 = _mm512_add_pd(scan(d2), carry2);
+            carry1 = _mm512_permutexvar_pd(last, s1);
+            carry2 = _mm512_permutexvar_pd(last, s2);
+            let a1 = _mm512_maskz_loadu_pd(m, above1.as_ptr().add(x0 + 1));
+            let a2 = _mm512_maskz_loadu_pd(m, above2.as_ptr().add(x0 + 1));
+            _mm512_mask_storeu_pd(below1.as_mut_ptr().add(x0 + 1), m, _mm512_add_pd(s1, a1));
+            _mm512_mask_storeu_pd(below2.as_mut_ptr().add(x0 + 1), m, _mm512_add_pd(s2, a2));
         }
     }
 }
@@ -146,9 +242,9 @@ impl Integral {
     }
 
     /// Starts rolling images of a `w x h` plane centred by `c`, holding `cap` rows (at least
-    /// 5: the row a group of four is computed from, and the group); only row 0 is computed.
+    /// 2: a row and the one it is computed from); only row 0 is computed.
     pub fn start(&mut self, w: usize, h: usize, c: f64, cap: usize) {
-        let cap = cap.max(5);
+        let cap = cap.max(2);
         self.w = w;
         self.h = h;
         self.c = c;
@@ -172,22 +268,14 @@ impl Integral {
             self.built = self.built.max(upto);
             return;
         }
-        // Four rows at a time where they lie together in the ring (the others one by one),
-        // each with its running row sums (independent chains of additions); entry
-        // `(y + 1, x + 1)` is `row sum + the entry above`, the same value as one scan.
         while self.built < upto {
             let y = self.built;
             let (a, b) = (y % cap, (y + 1) % cap);
-            let g = if upto - y >= 4 && b + 4 <= cap { 4 } else { 1 };
-            let (above1, below1) = rows_and_above(&mut self.s1, stride, a, b, g);
-            let (above2, below2) = rows_and_above(&mut self.s2, stride, a, b, g);
-            let (above, below) = ((above1, above2), (below1, below2));
-            if g == 4 {
-                integral_rows::<4>(above, below, plane, w, y, self.c);
-            } else {
-                integral_rows::<1>(above, below, plane, w, y, self.c);
-            }
-            self.built += g;
+            let (above1, below1) = rows_and_above(&mut self.s1, stride, a, b, 1);
+            let (above2, below2) = rows_and_above(&mut self.s2, stride, a, b, 1);
+            let row = &plane[y * w..(y + 1) * w];
+            integral_row((above1, above2), (below1, below2), row, self.c);
+            self.built += 1;
         }
     }
 
@@ -1347,6 +1435,56 @@ mod tests {
                         "w{w} h{h} r({rx},{ry}) at ({x},{y}): {got} vs {want}"
                     );
                 }
+            }
+        }
+    }
+
+    type IntegralRowFn = fn((&[f64], &[f64]), (&mut [f64], &mut [f64]), &[f64], f64);
+
+    /// An integral row is the plain running sums (to rounding) plus the row above, and the
+    /// vector path gives the portable path's bits, at every width's block remainder.
+    #[test]
+    fn integral_row_paths_agree_and_sum() {
+        let mut rng = Xoshiro256Plus::seed_from_u64(12);
+        for w in (0..40).chain([255, 640]) {
+            let row: Vec<f64> = (0..w).map(|_| rng.gen_range(0.0..100.0)).collect();
+            let c = rng.gen_range(0.0..100.0);
+            let above: [Vec<f64>; 2] = std::array::from_fn(|_| {
+                let mut a: Vec<f64> = (0..=w).map(|_| rng.gen_range(-1e4..1e4)).collect();
+                a[0] = 0.0;
+                a
+            });
+            let run = |f: IntegralRowFn| {
+                let mut below = [vec![0.0; w + 1], vec![0.0; w + 1]];
+                let [b1, b2] = &mut below;
+                f((&above[0], &above[1]), (b1, b2), &row, c);
+                below
+            };
+            let want = run(integral_row_portable);
+            let got = run(integral_row);
+            for k in 0..2 {
+                assert!(
+                    got[k]
+                        .iter()
+                        .zip(&want[k])
+                        .all(|(g, w)| g.to_bits() == w.to_bits()),
+                    "width {w}, image {k}: the paths differ"
+                );
+            }
+            let (mut r1, mut r2) = (0.0f64, 0.0f64);
+            for x in 0..w {
+                let d = row[x] - c;
+                r1 += d;
+                r2 += d * d;
+                let (e1, e2) = (
+                    want[0][x + 1] - above[0][x + 1],
+                    want[1][x + 1] - above[1][x + 1],
+                );
+                assert!((e1 - r1).abs() < 1e-9, "width {w}, x {x}: {e1} vs {r1}");
+                assert!(
+                    (e2 - r2).abs() < 1e-7 * r2.max(1.0),
+                    "width {w}, x {x}: {e2} vs {r2}"
+                );
             }
         }
     }
