@@ -732,7 +732,10 @@ struct TileScratch {
 
 /// 8-bit grey levels `round(2.55 L*)` of an L* plane (Canny's input). Rounds half up
 /// by truncation (values are >= 0): `f64::round` is a libm call on baseline x86-64.
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
+    "x86_64+avx2+fma"
+))]
 #[allow(clippy::manual_clamp)] // `clamp` keeps NaN; `max` maps it to 0, which the cast needs
 fn grey_levels(l: &[f64], out: &mut [u8]) {
     for (o, &v) in out.iter_mut().zip(l) {

@@ -469,8 +469,11 @@ impl MaskDilation {
 }
 
 /// `out[i] = v[i] | v[i + shift]` (and `v[i]` where `i + shift` is past the end); compiled for
-/// AVX2 too.
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+/// AVX-512 and AVX2 too.
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
+    "x86_64+avx2+fma"
+))]
 fn or_shifted(v: &[u8], shift: usize, out: &mut [u8]) {
     let n = v.len().saturating_sub(shift);
     for ((o, &a), &b) in out[..n].iter_mut().zip(&v[..n]).zip(&v[shift..]) {
@@ -481,7 +484,10 @@ fn or_shifted(v: &[u8], shift: usize, out: &mut [u8]) {
 
 /// Quantises values in `[lo, hi]` to `levels` equal bins `0..levels` (values outside clamp to
 /// the end bins): `bin = floor((v - lo) / (hi - lo) * levels)`, capped at `levels - 1`.
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
+    "x86_64+avx2+fma"
+))]
 pub fn quantize(plane: &[f64], lo: f64, hi: f64, levels: usize, out: &mut [u8]) {
     let scale = levels as f64 / (hi - lo);
     let top = (levels - 1) as f64;
@@ -1137,9 +1143,7 @@ impl CannyPipe {
                         let yt = self.next.0;
                         let o = ring(&self.tmp, TMP_RING, yt);
                         let row = &mut self.row[..w];
-                        for (f, &v) in row.iter_mut().zip(&img[yt * w..(yt + 1) * w]) {
-                            *f = f32::from(v);
-                        }
+                        widen_row(&img[yt * w..(yt + 1) * w], row);
                         blur_h_row(row, k, &mut self.tmp[o]);
                         self.next.0 += 1;
                     }
@@ -1190,9 +1194,23 @@ fn trunc_u8(v: f32) -> f32 {
     v.clamp(0.0, 255.0).trunc()
 }
 
+/// A row of bytes as f32 (compiled for AVX-512 and AVX2 too, chosen at run time).
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
+    "x86_64+avx2+fma"
+))]
+fn widen_row(src: &[u8], dst: &mut [f32]) {
+    for (f, &v) in dst.iter_mut().zip(src) {
+        *f = f32::from(v);
+    }
+}
+
 /// Canny's horizontal blur of one row (borders clamped), each sum taken in imageproc's order,
 /// so the values are bit-identical; the interior as shifted slices (vectorises).
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
+    "x86_64+avx2+fma"
+))]
 fn blur_h_row(row: &[f32], k: &[f32; 2 * CANNY_R + 1], o: &mut [f32]) {
     const R: usize = CANNY_R;
     let w = row.len();
@@ -1227,7 +1245,10 @@ fn blur_h_row(row: &[f32], k: &[f32; 2 * CANNY_R + 1], o: &mut [f32]) {
 
 /// Canny's vertical blur of one row from the `2R + 1` source rows (clamped at the borders by
 /// the caller), in imageproc's order.
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
+    "x86_64+avx2+fma"
+))]
 fn blur_v_row(src: [&[f32]; 2 * CANNY_R + 1], k: &[f32; 2 * CANNY_R + 1], o: &mut [f32]) {
     let n = o.len();
     let src: [&[f32]; 2 * CANNY_R + 1] = std::array::from_fn(|j| &src[j][..n]);
@@ -1277,7 +1298,10 @@ fn sector(x: f32, y: f32) -> u32 {
 /// image's top and bottom by the caller; columns clamped here): their magnitude into `mr`
 /// and their [`Sector`] into `dr`. gx, gy are integers <= 1020 in magnitude, so
 /// `sqrt(gx^2 + gy^2)` is exact to f32 rounding, as imageproc's `hypot`.
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
+    "x86_64+avx2+fma"
+))]
 fn sobel_row(rows: [&[f32]; 3], dr: &mut [u32], mr: &mut [f32]) {
     let [rm, rc, rp] = rows;
     let w = rc.len();
@@ -1302,8 +1326,11 @@ fn sobel_row(rows: [&[f32]; 3], dr: &mut [u32], mr: &mut [f32]) {
 /// `dir` the gradients' [`Sector`]s at the output pixels. A pixel keeps its magnitude `t` if
 /// it is at least `low` and at least both neighbours across its gradient direction, else `t`
 /// is 0; written as its class (see [`CannyScratch::class`]) for `(low, high)`. Compiled for
-/// AVX2 too, chosen at run time.
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+/// AVX-512 and AVX2 too, chosen at run time.
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
+    "x86_64+avx2+fma"
+))]
 fn nms_row(
     up: [&[f32]; 3],
     mid: [&[f32]; 3],
@@ -1806,7 +1833,7 @@ mod tests {
             sc.thin[y * w + w - 1] = 0.0;
         }
         // Each stage runs its rows in parallel (rows of at least 16 per job); the row functions
-        // are compiled for AVX2 too and chosen at run time.
+        // are compiled for AVX-512 and AVX2 too and chosen at run time.
         const ROWS: usize = 16;
         // horizontal blur
         sc.tmp
