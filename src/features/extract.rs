@@ -784,10 +784,19 @@ fn chip_sums(values: &[f64], keep: Option<&[u8]>, rows: ChipRows, t: [Term; 2]) 
         return lane_sums::<LANES>(values, keep, rows, t).map(lanes_total);
     }
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (detected just above)
-        if let Some(w) = unsafe { wide_sums_avx2(values, keep, rows, t) } {
-            return w.map(fold_wide);
+    {
+        use std::arch::is_x86_feature_detected as has;
+        if has!("avx512f") && has!("avx512dq") {
+            // SAFETY: the CPU has AVX-512 F and DQ (detected just above)
+            if let Some(w) = unsafe { wide_sums_avx512(values, keep, rows, t) } {
+                return w.map(fold_wide);
+            }
+        }
+        if has!("avx2") {
+            // SAFETY: the CPU has AVX2 (detected just above)
+            if let Some(w) = unsafe { wide_sums_avx2(values, keep, rows, t) } {
+                return w.map(fold_wide);
+            }
         }
     }
     wide_sums(values, keep, rows, t).map(fold_wide)
@@ -913,6 +922,94 @@ unsafe fn wide_sums_avx2(
         ([Term::Shifted(s), Term::Dev(m)], None) if s == m => {
             let (sv, dev) = (_mm256_set1_pd(s), dev(m));
             unsafe { run(values, None, rows, |x| [_mm256_sub_pd(x, sv), dev(x)]) }
+        }
+        _ => return None,
+    })
+}
+
+/// [`wide_sums_avx2`] in AVX-512 registers, eight lanes each (three a row): the same
+/// operations on each lane in the same order, so the same values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq")]
+unsafe fn wide_sums_avx512(
+    values: &[f64],
+    keep: Option<&[u8]>,
+    rows: ChipRows,
+    t: [Term; 2],
+) -> Option<[[f64; WIDE]; 2]> {
+    use std::arch::x86_64::*;
+    /// As in [`wide_sums_avx2`]: one pair of terms and one weighting, inlined into each call.
+    #[inline(always)]
+    unsafe fn run(
+        values: &[f64],
+        keep: Option<&[u8]>,
+        rows: ChipRows,
+        term: impl Fn(__m512d) -> [__m512d; 2],
+    ) -> [[f64; WIDE]; 2] {
+        let mut acc = [[_mm512_setzero_pd(); WIDE / 8]; 2];
+        let ChipRows {
+            base, stride, bh, ..
+        } = rows;
+        for y in 0..bh {
+            let s = base + y * stride;
+            let v = &values[s..s + WIDE];
+            match keep {
+                Some(k) => {
+                    let k = &k[s..s + WIDE];
+                    for j in 0..WIDE / 8 {
+                        // SAFETY: `v` and `k` hold WIDE values: lanes 8j..8j+8 are in bounds
+                        // (the eight weight bytes read as one unaligned i64)
+                        let (x, kk) = unsafe {
+                            let k8 = k.as_ptr().add(8 * j).cast::<i64>().read_unaligned();
+                            (
+                                _mm512_loadu_pd(v.as_ptr().add(8 * j)),
+                                _mm512_cvtepi64_pd(_mm512_cvtepu8_epi64(_mm_cvtsi64_si128(k8))),
+                            )
+                        };
+                        for (a, tx) in acc.iter_mut().zip(term(x)) {
+                            a[j] = _mm512_add_pd(a[j], _mm512_mul_pd(tx, kk));
+                        }
+                    }
+                }
+                None => {
+                    for j in 0..WIDE / 8 {
+                        // SAFETY: as above
+                        let x = unsafe { _mm512_loadu_pd(v.as_ptr().add(8 * j)) };
+                        for (a, tx) in acc.iter_mut().zip(term(x)) {
+                            a[j] = _mm512_add_pd(a[j], tx);
+                        }
+                    }
+                }
+            }
+        }
+        let mut out = [[0.0f64; WIDE]; 2];
+        for (o, a) in out.iter_mut().zip(&acc) {
+            for (j, a) in a.iter().enumerate() {
+                // SAFETY: `o` holds WIDE values
+                unsafe { _mm512_storeu_pd(o.as_mut_ptr().add(8 * j), *a) };
+            }
+        }
+        out
+    }
+    let one = _mm512_set1_pd(1.0);
+    let dev = |m: f64| {
+        let m = _mm512_set1_pd(m);
+        move |x| {
+            let d = _mm512_sub_pd(x, m);
+            _mm512_mul_pd(d, d)
+        }
+    };
+    // SAFETY (each call): the caller's CPU has AVX-512 F and DQ
+    Some(match (t, keep) {
+        ([Term::One, Term::Value], _) => unsafe { run(values, keep, rows, |x| [one, x]) },
+        ([Term::Value, Term::One], None) => unsafe { run(values, None, rows, |x| [x, one]) },
+        ([Term::Dev(m), Term::One], Some(_)) => {
+            let dev = dev(m);
+            unsafe { run(values, keep, rows, |x| [dev(x), one]) }
+        }
+        ([Term::Shifted(s), Term::Dev(m)], None) if s == m => {
+            let (sv, dev) = (_mm512_set1_pd(s), dev(m));
+            unsafe { run(values, None, rows, |x| [_mm512_sub_pd(x, sv), dev(x)]) }
         }
         _ => return None,
     })
@@ -1488,6 +1585,24 @@ mod tests {
                     if bw == WIDE {
                         let portable = wide_sums(&values, k, rows, t).map(fold_wide);
                         assert_eq!(got.map(f64::to_bits), portable.map(f64::to_bits), "{t:?}");
+                        // each vector path this CPU has, where it takes the terms
+                        #[cfg(target_arch = "x86_64")]
+                        {
+                            use std::arch::is_x86_feature_detected as has;
+                            let mut vector = Vec::new();
+                            if has!("avx2") {
+                                // SAFETY: the CPU has AVX2
+                                vector.extend(unsafe { wide_sums_avx2(&values, k, rows, t) });
+                            }
+                            if has!("avx512f") && has!("avx512dq") {
+                                // SAFETY: the CPU has AVX-512 F and DQ
+                                vector.extend(unsafe { wide_sums_avx512(&values, k, rows, t) });
+                            }
+                            for w in vector {
+                                let w = w.map(fold_wide).map(f64::to_bits);
+                                assert_eq!(w, portable.map(f64::to_bits), "{t:?}");
+                            }
+                        }
                     }
                 }
             }
