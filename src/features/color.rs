@@ -104,8 +104,8 @@ impl LabLut {
     }
 
     /// L* of a row of packed RGB pixels (`rgb.len() == 3 * out.len()`), as f64; the same
-    /// values as [`LabLut::l`], in blocks of 8 with the cube root taken branch-free (so the
-    /// compiler can vectorise it).
+    /// values as [`LabLut::l`], sixteen or eight pixels at a time on CPUs with AVX-512 or
+    /// AVX2 (chosen at run time), else in portable blocks of eight.
     pub fn l_row(&self, rgb: &[u8], out: &mut [f64]) {
         l_row(&self.tab[1], rgb, out);
     }

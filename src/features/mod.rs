@@ -9,11 +9,9 @@
 //! area plus the window margin. Filters (`filters`) are plain functions on planes, each
 //! checked against a direct window-loop implementation in the tests.
 //!
-//! Cost (thread CPU time, 1 thread, on the shared 2-core box while other builds ran; see
-//! `benches/features.rs`): default five features, 640x480 frame, ground ROI rows 108..480
-//! (390 chips) about 19 ms (was 25 ms), paper crop (208 chips) about 10 ms, whole frame (520
-//! chips) about 27 ms. Entropy alone costs the same for windows 11..33 and about 0.7x that
-//! for 5; the 4 ms target of the project issue is not met.
+//! Cost: see `benches/features.rs` and the README's speed table, which keeps the current
+//! figures (the default five features over a 640x480 frame take a few milliseconds on one
+//! core; the project issue's 4 ms budget for the whole frame is not met yet).
 
 mod chips;
 mod color;
