@@ -466,11 +466,11 @@ impl FeatureExtractor {
             ..
         } = self;
         // the integral images, rolling (`rolling`, one worker): held are the rows the band's
-        // windows reach, plus a group of four being computed
+        // windows reach (each row is computed from the one above, the first of them)
         let lplane = &lab[0][..];
         let rolling = rolling && !stds.is_empty();
         let ry_max = stds.iter().map(|p| p.ry).max().unwrap_or(0);
-        let cap = cs + 2 * ry_max + 1 + 4;
+        let cap = cs + 2 * ry_max + 1;
         let ChipGrid { boxes, features } = grid;
         let Some(rows) = features.as_slice_mut() else {
             return;
