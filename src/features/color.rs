@@ -125,7 +125,7 @@ impl LabLut {
 /// The ways [`l_row`] can run, the fastest first; they give the same values.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum LRowPath {
-    /// [`l_row_avx512`]: AVX-512 F, BW and VBMI
+    /// [`l_row_avx512`]: AVX-512 F, BW and VBMI (and AVX2)
     Avx512,
     /// [`l_row_avx2`]
     Avx2,
@@ -140,7 +140,10 @@ impl LRowPath {
         {
             use std::arch::is_x86_feature_detected as has;
             match self {
-                LRowPath::Avx512 => has!("avx512f") && has!("avx512bw") && has!("avx512vbmi"),
+                LRowPath::Avx512 => {
+                    // AVX2 too: the row's last pixels take the AVX2 path
+                    has!("avx512f") && has!("avx512bw") && has!("avx512vbmi") && has!("avx2")
+                }
                 LRowPath::Avx2 => has!("avx2"),
                 LRowPath::Portable => true,
             }
@@ -369,7 +372,7 @@ unsafe fn l_row_avx512(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
             );
         }
     }
-    // SAFETY: the CPU has AVX-512, so AVX2 too
+    // SAFETY: callers check `LRowPath::Avx512`, which asks for AVX2 too
     unsafe { l_row_avx2(t, &rgb[48 * blocks..], &mut out[16 * blocks..n]) }
 }
 
