@@ -210,6 +210,33 @@ fn l_row_portable(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
     }
 }
 
+/// L* of a register of Y values `$y` (type `$v`), through the intrinsics named: [`fast_cbrt`]
+/// of `max(y, EPSILON)` and the rest of [`lab_f`], step by step, the same IEEE operations in
+/// the same order as the scalar code (so the same values). `$select(y, eps, lin, c)` takes
+/// `c` where `y > eps`, else `lin`. One body for the AVX2 and the AVX-512 rows.
+#[cfg(target_arch = "x86_64")]
+macro_rules! l_of_y {
+    (
+        $y:expr, $v:ty, $set:ident, $max:ident, $add:ident, $sub:ident, $mul:ident,
+        $cvt_i2f:ident, $cast_f2i:ident, $cast_i2f:ident, $sub_i:ident, $set_i:ident,
+        $cvtt:ident, $select:expr
+    ) => {{
+        let y = $y;
+        let tv = $max(y, $set(EPSILON));
+        let third = $mul($cvt_i2f($cast_f2i(tv)), $set(1.0 / 3.0));
+        let mut r = $cast_i2f($sub_i($set_i(0x54a2_1d2a), $cvtt(third)));
+        let cube = |r: $v| $mul($mul(r, r), r);
+        r = $mul($mul(r, $sub($set(4.0), $mul(tv, cube(r)))), $set(1.0 / 3.0));
+        let e = $sub($set(1.0), $mul(tv, cube(r)));
+        let poly = $mul(e, $add($set(1.0 / 3.0), $mul(e, $set(2.0 / 9.0))));
+        r = $add(r, $mul(r, poly));
+        let c = $mul(tv, $mul(r, r));
+        let lin = $add($mul($set(KAPPA), y), $set(DELTA));
+        let f = $select(y, $set(EPSILON), lin, c);
+        $sub($mul($set(116.0), f), $set(16.0))
+    }};
+}
+
 /// [`l_row`] in AVX2 registers, eight pixels at a time: Y by gathers from the table rows `t`,
 /// then [`fast_cbrt`] and the rest of [`lab_f`] written out, the same IEEE operations in the
 /// same order, so the same values. (The compiler vectorised the portable loop four lanes
@@ -220,7 +247,6 @@ unsafe fn l_row_avx2(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
     use std::arch::x86_64::*;
     let n = out.len().min(rgb.len() / 3);
     let blocks = n / 8;
-    let set = _mm256_set1_ps;
     for i in 0..blocks {
         let p = &rgb[24 * i..24 * i + 24];
         // SAFETY: bytes 0..16 and 8..24 of `p` are in bounds
@@ -262,28 +288,22 @@ unsafe fn l_row_avx2(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
             _mm256_add_ps(gather(&t[0], 0), gather(&t[1], 1)),
             gather(&t[2], 2),
         );
-        // fast_cbrt(max(y, EPSILON)), step by step
-        let tv = _mm256_max_ps(y, set(EPSILON));
-        let third = _mm256_mul_ps(_mm256_cvtepi32_ps(_mm256_castps_si256(tv)), set(1.0 / 3.0));
-        let mut r = _mm256_castsi256_ps(_mm256_sub_epi32(
-            _mm256_set1_epi32(0x54a2_1d2a),
-            _mm256_cvttps_epi32(third),
-        ));
-        let cube = |r: __m256| _mm256_mul_ps(_mm256_mul_ps(r, r), r);
-        r = _mm256_mul_ps(
-            _mm256_mul_ps(r, _mm256_sub_ps(set(4.0), _mm256_mul_ps(tv, cube(r)))),
-            set(1.0 / 3.0),
+        let l = l_of_y!(
+            y,
+            __m256,
+            _mm256_set1_ps,
+            _mm256_max_ps,
+            _mm256_add_ps,
+            _mm256_sub_ps,
+            _mm256_mul_ps,
+            _mm256_cvtepi32_ps,
+            _mm256_castps_si256,
+            _mm256_castsi256_ps,
+            _mm256_sub_epi32,
+            _mm256_set1_epi32,
+            _mm256_cvttps_epi32,
+            |y, eps, lin, c| _mm256_blendv_ps(lin, c, _mm256_cmp_ps::<_CMP_GT_OQ>(y, eps))
         );
-        let e = _mm256_sub_ps(set(1.0), _mm256_mul_ps(tv, cube(r)));
-        let poly = _mm256_mul_ps(
-            e,
-            _mm256_add_ps(set(1.0 / 3.0), _mm256_mul_ps(e, set(2.0 / 9.0))),
-        );
-        r = _mm256_add_ps(r, _mm256_mul_ps(r, poly));
-        let c = _mm256_mul_ps(tv, _mm256_mul_ps(r, r));
-        let lin = _mm256_add_ps(_mm256_mul_ps(set(KAPPA), y), set(DELTA));
-        let f = _mm256_blendv_ps(lin, c, _mm256_cmp_ps::<_CMP_GT_OQ>(y, set(EPSILON)));
-        let l = _mm256_sub_ps(_mm256_mul_ps(set(116.0), f), set(16.0));
         let o = &mut out[8 * i..8 * i + 8];
         // SAFETY: `o` holds eight values
         unsafe {
@@ -312,7 +332,6 @@ unsafe fn l_row_avx512(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
     use std::arch::x86_64::*;
     let n = out.len().min(rgb.len() / 3);
     let blocks = n / 16;
-    let set = _mm512_set1_ps;
     // byte 4k of the result takes byte 3k + c of the 48 loaded; the others are zeroed
     let idx = |c: u8| {
         let mut b = [0u8; 64];
@@ -339,27 +358,22 @@ unsafe fn l_row_avx512(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
             _mm512_add_ps(gather(&t[0], i0), gather(&t[1], i1)),
             gather(&t[2], i2),
         );
-        let tv = _mm512_max_ps(y, set(EPSILON));
-        let third = _mm512_mul_ps(_mm512_cvtepi32_ps(_mm512_castps_si512(tv)), set(1.0 / 3.0));
-        let mut r = _mm512_castsi512_ps(_mm512_sub_epi32(
-            _mm512_set1_epi32(0x54a2_1d2a),
-            _mm512_cvttps_epi32(third),
-        ));
-        let cube = |r: __m512| _mm512_mul_ps(_mm512_mul_ps(r, r), r);
-        r = _mm512_mul_ps(
-            _mm512_mul_ps(r, _mm512_sub_ps(set(4.0), _mm512_mul_ps(tv, cube(r)))),
-            set(1.0 / 3.0),
+        let l = l_of_y!(
+            y,
+            __m512,
+            _mm512_set1_ps,
+            _mm512_max_ps,
+            _mm512_add_ps,
+            _mm512_sub_ps,
+            _mm512_mul_ps,
+            _mm512_cvtepi32_ps,
+            _mm512_castps_si512,
+            _mm512_castsi512_ps,
+            _mm512_sub_epi32,
+            _mm512_set1_epi32,
+            _mm512_cvttps_epi32,
+            |y, eps, lin, c| _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(y, eps), lin, c)
         );
-        let e = _mm512_sub_ps(set(1.0), _mm512_mul_ps(tv, cube(r)));
-        let poly = _mm512_mul_ps(
-            e,
-            _mm512_add_ps(set(1.0 / 3.0), _mm512_mul_ps(e, set(2.0 / 9.0))),
-        );
-        r = _mm512_add_ps(r, _mm512_mul_ps(r, poly));
-        let c = _mm512_mul_ps(tv, _mm512_mul_ps(r, r));
-        let lin = _mm512_add_ps(_mm512_mul_ps(set(KAPPA), y), set(DELTA));
-        let f = _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(y, set(EPSILON)), lin, c);
-        let l = _mm512_sub_ps(_mm512_mul_ps(set(116.0), f), set(16.0));
         let o = &mut out[16 * i..16 * i + 16];
         // SAFETY: `o` holds sixteen values
         unsafe {
