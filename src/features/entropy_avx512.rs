@@ -1,9 +1,9 @@
 //! Local entropy on CPUs with AVX-512: the same values as the portable paths of
-//! [`super::filters::local_entropy`], bit for bit. [`local_entropy`] (AVX-512 VBMI) for the
-//! small windows the default features use; [`local_entropy_wide`] (AVX-512 BW, and VBMI and
-//! VBMI2 for its byte-plane lookups) for windows of 128 pixels and more, at most 32 levels,
-//! described at the function. Both can go on from one band of rows to the next with the
-//! column histograms the last band left (`Input::held`).
+//! [`super::filters::local_entropy`], bit for bit. [`local_entropy`] (AVX-512 VBMI and
+//! IFMA) for the small windows the default features use; [`local_entropy_wide`] (AVX-512
+//! BW, and VBMI, VBMI2 and IFMA for its byte-plane lookups) for windows of 128 pixels and
+//! more, at most 32 levels, described at the function. Both can go on from one band of rows
+//! to the next with the column histograms the last band left (`Input::held`).
 //!
 //! Each column keeps its histogram (u8 counts over the window's rows, at most 64 levels) and
 //! the window histogram, one 64-byte register, moves by adding the entering column and
@@ -11,8 +11,9 @@
 //! fixed-point table: its 40-bit entries are split into five byte planes, each looked up for
 //! all 64 bins at once (`vpermi2b`, a 128-entry byte table, so counts must stay below 128:
 //! windows of at most 127 pixels; the one-table `vpermb`, which costs less, when every count
-//! is below 64), byte-summed (`vpsadbw`) and shifted into place. The sum is
-//! the exact integer the portable path keeps incrementally, so `H = log2 n - s / n` is the same
+//! is below 64), byte-summed (`vpsadbw`) and shifted into place (by a 52-bit multiply-add,
+//! `vpmadd52luq`: one operation where a shift and an add took two). The sum is the exact
+//! integer the portable path keeps incrementally, so `H = log2 n - s / n` is the same
 //! f64 operation on the same operands.
 
 use super::filters::{QuantPlane, Rect};
@@ -38,10 +39,11 @@ const PLANES: usize = 5;
 /// The AVX-512 paths.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Path {
-    /// [`local_entropy`]: windows of fewer than 128 pixels, at most 64 levels, AVX-512 VBMI.
+    /// [`local_entropy`]: windows of fewer than 128 pixels, at most 64 levels, AVX-512 VBMI
+    /// and IFMA.
     BytePlanes,
     /// [`local_entropy_wide`]: windows of fewer than 2^16 pixels, at most 32 levels,
-    /// AVX-512 BW (taken for the small windows too on CPUs without VBMI).
+    /// AVX-512 BW (taken for the small windows too on CPUs without VBMI and IFMA).
     Gather,
 }
 
@@ -51,7 +53,8 @@ pub fn path(area: usize, levels: usize) -> Option<Path> {
     {
         use std::arch::is_x86_feature_detected as has;
         let bw = has!("avx512f") && has!("avx512bw");
-        if area < N && levels <= 64 && bw && has!("avx512dq") && has!("avx512vbmi") {
+        let vbmi = has!("avx512dq") && has!("avx512vbmi") && has!("avx512ifma");
+        if area < N && levels <= 64 && bw && vbmi {
             Some(Path::BytePlanes)
         } else if area < 1 << 16 && levels <= 32 && bw {
             Some(Path::Gather)
@@ -117,7 +120,7 @@ pub fn local_entropy(
 /// is gathered from the fixed-point table eight bins at a time (`vpgatherqq`). The same exact
 /// integer sum as the portable column path, so the same bits. The tables must hold every
 /// count of a `(2r+1)^2` window (at most `2^16` entries). With `bytes`, on CPUs with AVX-512
-/// VBMI and VBMI2, a pixel's counts below 128 are summed by byte planes instead (as
+/// VBMI, VBMI2 and IFMA, a pixel's counts below 128 are summed by byte planes instead (as
 /// [`local_entropy`], two pixels a register), and only its larger counts (at most `n / 128`)
 /// are gathered: the same integer. Call only when
 /// [`path`] gives a path (either: this one runs wherever the byte-plane one does). Bands
@@ -138,7 +141,8 @@ pub fn local_entropy_wide(
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::is_x86_feature_detected as has;
-        if bytes && has!("avx512dq") && has!("avx512vbmi") && has!("avx512vbmi2") {
+        let vbmi = has!("avx512dq") && has!("avx512vbmi") && has!("avx512ifma");
+        if bytes && vbmi && has!("avx512vbmi2") {
             // SAFETY: as below, and the CPU has the byte permutes and the word compress
             // (detected just above).
             unsafe { x86::run_wide_bytes(inp, planes, cols, out) }
@@ -318,7 +322,7 @@ mod x86 {
     /// `clogc[c]` for the count `c` in every byte of `counts` (each below 128), summed in
     /// groups of eight bytes: eight u64 lanes, each the table sum of its eight bins. The
     /// table's byte planes `k` are `lo[k]` (entries 0..64) and `hi[k]` (64..128).
-    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi,avx512ifma")]
     #[inline]
     fn table_sums(
         lo: &[__m512i; PLANES],
@@ -338,7 +342,14 @@ mod x86 {
                 _mm512_permutex2var_epi8(lo[k], counts, hi[k])
             };
             let sums = _mm512_sad_epu8(bytes, zero);
-            acc = _mm512_add_epi64(acc, _mm512_sll_epi64(sums, _mm_set_epi64x(0, 8 * k as i64)));
+            // plane k's sums shifted into place and added in one 52-bit multiply-add: one
+            // operation instead of a shift and an add (a lane, eight entries below 2^40, stays
+            // below 2^43, within the multiplier's 52 bits)
+            acc = if k == 0 {
+                sums
+            } else {
+                _mm512_madd52lo_epu64(acc, sums, _mm512_set1_epi64(1 << (8 * k)))
+            };
         }
         acc
     }
@@ -394,7 +405,7 @@ mod x86 {
     }
 
     /// [`super::local_entropy`] with `L`-byte column histograms: 32 (at most 32 levels) or 64.
-    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi,avx512ifma")]
     pub(super) unsafe fn run<const L: usize>(
         inp: Input<'_>,
         planes: &BytePlanes,
@@ -687,7 +698,7 @@ mod x86 {
     /// to bytes (two windows a register, eight windows reduced together), and the table
     /// entries of the few counts of 128 and more (at most `n / 128` bins a window) are added
     /// one by one. The same exact integer sum, so the same bits, with no gathers.
-    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi,avx512vbmi2")]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi,avx512vbmi2,avx512ifma")]
     pub(super) unsafe fn run_wide_bytes(
         inp: Input<'_>,
         planes: &BytePlanes,

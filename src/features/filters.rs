@@ -719,12 +719,12 @@ impl EntropyScratch {
 /// down one row per output row) and the window changes by their difference, O(levels) per
 /// pixel whatever the window size.
 ///
-/// Two AVX-512 paths give the same values bit for bit: on CPUs with AVX-512 VBMI, windows of
-/// at most 127 pixels with at most 64 levels (the defaults: 5x5 and 11x11, 32 levels) sum
-/// the table by byte-plane lookups; larger windows with at most 32 levels (13x13 and up)
-/// keep u16 column histograms, look up their counts below 128 by byte planes (with AVX-512
-/// VBMI and VBMI2) and gather the table entries of the others (all of them with AVX-512 BW
-/// alone).
+/// Two AVX-512 paths give the same values bit for bit: on CPUs with AVX-512 VBMI and IFMA,
+/// windows of at most 127 pixels with at most 64 levels (the defaults: 5x5 and 11x11, 32
+/// levels) sum the table by byte-plane lookups; larger windows with at most 32 levels (13x13
+/// and up) keep u16 column histograms, look up their counts below 128 by byte planes (with
+/// AVX-512 VBMI, VBMI2 and IFMA) and gather the table entries of the others (all of them with
+/// AVX-512 BW alone).
 /// [`local_entropy_portable`] is the path for everything else.
 pub fn local_entropy(
     plane: QuantPlane<'_>,
