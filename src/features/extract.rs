@@ -26,7 +26,7 @@ use super::chips::{chip_grid_into, ChipBox, Roi};
 use super::color::LabLut;
 use super::filters::{
     canny, lane_sum, lanes_total, local_entropy_band, quantize, CannyScratch, EntropyScratch,
-    Integral, MaskDilation, QuantPlane, Rect,
+    Integral, MaskDilation, QuantPlane, Rect, Root,
 };
 use super::params::{ChipStat, FeatureConfig, FeatureImage, FeatureSpec};
 use image::RgbImage;
@@ -571,7 +571,8 @@ impl TileScratch {
         for (k, p) in t.stds.iter().enumerate() {
             let v = &mut self.std_values[k];
             v.resize(area, 0.0);
-            t.ii.std_into(p.rx, p.ry, tile, v);
+            // f32 roots: the chip statistics are f32 (see `Root::F32`)
+            t.ii.std_into(p.rx, p.ry, tile, Root::F32, v);
             // as weights (1 kept, 0 suppressed): the chip sums then vectorise
             let keep = &mut self.keep[k];
             keep.resize(area, 1);

@@ -296,9 +296,10 @@ impl Integral {
     }
 
     /// Local standard deviation (population, divisor n) over windows of half-size `(rx, ry)`
-    /// for every pixel of `rect`, into `out` (`rect.area()` values). Rows run in parallel.
-    /// The integral rows the windows reach must be held (computed, and within the last `cap`).
-    pub fn std_into(&self, rx: usize, ry: usize, rect: Rect, out: &mut [f64]) {
+    /// for every pixel of `rect`, into `out` (`rect.area()` values), its square root taken as
+    /// `root` says. Rows run in parallel. The integral rows the windows reach must be held
+    /// (computed, and within the last `cap`).
+    pub fn std_into(&self, rx: usize, ry: usize, rect: Rect, root: Root, out: &mut [f64]) {
         let (w, h) = (self.w, self.h);
         let ow = rect.width();
         if ow == 0 {
@@ -321,7 +322,7 @@ impl Integral {
                     let t1 = b1[xb] - b1[xa] - a1[xb] + a1[xa];
                     let t2 = b2[xb] - b2[xa] - a2[xb] + a2[xa];
                     let var = (t2 - t1 * t1 * inv_n) * inv_n;
-                    var.max(0.0).sqrt()
+                    root.of(var.max(0.0))
                 };
                 // the clipped border columns (no allocation: a few per row)
                 for x in (rect.x0..lo).chain(hi..rect.x1) {
@@ -335,6 +336,7 @@ impl Integral {
                         [&a1[m..m + n], &a1[p..p + n], &b1[m..m + n], &b1[p..p + n]],
                         [&a2[m..m + n], &a2[p..p + n], &b2[m..m + n], &b2[p..p + n]],
                         inv_nx_in * inv_ny,
+                        root == Root::F32,
                         &mut orow[lo - rect.x0..hi - rect.x0],
                     );
                 }
@@ -342,12 +344,38 @@ impl Integral {
     }
 }
 
+/// How [`Integral::std_into`] takes the square root of each window's variance (an f64 from
+/// the f64 integral images either way).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Root {
+    /// The correctly rounded f64 square root (the filter, tested to 1e-9 against brute force).
+    F64,
+    /// The f32 square root of the variance rounded to f32, widened back: within 2^-23 of the
+    /// f64 root, relative (tested). For the chip statistics, which are f32 (whose own rounding
+    /// is 2^-24): the f32 roots go several times as fast, and the square roots bounded the
+    /// std images' cost.
+    F32,
+}
+
+impl Root {
+    #[inline(always)]
+    fn of(self, var: f64) -> f64 {
+        match self {
+            Root::F64 => var.sqrt(),
+            Root::F32 => f64::from((var as f32).sqrt()),
+        }
+    }
+}
+
 /// The std of windows whose corners in the two integral images are `s1 = [top-left,
 /// top-right, bottom-left, bottom-right]` (and `s2` likewise), `inv_n` one over the window's
-/// pixel count; compiled for AVX2 too, chosen at run time (the same operations, so the same
-/// values).
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
-fn std_interior(s1: [&[f64]; 4], s2: [&[f64]; 4], inv_n: f64, out: &mut [f64]) {
+/// pixel count, by f32 square roots if `single` ([`Root::F32`]); compiled for AVX-512 and
+/// AVX2 too, chosen at run time (the same operations, so the same values).
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
+    "x86_64+avx2+fma"
+))]
+fn std_interior(s1: [&[f64]; 4], s2: [&[f64]; 4], inv_n: f64, single: bool, out: &mut [f64]) {
     let it = s1[3]
         .iter()
         .zip(s1[2])
@@ -358,7 +386,12 @@ fn std_interior(s1: [&[f64]; 4], s2: [&[f64]; 4], inv_n: f64, out: &mut [f64]) {
         let t1 = b1b - b1a - a1b + a1a;
         let t2 = b2b - b2a - a2b + a2a;
         let var = (t2 - t1 * t1 * inv_n) * inv_n;
-        *o = var.max(0.0).sqrt();
+        // (the branch is taken out of the loop by the compiler: one loop for each root)
+        *o = if single {
+            f64::from((var.max(0.0) as f32).sqrt())
+        } else {
+            var.max(0.0).sqrt()
+        };
     }
 }
 
@@ -1452,7 +1485,7 @@ mod tests {
                 random_rect(&mut rng, w, h)
             };
             let mut out = vec![0.0; rect.area()];
-            ii.std_into(rx, ry, rect, &mut out);
+            ii.std_into(rx, ry, rect, Root::F64, &mut out);
             for y in rect.y0..rect.y1 {
                 for x in rect.x0..rect.x1 {
                     let want = brute_std(&p, w, h, rx, ry, x, y);
@@ -1462,6 +1495,45 @@ mod tests {
                         "w{w} h{h} r({rx},{ry}) at ({x},{y}): {got} vs {want}"
                     );
                 }
+            }
+        }
+    }
+
+    /// The f32 roots are the f64 roots to within 2^-23 relative (and zero where they are),
+    /// borders and interior, on windows of every shape.
+    #[test]
+    fn local_std_f32_roots_within_2_pow_23_of_f64() {
+        let mut rng = Xoshiro256Plus::seed_from_u64(17);
+        let mut ii = Integral::new();
+        for trial in 0..40 {
+            let w = rng.gen_range(1..90);
+            let h = rng.gen_range(1..40);
+            // flat patches too, whose variance is 0 (or rounds below it)
+            let p: Vec<f64> = (0..w * h)
+                .map(|i| {
+                    if (i / 7) % 3 == 0 {
+                        42.0
+                    } else {
+                        rng.gen_range(0.0..100.0)
+                    }
+                })
+                .collect();
+            ii.build(&p, w, h);
+            let (rx, ry) = (rng.gen_range(0..12), rng.gen_range(0..12));
+            let rect = if trial % 2 == 0 {
+                Rect::full(w, h)
+            } else {
+                random_rect(&mut rng, w, h)
+            };
+            let mut exact = vec![0.0; rect.area()];
+            let mut single = vec![0.0; rect.area()];
+            ii.std_into(rx, ry, rect, Root::F64, &mut exact);
+            ii.std_into(rx, ry, rect, Root::F32, &mut single);
+            for (i, (&e, &s)) in exact.iter().zip(&single).enumerate() {
+                assert!(
+                    (s - e).abs() <= e * f64::powi(2.0, -23),
+                    "w{w} h{h} r({rx},{ry}) pixel {i}: {s} vs {e}"
+                );
             }
         }
     }
