@@ -102,8 +102,9 @@ fn cpu_table() {
         .unwrap_or(30);
     let f = frame(640, 480);
     if let Ok(names) = std::env::var("TERRAMEM_BENCH_PROFILE") {
-        // for a profiler: only `names` (comma-separated features) over the ground band, of a
-        // 640x480 frame or of `TERRAMEM_BENCH_SIZE` (such as 1280x720)
+        // for a profiler: only `names` (comma-separated features) over the ground band, or
+        // the whole frame with `TERRAMEM_BENCH_ROI=full`, of a 640x480 frame or of
+        // `TERRAMEM_BENCH_SIZE` (such as 1280x720)
         let names: Vec<&str> = names.split(',').collect();
         let (w, h) = std::env::var("TERRAMEM_BENCH_SIZE")
             .ok()
@@ -115,10 +116,16 @@ fn cpu_table() {
         let f = frame(w, h);
         let mut fx =
             FeatureExtractor::new(FeatureParams::new().feature_names(&names).check().unwrap());
+        let full = std::env::var("TERRAMEM_BENCH_ROI").is_ok_and(|r| r == "full");
+        let (roi, region) = if full {
+            (Roi::full(w, h), "the whole frame")
+        } else {
+            (ground_roi(w, h), "the ground band")
+        };
         let ms = cpu_ms(&p1, n, || {
-            fx.extract(&f, ground_roi(w, h)).unwrap();
+            fx.extract(&f, roi).unwrap();
         });
-        println!("  {names:?} over the ground band of {w}x{h}: {ms:.2} ms");
+        println!("  {names:?} over {region} of {w}x{h}: {ms:.2} ms");
         return;
     }
     println!("thread CPU ms per frame, 1 thread, mean of {n}:");

@@ -17,7 +17,9 @@
 //! operations in the same order (Rust never fuses a multiply and an add by itself), so they
 //! give the same values. Because windows are clipped to the frame (not to the ROI) and the
 //! work rectangle holds every pixel a chip pixel's window reaches, the texture values equal
-//! those of the filter run on the whole frame. The one exception is Canny
+//! those of the filter run on the whole frame, with two exceptions. The std images' square
+//! roots are taken in f32 (of the f64 variances, within 2^-23 of the f64 roots; see
+//! [`super::filters::Root`]): the chip statistics are f32. And Canny
 //! ([`super::filters::canny`], a buffer-reusing copy of imageproc's): it runs on the work
 //! rectangle, so a weak edge whose hysteresis link to a strong edge lies outside it is lost.
 //! `bright` and `grad` are computed on the whole frame (equalisation is a whole-frame step).
