@@ -1087,10 +1087,15 @@ fn hysteresis(w: usize, h: usize, class: &[u8], stack: &mut Vec<usize>, out: &mu
     let joins = |i: usize| class[i] & 1 != 0;
     stack.clear();
     for y in 1..h - 1 {
-        // runs of 16 pixels that hold no seed are skipped (checked branch-free)
+        // runs of 16 pixels that hold no seed are skipped (the 16 classes read as one u128)
         for x0 in (1..w - 1).step_by(16) {
             let x1 = (x0 + 16).min(w - 1);
-            if class[y * w + x0..y * w + x1].iter().fold(0, |a, &c| a | c) & 2 == 0 {
+            let run = &class[y * w + x0..y * w + x1];
+            let any_seed = match <[u8; 16]>::try_from(run) {
+                Ok(b) => u128::from_ne_bytes(b) & u128::from_ne_bytes([2; 16]) != 0,
+                Err(_) => run.iter().any(|&c| c & 2 != 0),
+            };
+            if !any_seed {
                 continue;
             }
             for x in x0..x1 {
