@@ -7,6 +7,9 @@
 //! `TERRAMEM_BENCH_QUICK=1` for shorter measurement. The thread-CPU table printed first is the
 //! mean of `TERRAMEM_BENCH_N` runs (default 30), or with `TERRAMEM_BENCH_STAT=min` the least
 //! wall time of single runs on one thread, which interference on a shared machine cannot lower.
+//! `TERRAMEM_BENCH_PROFILE=L_mean,std5_mean,...` times only those features (over the ground
+//! band, or the whole frame with `TERRAMEM_BENCH_ROI=full`, on `TERRAMEM_BENCH_THREADS`
+//! workers), for a profiler or an interleaved comparison of two builds.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use image::RgbImage;
@@ -102,9 +105,9 @@ fn cpu_table() {
         .unwrap_or(30);
     let f = frame(640, 480);
     if let Ok(names) = std::env::var("TERRAMEM_BENCH_PROFILE") {
-        // for a profiler: only `names` (comma-separated features) over the ground band, or
-        // the whole frame with `TERRAMEM_BENCH_ROI=full`, of a 640x480 frame or of
-        // `TERRAMEM_BENCH_SIZE` (such as 1280x720)
+        // for a profiler or an A/B run: only `names` (comma-separated features) over the
+        // ground band, or the whole frame with `TERRAMEM_BENCH_ROI=full`, of a 640x480 frame
+        // or of `TERRAMEM_BENCH_SIZE` (such as 1280x720)
         let names: Vec<&str> = names.split(',').collect();
         let (w, h) = std::env::var("TERRAMEM_BENCH_SIZE")
             .ok()
@@ -122,10 +125,16 @@ fn cpu_table() {
         } else {
             (ground_roi(w, h), "the ground band")
         };
-        let ms = cpu_ms(&p1, n, || {
+        // `TERRAMEM_BENCH_THREADS` workers (1 unless set): with more, give
+        // `TERRAMEM_BENCH_STAT=min`, since the thread CPU time would count one worker only
+        let threads = std::env::var("TERRAMEM_BENCH_THREADS")
+            .ok()
+            .and_then(|t| t.parse().ok())
+            .unwrap_or(1);
+        let ms = cpu_ms(&pool(threads), n, || {
             fx.extract(&f, roi).unwrap();
         });
-        println!("  {names:?} over {region} of {w}x{h}: {ms:.2} ms");
+        println!("  {names:?} over {region} of {w}x{h}, {threads} thread(s): {ms:.2} ms");
         return;
     }
     println!("thread CPU ms per frame, 1 thread, mean of {n}:");
