@@ -336,7 +336,7 @@ impl Integral {
                         [&a1[m..m + n], &a1[p..p + n], &b1[m..m + n], &b1[p..p + n]],
                         [&a2[m..m + n], &a2[p..p + n], &b2[m..m + n], &b2[p..p + n]],
                         inv_nx_in * inv_ny,
-                        root == Root::F32,
+                        root,
                         &mut orow[lo - rect.x0..hi - rect.x0],
                     );
                 }
@@ -369,13 +369,13 @@ impl Root {
 
 /// The std of windows whose corners in the two integral images are `s1 = [top-left,
 /// top-right, bottom-left, bottom-right]` (and `s2` likewise), `inv_n` one over the window's
-/// pixel count, by f32 square roots if `single` ([`Root::F32`]); compiled for AVX-512 and
-/// AVX2 too, chosen at run time (the same operations, so the same values).
+/// pixel count, the square roots taken as `root` says; compiled for AVX-512 and AVX2 too,
+/// chosen at run time (the same operations, so the same values).
 #[multiversion::multiversion(targets(
     "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
     "x86_64+avx2+fma"
 ))]
-fn std_interior(s1: [&[f64]; 4], s2: [&[f64]; 4], inv_n: f64, single: bool, out: &mut [f64]) {
+fn std_interior(s1: [&[f64]; 4], s2: [&[f64]; 4], inv_n: f64, root: Root, out: &mut [f64]) {
     let it = s1[3]
         .iter()
         .zip(s1[2])
@@ -386,12 +386,8 @@ fn std_interior(s1: [&[f64]; 4], s2: [&[f64]; 4], inv_n: f64, single: bool, out:
         let t1 = b1b - b1a - a1b + a1a;
         let t2 = b2b - b2a - a2b + a2a;
         let var = (t2 - t1 * t1 * inv_n) * inv_n;
-        // (the branch is taken out of the loop by the compiler: one loop for each root)
-        *o = if single {
-            f64::from((var.max(0.0) as f32).sqrt())
-        } else {
-            var.max(0.0).sqrt()
-        };
+        // (the choice of root is taken out of the loop by the compiler: a loop for each)
+        *o = root.of(var.max(0.0));
     }
 }
 
