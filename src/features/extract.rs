@@ -137,10 +137,59 @@ pub struct FeatureExtractor {
     band_scratch: Vec<BandScratch>,
     /// the widest tile of a band, in pixels ([`TILE_PX`]; tests change it)
     tile_px: usize,
+    /// The configuration asked for, when it divides some feature by L* (`config` is then its
+    /// [`FeatureConfig::base_config`], which the planes and statistics are computed for).
+    per_l: Option<PerL>,
+}
+
+/// The `/L` features: the configuration asked for, each feature's column in the base grid,
+/// the column of L_mean there, and the grid handed out.
+#[derive(Debug)]
+struct PerL {
+    config: FeatureConfig,
+    cols: Vec<usize>,
+    l_col: usize,
+    grid: ChipGrid,
+}
+
+impl PerL {
+    /// The features asked for, from the base grid's columns.
+    fn fill(&mut self, base: &ChipGrid) {
+        let n = base.boxes.len();
+        self.grid.boxes.clone_from(&base.boxes);
+        let nf = self.config.n_features();
+        if self.grid.features.dim() != (n, nf) {
+            self.grid.features = Array2::zeros((n, nf));
+        }
+        let specs = self.config.specs();
+        for (mut out, row) in self
+            .grid
+            .features
+            .rows_mut()
+            .into_iter()
+            .zip(base.features.rows())
+        {
+            let l = row[self.l_col].max(1.0);
+            for ((o, &c), spec) in out.iter_mut().zip(&self.cols).zip(specs) {
+                *o = if spec.per_l { row[c] / l } else { row[c] };
+            }
+        }
+    }
 }
 
 impl FeatureExtractor {
     pub fn new(config: FeatureConfig) -> Self {
+        if config.has_per_l() {
+            let (base, cols, l_col) = config.base_config();
+            let mut fx = Self::new(base);
+            fx.per_l = Some(PerL {
+                config,
+                cols,
+                l_col,
+                grid: ChipGrid::default(),
+            });
+            return fx;
+        }
         let mut simple: Vec<SimplePlane> = Vec::new();
         let mut stds: Vec<StdPlane> = Vec::new();
         let mut ents: Vec<EntPlane> = Vec::new();
@@ -219,17 +268,31 @@ impl FeatureExtractor {
             band_scratch: Vec::new(),
             tile_px: TILE_PX,
             config,
+            per_l: None,
         }
     }
 
+    /// The configuration asked for.
     pub fn config(&self) -> &FeatureConfig {
-        &self.config
+        self.per_l.as_ref().map_or(&self.config, |p| &p.config)
     }
 
     /// Chips of `roi` (see [`super::chip_grid`]) and their feature vectors, in the order of
     /// `config().feature_names()`. Errors if the ROI does not fit in the frame. An ROI smaller
     /// than one chip gives an empty grid.
     pub fn extract(&mut self, frame: &RgbImage, roi: Roi) -> Result<&ChipGrid, FeatureError> {
+        self.extract_base(frame, roi)?;
+        Ok(match &mut self.per_l {
+            Some(p) => {
+                p.fill(&self.grid);
+                &p.grid
+            }
+            None => &self.grid,
+        })
+    }
+
+    /// The features of [`Self::config`] before any `/L` division, into `self.grid`.
+    fn extract_base(&mut self, frame: &RgbImage, roi: Roi) -> Result<(), FeatureError> {
         let (fw, fh) = frame.dimensions();
         if !roi.fits(fw, fh) {
             return Err(FeatureError::RoiOutOfFrame {
@@ -246,7 +309,7 @@ impl FeatureExtractor {
             self.grid.features = Array2::zeros((n_chips, nf));
         }
         if n_chips == 0 {
-            return Ok(&self.grid);
+            return Ok(());
         }
         let (fw, fh) = (fw as usize, fh as usize);
         // chips' area in frame coordinates
@@ -311,7 +374,7 @@ impl FeatureExtractor {
         }
         self.two_stage_planes(frame, c);
         self.bands(c, cw, (ww, wh), nx as usize, (rolling, centre));
-        Ok(&self.grid)
+        Ok(())
     }
 
     /// L*, a*, b* (as needed) over the work rectangle `wr` of the frame, and from L*, row by
@@ -1047,13 +1110,18 @@ fn stat(v: &mut [f64], s: ChipStat) -> f64 {
 /// Smallest std used by [`Normalization`] (a constant feature would otherwise divide by 0).
 pub const STD_FLOOR: f32 = 1e-6;
 
-/// z-score normalisation: `(x - mean) / std`, per feature.
+/// Weighted z-score normalisation: `weight · (x − mean) / std`, per feature. The weights set
+/// how much each feature counts in the distances between chips (1 for all unless a feature
+/// selection chose others).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Normalization {
     /// `(n_features,)`
     pub mean: Vec<f32>,
     /// `(n_features,)`, population std, at least [`STD_FLOOR`].
     pub std: Vec<f32>,
+    /// `(n_features,)`, or empty for all 1.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub weight: Vec<f32>,
 }
 
 impl Normalization {
@@ -1071,13 +1139,31 @@ impl Normalization {
                 std[k] = (var.sqrt() as f32).max(STD_FLOOR);
             }
         }
-        Normalization { mean, std }
+        Normalization {
+            mean,
+            std,
+            weight: Vec::new(),
+        }
+    }
+
+    /// The same normalisation with feature weights `(n_features,)`.
+    pub fn with_weights(mut self, weight: Vec<f32>) -> Self {
+        self.weight = weight;
+        self
+    }
+
+    /// The weight of feature `k` (1 without weights).
+    pub fn weight_of(&self, k: usize) -> f32 {
+        self.weight.get(k).copied().unwrap_or(1.0)
     }
 
     /// Normalises `features` `(n_samples, n_features)` in place.
     pub fn apply(&self, mut features: ArrayViewMut2<f32>) -> Result<(), FeatureError> {
         let nf = features.ncols();
-        if nf != self.mean.len() || nf != self.std.len() {
+        if nf != self.mean.len()
+            || nf != self.std.len()
+            || !(self.weight.is_empty() || self.weight.len() == nf)
+        {
             return Err(FeatureError::ShapeMismatch {
                 expected: self.mean.len(),
                 got: nf,
@@ -1085,7 +1171,7 @@ impl Normalization {
         }
         for mut row in features.axis_iter_mut(Axis(0)) {
             for (k, v) in row.iter_mut().enumerate() {
-                *v = (*v - self.mean[k]) / self.std[k];
+                *v = (*v - self.mean[k]) / self.std[k] * self.weight_of(k);
             }
         }
         Ok(())
@@ -1485,7 +1571,8 @@ mod tests {
             empty,
             Normalization {
                 mean: vec![0.0; 2],
-                std: vec![1.0; 2]
+                std: vec![1.0; 2],
+                weight: Vec::new()
             }
         );
     }

@@ -24,6 +24,6 @@ pub use chips::{chip_grid, chip_image, ChipBox, Roi};
 pub use color::LabLut;
 pub use extract::{ChipGrid, FeatureError, FeatureExtractor, Normalization, STD_FLOOR};
 pub use params::{
-    ChipStat, FeatureConfig, FeatureImage, FeatureParams, FeatureParamsError, FeatureSpec,
-    DEFAULT_FEATURES, MAX_WINDOW, VALID_PATTERNS,
+    expand_presets, ChipStat, FeatureConfig, FeatureImage, FeatureParams, FeatureParamsError,
+    FeatureSpec, DEFAULT_FEATURES, MAX_WINDOW, PAPER_FEATURES, PRESETS, VALID_PATTERNS,
 };

@@ -5,17 +5,40 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-/// The paper's five features (Karlson & Witus, section II.B).
+/// The paper's five features (Karlson & Witus, section II.B): the `paper` preset.
+pub const PAPER_FEATURES: [&str; 5] =
+    ["L_mean", "std5_mean", "std11_mean", "ent5_std", "ent11_std"];
+
+/// The default features (see the README's results for how they were chosen).
 pub const DEFAULT_FEATURES: [&str; 5] =
     ["L_mean", "std5_mean", "std11_mean", "ent5_std", "ent11_std"];
+
+/// Named feature sets, for `--features NAME`.
+pub const PRESETS: [(&str, &[&str]); 2] =
+    [("paper", &PAPER_FEATURES), ("default", &DEFAULT_FEATURES)];
+
+/// The feature names a list stands for: each entry is a feature name or a preset
+/// ([`PRESETS`]), expanded in place.
+pub fn expand_presets<S: AsRef<str>>(names: &[S]) -> Vec<String> {
+    let mut out = Vec::new();
+    for n in names {
+        let n = n.as_ref().trim();
+        match PRESETS.iter().find(|(p, _)| *p == n) {
+            Some((_, list)) => out.extend(list.iter().map(|s| s.to_string())),
+            None => out.push(n.to_string()),
+        }
+    }
+    out
+}
 
 /// Largest window size accepted in a feature name.
 pub const MAX_WINDOW: u32 = 255;
 
 /// The valid name patterns, for error messages.
-pub const VALID_PATTERNS: &str = "<image>_<stat> with <stat> one of mean|std|median and <image> one of \
+pub const VALID_PATTERNS: &str = "<image>_<stat>[/L] with <stat> one of mean|std|median and <image> one of \
 L | a | b (CIE L*a*b*), std<N> (NxN std of L*), stdh<N> (Nx1), stdv<N> (1xN), ent<N> (NxN entropy of L*), \
-bright (equalised blurred grey), grad (Sobel magnitude); N odd, 3..=255";
+bright (equalised blurred grey), grad (Sobel magnitude); N odd, 3..=255; a trailing /L divides the value \
+by the chip's mean L* (brightness-invariant, e.g. a_mean/L); or a preset: paper, default";
 
 /// A per-pixel feature image.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -47,21 +70,52 @@ pub enum ChipStat {
     Median,
 }
 
-/// One entry of the feature vector: a statistic of an image.
+/// One entry of the feature vector: a statistic of an image, optionally divided by the chip's
+/// mean L*.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct FeatureSpec {
     pub image: FeatureImage,
     pub stat: ChipStat,
+    /// Divided by the chip's mean L* (floored at 1): name suffix `/L`. A change of exposure
+    /// or light level scales L*, a* and b* and the L* textures roughly alike, so the ratio
+    /// stays put where the value itself moves.
+    pub per_l: bool,
 }
 
+/// The chip's mean L*, by which `/L` features are divided.
+pub const L_MEAN: FeatureSpec = FeatureSpec {
+    image: FeatureImage::L,
+    stat: ChipStat::Mean,
+    per_l: false,
+};
+
 impl FeatureSpec {
-    /// Parses `<image>_<stat>`, e.g. `L_mean`, `std17_std`, `stdh11_mean`, `ent5_median`.
+    /// A statistic of an image, not divided by L*.
+    pub const fn new(image: FeatureImage, stat: ChipStat) -> Self {
+        FeatureSpec {
+            image,
+            stat,
+            per_l: false,
+        }
+    }
+
+    /// The same statistic without the `/L` division.
+    pub const fn base(self) -> Self {
+        Self::new(self.image, self.stat)
+    }
+
+    /// Parses `<image>_<stat>[/L]`, e.g. `L_mean`, `std17_std`, `stdh11_mean`, `ent5_median`,
+    /// `a_mean/L`.
     pub fn parse(name: &str) -> Result<Self, FeatureParamsError> {
         let unknown = || FeatureParamsError::UnknownFeature {
             name: name.to_string(),
             valid: VALID_PATTERNS,
         };
-        let (img, stat) = name.rsplit_once('_').ok_or_else(unknown)?;
+        let (base, per_l) = match name.strip_suffix("/L") {
+            Some(b) => (b, true),
+            None => (name, false),
+        };
+        let (img, stat) = base.rsplit_once('_').ok_or_else(unknown)?;
         let stat = match stat {
             "mean" => ChipStat::Mean,
             "std" => ChipStat::Std,
@@ -109,7 +163,11 @@ impl FeatureSpec {
                 }
             }
         };
-        Ok(FeatureSpec { image, stat })
+        if per_l && image == FeatureImage::L && stat == ChipStat::Mean {
+            // L_mean/L is 1 everywhere
+            return Err(unknown());
+        }
+        Ok(FeatureSpec { image, stat, per_l })
     }
 }
 
@@ -178,8 +236,9 @@ impl FeatureParams {
         self.chip_size = px;
         self
     }
+    /// The features, by name or preset (`paper`, `default`; see [`expand_presets`]).
     pub fn feature_names<S: AsRef<str>>(mut self, names: &[S]) -> Self {
-        self.feature_names = names.iter().map(|s| s.as_ref().to_string()).collect();
+        self.feature_names = expand_presets(names);
         self
     }
     pub fn entropy_levels(mut self, levels: u32) -> Self {
@@ -283,6 +342,35 @@ impl FeatureConfig {
     pub fn specs(&self) -> &[FeatureSpec] {
         &self.specs
     }
+    /// Whether some feature is divided by the chip's mean L*.
+    pub fn has_per_l(&self) -> bool {
+        self.specs.iter().any(|s| s.per_l)
+    }
+    /// The features computed before the `/L` divisions: every feature's [`FeatureSpec::base`]
+    /// once, plus `L_mean` when some feature is divided by it, with this config's other
+    /// settings. Also, for each feature, its column there, and the column of `L_mean`.
+    pub fn base_config(&self) -> (FeatureConfig, Vec<usize>, usize) {
+        let mut specs: Vec<FeatureSpec> = Vec::new();
+        let mut names: Vec<String> = Vec::new();
+        let mut col = |spec: FeatureSpec, name: &str| match specs.iter().position(|s| *s == spec) {
+            Some(i) => i,
+            None => {
+                specs.push(spec);
+                names.push(name.to_string());
+                specs.len() - 1
+            }
+        };
+        let cols: Vec<usize> = self
+            .specs
+            .iter()
+            .zip(&self.params.feature_names)
+            .map(|(s, n)| col(s.base(), n.strip_suffix("/L").unwrap_or(n)))
+            .collect();
+        let l_col = col(L_MEAN, "L_mean");
+        let mut params = self.params.clone();
+        params.feature_names = names;
+        (FeatureConfig { params, specs }, cols, l_col)
+    }
     pub fn n_features(&self) -> usize {
         self.specs.len()
     }
@@ -318,17 +406,11 @@ mod tests {
         assert_eq!(c.n_features(), 5);
         assert_eq!(
             c.specs()[1],
-            FeatureSpec {
-                image: FeatureImage::Std { wx: 5, wy: 5 },
-                stat: ChipStat::Mean
-            }
+            FeatureSpec::new(FeatureImage::Std { wx: 5, wy: 5 }, ChipStat::Mean)
         );
         assert_eq!(
             c.specs()[4],
-            FeatureSpec {
-                image: FeatureImage::Entropy { w: 11 },
-                stat: ChipStat::Std
-            }
+            FeatureSpec::new(FeatureImage::Entropy { w: 11 }, ChipStat::Std)
         );
     }
 
@@ -365,10 +447,62 @@ mod tests {
         for (name, image, stat) in cases {
             assert_eq!(
                 FeatureSpec::parse(name).unwrap(),
-                FeatureSpec { image, stat },
+                FeatureSpec::new(image, stat),
                 "{name}"
             );
+            let rel = FeatureSpec::parse(&format!("{name}/L"));
+            if name == "L_mean" {
+                assert!(rel.is_err(), "L_mean/L is constant");
+            } else {
+                assert_eq!(
+                    rel.unwrap(),
+                    FeatureSpec {
+                        image,
+                        stat,
+                        per_l: true
+                    },
+                    "{name}/L"
+                );
+            }
         }
+    }
+
+    #[test]
+    fn per_l_features_share_their_base_and_l_mean() {
+        let c = FeatureParams::new()
+            .feature_names(&["a_mean/L", "std3_mean", "std3_mean/L"])
+            .check()
+            .unwrap();
+        assert!(c.has_per_l());
+        let (base, cols, l) = c.base_config();
+        assert_eq!(base.feature_names(), ["a_mean", "std3_mean", "L_mean"]);
+        assert!(!base.has_per_l());
+        assert_eq!(cols, [0, 1, 1]);
+        assert_eq!(l, 2);
+        // L_mean asked for itself is shared
+        let c = FeatureParams::new()
+            .feature_names(&["L_mean", "b_std/L"])
+            .check()
+            .unwrap();
+        let (base, cols, l) = c.base_config();
+        assert_eq!(base.feature_names(), ["L_mean", "b_std"]);
+        assert_eq!((cols, l), (vec![0, 1], 0));
+    }
+
+    #[test]
+    fn presets_expand_in_place() {
+        let c = FeatureParams::new()
+            .feature_names(&["paper", "a_mean"])
+            .check()
+            .unwrap();
+        let mut want: Vec<String> = PAPER_FEATURES.iter().map(|s| s.to_string()).collect();
+        want.push("a_mean".into());
+        assert_eq!(c.feature_names(), want);
+        let d = FeatureParams::new()
+            .feature_names(&["default"])
+            .check()
+            .unwrap();
+        assert_eq!(d, FeatureConfig::default());
     }
 
     #[test]
