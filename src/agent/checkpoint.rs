@@ -203,6 +203,7 @@ mod tests {
                 n
             ],
             sources: vec![ChipSource::default(); n],
+            truth: Vec::new(),
         };
         ExemplarBank::build(&training, &BankParams::new(2), BankMeta::default()).unwrap()
     }

@@ -18,11 +18,28 @@ use ndarray::{Array2, ArrayView1, ArrayView2};
 use rand::RngCore;
 use rand_xoshiro::Xoshiro256Plus;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use thiserror::Error;
 
+use crate::vti::relative_error;
 use fcm::{lane_dot, memberships_from_d2, sq_dist, FcmError, FcmParams};
 use levels::{LevelTables, TreeModel};
 pub use store::BANK_FORMAT_VERSION;
+
+/// Which model gives the VTI values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Learner {
+    /// Fuzzy c-means exemplars (the paper's method).
+    #[default]
+    Fcm,
+    /// A decision tree over the chip features predicting VTI levels.
+    Tree,
+}
+
+/// Label values kept per exemplar and VTI (the most recent), from which its tag's robust value
+/// is the median.
+pub const TAG_SAMPLES: usize = 64;
 
 /// The VTI labels of one chip; `None` where nothing was measured.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -58,6 +75,9 @@ pub struct TrainingSet {
     pub labels: Vec<ChipLabels>,
     /// `(n_chips,)`
     pub sources: Vec<ChipSource>,
+    /// `(n_chips,)` or empty: each chip's ground-truth class where one is known (the
+    /// simulator's terrain kind), kept per exemplar as a histogram for diagnosis.
+    pub truth: Vec<Option<String>>,
 }
 
 impl TrainingSet {
@@ -71,8 +91,30 @@ impl TrainingSet {
         self.len() == 0
     }
 
+    /// The chips at `idx`, in that order.
+    pub fn subset(&self, idx: &[usize]) -> TrainingSet {
+        TrainingSet {
+            features: self.features.select(ndarray::Axis(0), idx),
+            chips: idx.iter().map(|&i| self.chips[i].clone()).collect(),
+            labels: idx.iter().map(|&i| self.labels[i]).collect(),
+            sources: idx.iter().map(|&i| self.sources[i].clone()).collect(),
+            truth: if self.truth.is_empty() {
+                Vec::new()
+            } else {
+                idx.iter().map(|&i| self.truth[i].clone()).collect()
+            },
+        }
+    }
+
     fn validate(&self) -> Result<(), BankError> {
         let n = self.features.nrows();
+        if !self.truth.is_empty() && self.truth.len() != n {
+            return Err(BankError::TrainingSetShape {
+                what: "truth classes",
+                got: self.truth.len(),
+                expected: n,
+            });
+        }
         for (what, got) in [
             ("chips", self.chips.len()),
             ("labels", self.labels.len()),
@@ -93,6 +135,12 @@ impl TrainingSet {
 /// Summary statistics of one VTI value over the chips of an exemplar.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Tag {
+    /// The value predicted: the (weighted) median of the chips' values, or of the most recent
+    /// [`TAG_SAMPLES`] once learning online. The contract's error is relative, so for a
+    /// cluster whose chips mix two grounds the median (one of them) scores better than the
+    /// mean (between both); it is also what a bank of mixed clusters needs to stay robust
+    /// against outlying labels.
+    pub value: f64,
     /// Mean value.
     pub mean: f64,
     /// Standard deviation (population, i.e. divided by the total weight).
@@ -123,10 +171,50 @@ pub struct Exemplar {
     pub resistance: Option<Tag>,
     pub roughness: Option<Tag>,
     pub friction: Option<Tag>,
+    /// Label values behind each tag (resistance, roughness, friction), oldest first, at most
+    /// [`TAG_SAMPLES`]: after a build, quantiles of the assigned chips' values; online, the
+    /// most recent values learnt.
+    pub recent: [Vec<f32>; 3],
     /// Where the exemplar chip itself came from.
     pub source: ChipSource,
     /// Number of chips assigned to this exemplar (by highest membership).
     pub n_chips: u64,
+    /// A chip farther than this from the exemplar (normalised feature units) is not known by
+    /// it: the `unknown_percentile` of its own chips' distances, at least the bank's
+    /// threshold for exemplars with few chips.
+    pub radius: f32,
+    /// Ground-truth classes of the chips assigned to it, where the training chips had them.
+    pub truth: BTreeMap<String, u64>,
+}
+
+impl Exemplar {
+    /// The tags in the contract's order.
+    pub fn tags(&self) -> [Option<Tag>; 3] {
+        [self.resistance, self.roughness, self.friction]
+    }
+
+    /// The truth class most of its chips had, if any.
+    pub fn majority_truth(&self) -> Option<&str> {
+        self.truth
+            .iter()
+            .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0)))
+            .map(|(k, _)| k.as_str())
+    }
+
+    /// Spread of its tags: the mean over its tags of `spread / |mean|`.
+    fn dispersion(&self) -> f64 {
+        let cvs: Vec<f64> = self
+            .tags()
+            .iter()
+            .flatten()
+            .map(|t| t.spread / t.mean.abs().max(1e-9))
+            .collect();
+        if cvs.is_empty() {
+            1.0
+        } else {
+            cvs.iter().sum::<f64>() / cvs.len() as f64
+        }
+    }
 }
 
 /// Who went into a bank and when. The caller supplies `added` (e.g. an RFC 3339 string) so that
@@ -165,13 +253,33 @@ pub struct BankParams {
     /// becomes the unknown threshold.
     pub unknown_percentile: f64,
     pub tag_weighting: TagWeighting,
-    /// `k` in the count factor `count / (count + k)` of the confidence.
+    /// `k` in the count factor `count / (count + k)` of the uncalibrated confidence.
     pub confidence_prior: f64,
+    /// The model `eval`, `show` and `run` predict with unless told otherwise.
+    #[serde(default)]
+    pub learner: Learner,
+    /// Exemplars a prediction takes its values from: 1, the nearest; k > 1, the
+    /// membership-weighted median of the k nearest exemplars' tags.
+    #[serde(default = "one")]
+    pub blend: usize,
+    /// Chips whose ground lies farther than this were neither labelled nor used to build the
+    /// bank, and are not predicted (m).
+    #[serde(default = "twelve")]
+    pub max_range_m: f64,
+}
+
+fn one() -> usize {
+    1
+}
+
+fn twelve() -> f64 {
+    12.0
 }
 
 impl BankParams {
     /// Defaults: fuzzifier 2, tolerance 1e-4, 100 iterations, seed 42, 95th percentile,
-    /// [`TagWeighting::Hard`], confidence prior 5.
+    /// [`TagWeighting::Hard`], confidence prior 5, [`Learner::Fcm`], blend 1 (the nearest
+    /// exemplar).
     pub fn new(n_exemplars: usize) -> Self {
         Self {
             n_exemplars,
@@ -182,6 +290,9 @@ impl BankParams {
             unknown_percentile: 95.0,
             tag_weighting: TagWeighting::Hard,
             confidence_prior: 5.0,
+            learner: Learner::Fcm,
+            blend: 1,
+            max_range_m: twelve(),
         }
     }
 
@@ -205,6 +316,18 @@ impl BankParams {
         self.max_iterations = n;
         self
     }
+    pub fn with_learner(mut self, learner: Learner) -> Self {
+        self.learner = learner;
+        self
+    }
+    pub fn with_blend(mut self, k: usize) -> Self {
+        self.blend = k;
+        self
+    }
+    pub fn with_max_range(mut self, m: f64) -> Self {
+        self.max_range_m = m;
+        self
+    }
 
     /// The FCM hyperparameters these settings stand for.
     pub fn fcm_params(&self) -> FcmParams {
@@ -221,6 +344,12 @@ impl BankParams {
         }
         if !(self.confidence_prior >= 0.0 && self.confidence_prior.is_finite()) {
             return Err(BankError::ConfidencePrior(self.confidence_prior));
+        }
+        if self.blend == 0 {
+            return Err(BankError::Blend);
+        }
+        if !(self.max_range_m.is_finite() && self.max_range_m > 0.0) {
+            return Err(BankError::MaxRange(self.max_range_m));
         }
         Ok(())
     }
@@ -245,14 +374,47 @@ pub struct ChipPrediction {
     pub exemplar: usize,
     /// L2 distance to it in normalised feature units.
     pub distance: f32,
-    /// `distance <= unknown_threshold`.
+    /// FCM membership of the chip in that exemplar, in (0, 1].
+    pub membership: f32,
+    /// `distance <= ` the exemplar's radius.
     pub known: bool,
-    /// The exemplar's tag means; `None` where it holds no label.
+    /// The predicted values (the exemplar's tag values, or a blend of the nearest
+    /// exemplars'); `None` where no exemplar holds that label.
     pub resistance: Option<f64>,
     pub roughness: Option<f64>,
     pub friction: Option<f64>,
     /// In [0, 1]; see [`ExemplarBank::predict`].
     pub confidence: f64,
+}
+
+/// The confidence of a prediction, calibrated to the error it makes: a table of the mean
+/// contract error (over the values predicted) measured on held-out chips, by the chip's
+/// membership in its exemplar and by that exemplar's tag dispersion; `confidence =
+/// 1 − error` (clamped to [0, 1]). Fitted by [`ExemplarBank::calibrate`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    /// Upper edges of the membership bins (the last is +inf, not stored).
+    pub membership_edges: Vec<f32>,
+    /// Upper edges of the dispersion bins (the last is +inf, not stored).
+    pub dispersion_edges: Vec<f32>,
+    /// `(membership bins, dispersion bins)` row-major: mean contract error measured there.
+    pub error: Vec<f32>,
+    /// Held-out chips the table was measured on.
+    pub n_chips: usize,
+}
+
+impl Calibration {
+    fn bin(edges: &[f32], v: f32) -> usize {
+        edges.iter().position(|&e| v <= e).unwrap_or(edges.len())
+    }
+
+    /// The error measured for a chip of membership `u` in an exemplar of dispersion `disp`.
+    pub fn expected_error(&self, u: f32, disp: f32) -> f32 {
+        let i = Self::bin(&self.membership_edges, u);
+        let j = Self::bin(&self.dispersion_edges, disp);
+        let cols = self.dispersion_edges.len() + 1;
+        self.error.get(i * cols + j).copied().unwrap_or(1.0)
+    }
 }
 
 /// Errors of building, using and storing a bank.
@@ -280,6 +442,10 @@ pub enum BankError {
     ConfidencePrior(f64),
     #[error("max_exemplars cannot be 0")]
     MaxExemplars,
+    #[error("blend cannot be 0 (1 takes the nearest exemplar's values)")]
+    Blend,
+    #[error("max_range_m must be finite and > 0, got {0}")]
+    MaxRange(f64),
     #[error("level table {name}: {why}")]
     LevelTable { name: String, why: String },
     #[error("decision tree: {0}")]
@@ -355,6 +521,7 @@ impl Stat {
 
     fn tag(&self) -> Option<Tag> {
         (self.count > 0 && self.weight > 0.0).then(|| Tag {
+            value: self.mean,
             mean: self.mean,
             spread: (self.m2 / self.weight).max(0.0).sqrt(),
             count: self.count,
@@ -390,6 +557,56 @@ impl Stat {
     }
 }
 
+/// The smallest value whose cumulative weight reaches half the total, of `(value, weight)`
+/// pairs (sorted here); `None` when empty.
+fn weighted_median(vw: &mut [(f64, f64)]) -> Option<f64> {
+    vw.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let total: f64 = vw.iter().map(|p| p.1).sum();
+    let mut acc = 0.0;
+    for &(v, w) in vw.iter() {
+        acc += w;
+        if acc >= total / 2.0 * (1.0 - 1e-12) {
+            return Some(v);
+        }
+    }
+    vw.last().map(|p| p.0)
+}
+
+/// [`TAG_SAMPLES`] (or fewer, for fewer values) evenly spaced weighted quantiles of sorted
+/// `(value, weight)` pairs: a summary of their distribution for later online updates.
+fn quantile_summary(sorted: &[(f64, f64)]) -> Vec<f32> {
+    let n = sorted.len().min(TAG_SAMPLES);
+    if n == 0 {
+        return Vec::new();
+    }
+    let total: f64 = sorted.iter().map(|p| p.1).sum();
+    let mut out = Vec::with_capacity(n);
+    let (mut acc, mut i) = (0.0, 0usize);
+    for q in 0..n {
+        let target = total * (q as f64 + 0.5) / n as f64;
+        while i + 1 < sorted.len() && acc + sorted[i].1 < target {
+            acc += sorted[i].1;
+            i += 1;
+        }
+        out.push(sorted[i].0 as f32);
+    }
+    out
+}
+
+/// The median of the recent values, as f64; `None` when empty.
+fn recent_median(values: &[f32]) -> Option<f64> {
+    let mut vw: Vec<(f64, f64)> = values.iter().map(|&v| (f64::from(v), 1.0)).collect();
+    weighted_median(&mut vw)
+}
+
+/// What one pool item brings to the tags of the exemplar it is assigned.
+enum ItemLabels<'a> {
+    /// A training chip: its labels and truth class.
+    Chip(&'a ChipLabels, Option<&'a str>),
+    /// An old exemplar: its recent values and truth histogram.
+    Exemplar(&'a Exemplar),
+}
+
 /// Items to cluster: `(n_items, n_features)` features plus a weight, a chip, a source and
 /// label statistics per item.
 struct Pool<'a> {
@@ -398,9 +615,25 @@ struct Pool<'a> {
     chips: Vec<&'a RgbImage>,
     sources: Vec<&'a ChipSource>,
     stats: Vec<[Stat; 3]>,
+    items: Vec<ItemLabels<'a>>,
+    /// Per item, the distance within which its own chips lay (0 for a chip; an old
+    /// exemplar's radius).
+    spreads: Vec<f32>,
 }
 
 impl<'a> Pool<'a> {
+    fn new(features: Array2<f32>, capacity: usize) -> Self {
+        Pool {
+            features,
+            weights: Vec::with_capacity(capacity),
+            chips: Vec::with_capacity(capacity),
+            sources: Vec::with_capacity(capacity),
+            stats: Vec::with_capacity(capacity),
+            items: Vec::with_capacity(capacity),
+            spreads: Vec::with_capacity(capacity),
+        }
+    }
+
     fn with_training(mut self, t: &'a TrainingSet) -> Self {
         for i in 0..t.len() {
             let l = &t.labels[i];
@@ -412,8 +645,24 @@ impl<'a> Pool<'a> {
                 Stat::from_value(l.roughness),
                 Stat::from_value(l.friction),
             ]);
+            let truth = t.truth.get(i).and_then(|c| c.as_deref());
+            self.items.push(ItemLabels::Chip(l, truth));
+            self.spreads.push(0.0);
         }
         self
+    }
+
+    fn with_exemplar(&mut self, e: &'a Exemplar) {
+        self.weights.push(e.n_chips.max(1) as f32);
+        self.chips.push(&e.chip);
+        self.sources.push(&e.source);
+        self.stats.push([
+            Stat::from_tag(e.resistance),
+            Stat::from_tag(e.roughness),
+            Stat::from_tag(e.friction),
+        ]);
+        self.items.push(ItemLabels::Exemplar(e));
+        self.spreads.push(e.radius);
     }
 }
 
@@ -423,6 +672,87 @@ struct Clustered {
     threshold: f32,
     report: FitReport,
 }
+
+/// Per exemplar, what its assigned pool items add up to.
+#[derive(Default)]
+struct Assigned {
+    stats: [Stat; 3],
+    /// `(value, weight)` per VTI
+    values: [Vec<(f64, f64)>; 3],
+    /// `(distance, weight)` of the items
+    dists: Vec<(f32, f32)>,
+    /// weighted mean of the items' own spreads
+    spread_sum: f64,
+    weight: f64,
+    truth: BTreeMap<String, u64>,
+}
+
+impl Assigned {
+    /// Adds pool item `i`, of membership `u` and distance `d` to the exemplar.
+    fn add(&mut self, pool: &Pool, i: usize, u: f32, d: f32, tw: TagWeighting) {
+        let (item, stats, w, spread) = (
+            &pool.items[i],
+            &pool.stats[i],
+            pool.weights[i],
+            pool.spreads[i],
+        );
+        let scale = match tw {
+            TagWeighting::Hard => 1.0,
+            TagWeighting::Membership => f64::from(u),
+        };
+        for (s, o) in self.stats.iter_mut().zip(stats) {
+            s.merge(&o.scaled(scale));
+        }
+        match item {
+            ItemLabels::Chip(l, truth) => {
+                for (vals, v) in self
+                    .values
+                    .iter_mut()
+                    .zip([l.resistance, l.roughness, l.friction])
+                {
+                    if let Some(v) = v.filter(|v| v.is_finite()) {
+                        vals.push((v, scale));
+                    }
+                }
+                if let Some(t) = truth {
+                    *self.truth.entry((*t).to_string()).or_default() += 1;
+                }
+            }
+            ItemLabels::Exemplar(e) => {
+                for (vals, (rec, tag)) in self.values.iter_mut().zip(e.recent.iter().zip(e.tags()))
+                {
+                    let count = tag.map_or(0, |t| t.count) as f64;
+                    if rec.is_empty() || count == 0.0 {
+                        continue;
+                    }
+                    let each = scale * count / rec.len() as f64;
+                    vals.extend(rec.iter().map(|&v| (f64::from(v), each)));
+                }
+                for (k, n) in &e.truth {
+                    *self.truth.entry(k.clone()).or_default() += n;
+                }
+            }
+        }
+        self.dists.push((d, w));
+        self.spread_sum += f64::from(spread) * f64::from(w);
+        self.weight += f64::from(w);
+    }
+
+    /// The tag of VTI `k`: statistics from the merged stats, the value the weighted median.
+    fn tag(&mut self, k: usize) -> (Option<Tag>, Vec<f32>) {
+        let Some(mut t) = self.stats[k].tag() else {
+            return (None, Vec::new());
+        };
+        let vals = &mut self.values[k];
+        if let Some(m) = weighted_median(vals) {
+            t.value = m;
+        }
+        (Some(t), quantile_summary(vals))
+    }
+}
+
+/// Chips an exemplar needs before its own radius is trusted; below, the bank's threshold.
+const MIN_CHIPS_FOR_RADIUS: f64 = 10.0;
 
 fn cluster_pool(pool: &Pool, params: &BankParams) -> Result<Clustered, BankError> {
     params.validate()?;
@@ -464,8 +794,7 @@ fn cluster_pool(pool: &Pool, params: &BankParams) -> Result<Clustered, BankError
     // Memberships from the exemplar positions; assign by highest membership.
     let mut d2 = vec![0.0f32; k];
     let mut u = vec![0.0f32; k];
-    let mut stats = vec![[Stat::default(); 3]; k];
-    let mut n_chips = vec![0.0f64; k];
+    let mut assigned: Vec<Assigned> = (0..k).map(|_| Assigned::default()).collect();
     let mut dists: Vec<(f32, f32)> = Vec::with_capacity(n);
     for (i, r) in rows().enumerate().take(n) {
         for (dk, e) in d2.iter_mut().zip(ex.chunks_exact(nf.max(1))) {
@@ -484,27 +813,40 @@ fn cluster_pool(pool: &Pool, params: &BankParams) -> Result<Clustered, BankError
             })
             .0;
         let w = pool.weights[i];
-        n_chips[j] += f64::from(w);
-        dists.push((d2[j].max(0.0).sqrt(), w));
-        for (s, o) in stats[j].iter_mut().zip(&pool.stats[i]) {
-            match params.tag_weighting {
-                TagWeighting::Hard => s.merge(o),
-                TagWeighting::Membership => s.merge(&o.scaled(f64::from(u[j]))),
-            }
-        }
+        let d = d2[j].max(0.0).sqrt();
+        dists.push((d, w));
+        assigned[j].add(pool, i, u[j], d, params.tag_weighting);
     }
     let threshold = weighted_percentile(&mut dists, params.unknown_percentile);
     let exemplars = chosen
         .iter()
-        .enumerate()
-        .map(|(j, &i)| Exemplar {
-            features: xs[i * nf..(i + 1) * nf].to_vec(),
-            chip: pool.chips[i].clone(),
-            resistance: stats[j][0].tag(),
-            roughness: stats[j][1].tag(),
-            friction: stats[j][2].tag(),
-            source: pool.sources[i].clone(),
-            n_chips: n_chips[j].round() as u64,
+        .zip(assigned.iter_mut())
+        .map(|(&i, a)| {
+            let (resistance, r0) = a.tag(0);
+            let (roughness, r1) = a.tag(1);
+            let (friction, r2) = a.tag(2);
+            let own = if a.weight >= MIN_CHIPS_FOR_RADIUS {
+                weighted_percentile(&mut a.dists, params.unknown_percentile)
+            } else {
+                threshold
+            };
+            let carried = if a.weight > 0.0 {
+                (a.spread_sum / a.weight) as f32
+            } else {
+                0.0
+            };
+            Exemplar {
+                features: xs[i * nf..(i + 1) * nf].to_vec(),
+                chip: pool.chips[i].clone(),
+                resistance,
+                roughness,
+                friction,
+                recent: [r0, r1, r2],
+                source: pool.sources[i].clone(),
+                n_chips: a.weight.round() as u64,
+                radius: own.max(carried),
+                truth: std::mem::take(&mut a.truth),
+            }
         })
         .collect();
     Ok(Clustered {
@@ -548,10 +890,13 @@ pub struct ExemplarBank {
     tree: Option<TreeModel>,
     provenance: Vec<ProvenanceEntry>,
     report: FitReport,
+    calibration: Option<Calibration>,
     /// `(n_features, n_exemplars)`, derived from `exemplars`.
     centres_t: Vec<f32>,
-    /// `(n_exemplars,)` label factor of the confidence, derived from the tags.
+    /// `(n_exemplars,)` label factor of the uncalibrated confidence, derived from the tags.
     label_factor: Vec<f64>,
+    /// `(n_exemplars,)` tag dispersion ([`Exemplar::dispersion`]), derived from the tags.
+    dispersion: Vec<f32>,
 }
 
 impl ExemplarBank {
@@ -564,14 +909,7 @@ impl ExemplarBank {
         meta: BankMeta,
     ) -> Result<Self, BankError> {
         training.validate()?;
-        let pool = Pool {
-            features: training.features.clone(),
-            weights: Vec::with_capacity(training.len()),
-            chips: Vec::with_capacity(training.len()),
-            sources: Vec::with_capacity(training.len()),
-            stats: Vec::with_capacity(training.len()),
-        }
-        .with_training(training);
+        let pool = Pool::new(training.features.clone(), training.len()).with_training(training);
         let c = cluster_pool(&pool, params)?;
         tracing::info!(
             n_chips = training.len(),
@@ -606,8 +944,10 @@ impl ExemplarBank {
             tree,
             provenance: meta.provenance,
             report: c.report,
+            calibration: None,
             centres_t: Vec::new(),
             label_factor: Vec::new(),
+            dispersion: Vec::new(),
         };
         bank.refresh();
         bank
@@ -642,6 +982,11 @@ impl ExemplarBank {
                     fs.iter().sum::<f64>() / fs.len() as f64
                 }
             })
+            .collect();
+        self.dispersion = self
+            .exemplars
+            .iter()
+            .map(|e| e.dispersion() as f32)
             .collect();
     }
 
@@ -681,6 +1026,104 @@ impl ExemplarBank {
     pub fn provenance(&self) -> &[ProvenanceEntry] {
         &self.provenance
     }
+    /// The confidence calibration, if fitted ([`Self::calibrate`]).
+    pub fn calibration(&self) -> Option<&Calibration> {
+        self.calibration.as_ref()
+    }
+    /// Replaces the confidence calibration (e.g. one measured on another bank of the same
+    /// settings).
+    pub fn set_calibration(&mut self, c: Option<Calibration>) {
+        self.calibration = c;
+    }
+    /// The model predictions come from unless the caller asks for another.
+    pub fn learner(&self) -> Learner {
+        self.params.learner
+    }
+    /// Sets the default model.
+    pub fn set_learner(&mut self, learner: Learner) {
+        self.params.learner = learner;
+    }
+
+    /// Fits the confidence calibration on held-out chips `features` (`(n_chips, n_features)`,
+    /// normalised) with their measured `labels`: the mean contract error of this bank's
+    /// predictions, over the values predicted and measured, by membership and tag dispersion
+    /// (quantile bins, 5 × 3; a bin with few chips takes the error of all). Chips without any
+    /// label are left out. Returns the number of chips used.
+    pub fn calibrate(
+        &mut self,
+        features: ArrayView2<f32>,
+        labels: &[ChipLabels],
+    ) -> Result<usize, BankError> {
+        self.check_len(features.ncols())?;
+        if features.nrows() != labels.len() {
+            return Err(BankError::TrainingSetShape {
+                what: "labels",
+                got: labels.len(),
+                expected: features.nrows(),
+            });
+        }
+        let saved = self.calibration.take();
+        let mut preds = Vec::new();
+        self.predict_batch(features, &mut preds);
+        let mut rows: Vec<(f32, f32, f32)> = Vec::new();
+        for (p, l) in preds.iter().zip(labels) {
+            let mut e = Vec::new();
+            for (pv, lv) in [
+                (p.resistance, l.resistance),
+                (p.roughness, l.roughness),
+                (p.friction, l.friction),
+            ] {
+                if let (Some(a), Some(b)) = (pv, lv.filter(|v| v.is_finite())) {
+                    e.push(relative_error(a, b));
+                }
+            }
+            if !e.is_empty() && p.membership.is_finite() {
+                let disp = self.dispersion.get(p.exemplar).copied().unwrap_or(1.0);
+                rows.push((
+                    p.membership,
+                    disp,
+                    (e.iter().sum::<f64>() / e.len() as f64) as f32,
+                ));
+            }
+        }
+        if rows.len() < 20 {
+            self.calibration = saved;
+            return Ok(0);
+        }
+        let edges = |vals: Vec<f32>, bins: usize| -> Vec<f32> {
+            let mut v = vals;
+            v.sort_by(f32::total_cmp);
+            let mut e: Vec<f32> = (1..bins).map(|q| v[q * (v.len() - 1) / bins]).collect();
+            e.dedup();
+            e
+        };
+        let membership_edges = edges(rows.iter().map(|r| r.0).collect(), 5);
+        let dispersion_edges = edges(rows.iter().map(|r| r.1).collect(), 3);
+        let cols = dispersion_edges.len() + 1;
+        let cells = (membership_edges.len() + 1) * cols;
+        let mut sum = vec![0.0f64; cells];
+        let mut cnt = vec![0u64; cells];
+        for &(u, d, e) in &rows {
+            let i = Calibration::bin(&membership_edges, u) * cols
+                + Calibration::bin(&dispersion_edges, d);
+            sum[i] += f64::from(e);
+            cnt[i] += 1;
+        }
+        let all = rows.iter().map(|r| f64::from(r.2)).sum::<f64>() / rows.len() as f64;
+        // a few chips' mean is shrunk towards the overall mean (10 chips' worth of prior)
+        let error = sum
+            .iter()
+            .zip(&cnt)
+            .map(|(&s, &c)| ((s + 10.0 * all) / (c as f64 + 10.0)) as f32)
+            .collect();
+        self.calibration = Some(Calibration {
+            membership_edges,
+            dispersion_edges,
+            error,
+            n_chips: rows.len(),
+        });
+        Ok(rows.len())
+    }
 
     /// Records a log that went into the bank (`added` supplied by the caller).
     pub fn add_provenance(&mut self, entry: ProvenanceEntry) {
@@ -718,12 +1161,17 @@ impl ExemplarBank {
 
     /// Prediction for one chip `x` (`(n_features,)`, normalised like the training set).
     ///
-    /// The values are the nearest exemplar's tag means. The confidence is
-    /// `u · L · K`, where
+    /// The values are the nearest exemplar's tag values ([`Tag::value`]), or with
+    /// [`BankParams::blend`] `k > 1` the membership-weighted median of the `k` nearest
+    /// exemplars' values. The chip is known when it lies within the nearest exemplar's
+    /// [`Exemplar::radius`]. The confidence is, with a [`Calibration`],
+    /// `1 − expected error` for the chip's membership and the exemplar's tag dispersion;
+    /// without one, `u · L`, where
     /// * `u` is the FCM membership of the chip in that exemplar (fuzzifier m of the build);
     /// * `L` is the mean over the exemplar's tags of `count / (count + k) · 1 / (1 + cv)`, with
-    ///   `k = confidence_prior` (5) and `cv = spread / |mean|`; 0 when it has no tag;
-    /// * `K` is 1 for a known chip and `0.5 · threshold / distance` (< 0.5) for an unknown one.
+    ///   `k = confidence_prior` (5) and `cv = spread / |mean|`; 0 when it has no tag.
+    ///
+    /// Either is multiplied by `0.5 · radius / distance` (< 0.5) for an unknown chip.
     ///
     /// A vector of the wrong length or with non-finite values gets exemplar 0, infinite
     /// distance, no values and confidence 0.
@@ -759,6 +1207,7 @@ impl ExemplarBank {
         let invalid = ChipPrediction {
             exemplar: 0,
             distance: f32::INFINITY,
+            membership: 0.0,
             known: false,
             resistance: None,
             roughness: None,
@@ -795,6 +1244,12 @@ impl ExemplarBank {
         } else {
             0
         };
+        let e = &self.exemplars[j];
+        let mut values = e.tags().map(|t| t.map(|t| t.value));
+        let blend = self.params.blend.min(k);
+        if blend > 1 {
+            values = self.blend(d2, dmin, blend);
+        }
         let m = self.params.fuzzifier;
         let u = if dmin.is_nan() || dmin <= 0.0 {
             1.0
@@ -807,27 +1262,62 @@ impl ExemplarBank {
             1.0 / lane_dot(d2, None)
         };
         let distance = dmin.max(0.0).sqrt();
-        let known = distance <= self.unknown_threshold;
-        let e = &self.exemplars[j];
+        let known = distance <= e.radius;
         let scale = if known {
             1.0
         } else {
-            0.5 * f64::from(self.unknown_threshold) / f64::from(distance)
+            0.5 * f64::from(e.radius) / f64::from(distance)
         };
-        let confidence = (f64::from(u) * self.label_factor[j] * scale).clamp(0.0, 1.0);
+        let base = match &self.calibration {
+            Some(c) => 1.0 - f64::from(c.expected_error(u, self.dispersion[j])),
+            None => f64::from(u) * self.label_factor[j],
+        };
+        let confidence = (base * scale).clamp(0.0, 1.0);
         ChipPrediction {
             exemplar: j,
             distance,
+            membership: u,
             known,
-            resistance: e.resistance.map(|t| t.mean),
-            roughness: e.roughness.map(|t| t.mean),
-            friction: e.friction.map(|t| t.mean),
+            resistance: values[0],
+            roughness: values[1],
+            friction: values[2],
             confidence,
         }
     }
 
+    /// The membership-weighted median of the `n` nearest exemplars' tag values, from the
+    /// squared distances `d2` (least `dmin`).
+    fn blend(&self, d2: &[f32], dmin: f32, n: usize) -> [Option<f64>; 3] {
+        let mut order: Vec<usize> = (0..d2.len()).collect();
+        order.select_nth_unstable_by(n - 1, |&a, &b| d2[a].total_cmp(&d2[b]));
+        order.truncate(n);
+        let p = 1.0 / (f64::from(self.params.fuzzifier) - 1.0);
+        let mut out = [None; 3];
+        for (k, slot) in out.iter_mut().enumerate() {
+            let mut vw: Vec<(f64, f64)> = order
+                .iter()
+                .filter_map(|&i| {
+                    let t = self.exemplars[i].tags()[k]?;
+                    let w = if d2[i] <= 0.0 || dmin <= 0.0 {
+                        if d2[i] <= dmin {
+                            1.0
+                        } else {
+                            0.0
+                        }
+                    } else {
+                        f64::from(dmin / d2[i]).powf(p)
+                    };
+                    Some((t.value, w))
+                })
+                .collect();
+            *slot = weighted_median(&mut vw);
+        }
+        out
+    }
+
     /// Online: folds one chip's labels into `exemplar`'s tags (Welford's running mean and
-    /// variance; a missing label leaves that tag alone) and counts the chip.
+    /// variance; the value is the median of the [`TAG_SAMPLES`] most recent values, so the tag
+    /// follows the ground it meets; a missing label leaves that tag alone) and counts the chip.
     pub fn update_tags(&mut self, exemplar: usize, labels: &ChipLabels) -> Result<(), BankError> {
         let len = self.exemplars.len();
         let e = self
@@ -837,15 +1327,26 @@ impl ExemplarBank {
                 index: exemplar,
                 len,
             })?;
-        for (tag, v) in [
-            (&mut e.resistance, labels.resistance),
-            (&mut e.roughness, labels.roughness),
-            (&mut e.friction, labels.friction),
-        ] {
+        let [r0, r1, r2] = &mut e.recent;
+        for ((tag, recent), v) in [
+            (&mut e.resistance, r0),
+            (&mut e.roughness, r1),
+            (&mut e.friction, r2),
+        ]
+        .into_iter()
+        .zip([labels.resistance, labels.roughness, labels.friction])
+        {
             if let Some(v) = v.filter(|v| v.is_finite()) {
                 let mut s = Stat::from_tag(*tag);
                 s.push(v);
-                *tag = s.tag();
+                if recent.len() >= TAG_SAMPLES {
+                    recent.remove(0);
+                }
+                recent.push(v as f32);
+                *tag = s.tag().map(|mut t| {
+                    t.value = recent_median(recent).unwrap_or(t.mean);
+                    t
+                });
             }
         }
         e.n_chips += 1;
@@ -853,8 +1354,8 @@ impl ExemplarBank {
         Ok(())
     }
 
-    /// Online: adds a chip as a new exemplar of its own; returns its index. The unknown
-    /// threshold is unchanged.
+    /// Online: adds a chip as a new exemplar of its own, with the bank's unknown threshold as
+    /// its radius; returns its index.
     pub fn add_exemplar(
         &mut self,
         features: ArrayView1<f32>,
@@ -866,14 +1367,22 @@ impl ExemplarBank {
         if features.iter().any(|v| !v.is_finite()) {
             return Err(BankError::NonFinite { row: 0 });
         }
+        let recent = [labels.resistance, labels.roughness, labels.friction].map(|v| {
+            v.filter(|v| v.is_finite())
+                .map(|v| vec![v as f32])
+                .unwrap_or_default()
+        });
         self.exemplars.push(Exemplar {
             features: features.to_vec(),
             chip,
             resistance: Stat::from_value(labels.resistance).tag(),
             roughness: Stat::from_value(labels.roughness).tag(),
             friction: Stat::from_value(labels.friction).tag(),
+            recent,
             source,
             n_chips: 1,
+            radius: self.unknown_threshold,
+            truth: BTreeMap::new(),
         });
         self.refresh();
         Ok(self.exemplars.len() - 1)
@@ -901,23 +1410,10 @@ impl ExemplarBank {
         let nf = self.n_features;
         let n = self.exemplars.len() + recent.len();
         let mut flat = Vec::with_capacity(n * nf);
-        let mut pool = Pool {
-            features: Array2::zeros((0, nf)),
-            weights: Vec::with_capacity(n),
-            chips: Vec::with_capacity(n),
-            sources: Vec::with_capacity(n),
-            stats: Vec::with_capacity(n),
-        };
+        let mut pool = Pool::new(Array2::zeros((0, nf)), n);
         for e in &self.exemplars {
             flat.extend_from_slice(&e.features);
-            pool.weights.push(e.n_chips.max(1) as f32);
-            pool.chips.push(&e.chip);
-            pool.sources.push(&e.source);
-            pool.stats.push([
-                Stat::from_tag(e.resistance),
-                Stat::from_tag(e.roughness),
-                Stat::from_tag(e.friction),
-            ]);
+            pool.with_exemplar(e);
         }
         flat.extend(recent.features.iter().copied());
         pool.features =

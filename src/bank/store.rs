@@ -13,12 +13,13 @@ use serde::{Deserialize, Serialize};
 
 use super::levels::TreeModel;
 use super::{
-    BankError, BankMeta, BankParams, ChipSource, Exemplar, ExemplarBank, FitReport,
+    BankError, BankMeta, BankParams, Calibration, ChipSource, Exemplar, ExemplarBank, FitReport,
     ProvenanceEntry, Tag,
 };
+use std::collections::BTreeMap;
 
 /// Version of the `bank.json` layout; [`ExemplarBank::load`] refuses any other.
-pub const BANK_FORMAT_VERSION: u64 = 1;
+pub const BANK_FORMAT_VERSION: u64 = 2;
 
 /// File name of the bank description inside a bank directory.
 pub const BANK_FILE: &str = "bank.json";
@@ -36,8 +37,13 @@ struct ExemplarRecord {
     resistance: Option<Tag>,
     roughness: Option<Tag>,
     friction: Option<Tag>,
+    /// Recent label values of resistance, roughness, friction.
+    recent: [Vec<f32>; 3],
     source: ChipSource,
     n_chips: u64,
+    radius: f32,
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    truth: BTreeMap<String, u64>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -51,6 +57,7 @@ struct BankFile {
     fit: FitReport,
     exemplars: Vec<ExemplarRecord>,
     tree: Option<TreeModel>,
+    calibration: Option<Calibration>,
     provenance: Vec<ProvenanceEntry>,
 }
 
@@ -155,8 +162,11 @@ impl ExemplarBank {
                 resistance: e.resistance,
                 roughness: e.roughness,
                 friction: e.friction,
+                recent: e.recent.clone(),
                 source: e.source.clone(),
                 n_chips: e.n_chips,
+                radius: e.radius,
+                truth: e.truth.clone(),
             });
         }
         let sheet_path = dir.join(CONTACT_SHEET);
@@ -174,6 +184,7 @@ impl ExemplarBank {
             fit: self.report,
             exemplars: records,
             tree: self.tree.clone(),
+            calibration: self.calibration.clone(),
             provenance: self.provenance.clone(),
         };
         let json_path = dir.join(BANK_FILE);
@@ -232,6 +243,12 @@ impl ExemplarBank {
                     file.n_features
                 )));
             }
+            if !(r.radius.is_finite() && r.radius >= 0.0) {
+                return Err(inconsistent(format!(
+                    "exemplar {i} has radius {}; it must be finite and >= 0",
+                    r.radius
+                )));
+            }
             if r.features.iter().any(|v| !v.is_finite()) {
                 return Err(inconsistent(format!(
                     "exemplar {i} has non-finite features"
@@ -265,8 +282,11 @@ impl ExemplarBank {
                 resistance: r.resistance,
                 roughness: r.roughness,
                 friction: r.friction,
+                recent: r.recent,
                 source: r.source,
                 n_chips: r.n_chips,
+                radius: r.radius,
+                truth: r.truth,
             });
         }
         if let Some(t) = &file.tree {
@@ -293,6 +313,7 @@ impl ExemplarBank {
             },
             file.tree,
         );
+        bank.calibration = file.calibration;
         bank.refresh();
         Ok(bank)
     }

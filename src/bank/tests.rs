@@ -54,6 +54,7 @@ fn training(seed: u64) -> TrainingSet {
         chips,
         labels,
         sources,
+        truth: Vec::new(),
     }
 }
 
@@ -91,6 +92,11 @@ fn check_tag(tag: Option<Tag>, vals: &[f64]) {
     }
     let t = tag.expect("tag");
     let (mean, std) = mean_std(vals);
+    // the value is the median: the lower middle one of the sorted values
+    let mut sorted = vals.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[(sorted.len() - 1) / 2];
+    assert_eq!(t.value, median);
     assert!((t.mean - mean).abs() < 1e-9, "{} vs {mean}", t.mean);
     assert!((t.spread - std).abs() < 1e-9, "{} vs {std}", t.spread);
     assert_eq!(t.count, vals.len() as u64);
@@ -198,11 +204,11 @@ fn far_vector_is_unknown_with_nearest_values_and_lower_confidence() {
     far[3] += 40.0; // far along blob 3's axis beyond it: nearest is blob 3's exemplar
     let p = bank.predict(far.view());
     assert!(!p.known);
-    assert!(p.distance > bank.unknown_threshold());
+    assert!(p.distance > bank.exemplars()[p.exemplar].radius);
     let e = &bank.exemplars()[p.exemplar];
     assert_eq!(blob_of(&t, e), 3);
-    assert_eq!(p.resistance, e.resistance.map(|t| t.mean));
-    assert_eq!(p.roughness, e.roughness.map(|t| t.mean));
+    assert_eq!(p.resistance, e.resistance.map(|t| t.value));
+    assert_eq!(p.roughness, e.roughness.map(|t| t.value));
     assert_eq!(p.friction, None); // blob 3 has no friction label
     assert!(p.confidence < near.confidence * 0.5);
     assert!((0.0..=1.0).contains(&p.confidence) && near.confidence > 0.0);
@@ -254,7 +260,7 @@ fn predict_batch_equals_predict_and_confidence_formula() {
         let k = if p.known {
             1.0
         } else {
-            0.5 * f64::from(bank.unknown_threshold()) / f64::from(p.distance)
+            0.5 * f64::from(e.radius) / f64::from(p.distance)
         };
         assert!(
             (p.confidence - u * l * k).abs() < 1e-4,
@@ -294,8 +300,19 @@ fn update_tags_matches_batch_mean_and_variance() {
         frs.extend(f);
     }
     let e = &bank.exemplars()[j];
-    check_tag(e.resistance, &vals);
-    check_tag(e.friction, &frs);
+    // mean, spread and count over all; the value is the median of the recent values
+    let (mean, std) = mean_std(&vals);
+    let r = e.resistance.unwrap();
+    assert!((r.mean - mean).abs() < 1e-9 && (r.spread - std).abs() < 1e-9);
+    assert_eq!(r.count, vals.len() as u64);
+    assert_eq!(e.recent[0].len(), TAG_SAMPLES);
+    let mut recent: Vec<f64> = e.recent[0].iter().map(|&v| f64::from(v)).collect();
+    recent.sort_by(f64::total_cmp);
+    assert_eq!(r.value, recent[(recent.len() - 1) / 2]);
+    // the 30 new values are the last 30 recent ones, in order
+    let tail: Vec<f32> = vals[vals.len() - 30..].iter().map(|&v| v as f32).collect();
+    assert_eq!(&e.recent[0][TAG_SAMPLES - 30..], &tail[..]);
+    assert_eq!(e.friction.unwrap().count, frs.len() as u64);
     assert_eq!(e.n_chips, (N_PER + 30) as u64);
     assert!(matches!(
         bank.update_tags(99, &ChipLabels::default()),
@@ -367,6 +384,177 @@ fn refit_keeps_bank_small_and_counts_every_chip() {
     assert!(matches!(
         bank.refit(&recent, 0, &mut rng),
         Err(BankError::MaxExemplars)
+    ));
+}
+
+/// The chips assigned to each exemplar, by nearest exemplar (the blobs are far apart, so
+/// highest membership and nearest agree).
+fn members(bank: &ExemplarBank, t: &TrainingSet) -> Vec<Vec<usize>> {
+    let mut m = vec![Vec::new(); bank.exemplars().len()];
+    for i in 0..t.len() {
+        m[bank.predict(t.features.row(i)).exemplar].push(i);
+    }
+    m
+}
+
+#[test]
+fn a_mixed_cluster_takes_the_median_not_the_mean() {
+    // one cluster, 60 % of its chips at 0.015 and 40 % at 0.2: the mean (0.089) is wrong for
+    // all of them by the contract's measure; the median is right for most
+    let mut t = training(21);
+    for (i, l) in t.labels.iter_mut().enumerate() {
+        l.resistance = Some(if i % 5 < 3 { 0.015 } else { 0.2 });
+    }
+    let bank = ExemplarBank::build(&t, &BankParams::new(1), meta()).unwrap();
+    let tag = bank.exemplars()[0].resistance.unwrap();
+    assert_eq!(tag.value, 0.015);
+    assert!((tag.mean - (0.6 * 0.015 + 0.4 * 0.2)).abs() < 1e-9);
+    let err = |p: f64| -> f64 {
+        t.labels
+            .iter()
+            .filter_map(|l| l.resistance)
+            .map(|q| crate::vti::relative_error(p, q))
+            .sum::<f64>()
+    };
+    assert!(err(tag.value) < err(tag.mean));
+    // the recent values are the distribution's quantiles: 60 % of them at 0.015
+    let recent = &bank.exemplars()[0].recent[0];
+    assert_eq!(recent.len(), TAG_SAMPLES);
+    let low = recent.iter().filter(|&&v| v == 0.015).count();
+    assert!((38..=39).contains(&low), "{low}");
+}
+
+#[test]
+fn each_exemplar_knows_chips_within_its_own_radius() {
+    let t = training(22);
+    for p in [50.0, 90.0, 100.0] {
+        let bank = ExemplarBank::build(&t, &BankParams::new(4).with_unknown_percentile(p), meta())
+            .unwrap();
+        for (j, idx) in members(&bank, &t).iter().enumerate() {
+            let e = &bank.exemplars()[j];
+            let mut d: Vec<f32> = idx
+                .iter()
+                .map(|&i| {
+                    e.features
+                        .iter()
+                        .zip(t.features.row(i))
+                        .map(|(a, b)| (a - b) * (a - b))
+                        .sum::<f32>()
+                        .sqrt()
+                })
+                .collect();
+            d.sort_by(f32::total_cmp);
+            let rank = ((p / 100.0) * d.len() as f64).ceil() as usize - 1;
+            assert!((e.radius - d[rank]).abs() < 1e-5, "p={p} exemplar {j}");
+            let known = idx
+                .iter()
+                .filter(|&&i| bank.predict(t.features.row(i)).known)
+                .count();
+            assert!(known > rank, "p={p}: {known} of {} known", idx.len());
+        }
+    }
+}
+
+#[test]
+fn truth_classes_are_counted_per_exemplar() {
+    let mut t = training(23);
+    t.truth = (0..t.len())
+        .map(|i| Some(format!("blob{}", i / N_PER)))
+        .collect();
+    // one chip of blob 0 says otherwise
+    t.truth[1] = Some("other".into());
+    let bank = ExemplarBank::build(&t, &BankParams::new(4), meta()).unwrap();
+    for e in bank.exemplars() {
+        let b = blob_of(&t, e);
+        assert_eq!(e.majority_truth(), Some(format!("blob{b}").as_str()));
+        let total: u64 = e.truth.values().sum();
+        assert_eq!(total, N_PER as u64);
+    }
+    t.truth.pop();
+    assert!(matches!(
+        ExemplarBank::build(&t, &BankParams::new(4), meta()),
+        Err(BankError::TrainingSetShape { .. })
+    ));
+}
+
+#[test]
+fn calibrated_confidence_is_one_minus_the_measured_error() {
+    let t = training(24);
+    let mut bank = ExemplarBank::build(&t, &BankParams::new(4), meta()).unwrap();
+    // held-out chips: the same features, labels off by a known factor per blob
+    let mut held = training(25);
+    for (i, l) in held.labels.iter_mut().enumerate() {
+        let f = [1.0, 1.5, 1.0, 3.0][i / N_PER];
+        l.resistance = l.resistance.map(|r| r * f);
+        l.roughness = None;
+        l.friction = None;
+    }
+    let n = bank.calibrate(held.features.view(), &held.labels).unwrap();
+    assert_eq!(n, held.len());
+    let c = bank.calibration().unwrap().clone();
+    let mut out = Vec::new();
+    bank.predict_batch(held.features.view(), &mut out);
+    for p in &out {
+        assert!((0.0..=1.0).contains(&p.confidence));
+        if p.known {
+            let want = 1.0
+                - f64::from(c.expected_error(p.membership, {
+                    bank.exemplars()[p.exemplar].dispersion() as f32
+                }));
+            assert!((p.confidence - want.clamp(0.0, 1.0)).abs() < 1e-6);
+        }
+    }
+    // the chips whose labels were tripled are predicted worse, and trusted less, on average
+    let mean_conf = |b: usize| -> f64 {
+        (b * N_PER..(b + 1) * N_PER)
+            .map(|i| out[i].confidence)
+            .sum::<f64>()
+            / N_PER as f64
+    };
+    assert!(
+        mean_conf(3) < mean_conf(0),
+        "{} vs {}",
+        mean_conf(3),
+        mean_conf(0)
+    );
+    // the table is kept through save and load
+    let dir = tempfile::tempdir().unwrap();
+    bank.save(dir.path()).unwrap();
+    assert_eq!(
+        ExemplarBank::load(dir.path()).unwrap().calibration(),
+        Some(&c)
+    );
+    // shape errors
+    assert!(bank
+        .calibrate(held.features.view(), &held.labels[1..])
+        .is_err());
+}
+
+#[test]
+fn blending_takes_the_weighted_median_of_the_nearest_tags() {
+    let t = training(26);
+    let one = ExemplarBank::build(&t, &BankParams::new(4), meta()).unwrap();
+    let all = ExemplarBank::build(&t, &BankParams::new(4).with_blend(4), meta()).unwrap();
+    // on a blob the nearest exemplar dominates the membership: the same values
+    for i in [0, N_PER, 2 * N_PER] {
+        let (a, b) = (
+            one.predict(t.features.row(i)),
+            all.predict(t.features.row(i)),
+        );
+        assert_eq!(a.resistance, b.resistance);
+    }
+    // half way between blobs 0 and 1 the blend is one of their two values
+    let mid: Vec<f32> = (0..NF).map(|d| if d < 2 { 4.0 } else { 0.0 }).collect();
+    let p = all.predict(ndarray::ArrayView1::from(&mid));
+    let vals: Vec<f64> = all
+        .exemplars()
+        .iter()
+        .filter_map(|e| e.resistance.map(|t| t.value))
+        .collect();
+    assert!(vals.contains(&p.resistance.unwrap()));
+    assert!(matches!(
+        ExemplarBank::build(&t, &BankParams::new(4).with_blend(0), meta()),
+        Err(BankError::Blend)
     ));
 }
 
@@ -456,13 +644,16 @@ fn load_errors_are_clear() {
 
     std::fs::write(
         &json_path,
-        good.replace("\"format_version\": 1", "\"format_version\": 7"),
+        good.replace(
+            &format!("\"format_version\": {BANK_FORMAT_VERSION}"),
+            "\"format_version\": 7",
+        ),
     )
     .unwrap();
     match ExemplarBank::load(&dir).unwrap_err() {
         BankError::FormatVersion {
             found, expected, ..
-        } => assert_eq!((found, expected), (7, 1)),
+        } => assert_eq!((found, expected), (7, BANK_FORMAT_VERSION)),
         e => panic!("expected FormatVersion, got {e}"),
     }
 

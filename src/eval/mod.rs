@@ -4,16 +4,7 @@ pub mod curve;
 pub mod protocol;
 pub mod run;
 
-/// The contract's error of a prediction `p` against a measurement or truth `q`:
-/// `|p − q| / ((|p| + |q|) / 2)`, 0 when both are 0.
-pub fn relative_error(p: f64, q: f64) -> f64 {
-    let denom = (p.abs() + q.abs()) / 2.0;
-    if denom == 0.0 {
-        0.0
-    } else {
-        (p - q).abs() / denom
-    }
-}
+pub use crate::vti::relative_error;
 
 /// Median of a slice (NaNs dropped); `None` when empty.
 pub fn median(xs: &[f64]) -> Option<f64> {

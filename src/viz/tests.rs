@@ -51,6 +51,7 @@ fn training() -> TrainingSet {
         chips,
         labels,
         sources,
+        truth: Vec::new(),
     }
 }
 

@@ -34,6 +34,17 @@ pub use filters::{
     resample_nearest, Clock,
 };
 pub use params::{Side, VtiConfig, VtiParams, VtiParamsError};
+
+/// The contract's error of a prediction `p` against a measurement or truth `q` (section 5):
+/// `|p − q| / ((|p| + |q|) / 2)`, 0 when both are 0.
+pub fn relative_error(p: f64, q: f64) -> f64 {
+    let denom = (p.abs() + q.abs()) / 2.0;
+    if denom == 0.0 {
+        0.0
+    } else {
+        (p - q).abs() / denom
+    }
+}
 pub use processor::{
     compute_batch, ImuReading, JointReading, OdomReading, VtiProcessor, VtiSample, VtiStats,
 };
