@@ -130,6 +130,28 @@ enum Command {
         #[arg(long, default_value_t = 12.0)]
         max_range: f64,
     },
+    /// Write the labelled chips of drives as a table (CSV): where each was seen, its
+    /// labels, the simulator's truth when the drive has it, and its appearance features.
+    Chips {
+        /// MCAP files or rosbag2 folders.
+        #[arg(required = true)]
+        logs: Vec<String>,
+        #[arg(long)]
+        robot: Option<PathBuf>,
+        /// Output CSV file.
+        #[arg(long)]
+        out: PathBuf,
+        /// Chip features by name (default: the default set).
+        #[arg(long, value_delimiter = ',')]
+        features: Option<Vec<String>>,
+        /// Use every n-th camera frame.
+        #[arg(long, default_value_t = 5)]
+        every: u64,
+        /// Compute features over the frame's whole region of interest, as prediction does
+        /// (default: over the labelled chips only).
+        #[arg(long)]
+        whole_roi: bool,
+    },
     /// Build (or extend) an exemplar bank from logged drives.
     Replay {
         /// MCAP files or rosbag2 folders.
@@ -160,6 +182,21 @@ enum Command {
         /// distances is unknown.
         #[arg(long, default_value_t = 95.0)]
         unknown_percentile: f64,
+        /// Choose the features by forward selection, scored on the held-out end of each
+        /// drive, among these candidates (`--features` gives them; the built-in candidate
+        /// list when `--features` is not given).
+        #[arg(long)]
+        select_features: bool,
+        /// Share of each drive's time, at its end, held out to calibrate the confidence and
+        /// to score a feature selection.
+        #[arg(long, default_value_t = 0.2)]
+        holdout: f64,
+        /// Exemplars each prediction blends (1: the nearest).
+        #[arg(long, default_value_t = 1)]
+        blend: usize,
+        /// Chips whose ground lies farther than this are neither labelled nor predicted (m).
+        #[arg(long)]
+        max_range: Option<f64>,
     },
     /// Predict every chip of held-out drives with a bank and score it (contract section 5).
     Eval {
@@ -169,8 +206,12 @@ enum Command {
         logs: Vec<String>,
         #[arg(long)]
         robot: Option<PathBuf>,
-        #[arg(long, value_enum, default_value_t = Learner::Fcm)]
-        learner: Learner,
+        /// The model to score (default: the one the bank was built with).
+        #[arg(long, value_enum)]
+        learner: Option<Learner>,
+        /// Chips farther than this are not predicted (m; default: the bank's range).
+        #[arg(long)]
+        max_range: Option<f64>,
         /// Write every frame's predictions here (JSON Lines, contract section 4).
         #[arg(long)]
         predictions: Option<PathBuf>,
@@ -216,6 +257,9 @@ enum Command {
         /// Seconds per drive.
         #[arg(long, default_value_t = 30.0)]
         seconds: f64,
+        /// Frame size of the simulated drives (the paper's frames were 320x240).
+        #[arg(long, value_parser = parse_size, default_value = "320x240")]
+        size: (u32, u32),
         /// Chip features by name (default: the paper's five).
         #[arg(long, value_delimiter = ',')]
         features: Option<Vec<String>>,
@@ -429,14 +473,34 @@ pub fn run() -> Result<ExitCode> {
             textures,
             clusters,
             seconds,
+            size,
             features,
             json,
             check,
             plot,
             companion,
-        } => cmd_paper(
-            &dir, textures, clusters, seconds, features, json, check, plot, companion,
-        ),
+        } => {
+            let features = match features {
+                Some(names) => Some(
+                    terramem::features::FeatureParams::default()
+                        .feature_names(&names)
+                        .check()
+                        .context("--features")?,
+                ),
+                None => None,
+            };
+            let p = terramem::eval::protocol::ProtocolParams {
+                seconds,
+                width: size.0,
+                height: size.1,
+                textures,
+                clusters,
+                features,
+                companion,
+                ..Default::default()
+            };
+            cmd_paper(&dir, &p, json, check, plot)
+        }
         Command::Curve {
             train,
             test,
@@ -483,7 +547,14 @@ pub fn run() -> Result<ExitCode> {
             max_chips,
             features,
             unknown_percentile,
+            select_features,
+            holdout,
+            blend,
+            max_range,
         } => {
+            if !(0.0..1.0).contains(&holdout) {
+                anyhow::bail!("--holdout must be in [0, 1), got {holdout}");
+            }
             let mut params = ReplayParams {
                 unknown_percentile,
                 clusters,
@@ -492,13 +563,31 @@ pub fn run() -> Result<ExitCode> {
                 every,
                 max_chips,
                 robot,
+                holdout,
+                blend,
                 ..ReplayParams::default()
             };
-            if let Some(names) = features {
+            if let Some(r) = max_range {
+                params.labels.max_range_m = r;
+            }
+            let names = match (features, select_features) {
+                (Some(n), _) => Some(n),
+                (None, true) => Some(
+                    terramem::replay::select::CANDIDATES
+                        .iter()
+                        .map(|s| s.to_string())
+                        .collect(),
+                ),
+                (None, false) => None,
+            };
+            if let Some(names) = names {
                 params.features = terramem::features::FeatureParams::default()
                     .feature_names(&names)
                     .check()
                     .context("--features")?;
+            }
+            if select_features {
+                params.select = Some(terramem::replay::select::SelectParams::default());
             }
             cmd_replay(&logs, &bank, &params)
         }
@@ -507,6 +596,7 @@ pub fn run() -> Result<ExitCode> {
             logs,
             robot,
             learner,
+            max_range,
             predictions,
             every,
             json,
@@ -514,6 +604,7 @@ pub fn run() -> Result<ExitCode> {
         } => {
             let params = EvalParams {
                 learner,
+                max_range_m: max_range,
                 every,
                 robot,
                 ..EvalParams::default()
@@ -534,6 +625,27 @@ pub fn run() -> Result<ExitCode> {
             out,
             max_range,
         } => cmd_labels(&log, robot, &out, max_range),
+        Command::Chips {
+            logs,
+            robot,
+            out,
+            features,
+            every,
+            whole_roi,
+        } => {
+            let mut params = ReplayParams {
+                every,
+                robot,
+                ..ReplayParams::default()
+            };
+            if let Some(names) = features {
+                params.features = terramem::features::FeatureParams::default()
+                    .feature_names(&names)
+                    .check()
+                    .context("--features")?;
+            }
+            cmd_chips(&logs, &params, &out, whole_roi)
+        }
         Command::Simulate {
             out,
             seconds,
@@ -677,6 +789,116 @@ fn cmd_labels(
     })
 }
 
+/// `chips`: the labelled chips of `logs` as CSV.
+fn cmd_chips(
+    logs: &[String],
+    params: &ReplayParams,
+    out: &std::path::Path,
+    whole_roi: bool,
+) -> Result<ExitCode> {
+    use terramem::replay::{gather, FeatureArea, Gather};
+    let stop = stop_flag();
+    let mut text = String::from(
+        "log,frame,stamp_ns,x,y,range_m,cx,cy,resistance,roughness,friction,truth_kind,truth_state,truth_resistance,truth_roughness,truth_friction,truth_region,rgb_r,rgb_g,rgb_b",
+    );
+    for name in params.features.feature_names() {
+        text.push(',');
+        text.push_str(name);
+    }
+    if whole_roi {
+        for name in params.features.feature_names() {
+            text.push_str(",_frame_");
+            text.push_str(name);
+        }
+    }
+    text.push('\n');
+    let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v}"));
+    let pb = progress_bar(logs.len() as u64, "chips");
+    let mut rows = 0u64;
+    for log in logs {
+        let truth = terramem::sim::drive::Truth::beside(log)
+            .with_context(|| format!("reading the truth beside {log}"))?;
+        let work = Gather {
+            area: if whole_roi {
+                FeatureArea::WholeRoi
+            } else {
+                FeatureArea::LabelledChips
+            },
+            relight: false,
+        };
+        let mut sink = |s: terramem::replay::Sample| {
+            use std::fmt::Write as _;
+            let (kind, state, tv, region) = match &truth {
+                Some(t) => {
+                    let r = t.world.region_at(s.centre[0], s.centre[1]);
+                    (
+                        r.kind.name().to_string(),
+                        r.state.clone(),
+                        [
+                            Some(r.vti.resistance),
+                            Some(r.vti.roughness),
+                            Some(r.vti.friction),
+                        ],
+                        r.id.to_string(),
+                    )
+                }
+                None => (String::new(), String::new(), [None; 3], String::new()),
+            };
+            let _ = write!(
+                text,
+                "{log},{},{},{},{},{:.3},{:.3},{:.3},{},{},{},{kind},{state},{},{},{},{region}",
+                s.frame,
+                s.source.stamp_ns,
+                s.source.x,
+                s.source.y,
+                s.range_m,
+                s.centre[0],
+                s.centre[1],
+                opt(s.labels.resistance),
+                opt(s.labels.roughness),
+                opt(s.labels.friction),
+                opt(tv[0]),
+                opt(tv[1]),
+                opt(tv[2]),
+            );
+            let mut rgb = [0.0f64; 3];
+            for p in s.chip.pixels() {
+                for (acc, &c) in rgb.iter_mut().zip(&p.0) {
+                    *acc += f64::from(c);
+                }
+            }
+            let n = f64::from((s.chip.width() * s.chip.height()).max(1));
+            let _ = write!(
+                text,
+                ",{:.3},{:.3},{:.3}",
+                rgb[0] / n,
+                rgb[1] / n,
+                rgb[2] / n
+            );
+            for v in s.features.iter().chain(&s.frame_median) {
+                let _ = write!(text, ",{v}");
+            }
+            text.push('\n');
+            rows += 1;
+        };
+        let (stats, _) = gather(log, params, work, &mut sink, &stop, &mut |_| {})
+            .with_context(|| format!("reading {log}"))?;
+        pb.inc(1);
+        if stats.interrupted {
+            break;
+        }
+    }
+    pb.finish_and_clear();
+    terramem::atomic_write(out, text.as_bytes())
+        .with_context(|| format!("writing {}", out.display()))?;
+    eprintln!("{rows} labelled chips -> {}", out.display());
+    Ok(if stop.load(Ordering::Relaxed) {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
 pub(crate) fn cmd_replay(
     logs: &[String],
     bank_dir: &std::path::Path,
@@ -710,6 +932,21 @@ pub(crate) fn cmd_replay(
     };
     save_bank(&bank, bank_dir)
         .with_context(|| format!("saving the bank {}", bank_dir.display()))?;
+    if let Some(sel) = &report.selection {
+        eprintln!("features chosen (held-out error after each step, res / rough / fric):");
+        let pct = |x: Option<f64>| x.map_or("–".into(), |v| format!("{:.1} %", 100.0 * v));
+        for s in &sel.steps {
+            eprintln!(
+                "  {:<16} weight {:<4} {} / {} / {}",
+                s.feature,
+                s.weight,
+                pct(s.held_out[0]),
+                pct(s.held_out[1]),
+                pct(s.held_out[2])
+            );
+        }
+        eprintln!("  --features {}", sel.names.join(","));
+    }
     let wall = started.elapsed().as_secs_f64();
     let log_s: f64 = report.logs.iter().map(|(_, s)| s.log_seconds).sum();
     eprintln!(
@@ -854,43 +1091,21 @@ pub(crate) fn cmd_run(
     )
 }
 
-#[allow(clippy::too_many_arguments)]
 fn cmd_paper(
     dir: &std::path::Path,
-    textures: Option<PathBuf>,
-    clusters: Vec<usize>,
-    seconds: f64,
-    features: Option<Vec<String>>,
+    p: &terramem::eval::protocol::ProtocolParams,
     json: bool,
     check: bool,
     plot: Option<PathBuf>,
-    companion: terramem::eval::protocol::Companion,
 ) -> Result<ExitCode> {
     use terramem::eval::protocol;
-    let features = match features {
-        Some(names) => Some(
-            terramem::features::FeatureParams::default()
-                .feature_names(&names)
-                .check()
-                .context("--features")?,
-        ),
-        None => None,
-    };
-    let p = protocol::ProtocolParams {
-        seconds,
-        textures,
-        clusters,
-        features,
-        companion,
-        ..Default::default()
-    };
     let stop = stop_flag();
     let started = std::time::Instant::now();
     eprintln!(
         "paper protocol in {} (drives are made once and reused)",
         dir.display()
     );
-    let rows = protocol::run(dir, &p, &stop).context("running the paper's protocol")?;
+    let rows = protocol::run(dir, p, &stop).context("running the paper's protocol")?;
     if json {
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {

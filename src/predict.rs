@@ -22,16 +22,7 @@ pub enum PredictError {
     NoTree,
 }
 
-/// Which model gives the VTI values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum Learner {
-    /// Fuzzy c-means exemplars (the paper's method).
-    #[default]
-    Fcm,
-    /// A decision tree over the chip features predicting VTI levels.
-    Tree,
-}
+pub use crate::bank::Learner;
 
 /// One chip's prediction, in the contract's section 4 form.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -67,6 +58,18 @@ pub struct FramePrediction {
     pub width: u32,
     pub height: u32,
     pub chips: Vec<ChipOut>,
+}
+
+/// The model and the association settings to predict with: `learner` and `max_range_m`
+/// where given, else the bank's own ([`ExemplarBank::learner`], the range it was built for).
+pub fn bank_settings(
+    bank: &ExemplarBank,
+    learner: Option<Learner>,
+    mut labels: crate::labels::LabelParams,
+    max_range_m: Option<f64>,
+) -> (Learner, crate::labels::LabelParams) {
+    labels.max_range_m = max_range_m.unwrap_or(bank.params().max_range_m);
+    (learner.unwrap_or(bank.learner()), labels)
 }
 
 /// The feature configuration and normalisation stored in a bank.

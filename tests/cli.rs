@@ -24,8 +24,9 @@ fn text(o: &Output) -> String {
 
 /// Every command that `--help` lists; each is exercised by a test (`run`: tests/agent.rs, `show`:
 /// tests/show.rs).
-const WORKING: [&str; 10] = [
-    "curve", "demo", "eval", "inspect", "labels", "paper", "replay", "run", "show", "simulate",
+const WORKING: [&str; 11] = [
+    "chips", "curve", "demo", "eval", "inspect", "labels", "paper", "replay", "run", "show",
+    "simulate",
 ];
 
 #[test]
@@ -143,4 +144,73 @@ fn inspect_errors_name_the_file() {
     let o = terramem(&["inspect", cut.to_str().unwrap()]);
     assert!(!o.status.success());
     assert!(text(&o).contains("truncated"), "{}", text(&o));
+}
+
+/// `chips` writes one row per labelled chip, about as many as `labels` finds on every frame
+/// (within 2 %: `labels` walks the drive without images, `chips` through the batched frame walk
+/// of `replay`, which resolves a few chips differently near the end of the drive), with the
+/// truth of a simulated drive and the features asked for; a `/L` feature is its base divided by
+/// the chip's mean L*.
+#[test]
+fn chips_table_matches_labels_and_divides_by_l() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("c.mcap");
+    let o = terramem(&[
+        "simulate",
+        "--out",
+        log.to_str().unwrap(),
+        "--seconds",
+        "8",
+        "--size",
+        "320x240",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let labels = dir.path().join("l.jsonl");
+    let o = terramem(&[
+        "labels",
+        log.to_str().unwrap(),
+        "--out",
+        labels.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let n_labels = std::fs::read_to_string(&labels).unwrap().lines().count();
+    assert!(n_labels > 50, "{n_labels}");
+    let csv = dir.path().join("c.csv");
+    let o = terramem(&[
+        "chips",
+        log.to_str().unwrap(),
+        "--out",
+        csv.to_str().unwrap(),
+        "--every",
+        "1",
+        "--features",
+        "L_mean,a_mean,a_mean/L,std5_mean/L",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let table = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = table.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (l, a, al, kind) = (
+        col("L_mean"),
+        col("a_mean"),
+        col("a_mean/L"),
+        col("truth_kind"),
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|r| r.split(',').collect()).collect();
+    assert!(
+        rows.len().abs_diff(n_labels) * 50 <= n_labels,
+        "{} rows, {n_labels} labels",
+        rows.len()
+    );
+    for r in &rows {
+        assert!(!r[kind].is_empty(), "a simulated drive has truth");
+        let lv: f64 = r[l].parse().unwrap();
+        let av: f64 = r[a].parse().unwrap();
+        let alv: f64 = r[al].parse().unwrap();
+        assert!(
+            (alv - av / lv.max(1.0)).abs() < 1e-5 * (1.0 + alv.abs()),
+            "{r:?}"
+        );
+    }
 }

@@ -738,6 +738,7 @@ impl Agent {
             chips: chips.iter().map(|c| c.chip.clone()).collect(),
             labels: chips.iter().map(|c| c.labels).collect(),
             sources: chips.iter().map(|c| c.source.clone()).collect(),
+            truth: Vec::new(),
         };
         let clusters = self
             .params
@@ -817,6 +818,7 @@ impl Agent {
             chips: recent.iter().map(|c| c.chip.clone()).collect(),
             labels: recent.iter().map(|c| c.labels).collect(),
             sources: recent.into_iter().map(|c| c.source).collect(),
+            truth: Vec::new(),
         };
         let old: Vec<Vec<f32>> = bank
             .exemplars()

@@ -167,7 +167,7 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Vec<Prot
         }
         for &learner in &p.learners {
             let eval = EvalParams {
-                learner,
+                learner: Some(learner),
                 ..EvalParams::default()
             };
             let score = |logs: &[String]| -> Result<DriveScore, Error> {

@@ -89,7 +89,10 @@ impl DriveScore {
 /// Settings of an evaluation.
 #[derive(Debug, Clone)]
 pub struct EvalParams {
-    pub learner: Learner,
+    /// The model to score; the bank's own when `None`.
+    pub learner: Option<Learner>,
+    /// Chips farther than this are not predicted nor scored (m); the bank's range when `None`.
+    pub max_range_m: Option<f64>,
     /// Predict every n-th frame (1: all).
     pub every: u64,
     pub robot: Option<PathBuf>,
@@ -100,7 +103,8 @@ pub struct EvalParams {
 impl Default for EvalParams {
     fn default() -> Self {
         Self {
-            learner: Learner::Fcm,
+            learner: None,
+            max_range_m: None,
             every: 1,
             robot: None,
             labels: LabelParams::default(),
@@ -142,9 +146,11 @@ pub fn evaluate_drive(
     let mut drive = Drive::open(log, &DriveOptions::with_robot(params.robot.clone()))?;
     let truth = Truth::beside(log)?;
     let baseline = training_means(bank);
-    let mut labeler: Labeler<ChipOut> = Labeler::new(drive.robot(), params.labels)?;
+    let (learner, labels) =
+        crate::predict::bank_settings(bank, params.learner, params.labels, params.max_range_m);
+    let mut labeler: Labeler<ChipOut> = Labeler::new(drive.robot(), labels)?;
     let mut workers = (0..params.threads.max(1))
-        .map(|_| FramePredictor::new(bank, params.learner))
+        .map(|_| FramePredictor::new(bank, learner))
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| Error::Other(e.to_string()))?;
     let mut score = DriveScore {

@@ -3,9 +3,15 @@
 //! every chip of a frame is resolved, features are computed for its labelled chips only (over
 //! their bounding box: most chips are never driven over, so this is most of the saving), and
 //! a bounded, seeded reservoir keeps a sample of the labelled chips, so memory does not grow
-//! with the length of the drives (frames wait at most `max_wait_s` of log time). Then the features are z-scored, clustered by
-//! fuzzy c-means and snapped to exemplars; the optional decision tree is fitted on the same
-//! sample.
+//! with the length of the drives (frames wait at most `max_wait_s` of log time).
+//!
+//! Then, optionally, a forward feature selection ([`select`]) picks the features; the
+//! features are z-scored, clustered by fuzzy c-means and snapped to exemplars. The
+//! confidence is calibrated on the last part of each drive ([`ReplayParams::holdout`]): a
+//! bank built without it predicts it, and the errors it makes are the final bank's
+//! calibration table. The optional decision tree is fitted on the same sample.
+
+pub mod select;
 
 use crate::bank::levels::LevelTables;
 use crate::bank::{
@@ -42,6 +48,13 @@ pub struct ReplayParams {
     /// Chips farther from every exemplar than this percentile of the training chips'
     /// distances are unknown (95).
     pub unknown_percentile: f64,
+    /// The share of each drive's time, at its end, held out to calibrate the confidence
+    /// (and to score a feature selection): 0.2. 0 turns calibration off.
+    pub holdout: f64,
+    /// Exemplars a prediction blends ([`BankParams::blend`]; 1: the nearest).
+    pub blend: usize,
+    /// Choose the features by forward selection among these candidates.
+    pub select: Option<select::SelectParams>,
 }
 
 impl Default for ReplayParams {
@@ -57,17 +70,73 @@ impl Default for ReplayParams {
             robot: None,
             threads: rayon::current_num_threads().max(1),
             unknown_percentile: 95.0,
+            holdout: 0.2,
+            blend: 1,
+            select: None,
         }
     }
 }
 
-/// A labelled chip kept for the fit.
+impl ReplayParams {
+    /// The bank settings these replay settings stand for.
+    pub fn bank_params(&self) -> BankParams {
+        BankParams::new(self.clusters)
+            .with_seed(self.seed)
+            .with_unknown_percentile(self.unknown_percentile)
+            .with_learner(self.learner)
+            .with_blend(self.blend)
+            .with_max_range(self.labels.max_range_m)
+    }
+}
+
+/// A labelled chip: its features, image, labels and where it was seen.
 #[derive(Debug, Clone)]
-struct Sample {
-    features: Vec<f32>,
-    chip: RgbImage,
-    labels: ChipLabels,
-    source: ChipSource,
+pub struct Sample {
+    /// `(n_features,)`, raw (not normalised).
+    pub features: Vec<f32>,
+    pub chip: RgbImage,
+    pub labels: ChipLabels,
+    pub source: ChipSource,
+    /// Frame index in the drive.
+    pub frame: u64,
+    /// Horizontal range of the chip's ground from base_footprint when it was seen (m).
+    pub range_m: f64,
+    /// The chip's ground centre in `odom` (m).
+    pub centre: [f64; 2],
+    /// `(n_features,)` medians of each feature over the frame's region of interest, with
+    /// [`FeatureArea::WholeRoi`]; empty otherwise.
+    pub frame_median: Vec<f32>,
+    /// The true class of the ground under the chip's centre, when the drive has a truth
+    /// file beside it (the simulator's terrain kind).
+    pub truth: Option<String>,
+    /// With [`Gather::relight`], the features of the chip in the frame relit by each of
+    /// [`RELIGHTS`]; empty otherwise.
+    pub relit: Vec<Vec<f32>>,
+}
+
+/// Lighting changes a feature selection is scored under, besides the light as logged:
+/// exposure 25 % lower and 25 % higher, and a warmer white balance. Each multiplies the
+/// 8-bit channels (R, G, B), clamped.
+pub const RELIGHTS: [[f32; 3]; 3] = [[0.75, 0.75, 0.75], [1.25, 1.25, 1.25], [1.06, 1.0, 0.92]];
+
+/// `frame` with each channel multiplied by `gain` (clamped, rounded).
+pub fn relit(frame: &RgbImage, gain: [f32; 3]) -> RgbImage {
+    let mut out = frame.clone();
+    for px in out.pixels_mut() {
+        for (c, g) in px.0.iter_mut().zip(gain) {
+            *c = (f32::from(*c) * g + 0.5).clamp(0.0, 255.0) as u8;
+        }
+    }
+    out
+}
+
+/// What [`gather`] computes for each frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Gather {
+    /// Where the features are computed.
+    pub area: FeatureArea,
+    /// Also the features under each of [`RELIGHTS`] ([`Sample::relit`]).
+    pub relight: bool,
 }
 
 /// A seeded reservoir (algorithm R): a uniform sample of bounded size.
@@ -110,54 +179,100 @@ pub struct ReplayReport {
     pub fcm_iterations: usize,
     pub interrupted: bool,
     pub extended: bool,
+    /// The features chosen, when the replay selected them.
+    pub selection: Option<select::Selection>,
+    /// Held-out chips the confidence was calibrated on (0: not calibrated).
+    pub calibration_chips: usize,
+}
+
+/// A labelled chip of a waiting frame, before its features are computed.
+struct LabelledChip {
+    chip: ChipBox,
+    labels: ChipLabels,
+    source: ChipSource,
+    range_m: f64,
+    centre: [f64; 2],
+    truth: Option<String>,
 }
 
 /// A frame whose chips wait for their labels.
 struct WaitingFrame {
     index: u64,
     image: RgbImage,
-    /// Labelled chips so far: box, labels, source.
-    labelled: Vec<(ChipBox, ChipLabels, ChipSource)>,
+    /// The frame's region of interest (used when features are computed over all of it).
+    roi: crate::features::Roi,
+    /// Labelled chips so far.
+    labelled: Vec<LabelledChip>,
 }
 
-/// The labelled chips of `frame` with their features (computed over the chips' bounding box,
-/// which starts on the frame's chip grid, so the chips are the same), in (row, column) order.
-fn frame_samples(fx: &mut FeatureExtractor, frame: WaitingFrame) -> Result<Vec<Sample>, Error> {
+/// The labelled chips of `frame` with their features, in (row, column) order. The features
+/// are computed over the chips' bounding box (which starts on the frame's chip grid, so the
+/// chips are the same), or over the frame's whole region of interest with `whole_roi`.
+fn frame_samples(
+    fx: &mut FeatureExtractor,
+    frame: WaitingFrame,
+    work: Gather,
+) -> Result<Vec<Sample>, Error> {
+    let whole_roi = work.area == FeatureArea::WholeRoi;
     let WaitingFrame {
+        index,
         image,
+        roi,
         mut labelled,
-        ..
     } = frame;
-    labelled.sort_by_key(|(b, _, _)| (b.y, b.x));
-    let (Some(x0), Some(y0)) = (
-        labelled.iter().map(|(b, _, _)| b.x).min(),
-        labelled.iter().map(|(b, _, _)| b.y).min(),
+    labelled.sort_by_key(|l| (l.chip.y, l.chip.x));
+    let (Some(x0), Some(y0), Some(x1), Some(y1)) = (
+        labelled.iter().map(|l| l.chip.x).min(),
+        labelled.iter().map(|l| l.chip.y).min(),
+        labelled.iter().map(|l| l.chip.x + l.chip.w).max(),
+        labelled.iter().map(|l| l.chip.y + l.chip.h).max(),
     ) else {
         return Ok(Vec::new());
     };
-    let x1 = labelled
-        .iter()
-        .map(|(b, _, _)| b.x + b.w)
-        .max()
-        .unwrap_or(x0);
-    let y1 = labelled
-        .iter()
-        .map(|(b, _, _)| b.y + b.h)
-        .max()
-        .unwrap_or(y0);
-    let roi = crate::features::Roi { x0, y0, x1, y1 };
+    let roi = if whole_roi {
+        roi
+    } else {
+        crate::features::Roi { x0, y0, x1, y1 }
+    };
+    let mut relit_grids = Vec::new();
+    if work.relight {
+        for gain in RELIGHTS {
+            let g = fx
+                .extract(&relit(&image, gain), roi)
+                .map_err(|e| Error::Other(e.to_string()))?;
+            relit_grids.push(g.features().clone());
+        }
+    }
     let grid = fx
         .extract(&image, roi)
         .map_err(|e| Error::Other(e.to_string()))?;
     let row_of = |b: &ChipBox| grid.boxes().iter().position(|g| g == b);
+    let frame_median: Vec<f32> = if whole_roi {
+        grid.features()
+            .columns()
+            .into_iter()
+            .map(|c| {
+                let v: Vec<f64> = c.iter().map(|&x| f64::from(x)).collect();
+                crate::eval::median(&v).unwrap_or(0.0) as f32
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
     let mut out = Vec::with_capacity(labelled.len());
-    for (b, labels, source) in labelled {
-        let Some(i) = row_of(&b) else { continue };
+    for l in labelled {
+        let Some(i) = row_of(&l.chip) else { continue };
         out.push(Sample {
             features: grid.features().row(i).to_vec(),
-            chip: chip_image(&image, b),
-            labels,
-            source,
+            chip: chip_image(&image, l.chip),
+            labels: l.labels,
+            source: l.source,
+            frame: index,
+            range_m: l.range_m,
+            centre: l.centre,
+            frame_median: frame_median.clone(),
+            truth: l.truth,
+            relit: relit_grids.iter().map(|g| g.row(i).to_vec()).collect(),
         });
     }
     Ok(out)
@@ -222,11 +337,12 @@ impl Waiting {
 }
 
 /// Computes the features of the completed frames in parallel (one extractor per worker) and
-/// pushes their samples into the reservoir in frame order.
+/// hands their samples to `sink` in frame order.
 fn flush_done(
     done: &mut Vec<WaitingFrame>,
     workers: &mut [FeatureExtractor],
-    reservoir: &mut Reservoir,
+    work: Gather,
+    sink: &mut dyn FnMut(Sample),
 ) -> Result<(), Error> {
     use rayon::prelude::*;
     if done.is_empty() {
@@ -245,26 +361,41 @@ fn flush_done(
         .map(|(fx, chunk)| {
             let mut out = Vec::new();
             for f in chunk {
-                out.extend(frame_samples(fx, f)?);
+                out.extend(frame_samples(fx, f, work)?);
             }
             Ok(out)
         })
         .collect();
     for r in results {
-        r?.into_iter().for_each(|s| reservoir.push(s));
+        r?.into_iter().for_each(&mut *sink);
     }
     Ok(())
 }
 
-/// Walks one drive and adds its labelled chips to the reservoir.
-fn gather(
+/// How [`gather`] computes a frame's features.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FeatureArea {
+    /// Over the bounding box of the frame's labelled chips (fast: most chips are never
+    /// driven over).
+    #[default]
+    LabelledChips,
+    /// Over the frame's whole region of interest, as prediction sees it.
+    WholeRoi,
+}
+
+/// Walks one drive (every `params.every`-th frame) and hands each labelled chip, with its
+/// features under `params.features`, to `sink` in frame order. Returns the pass's counts and
+/// the number of chips labelled.
+pub fn gather(
     log: &str,
     params: &ReplayParams,
-    reservoir: &mut Reservoir,
+    work: Gather,
+    sink: &mut dyn FnMut(Sample),
     stop: &AtomicBool,
     progress: &mut dyn FnMut(f64),
 ) -> Result<(PassStats, u64), Error> {
     let mut drive = Drive::open(log, &DriveOptions::with_robot(params.robot.clone()))?;
+    let truth = crate::sim::drive::Truth::beside(log)?;
     let mut labeler: Labeler<()> = Labeler::new(drive.robot(), params.labels)?;
     let threads = params.threads.max(1);
     let mut decoders = vec![(); threads];
@@ -285,7 +416,7 @@ fn gather(
             let mut w = waiting.borrow_mut();
             w.complete_up_to(labeler.oldest_pending_frame());
             if w.done.len() >= 2 * threads {
-                flush_done(&mut w.done, &mut extractors, reservoir)?;
+                flush_done(&mut w.done, &mut extractors, work, sink)?;
             }
             let boxes = crate::features::chip_grid(ctx.roi, chip_size);
             let kept =
@@ -294,6 +425,7 @@ fn gather(
                 w.push(WaitingFrame {
                     index: ctx.index,
                     image,
+                    roi: ctx.roi,
                     labelled: Vec::new(),
                 });
             }
@@ -308,27 +440,36 @@ fn gather(
             let Ok(k) = w.frames.binary_search_by_key(&r.seen.frame, |f| f.index) else {
                 return;
             };
-            w.frames[k].labelled.push((
-                r.seen.chip,
-                ChipLabels {
+            w.frames[k].labelled.push(LabelledChip {
+                chip: r.seen.chip,
+                labels: ChipLabels {
                     resistance: label.resistance.map(|s| s.mean),
                     roughness: label.roughness.map(|s| s.mean),
                     friction: label.friction.map(|s| s.mean),
                 },
-                ChipSource {
+                source: ChipSource {
                     log: log.to_string(),
                     stamp_ns: r.seen.stamp_ns,
                     x: r.seen.chip.x,
                     y: r.seen.chip.y,
                 },
-            ));
+                range_m: r.seen.range_m,
+                centre: r.seen.centre,
+                truth: truth.as_ref().map(|t| {
+                    t.world
+                        .region_at(r.seen.centre[0], r.seen.centre[1])
+                        .kind
+                        .name()
+                        .to_string()
+                }),
+            });
         },
         progress,
     );
     let stats = stats?;
     let mut w = waiting.into_inner();
     w.complete_up_to(None);
-    flush_done(&mut w.done, &mut extractors, reservoir)?;
+    flush_done(&mut w.done, &mut extractors, work, sink)?;
     Ok((stats, labelled))
 }
 
@@ -363,11 +504,23 @@ pub fn replay(
         fcm_iterations: 0,
         interrupted: false,
         extended: existing.is_some(),
+        selection: None,
+        calibration_chips: 0,
     };
     let mut provenance = Vec::new();
     for (i, log) in logs.iter().enumerate() {
         let before = reservoir.seen;
-        let (stats, labelled) = gather(log, params, &mut reservoir, stop, &mut |s| progress(i, s))?;
+        let (stats, labelled) = gather(
+            log,
+            params,
+            Gather {
+                area: FeatureArea::LabelledChips,
+                relight: params.select.is_some() && existing.is_none(),
+            },
+            &mut |s| reservoir.push(s),
+            stop,
+            &mut |s| progress(i, s),
+        )?;
         report.chips_labelled += labelled;
         provenance.push(ProvenanceEntry {
             log: log.clone(),
@@ -391,29 +544,49 @@ pub fn replay(
             0.3
         )));
     }
-    let n = reservoir.items.len();
-    let d = params.features.n_features();
-    let mut features = Array2::<f32>::zeros((n, d));
-    for (mut row, s) in features.rows_mut().into_iter().zip(&reservoir.items) {
-        for (dst, src) in row.iter_mut().zip(&s.features) {
-            *dst = *src;
+    let mut items = std::mem::take(&mut reservoir.items);
+    let held_out = holdout_mask(&items, params.holdout);
+    let mut config = params.features.clone();
+    let mut weights = Vec::new();
+    if let (Some(sel), None) = (&params.select, &existing) {
+        let raw = raw_matrix(&items, config.n_features());
+        let relit: Vec<Array2<f32>> = (0..RELIGHTS.len())
+            .map(|k| {
+                let mut m = Array2::<f32>::zeros((items.len(), config.n_features()));
+                for (mut row, s) in m.rows_mut().into_iter().zip(&items) {
+                    if let Some(r) = s.relit.get(k) {
+                        row.iter_mut().zip(r).for_each(|(d, &v)| *d = v);
+                    }
+                }
+                m
+            })
+            .collect();
+        let labels: Vec<ChipLabels> = items.iter().map(|s| s.labels).collect();
+        let chosen = select::forward(&raw, &relit, &labels, &held_out, &config, sel, params, stop)?;
+        for s in items.iter_mut() {
+            s.features = chosen.cols.iter().map(|&c| s.features[c]).collect();
         }
+        config = chosen.config.clone();
+        weights = chosen.weights.clone();
+        report.selection = Some(chosen);
     }
+    let raw = raw_matrix(&items, config.n_features());
     let norm = match &existing {
         Some(bank) => {
             crate::predict::bank_features(bank)
                 .map_err(|e| Error::Other(e.to_string()))?
                 .1
         }
-        None => Normalization::fit(features.view()),
+        None => Normalization::fit(raw.view()).with_weights(weights),
     };
+    let mut features = raw;
     norm.apply(features.view_mut())
         .map_err(|e| Error::Other(e.to_string()))?;
-    let items = std::mem::take(&mut reservoir.items);
     let training = TrainingSet {
         features,
         chips: items.iter().map(|s| s.chip.clone()).collect(),
         labels: items.iter().map(|s| s.labels).collect(),
+        truth: items.iter().map(|s| s.truth.clone()).collect(),
         sources: items.into_iter().map(|s| s.source).collect(),
     };
     let bank_err = |e: crate::bank::BankError| Error::Other(e.to_string());
@@ -429,20 +602,26 @@ pub fn replay(
         }
         None => {
             let meta = BankMeta {
-                feature_config: serde_json::to_value(&params.features)
+                feature_config: serde_json::to_value(&config)
                     .map_err(|e| Error::Other(e.to_string()))?,
                 normalization: serde_json::to_value(&norm)
                     .map_err(|e| Error::Other(e.to_string()))?,
                 provenance,
             };
-            ExemplarBank::build(
-                &training,
-                &BankParams::new(params.clusters)
-                    .with_seed(params.seed)
-                    .with_unknown_percentile(params.unknown_percentile),
-                meta,
-            )
-            .map_err(bank_err)?
+            let bank_params = params.bank_params();
+            let mut bank =
+                ExemplarBank::build(&training, &bank_params, meta.clone()).map_err(bank_err)?;
+            let (fit, check) = split(&held_out);
+            if !fit.is_empty() && check.len() >= 20 {
+                let mut part = ExemplarBank::build(&training.subset(&fit), &bank_params, meta)
+                    .map_err(bank_err)?;
+                let held = training.subset(&check);
+                report.calibration_chips = part
+                    .calibrate(held.features.view(), &held.labels)
+                    .map_err(bank_err)?;
+                bank.set_calibration(part.calibration().cloned());
+            }
+            bank
         }
     };
     if params.learner == Learner::Tree {
@@ -453,10 +632,59 @@ pub fn replay(
         )
         .map_err(bank_err)?;
     }
+    bank.set_learner(params.learner);
     report.chips_used = training.len();
     report.exemplars = bank.exemplars().len();
     report.fcm_iterations = bank.fit_report().n_iterations;
     Ok((Some(bank), report))
+}
+
+/// `(n_samples, nf)` raw features of the samples.
+fn raw_matrix(items: &[Sample], nf: usize) -> Array2<f32> {
+    let mut m = Array2::<f32>::zeros((items.len(), nf));
+    for (mut row, s) in m.rows_mut().into_iter().zip(items) {
+        for (dst, src) in row.iter_mut().zip(&s.features) {
+            *dst = *src;
+        }
+    }
+    m
+}
+
+/// Per sample, whether it lies in the last `share` of its drive's time (among the samples
+/// of that drive): the held-out part.
+pub fn holdout_mask(items: &[Sample], share: f64) -> Vec<bool> {
+    if share <= 0.0 {
+        return vec![false; items.len()];
+    }
+    let mut span: std::collections::HashMap<&str, (i64, i64)> = std::collections::HashMap::new();
+    for s in items {
+        let e = span
+            .entry(s.source.log.as_str())
+            .or_insert((s.source.stamp_ns, s.source.stamp_ns));
+        e.0 = e.0.min(s.source.stamp_ns);
+        e.1 = e.1.max(s.source.stamp_ns);
+    }
+    items
+        .iter()
+        .map(|s| {
+            let (t0, t1) = span[s.source.log.as_str()];
+            let cut = t1 as f64 - share.min(1.0) * (t1 - t0) as f64;
+            (s.source.stamp_ns as f64) > cut
+        })
+        .collect()
+}
+
+/// The indices outside and inside the held-out part.
+fn split(held_out: &[bool]) -> (Vec<usize>, Vec<usize>) {
+    let (mut fit, mut check) = (Vec::new(), Vec::new());
+    for (i, &h) in held_out.iter().enumerate() {
+        if h {
+            check.push(i);
+        } else {
+            fit.push(i);
+        }
+    }
+    (fit, check)
 }
 
 /// Saves a bank so that a reader sees the old bank or the new one, never a mix: the new one
@@ -528,13 +756,21 @@ mod tests {
                     w: 24,
                     h: 24,
                 };
-                vec![(b, labels, ChipSource::default())]
+                vec![LabelledChip {
+                    chip: b,
+                    labels,
+                    source: ChipSource::default(),
+                    range_m: 1.0,
+                    centre: [0.0, 0.0],
+                    truth: None,
+                }]
             } else {
                 Vec::new()
             };
             w.push(WaitingFrame {
                 index,
                 image: RgbImage::new(24, 24),
+                roi: Roi::full(24, 24),
                 labelled,
             });
             assert!(w.frames.len() <= cap);
@@ -592,14 +828,22 @@ mod tests {
             let frame = WaitingFrame {
                 index: 0,
                 image: img.clone(),
+                roi,
                 labelled: picked
                     .iter()
                     .rev()
-                    .map(|&i| (grid.boxes()[i], labels, meta.clone()))
+                    .map(|&i| LabelledChip {
+                        chip: grid.boxes()[i],
+                        labels,
+                        source: meta.clone(),
+                        range_m: 1.0,
+                        centre: [0.0, 0.0],
+                        truth: None,
+                    })
                     .collect(),
             };
             let mut fx = FeatureExtractor::new(config);
-            let samples = frame_samples(&mut fx, frame).unwrap();
+            let samples = frame_samples(&mut fx, frame, Gather::default()).unwrap();
             assert_eq!(samples.len(), picked.len());
             let mut same = 0;
             for (s, &i) in samples.iter().zip(&picked) {
