@@ -14,6 +14,7 @@ pub mod bank;
 pub mod eval;
 pub mod features;
 pub mod frames;
+pub mod fusion;
 pub mod geometry;
 pub mod labels;
 pub mod log;

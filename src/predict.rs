@@ -37,6 +37,18 @@ pub struct ChipOut {
     pub confidence: f64,
     pub exemplar: usize,
     pub known: bool,
+    /// The values of the terrain map over the chip's ground once this frame is fused in
+    /// ([`crate::fusion`]); absent where there is no map or the chip has no footprint.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fused: Option<Fused>,
+}
+
+/// The fused values of a chip (`null` where no view gave that value).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Fused {
+    pub resistance: Option<f64>,
+    pub roughness: Option<f64>,
+    pub friction: Option<f64>,
 }
 
 impl ChipOut {
@@ -166,6 +178,7 @@ impl FramePredictor {
                     confidence: p.map_or(0.0, |p| p.confidence),
                     exemplar: p.map_or(0, |p| p.exemplar),
                     known: p.is_some_and(|p| p.known),
+                    fused: None,
                 }
             })
             .collect();

@@ -12,7 +12,7 @@ use image::RgbImage;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// The three VTI values.
+/// The three VTI values, in the contract's order (`as usize` is the index).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Vti {
     Resistance,
@@ -168,6 +168,35 @@ pub fn grid(
     })
 }
 
+/// The terrain map's layer of one VTI as a planner's grid: each cell's badness (0 most
+/// desirable … 100 least) of its fused value, −1 where no known chip was seen.
+pub fn map_grid(layer: &crate::fusion::MapLayer, kind: Vti, stamp_ns: i64) -> OccupancyGrid {
+    let data = layer
+        .values
+        .iter()
+        .map(|v| match v {
+            Some(v) => (100.0 * badness(kind, *v)).round().clamp(0.0, 100.0) as i8,
+            None => -1,
+        })
+        .collect();
+    let stamp = Time::from_nanos(stamp_ns);
+    OccupancyGrid {
+        header: Header {
+            stamp,
+            frame_id: "odom".into(),
+        },
+        info: MapMetaData {
+            map_load_time: stamp,
+            resolution: layer.cell_m as f32,
+            width: layer.n as u32,
+            height: layer.n as u32,
+            origin_position: [layer.origin_m[0], layer.origin_m[1], 0.0],
+            origin_orientation: [0.0, 0.0, 0.0, 1.0],
+        },
+        data,
+    }
+}
+
 /// Topic of the overlay of one VTI.
 pub fn overlay_topic(kind: Vti) -> String {
     format!("/terramem/overlay/{}", kind.name())
@@ -232,8 +261,13 @@ impl Outputs {
         self.frames
     }
 
-    /// Writes one frame to every output.
-    pub fn write(&mut self, outcome: &FrameOutcome) -> Result<(), AgentError> {
+    /// Writes one frame to every output: the ground grids come from the terrain map `map`
+    /// when there is one, else from this frame's chips alone.
+    pub fn write(
+        &mut self,
+        outcome: &FrameOutcome,
+        map: Option<&crate::fusion::TerrainMap>,
+    ) -> Result<(), AgentError> {
         self.frames += 1;
         let pred = &outcome.prediction;
         if let Some((w, tmp, _)) = self.jsonl.as_mut() {
@@ -260,7 +294,11 @@ impl Outputs {
                 data: img.as_raw(),
             };
             w.write(&overlay_topic(k), t, &msg.encode())?;
-            if let Some(g) = grid(outcome, k, self.grid, t) {
+            let g = match map {
+                Some(m) => Some(map_grid(&m.layer(k as usize), k, t)),
+                None => grid(outcome, k, self.grid, t),
+            };
+            if let Some(g) = g {
                 w.write(&grid_topic(k), t, &g.encode())?;
             }
         }
@@ -317,6 +355,7 @@ mod tests {
             confidence: 0.5,
             exemplar: 0,
             known,
+            fused: None,
         };
         let outcome = FrameOutcome {
             prediction: FramePrediction {

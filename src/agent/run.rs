@@ -209,7 +209,7 @@ pub fn run(
             latencies.add(t0.elapsed().as_secs_f64() * 1e3);
         }
         match outcome {
-            StepOutcome::Frame(f) => outputs.write(&f)?,
+            StepOutcome::Frame(f) => outputs.write(&f, agent.map())?,
             StepOutcome::Skipped { why } => tracing::warn!("{why}: frame skipped"),
             StepOutcome::Consumed => {}
         }

@@ -204,6 +204,15 @@ impl Trajectory {
         Some(Pose2::interpolate(&p0, &p1, s))
     }
 
+    /// The pose known at `t_ns` from the samples up to then only: the last sample at or
+    /// before `t_ns`, if it is at most the extrapolation tolerance old. What a robot knows of
+    /// its pose when a frame arrives, whatever came later.
+    pub fn pose_known_at(&self, t_ns: i64) -> Option<Pose2> {
+        let i = self.samples.partition_point(|&(ts, _)| ts <= t_ns);
+        let &(ts, p) = self.samples.get(i.checked_sub(1)?)?;
+        (t_ns - ts <= self.extrapolation_ns).then_some(p)
+    }
+
     /// Drops samples no longer needed to answer `pose_at(t)` for `t >= t_ns`: all samples
     /// before `t_ns` except the last one of them.
     pub fn prune_before(&mut self, t_ns: i64) {
