@@ -162,8 +162,8 @@ enum Command {
         bank: PathBuf,
         #[arg(long)]
         robot: Option<PathBuf>,
-        /// Number of fuzzy c-means clusters (exemplars).
-        #[arg(long, default_value_t = 40)]
+        /// Number of fuzzy c-means clusters (exemplars; the paper used 40).
+        #[arg(long, default_value_t = terramem::replay::DEFAULT_CLUSTERS)]
         clusters: usize,
         #[arg(long, value_enum, default_value_t = Learner::Fcm)]
         learner: Learner,
@@ -175,11 +175,12 @@ enum Command {
         /// At most this many labelled chips are sampled for the fit.
         #[arg(long, default_value_t = 40_000)]
         max_chips: usize,
-        /// Chip features by name (default: the paper's five).
+        /// Chip features by name or preset (`paper`: the paper's five; default: `default`,
+        /// brightness-invariant colour and multi-scale texture).
         #[arg(long, value_delimiter = ',')]
         features: Option<Vec<String>>,
-        /// A chip farther from every exemplar than this percentile of the training chips'
-        /// distances is unknown.
+        /// A chip farther from its exemplar than this percentile of that exemplar's training
+        /// chips' distances is unknown.
         #[arg(long, default_value_t = 95.0)]
         unknown_percentile: f64,
         /// Choose the features by forward selection, scored on the held-out end of each
@@ -194,7 +195,8 @@ enum Command {
         /// Exemplars each prediction blends (1: the nearest).
         #[arg(long, default_value_t = 1)]
         blend: usize,
-        /// Chips whose ground lies farther than this are neither labelled nor predicted (m).
+        /// Chips whose ground lies farther than this are neither labelled nor predicted (m;
+        /// default 6).
         #[arg(long)]
         max_range: Option<f64>,
     },
@@ -238,7 +240,7 @@ enum Command {
         #[arg(long, default_value = "out/demo")]
         out: PathBuf,
         /// Length of each simulated drive (s).
-        #[arg(long, default_value_t = 40.0)]
+        #[arg(long, default_value_t = 60.0)]
         seconds: f64,
         /// Real terrain photos for the simulator (DIR/<kind>/*.png).
         #[arg(long)]
@@ -252,7 +254,7 @@ enum Command {
         dir: PathBuf,
         #[arg(long)]
         textures: Option<PathBuf>,
-        #[arg(long, value_delimiter = ',', default_value = "40")]
+        #[arg(long, value_delimiter = ',', default_value = "200")]
         clusters: Vec<usize>,
         /// Seconds per drive.
         #[arg(long, default_value_t = 30.0)]
@@ -260,7 +262,7 @@ enum Command {
         /// Frame size of the simulated drives (the paper's frames were 320x240).
         #[arg(long, value_parser = parse_size, default_value = "320x240")]
         size: (u32, u32),
-        /// Chip features by name (default: the paper's five).
+        /// Chip features by name or preset (default: `default`; `paper` for the paper's five).
         #[arg(long, value_delimiter = ',')]
         features: Option<Vec<String>>,
         #[arg(long)]
@@ -310,6 +312,21 @@ enum Command {
         /// Image size, WIDTHxHEIGHT.
         #[arg(long, default_value = "640x480", value_parser = parse_size)]
         size: (u32, u32),
+        /// Drive over the world (layout, kinds, textures) of this seed instead of the drive's
+        /// own: drives with one world seed and different seeds are companion drives over one
+        /// site, on other routes.
+        #[arg(long)]
+        world_seed: Option<u64>,
+        /// Overall light level (1 = nominal; drawn from the seed, 0.85 to 1.15, by default).
+        #[arg(long)]
+        lighting: Option<f32>,
+        /// The terrain kinds of the world (default: all nine), e.g. asphalt,grass,sand; a kind
+        /// named twice is drawn twice as often.
+        #[arg(long, value_delimiter = ',')]
+        kinds: Option<Vec<String>>,
+        /// Seed of the procedural textures (default: the world seed, else the drive's seed).
+        #[arg(long)]
+        texture_seed: Option<u64>,
     },
     /// Learn while driving: predict every frame of a drive (file, rosbag2 folder, `-` for
     /// stdin, or a file still being written with --follow) and learn from what the wheels
@@ -377,8 +394,9 @@ enum Command {
         /// Also write the panels to this MCAP (sensor_msgs/msg/Image on /terramem/show/panel).
         #[arg(long)]
         mcap: Option<PathBuf>,
-        #[arg(long, value_enum, default_value_t = Learner::Fcm)]
-        learner: Learner,
+        /// The model to show (default: the one the bank was built with).
+        #[arg(long, value_enum)]
+        learner: Option<Learner>,
         /// Order of the exemplars on the bank sheet.
         #[arg(long, value_enum, default_value_t = SheetSort::Appearance)]
         sort: SheetSort,
@@ -652,13 +670,35 @@ pub fn run() -> Result<ExitCode> {
             seed,
             textures,
             size,
+            world_seed,
+            lighting,
+            kinds,
+            texture_seed,
         } => {
+            use terramem::sim::world::{TerrainKind, World};
+            let kinds = match kinds {
+                Some(names) => names
+                    .iter()
+                    .map(|n| {
+                        TerrainKind::from_name(n.trim()).with_context(|| {
+                            format!(
+                                "--kinds: unknown terrain kind `{n}`; the kinds are {}",
+                                TerrainKind::ALL.map(|k| k.name()).join(", ")
+                            )
+                        })
+                    })
+                    .collect::<Result<Vec<_>>>()?,
+                None => TerrainKind::ALL.to_vec(),
+            };
             let params = SimParams {
                 seconds,
                 seed,
                 textures,
                 width: size.0,
                 height: size.1,
+                world: Some(World::generate(world_seed.unwrap_or(seed), &kinds, 150.0)),
+                texture_seed: texture_seed.or(world_seed),
+                lighting,
                 ..SimParams::default()
             };
             cmd_simulate(&params, &out)
@@ -1018,9 +1058,11 @@ pub(crate) fn cmd_eval(
         );
     } else {
         println!(
-            "learner: {:?}, bank: {}",
-            params.learner,
-            bank_dir.display()
+            "learner: {:?}, bank: {} ({} exemplars, chips up to {} m)",
+            params.learner.unwrap_or(bank.learner()),
+            bank_dir.display(),
+            bank.exemplars().len(),
+            params.max_range_m.unwrap_or(bank.params().max_range_m)
         );
         print!("{}", render_table(&scores));
     }

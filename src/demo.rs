@@ -16,6 +16,14 @@ use terramem::viz::{FrameChoice, SheetSort, ShowParams};
 /// Frames drawn by the demo's `show` step.
 const SHOW_FRAMES: usize = 4;
 
+/// The demo's site: a yard of five kinds whose grip and resistance differ (asphalt, grass,
+/// sand, dirt and mud, snow and ice), 300 m across, from this world seed.
+pub const DEMO_WORLD_SEED: u64 = 1;
+pub const DEMO_KINDS: [terramem::sim::world::TerrainKind; 5] = {
+    use terramem::sim::world::TerrainKind::*;
+    [Asphalt, Grass, Sand, DirtMud, SnowIce]
+};
+
 /// Copies the files of a bank folder (and its subfolders) into `to`, replacing it.
 fn copy_dir(from: &Path, to: &Path) -> Result<()> {
     let _ = std::fs::remove_dir_all(to);
@@ -48,8 +56,13 @@ pub fn run(
     let train_s = train.display().to_string();
     let test_s = test.display().to_string();
 
-    // 1. Drives.
-    for (i, (path, seed)) in [(&train, 1u64), (&test, 2u64)].into_iter().enumerate() {
+    // 1. Drives: two over the same site, on other routes, the second in dimmer light (the
+    // paper's companion runs).
+    let world = terramem::sim::world::World::generate(DEMO_WORLD_SEED, &DEMO_KINDS, 150.0);
+    for (i, (path, seed, lighting)) in [(&train, 1u64, 1.0f32), (&test, 2u64, 0.9)]
+        .into_iter()
+        .enumerate()
+    {
         if path.exists() {
             eprintln!(
                 "[1/5] using {} (delete it to simulate a new one)",
@@ -66,6 +79,9 @@ pub fn run(
             seconds,
             seed,
             textures: textures.clone(),
+            world: Some(world.clone()),
+            texture_seed: Some(DEMO_WORLD_SEED),
+            lighting: Some(lighting),
             ..SimParams::default()
         };
         if cli::cmd_simulate(&params, path)? != ExitCode::SUCCESS {

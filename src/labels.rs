@@ -439,6 +439,29 @@ impl<T> Labeler<T> {
         self.frame_size = Some((width, height));
     }
 
+    /// The odometry pose known at `t_ns` from the messages up to then only
+    /// ([`Trajectory::pose_known_at`]): the same whether later messages were read or not.
+    pub fn pose_known_at(&self, t_ns: i64) -> Option<Pose2> {
+        self.trajectory.pose_known_at(t_ns)
+    }
+
+    /// The ground footprints of `chips` seen at `t_ns` with the pose known then
+    /// ([`Self::pose_known_at`]); `None` for a chip out of range or above the horizon, and for
+    /// all of them without a camera model (of this frame size) or a pose.
+    pub fn footprints(&self, t_ns: i64, chips: &[ChipBox]) -> Vec<Option<Footprint>> {
+        let camera = self.camera.as_ref().filter(|c| {
+            self.frame_size
+                .is_none_or(|(w, h)| c.width() == w && c.height() == h)
+        });
+        let (Some(camera), Some(pose)) = (camera, self.trajectory.pose_known_at(t_ns)) else {
+            return vec![None; chips.len()];
+        };
+        chips
+            .iter()
+            .map(|c| chip_footprint(camera, &pose, c.x, c.y, c.w, c.h, self.params.max_range_m))
+            .collect()
+    }
+
     /// Adds a frame's chips; each gets its footprint or is dropped (out of range, above the
     /// horizon, no camera or pose yet). Returns the chips kept (as indices into `chips`).
     pub fn add_frame(

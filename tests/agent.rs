@@ -123,8 +123,8 @@ fn learning_off_predicts_exactly_as_eval() {
     assert_eq!(summary.agent.labels_learned, 0);
     assert_eq!(summary.checkpoints, 0);
     assert_eq!(ExemplarBank::load(&f.bank).expect("load"), bank);
-    // The MCAP holds 3 overlays and 1 JSON message per frame, and 3 grids per frame that has
-    // a pose (all but the first few).
+    // The MCAP holds 3 overlays and 1 JSON message per frame, and 3 grids per frame: the
+    // terrain map's window around the vehicle.
     let bytes = std::fs::read(&mcap).expect("mcap");
     let n = eval_lines.len();
     let mut per_topic = std::collections::BTreeMap::<String, usize>::new();
@@ -134,7 +134,10 @@ fn learning_off_predicts_exactly_as_eval() {
         *per_topic.entry(m.channel.topic.clone()).or_default() += 1;
         if m.channel.topic == "/terramem/grid/resistance" {
             let g = terramem::log::msg::OccupancyGrid::decode(&m.data).expect("grid");
-            assert_eq!(g.data.len(), 80 * 80);
+            let map = terramem::fusion::MapParams::default();
+            let side = (map.size_m / map.cell_m).round() as usize;
+            assert_eq!(g.data.len(), side * side);
+            assert_eq!(g.info.resolution as f64, map.cell_m);
             assert_eq!(g.header.frame_id, "odom");
             assert!(g.data.iter().all(|&v| v == -1 || (0..=100).contains(&v)));
             grids += usize::from(g.data.iter().any(|&v| v >= 0));

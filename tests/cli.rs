@@ -166,11 +166,14 @@ fn chips_table_matches_labels_and_divides_by_l() {
     ]);
     assert!(o.status.success(), "{}", text(&o));
     let labels = dir.path().join("l.jsonl");
+    // `chips` labels as `replay` does: up to 6 m
     let o = terramem(&[
         "labels",
         log.to_str().unwrap(),
         "--out",
         labels.to_str().unwrap(),
+        "--max-range",
+        "6",
     ]);
     assert!(o.status.success(), "{}", text(&o));
     let n_labels = std::fs::read_to_string(&labels).unwrap().lines().count();

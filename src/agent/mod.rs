@@ -99,12 +99,19 @@ pub struct AgentParams {
     /// long the drive; a chip gets no label from a crossing more than 5 minutes before it was
     /// seen).
     pub labels: LabelParams,
-    /// Feature configuration for a cold start (the paper's five); a loaded bank brings its own.
+    /// Feature configuration for a cold start (the default set); a loaded bank brings its own.
     pub features: FeatureConfig,
-    pub learner: Learner,
+    /// The model to predict with; the bank's own when `None` (a cold start predicts with
+    /// FCM).
+    pub learner: Option<Learner>,
+    /// Chips farther than this are not predicted nor learnt (m); the bank's range when
+    /// `None` ([`crate::replay::DEFAULT_MAX_RANGE_M`] for a cold start).
+    pub max_range_m: Option<f64>,
     pub seed: u64,
     /// Name recorded as the source of learnt chips.
     pub log_name: String,
+    /// The terrain map predictions are fused into ([`crate::fusion`]); `None`: no fusion.
+    pub fusion: Option<crate::fusion::MapParams>,
 }
 
 impl Default for AgentParams {
@@ -129,9 +136,11 @@ impl Default for AgentParams {
                 ..LabelParams::default()
             },
             features: crate::replay::ReplayParams::default().features,
-            learner: Learner::Fcm,
+            learner: None,
+            max_range_m: None,
             seed: 1,
             log_name: String::new(),
+            fusion: Some(crate::fusion::MapParams::default()),
         }
     }
 }
@@ -269,6 +278,7 @@ pub struct Agent {
     /// Feature extractor for frames before the first bank (cold start).
     cold: Option<FeatureExtractor>,
     labeler: Labeler<ChipPayload>,
+    map: Option<crate::fusion::TerrainMap>,
     queue: VecDeque<Resolved<ChipPayload>>,
     warmup: Vec<Labelled>,
     candidates: VecDeque<Labelled>,
@@ -305,17 +315,31 @@ impl Agent {
         params: AgentParams,
     ) -> Result<Self, AgentError> {
         params.check()?;
+        let mut params = params;
         let (predictor, norm, cold) = match &bank {
-            Some(b) => (
-                Some(FramePredictor::new(b, params.learner)?),
-                Some(bank_features(b)?.1),
-                None,
-            ),
+            Some(b) => {
+                let (learner, labels) = crate::predict::bank_settings(
+                    b,
+                    params.learner,
+                    params.labels,
+                    params.max_range_m,
+                );
+                params.learner = Some(learner);
+                params.labels = labels;
+                (
+                    Some(FramePredictor::new(b, learner)?),
+                    Some(bank_features(b)?.1),
+                    None,
+                )
+            }
             None => {
                 if !params.learn {
                     return Err(AgentError::NoBank("(none given)".into()));
                 }
-                if params.learner == Learner::Tree {
+                params.labels.max_range_m = params
+                    .max_range_m
+                    .unwrap_or(crate::replay::DEFAULT_MAX_RANGE_M);
+                if params.learner == Some(Learner::Tree) {
                     return Err(AgentError::Setting(
                         "a cold start has no decision tree: use --learner fcm",
                     ));
@@ -333,6 +357,7 @@ impl Agent {
         };
         Ok(Self {
             labeler: Labeler::new(robot, params.labels)?,
+            map: params.fusion.map(crate::fusion::TerrainMap::new),
             rng: Xoshiro256Plus::seed_from_u64(params.seed ^ 0xa6e7_0001),
             params,
             bank,
@@ -388,6 +413,10 @@ impl Agent {
     pub fn label_stats(&self) -> crate::labels::LabelStats {
         self.labeler.stats()
     }
+    /// The terrain map the predictions are fused into (`None` with fusion off).
+    pub fn map(&self) -> Option<&crate::fusion::TerrainMap> {
+        self.map.as_ref()
+    }
 
     /// Takes one log event.
     pub fn step(&mut self, event: LogEvent) -> StepOutcome {
@@ -420,7 +449,7 @@ impl Agent {
                 .map_err(|e| e.to_string()),
             _ => self.cold_frame(&image, roi, msg.t_ns, index),
         };
-        let (prediction, features, normalised) = match predicted {
+        let (mut prediction, features, normalised) = match predicted {
             Ok(x) => x,
             Err(why) => {
                 self.stats.frames_undecodable += 1;
@@ -429,6 +458,9 @@ impl Agent {
         };
         if !normalised {
             self.stats.frames_without_bank += 1;
+        }
+        if let Some(map) = self.map.as_mut() {
+            crate::fusion::fuse_frame(map, &self.labeler, msg.t_ns, &mut prediction);
         }
         self.stats.chips_predicted += prediction.chips.len() as u64;
         self.stats.chips_unknown += prediction.chips.iter().filter(|c| !c.known).count() as u64;
@@ -504,6 +536,7 @@ impl Agent {
                 confidence: 0.0,
                 exemplar: 0,
                 known: false,
+                fused: None,
             })
             .collect();
         Ok((
@@ -710,7 +743,7 @@ impl Agent {
         for (mut row, c) in features.rows_mut().into_iter().zip(&chips) {
             row.iter_mut().zip(&c.features).for_each(|(d, s)| *d = *s);
         }
-        let norm = Normalization::fit(features.view());
+        let norm = Normalization::fit(features.view()).with_weights(self.params.features.weights());
         if norm.apply(features.view_mut()).is_err() {
             self.stats.learn_errors += 1;
             return;
@@ -744,9 +777,11 @@ impl Agent {
             .params
             .cold_start_clusters
             .min(self.params.max_exemplars);
-        let params = BankParams::new(clusters).with_seed(self.params.seed);
+        let params = BankParams::new(clusters)
+            .with_seed(self.params.seed)
+            .with_max_range(self.params.labels.max_range_m);
         let built = ExemplarBank::build(&training, &params, meta).and_then(|bank| {
-            let p = FramePredictor::new(&bank, self.params.learner)
+            let p = FramePredictor::new(&bank, Learner::Fcm)
                 .map_err(|e| BankError::Tree(e.to_string()))?;
             Ok((bank, p))
         });

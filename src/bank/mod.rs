@@ -180,8 +180,8 @@ pub struct Exemplar {
     /// Number of chips assigned to this exemplar (by highest membership).
     pub n_chips: u64,
     /// A chip farther than this from the exemplar (normalised feature units) is not known by
-    /// it: the `unknown_percentile` of its own chips' distances, at least the bank's
-    /// threshold for exemplars with few chips.
+    /// it: `unknown_scale` times the `unknown_percentile` of its own chips' distances (the
+    /// bank's threshold for an exemplar of few chips), at least the bank's threshold.
     pub radius: f32,
     /// Ground-truth classes of the chips assigned to it, where the training chips had them.
     pub truth: BTreeMap<String, u64>,
@@ -249,9 +249,17 @@ pub struct BankParams {
     pub max_iterations: usize,
     /// FCM seed (k-means++ initialisation).
     pub seed: u64,
-    /// Percentile (0, 100] of the training chips' distances to their nearest exemplar that
-    /// becomes the unknown threshold.
+    /// Percentile (0, 100] of an exemplar's own chips' distances that, times
+    /// `unknown_scale`, is its radius ([`Exemplar::radius`]).
     pub unknown_percentile: f64,
+    /// Factor on an exemplar's percentile distance (2): a chip as far as twice the spread of
+    /// the exemplar's own chips is still the same ground, seen in another light or region.
+    #[serde(default = "two")]
+    pub unknown_scale: f32,
+    /// Percentile (0, 100] of all training chips' distances to their exemplars that is the
+    /// bank's unknown threshold: every radius is at least this (99).
+    #[serde(default = "ninety_nine")]
+    pub unknown_floor_percentile: f64,
     pub tag_weighting: TagWeighting,
     /// `k` in the count factor `count / (count + k)` of the uncalibrated confidence.
     pub confidence_prior: f64,
@@ -272,14 +280,23 @@ fn one() -> usize {
     1
 }
 
+fn two() -> f32 {
+    2.0
+}
+
+fn ninety_nine() -> f64 {
+    99.0
+}
+
 fn twelve() -> f64 {
     12.0
 }
 
 impl BankParams {
-    /// Defaults: fuzzifier 2, tolerance 1e-4, 100 iterations, seed 42, 95th percentile,
+    /// Defaults: fuzzifier 2, tolerance 1e-4, 100 iterations, seed 42, radius twice the 95th
+    /// percentile of an exemplar's own chips' distances and at least the 99th of all,
     /// [`TagWeighting::Hard`], confidence prior 5, [`Learner::Fcm`], blend 1 (the nearest
-    /// exemplar).
+    /// exemplar), range 12 m.
     pub fn new(n_exemplars: usize) -> Self {
         Self {
             n_exemplars,
@@ -288,6 +305,8 @@ impl BankParams {
             max_iterations: 100,
             seed: fcm::FCM_DEFAULT_SEED,
             unknown_percentile: 95.0,
+            unknown_scale: two(),
+            unknown_floor_percentile: ninety_nine(),
             tag_weighting: TagWeighting::Hard,
             confidence_prior: 5.0,
             learner: Learner::Fcm,
@@ -306,6 +325,14 @@ impl BankParams {
     }
     pub fn with_unknown_percentile(mut self, p: f64) -> Self {
         self.unknown_percentile = p;
+        self
+    }
+    pub fn with_unknown_scale(mut self, s: f32) -> Self {
+        self.unknown_scale = s;
+        self
+    }
+    pub fn with_unknown_floor_percentile(mut self, p: f64) -> Self {
+        self.unknown_floor_percentile = p;
         self
     }
     pub fn with_tag_weighting(mut self, w: TagWeighting) -> Self {
@@ -339,8 +366,13 @@ impl BankParams {
     }
 
     fn validate(&self) -> Result<(), BankError> {
-        if !(self.unknown_percentile > 0.0 && self.unknown_percentile <= 100.0) {
-            return Err(BankError::UnknownPercentile(self.unknown_percentile));
+        for p in [self.unknown_percentile, self.unknown_floor_percentile] {
+            if !(p > 0.0 && p <= 100.0) {
+                return Err(BankError::UnknownPercentile(p));
+            }
+        }
+        if !(self.unknown_scale.is_finite() && self.unknown_scale > 0.0) {
+            return Err(BankError::UnknownScale(self.unknown_scale));
         }
         if !(self.confidence_prior >= 0.0 && self.confidence_prior.is_finite()) {
             return Err(BankError::ConfidencePrior(self.confidence_prior));
@@ -436,8 +468,10 @@ pub enum BankError {
     FeatureLength { got: usize, expected: usize },
     #[error("exemplar {index} does not exist (the bank has {len})")]
     NoSuchExemplar { index: usize, len: usize },
-    #[error("unknown_percentile must be in (0, 100], got {0}")]
+    #[error("unknown percentiles must be in (0, 100], got {0}")]
     UnknownPercentile(f64),
+    #[error("unknown_scale must be finite and > 0, got {0}")]
+    UnknownScale(f32),
     #[error("confidence_prior must be finite and >= 0, got {0}")]
     ConfidencePrior(f64),
     #[error("max_exemplars cannot be 0")]
@@ -817,7 +851,7 @@ fn cluster_pool(pool: &Pool, params: &BankParams) -> Result<Clustered, BankError
         dists.push((d, w));
         assigned[j].add(pool, i, u[j], d, params.tag_weighting);
     }
-    let threshold = weighted_percentile(&mut dists, params.unknown_percentile);
+    let threshold = weighted_percentile(&mut dists, params.unknown_floor_percentile);
     let exemplars = chosen
         .iter()
         .zip(assigned.iter_mut())
@@ -826,7 +860,7 @@ fn cluster_pool(pool: &Pool, params: &BankParams) -> Result<Clustered, BankError
             let (roughness, r1) = a.tag(1);
             let (friction, r2) = a.tag(2);
             let own = if a.weight >= MIN_CHIPS_FOR_RADIUS {
-                weighted_percentile(&mut a.dists, params.unknown_percentile)
+                params.unknown_scale * weighted_percentile(&mut a.dists, params.unknown_percentile)
             } else {
                 threshold
             };
@@ -844,7 +878,7 @@ fn cluster_pool(pool: &Pool, params: &BankParams) -> Result<Clustered, BankError
                 recent: [r0, r1, r2],
                 source: pool.sources[i].clone(),
                 n_chips: a.weight.round() as u64,
-                radius: own.max(carried),
+                radius: own.max(carried).max(threshold),
                 truth: std::mem::take(&mut a.truth),
             }
         })

@@ -163,11 +163,15 @@ fn exemplars_are_real_chips() {
 }
 
 #[test]
-fn unknown_threshold_is_the_percentile() {
+fn unknown_threshold_is_the_floor_percentile() {
     let t = training(3);
     for p in [99.0, 90.0, 50.0] {
-        let bank = ExemplarBank::build(&t, &BankParams::new(8).with_unknown_percentile(p), meta())
-            .unwrap();
+        let bank = ExemplarBank::build(
+            &t,
+            &BankParams::new(8).with_unknown_floor_percentile(p),
+            meta(),
+        )
+        .unwrap();
         let mut d: Vec<f32> = (0..t.len())
             .map(|i| {
                 bank.exemplars()
@@ -427,9 +431,12 @@ fn a_mixed_cluster_takes_the_median_not_the_mean() {
 #[test]
 fn each_exemplar_knows_chips_within_its_own_radius() {
     let t = training(22);
-    for p in [50.0, 90.0, 100.0] {
-        let bank = ExemplarBank::build(&t, &BankParams::new(4).with_unknown_percentile(p), meta())
-            .unwrap();
+    for (p, scale) in [(50.0, 1.0), (90.0, 1.5), (100.0, 2.0)] {
+        let params = BankParams::new(4)
+            .with_unknown_percentile(p)
+            .with_unknown_scale(scale)
+            .with_unknown_floor_percentile(1.0);
+        let bank = ExemplarBank::build(&t, &params, meta()).unwrap();
         for (j, idx) in members(&bank, &t).iter().enumerate() {
             let e = &bank.exemplars()[j];
             let mut d: Vec<f32> = idx
@@ -445,7 +452,8 @@ fn each_exemplar_knows_chips_within_its_own_radius() {
                 .collect();
             d.sort_by(f32::total_cmp);
             let rank = ((p / 100.0) * d.len() as f64).ceil() as usize - 1;
-            assert!((e.radius - d[rank]).abs() < 1e-5, "p={p} exemplar {j}");
+            let want = (scale * d[rank]).max(bank.unknown_threshold());
+            assert!((e.radius - want).abs() < 1e-5, "p={p} exemplar {j}");
             let known = idx
                 .iter()
                 .filter(|&&i| bank.predict(t.features.row(i)).known)

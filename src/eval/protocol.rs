@@ -59,7 +59,7 @@ pub struct ProtocolParams {
     pub clusters: Vec<usize>,
     pub learners: Vec<Learner>,
     pub seed: u64,
-    /// Chip features; the paper's five when `None`.
+    /// Chip features; the replay's default when `None`.
     pub features: Option<crate::features::FeatureConfig>,
     pub companion: Companion,
 }
@@ -72,7 +72,7 @@ impl Default for ProtocolParams {
             width: 320,
             height: 240,
             textures: None,
-            clusters: vec![40],
+            clusters: vec![crate::replay::DEFAULT_CLUSTERS],
             learners: vec![Learner::Fcm, Learner::Tree],
             seed: 1,
             features: None,
@@ -119,6 +119,7 @@ pub fn make_drives(
                     textures: p.textures.clone(),
                     world: Some(World::generate(world_seed, kinds, 150.0)),
                     lighting: Some(lighting + 0.1 * (k as f32 - 2.0) / 2.0),
+                    texture_seed: Some(world_seed),
                     ..SimParams::default()
                 };
                 let outcome = simulate(&params, &out, stop, &mut |_| {})?;

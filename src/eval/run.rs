@@ -33,6 +33,9 @@ pub struct Score {
     sum_base: f64,
     #[serde(skip)]
     n_base: u64,
+    /// The baseline value itself (the training mean), once a chip was scored with one.
+    #[serde(skip)]
+    baseline_value: Option<f64>,
 }
 
 impl Score {
@@ -42,6 +45,7 @@ impl Score {
         if let Some(b) = baseline {
             self.sum_base += relative_error(b, measured);
             self.n_base += 1;
+            self.baseline_value = Some(b);
         }
         self.error = Some(self.sum / self.n as f64);
         self.baseline = (self.n_base > 0).then(|| self.sum_base / self.n_base as f64);
@@ -55,7 +59,68 @@ impl Score {
             self.error = Some(self.sum / self.n as f64);
         }
         self.baseline = (self.n_base > 0).then(|| self.sum_base / self.n_base as f64);
+        self.baseline_value = self.baseline_value.or(o.baseline_value);
     }
+}
+
+/// Range bands of the error decomposition: upper edges (m) and names.
+pub const RANGE_BANDS: [(f64, &str); 4] = [
+    (3.0, "0-3 m"),
+    (6.0, "3-6 m"),
+    (12.0, "6-12 m"),
+    (f64::INFINITY, "beyond 12 m"),
+];
+
+/// The band a range falls in ([`RANGE_BANDS`]).
+pub fn range_band(range_m: f64) -> &'static str {
+    RANGE_BANDS
+        .iter()
+        .find(|(hi, _)| range_m <= *hi)
+        .map_or(RANGE_BANDS[3].1, |(_, n)| n)
+}
+
+/// One labelled chip as it was scored, kept for the decomposition.
+#[derive(Debug, Clone)]
+struct ScoredChip {
+    range_m: f64,
+    known: bool,
+    exemplar: usize,
+    /// The true kind of the ground under the chip's centre (drives with truth).
+    kind: Option<String>,
+    /// The majority true kind of the exemplar's training chips (banks built with truth).
+    exemplar_kind: Option<String>,
+    predicted: [Option<f64>; 3],
+    fused: [Option<f64>; 3],
+    measured: [Option<f64>; 3],
+}
+
+/// Where the error comes from (contract section 5 errors against the measured labels),
+/// whenever a drive has truth: by range band, by the chip's true kind, known chips against
+/// unknown ones, two oracles, and the confusion between kinds.
+///
+/// * The *kind oracle* predicts each chip the median measured value of its true kind over
+///   the drives scored: the floor for a model that only tells kinds apart (the median is the
+///   constant the contract's relative error favours; it is what the bank's tags take).
+/// * The *tag oracle* gives each exemplar the median measured value of the chips assigned to
+///   it here: the error left when the clustering is kept and only the tags are perfect.
+/// * The confusion counts labelled chips by (true kind, majority true kind of their
+///   exemplar's training chips); it needs a bank built from drives with truth.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Decomposition {
+    /// Per range band ([`RANGE_BANDS`]) that holds chips: per-frame errors.
+    pub by_range: std::collections::BTreeMap<String, [Score; 3]>,
+    /// Per range band: errors of the fused values.
+    pub fused_by_range: std::collections::BTreeMap<String, [Score; 3]>,
+    /// Per true kind, against the measured labels.
+    pub by_kind: std::collections::BTreeMap<String, [Score; 3]>,
+    pub known: [Score; 3],
+    pub unknown: [Score; 3],
+    pub kind_oracle: Option<[Score; 3]>,
+    pub tag_oracle: [Score; 3],
+    /// `(true kind, exemplar's kind) → chips`, as `"true -> exemplar"` keys.
+    pub confusion: std::collections::BTreeMap<String, u64>,
+    /// Per true kind, the chips in range and how many of them were called unknown.
+    pub unknown_by_kind: std::collections::BTreeMap<String, (u64, u64)>,
 }
 
 /// The scores of one drive (or of all).
@@ -69,12 +134,17 @@ pub struct DriveScore {
     pub chips_unknown: u64,
     /// Against the labels measured by the wheels: resistance, roughness, friction.
     pub measured: [Score; 3],
+    /// The fused values (the terrain map) against the measured labels.
+    pub fused: [Score; 3],
     /// Against the simulator's truth, when the drive has a truth file.
     pub truth: Option<[Score; 3]>,
     /// Against the simulator's truth, by the chip's true terrain kind (empty without truth):
     /// where the errors come from.
     pub truth_by_kind: std::collections::BTreeMap<String, [Score; 3]>,
+    pub decomposition: Decomposition,
     pub pass: PassStats,
+    #[serde(skip)]
+    scored: Vec<ScoredChip>,
 }
 
 impl DriveScore {
@@ -84,11 +154,91 @@ impl DriveScore {
     pub fn unknown_share(&self) -> f64 {
         self.chips_unknown as f64 / self.chips.max(1) as f64
     }
+
+    /// Recomputes [`Self::decomposition`] from the chips scored (the oracles need every
+    /// chip: they are medians over the drives).
+    fn decompose(&mut self) {
+        use std::collections::BTreeMap;
+        let baseline = |s: &Score| s.baseline_value;
+        let base: [Option<f64>; 3] = [
+            baseline(&self.measured[0]),
+            baseline(&self.measured[1]),
+            baseline(&self.measured[2]),
+        ];
+        let mut d = Decomposition::default();
+        let mut per_kind: BTreeMap<&str, [Vec<f64>; 3]> = BTreeMap::new();
+        let mut per_exemplar: BTreeMap<usize, [Vec<f64>; 3]> = BTreeMap::new();
+        for c in &self.scored {
+            let band = range_band(c.range_m).to_string();
+            let r = d.by_range.entry(band.clone()).or_default();
+            let f = d.fused_by_range.entry(band).or_default();
+            let side = if c.known {
+                &mut d.known
+            } else {
+                &mut d.unknown
+            };
+            for k in 0..3 {
+                let Some(m) = c.measured[k] else { continue };
+                if let Some(p) = c.predicted[k] {
+                    r[k].add(p, m, base[k]);
+                    side[k].add(p, m, base[k]);
+                }
+                if let Some(p) = c.fused[k] {
+                    f[k].add(p, m, base[k]);
+                }
+                per_exemplar.entry(c.exemplar).or_default()[k].push(m);
+                if let Some(kind) = &c.kind {
+                    per_kind.entry(kind).or_default()[k].push(m);
+                }
+            }
+            if let Some(kind) = &c.kind {
+                let by = d.by_kind.entry(kind.clone()).or_default();
+                for k in 0..3 {
+                    if let (Some(p), Some(m)) = (c.predicted[k], c.measured[k]) {
+                        by[k].add(p, m, base[k]);
+                    }
+                }
+                let ex = c.exemplar_kind.as_deref().unwrap_or("?");
+                *d.confusion.entry(format!("{kind} -> {ex}")).or_default() += 1;
+            }
+        }
+        let medians = |lists: [Vec<f64>; 3]| lists.map(|v| super::median(&v));
+        let kind_median: BTreeMap<&str, [Option<f64>; 3]> =
+            per_kind.into_iter().map(|(k, v)| (k, medians(v))).collect();
+        let exemplar_median: BTreeMap<usize, [Option<f64>; 3]> = per_exemplar
+            .into_iter()
+            .map(|(k, v)| (k, medians(v)))
+            .collect();
+        let mut kind_oracle = [Score::default(); 3];
+        let mut any_kind = false;
+        for c in &self.scored {
+            for k in 0..3 {
+                let Some(m) = c.measured[k] else { continue };
+                if let Some(Some(p)) = exemplar_median.get(&c.exemplar).map(|v| v[k]) {
+                    d.tag_oracle[k].add(p, m, base[k]);
+                }
+                if let Some(Some(p)) = c
+                    .kind
+                    .as_deref()
+                    .and_then(|kd| kind_median.get(kd))
+                    .map(|v| v[k])
+                {
+                    kind_oracle[k].add(p, m, base[k]);
+                    any_kind = true;
+                }
+            }
+        }
+        d.kind_oracle = any_kind.then_some(kind_oracle);
+        d.unknown_by_kind = std::mem::take(&mut self.decomposition.unknown_by_kind);
+        self.decomposition = d;
+    }
 }
 
 /// Settings of an evaluation.
 #[derive(Debug, Clone)]
 pub struct EvalParams {
+    /// The terrain map the fused values come from; `None`: no fusion.
+    pub fusion: Option<crate::fusion::MapParams>,
     /// The model to score; the bank's own when `None`.
     pub learner: Option<Learner>,
     /// Chips farther than this are not predicted nor scored (m); the bank's range when `None`.
@@ -103,6 +253,7 @@ pub struct EvalParams {
 impl Default for EvalParams {
     fn default() -> Self {
         Self {
+            fusion: Some(crate::fusion::MapParams::default()),
             learner: None,
             max_range_m: None,
             every: 1,
@@ -158,6 +309,7 @@ pub fn evaluate_drive(
         truth: truth.as_ref().map(|_| [Score::default(); 3]),
         ..Default::default()
     };
+    let mut map = params.fusion.map(crate::fusion::TerrainMap::new);
     let pass = drive_frames(
         &mut drive,
         &mut labeler,
@@ -168,7 +320,10 @@ pub fn evaluate_drive(
             p.predict(bank, img, ctx.roi, ctx.stamp_ns, ctx.index)
                 .map_err(|e| Error::Other(e.to_string()))
         },
-        |labeler, ctx, pred| {
+        |labeler, ctx, mut pred| {
+            if let Some(map) = map.as_mut() {
+                crate::fusion::fuse_frame(map, labeler, ctx.stamp_ns, &mut pred);
+            }
             on_frame(&pred)?;
             score.frames += 1;
             score.chips += pred.chips.len() as u64;
@@ -183,14 +338,54 @@ pub fn evaluate_drive(
         |r| {
             score.chips_in_range += 1;
             let predicted = values(&r.payload);
+            let kind = truth.as_ref().map(|t| {
+                t.world
+                    .region_at(r.seen.centre[0], r.seen.centre[1])
+                    .kind
+                    .name()
+                    .to_string()
+            });
+            if let Some(k) = &kind {
+                let e = score
+                    .decomposition
+                    .unknown_by_kind
+                    .entry(k.clone())
+                    .or_default();
+                e.0 += u64::from(!r.payload.known);
+                e.1 += 1;
+            }
             if let Some(label) = r.label {
                 score.chips_labelled += 1;
-                let measured = [label.resistance, label.roughness, label.friction];
+                let measured =
+                    [label.resistance, label.roughness, label.friction].map(|m| m.map(|m| m.mean));
+                let fused = r
+                    .payload
+                    .fused
+                    .map_or([None; 3], |f| [f.resistance, f.roughness, f.friction]);
                 for k in 0..3 {
-                    if let (Some(p), Some(m)) = (predicted[k], measured[k]) {
-                        score.measured[k].add(p, m.mean, baseline[k]);
+                    if let Some(m) = measured[k] {
+                        if let Some(p) = predicted[k] {
+                            score.measured[k].add(p, m, baseline[k]);
+                        }
+                        if let Some(p) = fused[k] {
+                            score.fused[k].add(p, m, baseline[k]);
+                        }
                     }
                 }
+                score.scored.push(ScoredChip {
+                    range_m: r.seen.range_m,
+                    known: r.payload.known,
+                    exemplar: r.payload.exemplar,
+                    kind: kind.clone(),
+                    exemplar_kind: bank
+                        .exemplars()
+                        .get(r.payload.exemplar)
+                        .and_then(|e| e.majority_truth())
+                        .map(str::to_string),
+                    predicted,
+                    fused,
+                    measured,
+                });
             }
             if let (Some(t), Some(scores)) = (&truth, score.truth.as_mut()) {
                 let region = t.world.region_at(r.seen.centre[0], r.seen.centre[1]);
@@ -211,6 +406,7 @@ pub fn evaluate_drive(
         progress,
     )?;
     score.pass = pass;
+    score.decompose();
     Ok(score)
 }
 
@@ -228,7 +424,9 @@ pub fn total(scores: &[DriveScore]) -> DriveScore {
         t.chips_unknown += s.chips_unknown;
         for k in 0..3 {
             t.measured[k].merge(&s.measured[k]);
+            t.fused[k].merge(&s.fused[k]);
         }
+        t.scored.extend(s.scored.iter().cloned());
         if let Some(ts) = &s.truth {
             let acc = t.truth.get_or_insert([Score::default(); 3]);
             for k in 0..3 {
@@ -241,7 +439,17 @@ pub fn total(scores: &[DriveScore]) -> DriveScore {
                 acc[k].merge(&ks[k]);
             }
         }
+        for (kind, (u, n)) in &s.decomposition.unknown_by_kind {
+            let acc = t
+                .decomposition
+                .unknown_by_kind
+                .entry(kind.clone())
+                .or_default();
+            acc.0 += u;
+            acc.1 += n;
+        }
     }
+    t.decompose();
     t
 }
 
@@ -298,17 +506,94 @@ pub fn render_table(scores: &[DriveScore]) -> String {
                 cell(&t[2])
             )
         };
+        if d.fused.iter().any(|f| f.n > 0) {
+            s.push_str(&scores_row("  fused (terrain map)", &d.fused));
+        }
         if let Some(t) = &d.truth {
             s.push_str(&scores_row("  vs simulator truth", t));
         }
         if std::ptr::eq(d, &all) || scores.len() == 1 {
+            let dc = &d.decomposition;
+            s.push_str(&scores_row("  known chips", &dc.known));
+            s.push_str(&scores_row("  unknown chips", &dc.unknown));
+            if !dc.by_range.is_empty() {
+                s.push_str("  by range (per frame, then fused), against the measured labels:\n");
+            }
+            for (_, band) in RANGE_BANDS {
+                if let Some(t) = dc.by_range.get(band) {
+                    s.push_str(&scores_row(&format!("    {band}"), t));
+                }
+                if let Some(t) = dc
+                    .fused_by_range
+                    .get(band)
+                    .filter(|t| t.iter().any(|x| x.n > 0))
+                {
+                    s.push_str(&scores_row(&format!("    {band}, fused"), t));
+                }
+            }
+            if !dc.by_kind.is_empty() {
+                s.push_str("  by true terrain kind, against the measured labels (unknown share of its chips in range):\n");
+            }
+            for (kind, t) in &dc.by_kind {
+                let unk = dc
+                    .unknown_by_kind
+                    .get(kind)
+                    .map_or(String::new(), |(u, n)| {
+                        format!(" ({:.1} % unknown)", 100.0 * *u as f64 / (*n).max(1) as f64)
+                    });
+                s.push_str(&scores_row(&format!("    {kind}{unk}"), t));
+            }
+            if let Some(t) = &dc.kind_oracle {
+                s.push_str(&scores_row("  kind oracle", t));
+            }
+            if dc.tag_oracle.iter().any(|t| t.n > 0) {
+                s.push_str(&scores_row("  tag oracle", &dc.tag_oracle));
+            }
             if !d.truth_by_kind.is_empty() {
                 s.push_str("  by true terrain kind (vs simulator truth):\n");
             }
             for (kind, t) in &d.truth_by_kind {
                 s.push_str(&scores_row(&format!("    {kind}"), t));
             }
+            s.push_str(&render_confusion(&dc.confusion));
         }
+    }
+    s
+}
+
+/// The confusion between kinds as a matrix: rows the chips' true kinds, columns their
+/// exemplars' majority kinds, cells the share of the row's labelled chips (%).
+pub fn render_confusion(confusion: &std::collections::BTreeMap<String, u64>) -> String {
+    use std::collections::{BTreeMap, BTreeSet};
+    if confusion.is_empty() {
+        return String::new();
+    }
+    let mut rows: BTreeMap<&str, BTreeMap<&str, u64>> = BTreeMap::new();
+    let mut cols: BTreeSet<&str> = BTreeSet::new();
+    for (key, &n) in confusion {
+        let Some((t, e)) = key.split_once(" -> ") else {
+            continue;
+        };
+        *rows.entry(t).or_default().entry(e).or_default() += n;
+        cols.insert(e);
+    }
+    let short = |k: &str| k.chars().take(7).collect::<String>();
+    let mut s = String::from(
+        "  confusion: true kind (rows) against the exemplar's majority kind (columns), % of the row's labelled chips:\n",
+    );
+    s.push_str(&format!("    {:<14}", ""));
+    for c in &cols {
+        s.push_str(&format!(" {:>7}", short(c)));
+    }
+    s.push('\n');
+    for (t, row) in &rows {
+        let total: u64 = row.values().sum();
+        s.push_str(&format!("    {:<14}", t));
+        for c in &cols {
+            let n = row.get(c).copied().unwrap_or(0);
+            s.push_str(&format!(" {:>7.1}", 100.0 * n as f64 / total.max(1) as f64));
+        }
+        s.push('\n');
     }
     s
 }

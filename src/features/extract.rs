@@ -104,7 +104,8 @@ struct EntPlane {
 ///
 /// ```
 /// use terramem::features::{FeatureExtractor, FeatureParams, Roi};
-/// let mut fx = FeatureExtractor::new(FeatureParams::new().check().unwrap());
+/// let config = FeatureParams::new().feature_names(&["paper"]).check().unwrap();
+/// let mut fx = FeatureExtractor::new(config);
 /// let frame = image::RgbImage::from_pixel(320, 240, image::Rgb([90, 120, 60]));
 /// let grid = fx.extract(&frame, Roi::paper_crop(320, 240)).unwrap();
 /// assert_eq!(grid.features().dim(), (48, 5));
@@ -1537,9 +1538,59 @@ mod tests {
             )
             .unwrap();
         assert!(g.is_empty());
-        assert_eq!(g.features().dim(), (0, 5));
+        assert_eq!(
+            g.features().dim(),
+            (0, super::super::params::DEFAULT_FEATURES.len())
+        );
         let g = fx.extract(&frame, Roi::full(40, 30)).unwrap();
         assert_eq!(g.len(), 1);
+    }
+
+    /// A `/L` feature is its base statistic divided by the chip's mean L* (at least 1), with
+    /// or without L_mean asked for; the other features are untouched.
+    #[test]
+    fn per_l_features_divide_by_the_chips_mean_l() {
+        let frame = test_frame(160, 120, 8);
+        let roi = Roi::full(160, 120);
+        let base = FeatureParams::new()
+            .feature_names(&["a_mean", "std5_mean", "ent11_mean", "L_mean"])
+            .check()
+            .unwrap();
+        let want = FeatureExtractor::new(base)
+            .extract(&frame, roi)
+            .unwrap()
+            .clone();
+        for names in [
+            vec!["a_mean/L", "std5_mean/L", "ent11_mean"],
+            vec![
+                "L_mean",
+                "ent11_mean",
+                "a_mean/L",
+                "std5_mean",
+                "std5_mean/L",
+            ],
+        ] {
+            let config = FeatureParams::new().feature_names(&names).check().unwrap();
+            let mut fx = FeatureExtractor::new(config.clone());
+            assert_eq!(fx.config(), &config);
+            let got = fx.extract(&frame, roi).unwrap();
+            assert_eq!(got.boxes(), want.boxes());
+            assert_eq!(got.features().ncols(), names.len());
+            for i in 0..got.len() {
+                let l = want.features()[[i, 3]].max(1.0);
+                for (k, name) in names.iter().enumerate() {
+                    let col = match name.trim_end_matches("/L") {
+                        "a_mean" => 0,
+                        "std5_mean" => 1,
+                        "ent11_mean" => 2,
+                        _ => 3,
+                    };
+                    let v = want.features()[[i, col]];
+                    let expect = if name.ends_with("/L") { v / l } else { v };
+                    assert_eq!(got.features()[[i, k]], expect, "{name} chip {i}");
+                }
+            }
+        }
     }
 
     #[test]

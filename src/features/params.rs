@@ -9,9 +9,22 @@ use thiserror::Error;
 pub const PAPER_FEATURES: [&str; 5] =
     ["L_mean", "std5_mean", "std11_mean", "ent5_std", "ent11_std"];
 
-/// The default features (see the README's results for how they were chosen).
-pub const DEFAULT_FEATURES: [&str; 5] =
-    ["L_mean", "std5_mean", "std11_mean", "ent5_std", "ent11_std"];
+/// The default features: L\*a\*b\* colour divided by the chip's L\* (it stays put when the
+/// exposure or the light level changes), std texture at three window sizes divided likewise,
+/// local entropy, and the brightness itself at half weight (it moves with the light, but it
+/// tells snow from asphalt, which look alike once divided by L\*: without it a bright kind
+/// absent from training is not called unknown). Chosen by `replay --select-features` on the paper's training drives
+/// (320×240 and 640×480, real photos) and checked on their companion drives, over the same
+/// site and over new worlds (README, "How the default features were chosen").
+pub const DEFAULT_FEATURES: [&str; 7] = [
+    "a_mean/L",
+    "b_mean/L",
+    "std5_mean/L",
+    "std11_mean/L",
+    "std21_mean/L",
+    "ent11_mean",
+    "L_mean*0.5",
+];
 
 /// Named feature sets, for `--features NAME`.
 pub const PRESETS: [(&str, &[&str]); 2] =
@@ -191,11 +204,13 @@ pub enum FeatureParamsError {
     CannyThresholds { low: f32, high: f32 },
     #[error("feature config error: brightness blur sigma must be finite and > 0, got {sigma}")]
     BrightSigma { sigma: f32 },
+    #[error("feature config error: weight in {name:?} must be a finite number > 0 (NAME*W, e.g. L_mean*0.5)")]
+    BadWeight { name: String },
 }
 
 /// Unchecked feature settings. Defaults:
 /// - `chip_size` 24 px (the paper's 24x24 chips),
-/// - `feature_names` the paper's five: `L_mean, std5_mean, std11_mean, ent5_std, ent11_std`,
+/// - `feature_names` [`DEFAULT_FEATURES`] (`paper` names the paper's five, [`PAPER_FEATURES`]),
 /// - `entropy_levels` 32 (L* 0..100 cut into 32 equal bins),
 /// - `canny_low` 100, `canny_high` 200: imageproc's Canny thresholds, absolute gradient
 ///   magnitudes of the 8-bit L* image (`round(2.55 L*)`, after imageproc's own sigma 1.4
@@ -207,6 +222,9 @@ pub enum FeatureParamsError {
 pub struct FeatureParams {
     chip_size: u32,
     feature_names: Vec<String>,
+    /// Per feature, its weight in the distances between chips; empty for all 1.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    feature_weights: Vec<f32>,
     entropy_levels: u32,
     canny_low: f32,
     canny_high: f32,
@@ -218,13 +236,15 @@ impl Default for FeatureParams {
     fn default() -> Self {
         FeatureParams {
             chip_size: 24,
-            feature_names: DEFAULT_FEATURES.iter().map(|s| s.to_string()).collect(),
+            feature_names: Vec::new(),
+            feature_weights: Vec::new(),
             entropy_levels: 32,
             canny_low: 100.0,
             canny_high: 200.0,
             suppress_edges: true,
             bright_sigma: 2.0,
         }
+        .feature_names(&DEFAULT_FEATURES)
     }
 }
 
@@ -236,9 +256,26 @@ impl FeatureParams {
         self.chip_size = px;
         self
     }
-    /// The features, by name or preset (`paper`, `default`; see [`expand_presets`]).
+    /// The features, by name or preset (`paper`, `default`; see [`expand_presets`]), each
+    /// with an optional weight in the distances between chips: `NAME*W` (1 when not given).
+    /// A weight that does not parse is kept in the name, for [`Self::check`] to refuse.
     pub fn feature_names<S: AsRef<str>>(mut self, names: &[S]) -> Self {
-        self.feature_names = expand_presets(names);
+        let (names, weights): (Vec<String>, Vec<f32>) = expand_presets(names)
+            .into_iter()
+            .map(|n| match n.rsplit_once('*') {
+                Some((base, w)) => match w.trim().parse::<f32>() {
+                    Ok(w) => (base.trim().to_string(), w),
+                    Err(_) => (n.clone(), f32::NAN),
+                },
+                None => (n, 1.0),
+            })
+            .unzip();
+        self.feature_weights = if weights.iter().all(|&w| w == 1.0) {
+            Vec::new()
+        } else {
+            weights
+        };
+        self.feature_names = names;
         self
     }
     pub fn entropy_levels(mut self, levels: u32) -> Self {
@@ -266,6 +303,14 @@ impl FeatureParams {
         }
         if self.feature_names.is_empty() {
             return Err(FeatureParamsError::NoFeatures);
+        }
+        for (i, &w) in self.feature_weights.iter().enumerate() {
+            if !(w.is_finite() && w > 0.0) || self.feature_weights.len() != self.feature_names.len()
+            {
+                return Err(FeatureParamsError::BadWeight {
+                    name: self.feature_names.get(i).cloned().unwrap_or_default(),
+                });
+            }
         }
         let mut specs = Vec::with_capacity(self.feature_names.len());
         for name in &self.feature_names {
@@ -319,14 +364,15 @@ impl From<FeatureConfig> for FeatureParams {
 }
 
 impl Default for FeatureConfig {
+    /// [`DEFAULT_FEATURES`] with the other defaults of [`FeatureParams`].
     fn default() -> Self {
-        FeatureConfig {
-            specs: DEFAULT_FEATURES
-                .iter()
-                .filter_map(|n| FeatureSpec::parse(n).ok())
-                .collect(),
-            params: FeatureParams::default(),
-        }
+        let params = FeatureParams::default();
+        let specs = params
+            .feature_names
+            .iter()
+            .filter_map(|n| FeatureSpec::parse(n).ok())
+            .collect();
+        FeatureConfig { params, specs }
     }
 }
 
@@ -337,6 +383,26 @@ impl FeatureConfig {
     /// Feature names in vector order.
     pub fn feature_names(&self) -> &[String] {
         &self.params.feature_names
+    }
+    /// Each feature's weight in the distances between chips (1 unless given).
+    pub fn weights(&self) -> Vec<f32> {
+        (0..self.n_features())
+            .map(|k| self.params.feature_weights.get(k).copied().unwrap_or(1.0))
+            .collect()
+    }
+    /// The names as `--features` takes them back: `NAME*W` where the weight is not 1.
+    pub fn weighted_names(&self) -> Vec<String> {
+        self.feature_names()
+            .iter()
+            .zip(self.weights())
+            .map(|(n, w)| {
+                if w == 1.0 {
+                    n.clone()
+                } else {
+                    format!("{n}*{w}")
+                }
+            })
+            .collect()
     }
     /// Parsed features in vector order.
     pub fn specs(&self) -> &[FeatureSpec] {
@@ -369,6 +435,7 @@ impl FeatureConfig {
         let l_col = col(L_MEAN, "L_mean");
         let mut params = self.params.clone();
         params.feature_names = names;
+        params.feature_weights = Vec::new();
         (FeatureConfig { params, specs }, cols, l_col)
     }
     pub fn n_features(&self) -> usize {
@@ -400,9 +467,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn default_is_the_papers_five() {
-        let c = FeatureParams::default().check().unwrap();
-        assert_eq!(c, FeatureConfig::default());
+    fn the_paper_preset_is_the_papers_five() {
+        let c = FeatureParams::default()
+            .feature_names(&["paper"])
+            .check()
+            .unwrap();
         assert_eq!(c.n_features(), 5);
         assert_eq!(
             c.specs()[1],
@@ -412,6 +481,23 @@ mod tests {
             c.specs()[4],
             FeatureSpec::new(FeatureImage::Entropy { w: 11 }, ChipStat::Std)
         );
+    }
+
+    #[test]
+    fn default_is_brightness_invariant_colour_and_texture() {
+        let c = FeatureParams::default().check().unwrap();
+        assert_eq!(c, FeatureConfig::default());
+        assert_eq!(c.weighted_names(), DEFAULT_FEATURES);
+        assert_eq!(c.weights(), [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.5]);
+        assert_eq!(
+            c.specs()[0],
+            FeatureSpec {
+                image: FeatureImage::A,
+                stat: ChipStat::Mean,
+                per_l: true
+            }
+        );
+        assert!(c.specs()[..5].iter().all(|s| s.per_l));
     }
 
     #[test]
@@ -487,6 +573,34 @@ mod tests {
         let (base, cols, l) = c.base_config();
         assert_eq!(base.feature_names(), ["L_mean", "b_std"]);
         assert_eq!((cols, l), (vec![0, 1], 0));
+    }
+
+    #[test]
+    fn weights_parse_and_must_be_positive() {
+        let c = FeatureParams::new()
+            .feature_names(&["L_mean*0.25", "a_mean/L", "std5_mean * 2"])
+            .check()
+            .unwrap();
+        assert_eq!(c.feature_names(), ["L_mean", "a_mean/L", "std5_mean"]);
+        assert_eq!(c.weights(), [0.25, 1.0, 2.0]);
+        assert_eq!(
+            c.weighted_names(),
+            ["L_mean*0.25", "a_mean/L", "std5_mean*2"]
+        );
+        // round trip through serde keeps them
+        let back: FeatureConfig =
+            serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back.weights(), c.weights());
+        for bad in ["L_mean*0", "L_mean*-1", "L_mean*x", "L_mean*inf"] {
+            assert!(
+                matches!(
+                    FeatureParams::new().feature_names(&[bad]).check(),
+                    Err(FeatureParamsError::BadWeight { .. })
+                        | Err(FeatureParamsError::UnknownFeature { .. })
+                ),
+                "{bad}"
+            );
+        }
     }
 
     #[test]

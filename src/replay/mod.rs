@@ -30,6 +30,16 @@ use rand_xoshiro::Xoshiro256Plus;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
+/// How far ahead a bank predicts unless told otherwise (m): chips whose ground lies farther
+/// are neither labelled nor predicted. Beyond it a 24-pixel chip of a 640×480 frame covers
+/// more than 2 m of ground in depth (at 320×240, 6 m already covers 4.7 m), so it mixes
+/// grounds and the error rises steeply (the README's error by range).
+pub const DEFAULT_MAX_RANGE_M: f64 = 6.0;
+
+/// FCM clusters of a bank unless told otherwise: held-out error falls with the cluster count
+/// up to about 200 and is flat beyond (the README's sensitivity table); the paper used 40.
+pub const DEFAULT_CLUSTERS: usize = 200;
+
 /// Settings of a replay.
 #[derive(Debug, Clone)]
 pub struct ReplayParams {
@@ -60,13 +70,16 @@ pub struct ReplayParams {
 impl Default for ReplayParams {
     fn default() -> Self {
         Self {
-            clusters: 40,
+            clusters: DEFAULT_CLUSTERS,
             learner: Learner::Fcm,
             seed: 1,
             every: 5,
             max_chips: 40_000,
             features: FeatureConfig::default(),
-            labels: LabelParams::default(),
+            labels: LabelParams {
+                max_range_m: DEFAULT_MAX_RANGE_M,
+                ..LabelParams::default()
+            },
             robot: None,
             threads: rayon::current_num_threads().max(1),
             unknown_percentile: 95.0,
@@ -547,7 +560,7 @@ pub fn replay(
     let mut items = std::mem::take(&mut reservoir.items);
     let held_out = holdout_mask(&items, params.holdout);
     let mut config = params.features.clone();
-    let mut weights = Vec::new();
+    let mut weights = config.weights();
     if let (Some(sel), None) = (&params.select, &existing) {
         let raw = raw_matrix(&items, config.n_features());
         let relit: Vec<Array2<f32>> = (0..RELIGHTS.len())

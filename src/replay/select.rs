@@ -273,14 +273,25 @@ pub fn forward(
         }
     }
     let picked: Vec<String> = chosen.iter().map(|&c| names[c].clone()).collect();
+    let weighted: Vec<String> = picked
+        .iter()
+        .zip(&weights)
+        .map(|(n, &w)| {
+            if w == 1.0 {
+                n.clone()
+            } else {
+                format!("{n}*{w}")
+            }
+        })
+        .collect();
     let config = FeatureParams::clone(candidates.params())
-        .feature_names(&picked)
+        .feature_names(&weighted)
         .check()
         .map_err(|e| Error::Other(e.to_string()))?;
     Ok(Selection {
         config,
         cols: chosen,
-        names: picked,
+        names: weighted,
         weights,
         steps,
     })

@@ -66,6 +66,9 @@ pub struct SimParams {
     pub lighting: Option<f32>,
     pub jpeg_quality: u8,
     pub robot: Robot,
+    /// Seed of the procedural textures; the drive's seed when `None`. Two drives over one
+    /// world see the same ground only with the same texture seed.
+    pub texture_seed: Option<u64>,
 }
 
 impl Default for SimParams {
@@ -83,6 +86,7 @@ impl Default for SimParams {
             lighting: None,
             jpeg_quality: 85,
             robot: Robot::builtin(),
+            texture_seed: None,
         }
     }
 }
@@ -198,6 +202,11 @@ pub fn base_from_camera(robot: &Robot) -> nalgebra::Isometry3<f64> {
 
 /// Records a drive to `out` (and its truth beside it). `stop` ends it early, keeping a
 /// complete, shorter log. `progress` gets the fraction done.
+/// The world `simulate` drives over by default for a seed: every terrain kind, 300 m across.
+pub fn site_world(seed: u64) -> World {
+    World::generate(seed, &TerrainKind::ALL, 150.0)
+}
+
 pub fn simulate(
     params: &SimParams,
     out: &Path,
@@ -215,12 +224,12 @@ pub fn simulate(
     let lighting = params.lighting.unwrap_or_else(|| rng.gen_range(0.85..1.15));
     let world = match &params.world {
         Some(w) => w.clone(),
-        None => World::generate(params.seed, &TerrainKind::ALL, 150.0),
+        None => site_world(params.seed),
     }
     .with_lighting(lighting);
     let textures = match &params.textures {
         Some(dir) => TextureSet::from_dir(dir, 8)?,
-        None => TextureSet::procedural(params.seed),
+        None => TextureSet::procedural(params.texture_seed.unwrap_or(params.seed)),
     };
     let (fx, fy, cx, cy) = params.intrinsics();
     let renderer = Renderer::new(params.width, params.height, fx, fy, cx, cy);

@@ -53,7 +53,8 @@ impl Default for FrameChoice {
 pub struct ShowParams {
     pub frames: FrameChoice,
     pub robot: Option<PathBuf>,
-    pub learner: Learner,
+    /// The model to show; the bank's own when `None`.
+    pub learner: Option<Learner>,
     pub labels: LabelParams,
     pub threads: usize,
 }
@@ -63,7 +64,7 @@ impl Default for ShowParams {
         Self {
             frames: FrameChoice::default(),
             robot: None,
-            learner: Learner::Fcm,
+            learner: None,
             labels: LabelParams::default(),
             threads: rayon::current_num_threads().max(1),
         }
@@ -250,9 +251,11 @@ pub fn show_drive(
     };
     let truth = Truth::beside(log)?;
     let mut drive = Drive::open(log, &DriveOptions::with_robot(params.robot.clone()))?;
-    let mut labeler: Labeler<(usize, usize)> = Labeler::new(drive.robot(), params.labels)?;
+    let (learner, labels) =
+        crate::predict::bank_settings(bank, params.learner, params.labels, None);
+    let mut labeler: Labeler<(usize, usize)> = Labeler::new(drive.robot(), labels)?;
     let mut workers = (0..params.threads.max(1))
-        .map(|_| FramePredictor::new(bank, params.learner))
+        .map(|_| FramePredictor::new(bank, learner))
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| Error::Other(e.to_string()))?;
     let mut held: Vec<Held> = Vec::new();
