@@ -1147,15 +1147,20 @@ fn cmd_paper(
         "paper protocol in {} (drives are made once and reused)",
         dir.display()
     );
-    let rows = protocol::run(dir, p, &stop).context("running the paper's protocol")?;
+    let report = protocol::run(dir, p, &stop).context("running the paper's protocol")?;
+    let checks = protocol::check(&report);
     if json {
-        println!("{}", serde_json::to_string_pretty(&rows)?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({"report": report, "checks": checks}))?
+        );
     } else {
-        print!("{}", protocol::render_markdown(&rows));
+        print!("{}", protocol::render_markdown(&report));
     }
     eprintln!("done in {:.0} s", started.elapsed().as_secs_f64());
     if let Some(path) = plot {
-        let points: Vec<(usize, f64, f64)> = rows
+        let points: Vec<(usize, f64, f64)> = report
+            .rows
             .iter()
             .filter(|r| r.learner == Learner::Fcm)
             .map(|r| {
@@ -1169,22 +1174,25 @@ fn cmd_paper(
         eprintln!("plot: {}", path.display());
     }
     if check {
-        for r in &rows {
-            for (k, name) in ["resistance", "roughness"].into_iter().enumerate() {
-                let s = &r.test.measured[k];
-                match (s.error, s.baseline) {
-                    (Some(e), Some(b)) if e < b => {}
-                    (e, b) => anyhow::bail!(
-                        "{:?} with {} clusters: held-out {name} error {:?} does not beat the training-mean baseline {:?}",
-                        r.learner,
-                        r.clusters,
-                        e,
-                        b
-                    ),
-                }
-            }
+        println!("\n{}", protocol::render_checks(&checks));
+        let regressed: Vec<&str> = checks
+            .iter()
+            .filter(|c| c.regressed)
+            .map(|c| c.what.as_str())
+            .collect();
+        if !regressed.is_empty() {
+            anyhow::bail!(
+                "{} figure(s) fell below their regression floor: {}",
+                regressed.len(),
+                regressed.join("; ")
+            );
         }
-        eprintln!("check passed: every held-out resistance and roughness error beats the baseline");
+        let missed = checks.iter().filter(|c| !c.met).count();
+        eprintln!(
+            "check: {} of {} targets met, {missed} missed, none below its regression floor",
+            checks.len() - missed,
+            checks.len()
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

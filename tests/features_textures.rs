@@ -31,13 +31,22 @@
 //! leave-one-photo-out and 38.7% alternate photos for the default 5; 66.3% and 60.7% with
 //! a_mean, b_mean.
 //!
-//! No principled variant reaches 60% with the default five: the photos of one kind come from
-//! different sources and exposures, so the mean L* of a kind is broad, and grey-level texture
-//! alone confuses asphalt/grass, concrete/dirt/snow and sand/brick (see the printed confusion
-//! matrices). Alternate photos is harder than leave-one-photo-out because each fold trains on
-//! only half the photos. Colour (a*, b*) adds about 19 points. The test asserts the measured
-//! level at quarter scale: >= 40% leave-one-photo-out and >= 30% alternate photos for the
-//! default 5, >= 60% leave-one-photo-out with colour added.
+//! (The table above is of the paper's five, `--features paper`.) No principled variant reaches
+//! 60% with the paper's five: the photos of one kind come from different sources and
+//! exposures, so the mean L* of a kind is broad, and grey-level texture alone confuses
+//! asphalt/grass, concrete/dirt/snow and sand/brick (see the printed confusion matrices).
+//! Alternate photos is harder than leave-one-photo-out because each fold trains on only half
+//! the photos. Colour (a*, b*) adds about 19 points.
+//!
+//! The default set (colour and texture divided by the chip's L*, entropy, L* at half weight)
+//! scores 43.2% leave-one-photo-out and 42.3% on alternate photos here (49.9% on halves): it
+//! gives up part of what absolute brightness and colour tell apart on photos all taken in
+//! their own fixed light, and gains it back on drives, where the light changes between the
+//! training and the companion drives (README: how the default features were chosen).
+//!
+//! The test asserts at quarter scale: the default set's regression floors (measured 43.2% and
+//! 42.3%: >= 40% and >= 38%), and for the paper's five >= 40% leave-one-photo-out and >= 30%
+//! alternate photos, >= 60% leave-one-photo-out with colour added.
 
 use image::RgbImage;
 use ndarray::{Array2, Axis};
@@ -50,6 +59,9 @@ struct Photo {
     left: Vec<bool>,
     /// `(n_chips, n_features)`
     features: Array2<f32>,
+    /// `(n_features,)`: the weights of the feature set (`NAME*W`), applied after z-scoring
+    /// as a bank applies them.
+    weights: Vec<f32>,
 }
 
 fn halve(img: &RgbImage) -> RgbImage {
@@ -90,7 +102,9 @@ fn list_photos(root: &Path) -> (Vec<String>, Vec<(usize, PathBuf)>) {
 }
 
 fn features_of(photos: &[(usize, RgbImage)], names: &[&str]) -> Vec<Photo> {
-    let mut fx = FeatureExtractor::new(FeatureParams::new().feature_names(names).check().unwrap());
+    let config = FeatureParams::new().feature_names(names).check().unwrap();
+    let weights = config.weights();
+    let mut fx = FeatureExtractor::new(config);
     photos
         .iter()
         .map(|(kind, img)| {
@@ -106,6 +120,7 @@ fn features_of(photos: &[(usize, RgbImage)], names: &[&str]) -> Vec<Photo> {
                 kind: *kind,
                 left,
                 features: g.features().clone(),
+                weights: weights.clone(),
             }
         })
         .collect()
@@ -183,7 +198,7 @@ fn by_photo_folds(
             .collect();
         let views: Vec<_> = train.iter().map(|p| p.features.view()).collect();
         let all = ndarray::concatenate(Axis(0), &views).unwrap();
-        let norm = Normalization::fit(all.view());
+        let norm = Normalization::fit(all.view()).with_weights(photos[0].weights.clone());
         let nf = all.ncols();
         let n_protos = if protos == Protos::Kind {
             n_kinds
@@ -294,7 +309,7 @@ fn split_halves(photos: &[Photo], n_kinds: usize) -> Vec<Vec<usize>> {
     };
     let (train_k, mut train) = rows(true);
     let (test_k, mut test) = rows(false);
-    let norm = Normalization::fit(train.view());
+    let norm = Normalization::fit(train.view()).with_weights(photos[0].weights.clone());
     norm.apply(train.view_mut()).unwrap();
     norm.apply(test.view_mut()).unwrap();
     let mut cent = vec![vec![0.0f64; nf]; n_kinds];
@@ -384,17 +399,14 @@ fn default_features_separate_real_terrain_photos() {
         .collect();
     println!("{} photos, {} kinds: {kinds:?}", photos.len(), kinds.len());
 
-    let default = terramem::features::DEFAULT_FEATURES;
+    let paper = terramem::features::PAPER_FEATURES;
     let configs: Vec<(&str, Vec<&str>)> = vec![
-        ("default 5", default.to_vec()),
+        ("paper's five", paper.to_vec()),
         (
-            "default 5 + a_mean,b_mean",
-            default
-                .iter()
-                .copied()
-                .chain(["a_mean", "b_mean"])
-                .collect(),
+            "paper's five + a_mean,b_mean",
+            paper.iter().copied().chain(["a_mean", "b_mean"]).collect(),
         ),
+        ("default", terramem::features::DEFAULT_FEATURES.to_vec()),
     ];
     let extra: Vec<String> = std::env::var("TERRAMEM_FEATURE_SETS")
         .unwrap_or_default()
@@ -463,17 +475,28 @@ fn default_features_separate_real_terrain_photos() {
     // See the module doc.
     assert!(
         results[0].0 >= 0.40,
-        "default features: leave-one-photo-out only {:.1}%",
+        "the paper's five: leave-one-photo-out only {:.1}%",
         100.0 * results[0].0
     );
     assert!(
         results[0].2 >= 0.30,
-        "default features: alternate photos only {:.1}%",
+        "the paper's five: alternate photos only {:.1}%",
         100.0 * results[0].2
     );
     assert!(
         results[1].0 >= 0.60,
-        "default + a,b: leave-one-photo-out only {:.1}%",
+        "the paper's five + a,b: leave-one-photo-out only {:.1}%",
         100.0 * results[1].0
+    );
+    // regression floor: measured 43.2% and 42.3%
+    assert!(
+        results[2].0 >= 0.40,
+        "default features: leave-one-photo-out only {:.1}%",
+        100.0 * results[2].0
+    );
+    assert!(
+        results[2].2 >= 0.38,
+        "default features: alternate photos only {:.1}%",
+        100.0 * results[2].2
     );
 }

@@ -168,6 +168,44 @@ impl AgentParams {
     }
 }
 
+/// The online error is also reported for the chips seen before and after this much of the
+/// run (s): learning takes time, and what a robot feels after the first minute matters most.
+pub const ONLINE_SPLIT_S: f64 = 60.0;
+
+/// Mean contract errors per VTI (resistance, roughness, friction) and their chip counts.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct OnlineErrors {
+    pub error: [Option<f64>; 3],
+    pub n: [u64; 3],
+}
+
+/// Running sums of the contract's error per VTI.
+#[derive(Debug, Clone, Copy, Default)]
+struct ErrorSums {
+    sum: [f64; 3],
+    n: [u64; 3],
+}
+
+impl ErrorSums {
+    fn summary(&self) -> OnlineErrors {
+        OnlineErrors {
+            error: self.errors(),
+            n: self.n,
+        }
+    }
+    fn add(&mut self, predicted: [Option<f64>; 3], measured: [Option<f64>; 3]) {
+        for k in 0..3 {
+            if let (Some(p), Some(m)) = (predicted[k], measured[k]) {
+                self.sum[k] += crate::vti::relative_error(p, m);
+                self.n[k] += 1;
+            }
+        }
+    }
+    fn errors(&self) -> [Option<f64>; 3] {
+        std::array::from_fn(|k| (self.n[k] > 0).then(|| self.sum[k] / self.n[k] as f64))
+    }
+}
+
 /// What the agent did so far (all counts since start).
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct AgentStats {
@@ -205,6 +243,11 @@ pub struct AgentStats {
     /// before learning from them: resistance, roughness, friction, with counts.
     pub online_error: [Option<f64>; 3],
     pub online_n: [u64; 3],
+    /// The same over the chips seen in the first [`ONLINE_SPLIT_S`] of the run, and after.
+    pub online_early: OnlineErrors,
+    pub online_late: OnlineErrors,
+    /// The fused values (the terrain map, contract section 4 `fused`) scored the same way.
+    pub online_fused: OnlineErrors,
     /// Most chips that waited for labels at once.
     pub max_pending: usize,
     /// Exemplars now.
@@ -291,7 +334,9 @@ pub struct Agent {
     job: Option<RefitJob>,
     now_ns: i64,
     version: u64,
-    online_sum: [f64; 3],
+    /// Online errors: all, early, late, fused.
+    online: [ErrorSums; 4],
+    first_frame_ns: Option<i64>,
 }
 
 fn labels_of(r: &Resolved<ChipPayload>) -> Option<ChipLabels> {
@@ -375,7 +420,8 @@ impl Agent {
             job: None,
             now_ns: i64::MIN,
             version: 0,
-            online_sum: [0.0; 3],
+            online: [ErrorSums::default(); 4],
+            first_frame_ns: None,
         })
     }
 
@@ -431,6 +477,7 @@ impl Agent {
     }
 
     fn frame(&mut self, msg: &ImageMsg) -> StepOutcome {
+        self.first_frame_ns.get_or_insert(msg.t_ns);
         let index = self.stats.frames;
         self.stats.frames += 1;
         let image = match msg.decode() {
@@ -620,19 +667,22 @@ impl Agent {
         let p = bank.predict(ArrayView1::from(&chip.features));
         // Online error of what was predicted when the chip was seen.
         let pred = &r.payload.prediction;
-        let pairs = [
-            (pred.resistance, labels.resistance),
-            (pred.roughness, labels.roughness),
-            (pred.friction, labels.friction),
-        ];
-        for (k, (p, m)) in pairs.into_iter().enumerate() {
-            if let (Some(p), Some(m)) = (p, m) {
-                self.online_sum[k] += crate::eval::relative_error(p, m);
-                self.stats.online_n[k] += 1;
-                self.stats.online_error[k] =
-                    Some(self.online_sum[k] / self.stats.online_n[k] as f64);
-            }
-        }
+        let predicted = [pred.resistance, pred.roughness, pred.friction];
+        let measured = [labels.resistance, labels.roughness, labels.friction];
+        let fused = pred
+            .fused
+            .map_or([None; 3], |f| [f.resistance, f.roughness, f.friction]);
+        let since_s = self
+            .first_frame_ns
+            .map_or(0.0, |t0| (r.seen.stamp_ns - t0) as f64 * 1e-9);
+        self.online[0].add(predicted, measured);
+        self.online[if since_s < ONLINE_SPLIT_S { 1 } else { 2 }].add(predicted, measured);
+        self.online[3].add(fused, measured);
+        self.stats.online_error = self.online[0].errors();
+        self.stats.online_n = self.online[0].n;
+        self.stats.online_early = self.online[1].summary();
+        self.stats.online_late = self.online[2].summary();
+        self.stats.online_fused = self.online[3].summary();
         if p.known {
             match bank.update_tags(p.exemplar, &labels) {
                 Ok(()) => {

@@ -65,6 +65,7 @@ impl RunSummary {
              exemplars: {} now; {} added, {} merged, {} retired in {} refits\n\
              learning work dropped: {} ({} labels, {} candidates, {} refits deferred, {} skipped)\n\
              online error before learning: resistance {}, roughness {}, friction {}\n\
+             \x20 first {:.0} s: {} / {} / {}; after: {} / {} / {}; fused (terrain map): {} / {} / {}\n\
              checkpoints: {} to {}{}{}",
             self.frames,
             a.frames_undecodable,
@@ -90,6 +91,16 @@ impl RunSummary {
             pct(a.online_error[0]),
             pct(a.online_error[1]),
             pct(a.online_error[2]),
+            super::ONLINE_SPLIT_S,
+            pct(a.online_early.error[0]),
+            pct(a.online_early.error[1]),
+            pct(a.online_early.error[2]),
+            pct(a.online_late.error[0]),
+            pct(a.online_late.error[1]),
+            pct(a.online_late.error[2]),
+            pct(a.online_fused.error[0]),
+            pct(a.online_fused.error[1]),
+            pct(a.online_fused.error[2]),
             self.checkpoints,
             self.out_bank.display(),
             if self.interrupted {

@@ -7,8 +7,17 @@
 //! world, as the paper's companion runs went back over the same terrain), or over a *new
 //! world* of the same kinds (other layout and other photos of each kind: a harder test of
 //! generalisation than the paper's).
+//!
+//! Beside the offline scores: the online agent on each companion drive, started from the
+//! training bank and learning, scored as it predicts ([`OnlineResult`]); and one drive over
+//! kinds the paper's sets lack (dirt and mud, gravel, snow and ice, beside grass), whose
+//! chips should first be called unknown ([`ProtocolReport::unseen`]). [`check`] compares
+//! everything with the project's targets and with the regression floors measured on CI's
+//! run.
 
-use super::run::{evaluate_drive, total, DriveScore, EvalParams};
+use super::run::{evaluate_drive, total, DriveScore, EvalParams, Score};
+use crate::agent::{Agent, AgentParams};
+use crate::log::{Drive, DriveOptions};
 use crate::predict::Learner;
 use crate::replay::{replay, ReplayParams};
 use crate::sim::drive::{simulate, SimParams};
@@ -62,6 +71,10 @@ pub struct ProtocolParams {
     /// Chip features; the replay's default when `None`.
     pub features: Option<crate::features::FeatureConfig>,
     pub companion: Companion,
+    /// Also run the online agent on every companion drive.
+    pub online: bool,
+    /// Also score a drive over kinds the training drives lack.
+    pub unseen: bool,
 }
 
 impl Default for ProtocolParams {
@@ -77,6 +90,8 @@ impl Default for ProtocolParams {
             seed: 1,
             features: None,
             companion: Companion::SameSite,
+            online: true,
+            unseen: true,
         }
     }
 }
@@ -88,6 +103,18 @@ pub struct ProtocolRow {
     pub clusters: usize,
     pub train: DriveScore,
     pub test: DriveScore,
+}
+
+/// Everything a protocol run measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct ProtocolReport {
+    pub companion: Companion,
+    pub seconds: f64,
+    pub rows: Vec<ProtocolRow>,
+    /// The online agent on the companion drives (FCM, the first cluster count).
+    pub online: Option<OnlineResult>,
+    /// The first bank on the unseen drive.
+    pub unseen: Option<DriveScore>,
 }
 
 /// Makes the ten drives (if missing) under `dir`: `train-K.mcap`, and `test-K.mcap` (same
@@ -136,13 +163,119 @@ pub fn make_drives(
     Ok((train, test))
 }
 
+/// The kinds of the unseen drive: three the paper's sets lack, and grass, which they have.
+pub fn unseen_kinds() -> Vec<TerrainKind> {
+    use TerrainKind::*;
+    vec![DirtMud, Gravel, SnowIce, Grass]
+}
+
+/// Makes (if missing) `unseen-1.mcap` under `dir`: a drive over [`unseen_kinds`] in the
+/// companions' light.
+pub fn make_unseen_drive(
+    dir: &Path,
+    p: &ProtocolParams,
+    stop: &AtomicBool,
+) -> Result<String, Error> {
+    let out = dir.join("unseen-1.mcap");
+    if !out.exists() {
+        let seed = p.seed * 1000 + 200;
+        let params = SimParams {
+            seconds: p.seconds,
+            seed,
+            width: p.width,
+            height: p.height,
+            textures: p.textures.clone(),
+            world: Some(World::generate(seed, &unseen_kinds(), 150.0)),
+            lighting: Some(0.85),
+            texture_seed: Some(seed),
+            ..SimParams::default()
+        };
+        let outcome = simulate(&params, &out, stop, &mut |_| {})?;
+        if outcome.interrupted {
+            let _ = std::fs::remove_file(&outcome.log);
+            let _ = std::fs::remove_file(&outcome.truth);
+            return Err(Error::Other("stopped while simulating".into()));
+        }
+    }
+    Ok(out.display().to_string())
+}
+
+/// The online agent over the companion drives: each drive started from the training bank,
+/// learning, scored on the chips it learnt from as it predicted them (before learning from
+/// them), in all, in the first [`crate::agent::ONLINE_SPLIT_S`] and after, and its fused
+/// values.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct OnlineResult {
+    pub all: [Score; 3],
+    pub early: [Score; 3],
+    pub late: [Score; 3],
+    pub fused: [Score; 3],
+    pub drives: usize,
+}
+
+/// Runs the agent on `log` from a copy of `bank` (learning on, refits in step, so the run
+/// is reproducible) and adds its online errors to `acc`, weighted by their chip counts.
+fn online_drive(
+    bank: &crate::bank::ExemplarBank,
+    log: &str,
+    acc: &mut OnlineResult,
+    stop: &AtomicBool,
+) -> Result<(), Error> {
+    let mut drive = Drive::open(log, &DriveOptions::default())?;
+    let params = AgentParams {
+        background_refit: false,
+        log_name: log.to_string(),
+        ..AgentParams::default()
+    };
+    let mut agent = Agent::new(Some(bank.clone()), drive.robot(), params)
+        .map_err(|e| Error::Other(e.to_string()))?;
+    while let Some(event) = drive.next_event()? {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return Err(Error::Other("stopped".into()));
+        }
+        agent.step(event);
+    }
+    agent.finish();
+    let st = agent.stats();
+    let all = crate::agent::OnlineErrors {
+        error: st.online_error,
+        n: st.online_n,
+    };
+    for (slot, part) in [
+        (&mut acc.all, all),
+        (&mut acc.early, st.online_early),
+        (&mut acc.late, st.online_late),
+        (&mut acc.fused, st.online_fused),
+    ] {
+        for ((sc, e), &n) in slot.iter_mut().zip(part.error).zip(&part.n) {
+            if let Some(e) = e {
+                sc.add_mean(e, n);
+            }
+        }
+    }
+    acc.drives += 1;
+    Ok(())
+}
+
 /// Runs the protocol for every learner and cluster count.
-pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Vec<ProtocolRow>, Error> {
+pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<ProtocolReport, Error> {
     std::fs::create_dir_all(dir)
         .map_err(|e| Error::Other(format!("creating {}: {e}", dir.display())))?;
     let (train, test) = make_drives(dir, p, stop)?;
-    let mut rows = Vec::new();
-    for &clusters in &p.clusters {
+    let unseen_log = if p.unseen {
+        Some(make_unseen_drive(dir, p, stop)?)
+    } else {
+        None
+    };
+    let stopped = || stop.load(std::sync::atomic::Ordering::Relaxed);
+    let mut report = ProtocolReport {
+        companion: p.companion,
+        seconds: p.seconds,
+        rows: Vec::new(),
+        online: None,
+        unseen: None,
+    };
+    for (i, &clusters) in p.clusters.iter().enumerate() {
         let learner_bank = if p.learners.contains(&Learner::Tree) {
             Learner::Tree
         } else {
@@ -160,10 +293,10 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Vec<Prot
         let bank_dir = dir.join(format!("bank-{clusters}"));
         let _ = std::fs::remove_dir_all(&bank_dir);
         let (bank, _) = replay(&train, &bank_dir, &params, stop, &mut |_, _| {})?;
-        let Some(bank) = bank else {
+        let Some(mut bank) = bank else {
             return Err(Error::Other("stopped".into()));
         };
-        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+        if stopped() {
             return Err(Error::Other("stopped".into()));
         }
         for &learner in &p.learners {
@@ -183,54 +316,351 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Vec<Prot
                         &mut |_| {},
                     )?);
                 }
-                if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                if stopped() {
                     return Err(Error::Other("stopped: the scores would be partial".into()));
                 }
                 Ok(total(&all))
             };
-            rows.push(ProtocolRow {
+            rows_push(
+                &mut report.rows,
                 learner,
                 clusters,
-                train: score(&train)?,
-                test: score(&test)?,
-            });
+                score(&train)?,
+                score(&test)?,
+            );
+        }
+        if i == 0 {
+            bank.set_learner(Learner::Fcm);
+            if p.online {
+                let mut acc = OnlineResult::default();
+                for log in &test {
+                    online_drive(&bank, log, &mut acc, stop)?;
+                }
+                report.online = Some(acc);
+            }
+            if let Some(log) = &unseen_log {
+                let eval = EvalParams {
+                    learner: Some(Learner::Fcm),
+                    ..EvalParams::default()
+                };
+                report.unseen = Some(evaluate_drive(
+                    &bank,
+                    log,
+                    &eval,
+                    stop,
+                    &mut |_| Ok(()),
+                    &mut |_| {},
+                )?);
+            }
         }
     }
-    Ok(rows)
+    Ok(report)
 }
 
-/// The table against the paper's figures, as Markdown.
-pub fn render_markdown(rows: &[ProtocolRow]) -> String {
+fn rows_push(
+    rows: &mut Vec<ProtocolRow>,
+    learner: Learner,
+    clusters: usize,
+    train: DriveScore,
+    test: DriveScore,
+) {
+    rows.push(ProtocolRow {
+        learner,
+        clusters,
+        train,
+        test,
+    });
+}
+
+/// The tables as Markdown: each learner's offline scores (per frame and fused, the known
+/// chips alone, the unknown share), the online agent, the unseen drive, and the paper's
+/// figures.
+pub fn render_markdown(report: &ProtocolReport) -> String {
     let pct = |x: Option<f64>| x.map_or("–".into(), |v| format!("{:.1} %", 100.0 * v));
-    let mut s = String::from(
-        "| learner | clusters | train resistance | train roughness | test resistance | test roughness | test friction | baseline (test) res / rough / fric | test vs truth res / rough / fric |\n|---|---|---|---|---|---|---|---|---|\n",
+    let three = |s: &[Score; 3]| {
+        format!(
+            "{} / {} / {}",
+            pct(s[0].error),
+            pct(s[1].error),
+            pct(s[2].error)
+        )
+    };
+    let base = |s: &[Score; 3]| {
+        format!(
+            "{} / {} / {}",
+            pct(s[0].baseline),
+            pct(s[1].baseline),
+            pct(s[2].baseline)
+        )
+    };
+    let mut s = format!(
+        "companion drives: {}, {:.0} s each\n\n| learner | clusters | train res / rough / fric | test res / rough / fric | test, fused | test, known chips | unknown | baseline (test) |\n|---|---|---|---|---|---|---|---|\n",
+        match report.companion {
+            Companion::SameSite => "same site",
+            Companion::NewWorld => "new world",
+        },
+        report.seconds
     );
-    for r in rows {
+    for r in &report.rows {
         let t = &r.test;
-        let truth = t.truth.as_ref().map_or("–".into(), |tr| {
-            format!(
-                "{} / {} / {}",
-                pct(tr[0].error),
-                pct(tr[1].error),
-                pct(tr[2].error)
-            )
-        });
         s.push_str(&format!(
-            "| {:?} | {} | {} | {} | {} | {} | {} | {} / {} / {} | {} |\n",
+            "| {:?} | {} | {} | {} | {} | {} | {:.1} % | {} |\n",
             r.learner,
             r.clusters,
-            pct(r.train.measured[0].error),
-            pct(r.train.measured[1].error),
-            pct(t.measured[0].error),
-            pct(t.measured[1].error),
-            pct(t.measured[2].error),
-            pct(t.measured[0].baseline),
-            pct(t.measured[1].baseline),
-            pct(t.measured[2].baseline),
-            truth
+            three(&r.train.measured),
+            three(&t.measured),
+            three(&t.fused),
+            three(&t.decomposition.known),
+            100.0 * t.unknown_share(),
+            base(&t.measured),
         ));
     }
-    s.push_str("| paper, FCM | 40 | 6.2 % | 34.2 % | 9.7 % | 47.0 % | – | – | – |\n");
-    s.push_str("| paper, tree | – | 5.9 % | 30.9 % | 9.3 % | 50.3 % | – | – | – |\n");
+    s.push_str("| paper, FCM | 40 | 6.2 % / 34.2 % / – | 9.7 % / 47.0 % / – | – | – | – | – |\n");
+    s.push_str("| paper, tree | – | 5.9 % / 30.9 % / – | 9.3 % / 50.3 % / – | – | – | – | – |\n");
+    if let Some(o) = &report.online {
+        s.push_str(&format!(
+            "\nonline (FCM, from the training bank, learning, scored as it predicts), {} drives:\n\n| | res / rough / fric |\n|---|---|\n| all | {} |\n| first {:.0} s | {} |\n| after | {} |\n| fused | {} |\n",
+            o.drives,
+            three(&o.all),
+            crate::agent::ONLINE_SPLIT_S,
+            three(&o.early),
+            three(&o.late),
+            three(&o.fused),
+        ));
+    }
+    if let Some(u) = &report.unseen {
+        s.push_str("\nunseen drive (kinds the training drives lack, beside grass):\n\n| kind | unknown | unknown in its first 10 s |\n|---|---|---|\n");
+        let d = &u.decomposition;
+        for (kind, (unk, n)) in &d.unknown_by_kind {
+            let first = d
+                .unknown_first_by_kind
+                .get(kind)
+                .map_or(0.0, |(a, b)| *a as f64 / (*b).max(1) as f64);
+            s.push_str(&format!(
+                "| {kind} | {:.1} % | {:.1} % |\n",
+                100.0 * *unk as f64 / (*n).max(1) as f64,
+                100.0 * first
+            ));
+        }
+    }
+    s
+}
+
+/// One target of the project, checked.
+#[derive(Debug, Clone, Serialize)]
+pub struct TargetCheck {
+    /// Stable name of the check (the key of its regression floor).
+    pub key: String,
+    pub what: String,
+    pub target: String,
+    pub measured: Option<f64>,
+    pub met: bool,
+    /// The regression floor (the figure measured on CI's run, with slack), if any.
+    pub floor: Option<f64>,
+    /// Worse than the floor: a regression.
+    pub regressed: bool,
+}
+
+/// Regression floors, by check: the figures of CI's run (`paper --seconds 20` over the real
+/// photos of `../shared/textures`, both companions), rounded up (errors) or down (shares),
+/// as of the code that first met them. A run with other settings may land on either side.
+const FLOORS: &[(&str, f64)] = &[
+    // regression floor: measured 14.8 / 19.6 / 5.5 %
+    ("same-site/fcm/resistance", 0.19),
+    ("same-site/fcm/roughness", 0.25),
+    ("same-site/fcm/friction", 0.07),
+    // regression floor: measured 5.20x / 3.12x
+    ("same-site/fcm/resistance/vs-baseline", 4.0),
+    ("same-site/fcm/roughness/vs-baseline", 2.5),
+    // regression floor: measured 37.2 / 32.0 / 10.6 %
+    ("new-world/fcm/resistance", 0.45),
+    ("new-world/fcm/roughness", 0.40),
+    ("new-world/fcm/friction", 0.13),
+    // regression floor: measured 2.15x
+    ("new-world/fcm/resistance/vs-baseline", 1.7),
+    // regression floor: measured 28.3 / 25.2 / 9.6 %
+    ("online/resistance", 0.35),
+    ("online/roughness", 0.32),
+    ("online/friction", 0.12),
+    // regression floor: measured 8.2 % of the companions' chips unknown
+    ("same-site/unknown", 0.12),
+    ("new-world/unknown", 0.12),
+];
+
+fn floor_of(key: &str) -> Option<f64> {
+    FLOORS.iter().find(|(k, _)| *k == key).map(|(_, v)| *v)
+}
+
+/// Compares the report with the project's targets (issue: "Predictions worth acting on")
+/// and the regression floors.
+pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
+    let mut out = Vec::new();
+    let comp = match report.companion {
+        Companion::SameSite => "same-site",
+        Companion::NewWorld => "new-world",
+    };
+    let names = ["resistance", "roughness", "friction"];
+    let mut push = |key: String,
+                    what: String,
+                    target: String,
+                    measured: Option<f64>,
+                    met: bool,
+                    lower_is_better: bool| {
+        let floor = floor_of(&key);
+        let regressed = match (floor, measured) {
+            (Some(f), Some(m)) => {
+                if lower_is_better {
+                    m > f
+                } else {
+                    m < f
+                }
+            }
+            (Some(_), None) => true,
+            _ => false,
+        };
+        out.push(TargetCheck {
+            key,
+            what,
+            target,
+            measured,
+            met,
+            floor,
+            regressed,
+        });
+    };
+    let limits: [f64; 3] = match report.companion {
+        Companion::SameSite => [0.097, 0.30, 0.10],
+        Companion::NewWorld => [0.20, 0.35, 0.15],
+    };
+    for r in &report.rows {
+        let l = format!("{:?}", r.learner).to_lowercase();
+        for k in 0..3 {
+            let sc = &r.test.measured[k];
+            if r.learner == Learner::Fcm {
+                push(
+                    format!("{comp}/{l}/{}", names[k]),
+                    format!("{comp} {}, {l}", names[k]),
+                    format!("≤ {:.1} %", 100.0 * limits[k]),
+                    sc.error,
+                    sc.error.is_some_and(|e| e <= limits[k]),
+                    true,
+                );
+            }
+            let ratio = match (sc.error, sc.baseline) {
+                (Some(e), Some(b)) if e > 0.0 => Some(b / e),
+                _ => None,
+            };
+            push(
+                format!("{comp}/{l}/{}/vs-baseline", names[k]),
+                format!(
+                    "{comp} {}, {l}: times better than the training mean",
+                    names[k]
+                ),
+                "≥ 2×".into(),
+                ratio,
+                ratio.is_some_and(|r| r >= 2.0),
+                false,
+            );
+        }
+        if r.learner == Learner::Fcm {
+            let unk = r.test.unknown_share();
+            push(
+                format!("{comp}/unknown"),
+                format!("{comp}: share of the companions' chips (known kinds) called unknown"),
+                "≤ 5 %".into(),
+                Some(unk),
+                unk <= 0.05,
+                true,
+            );
+            let d = &r.test.decomposition;
+            for (k, name) in names.iter().enumerate() {
+                let (kn, un, b) = (
+                    d.known[k].error,
+                    d.unknown[k].error,
+                    r.test.measured[k].baseline,
+                );
+                push(
+                    format!("{comp}/known-vs-mean/{name}"),
+                    format!("{comp} {name}: known chips against the training mean"),
+                    "better".into(),
+                    kn,
+                    matches!((kn, b), (Some(a), Some(b)) if a < b),
+                    true,
+                );
+                if un.is_some() {
+                    push(
+                        format!("{comp}/known-vs-unknown/{name}"),
+                        format!("{comp} {name}: known chips against unknown ones"),
+                        "better".into(),
+                        kn,
+                        matches!((kn, un), (Some(a), Some(b)) if a < b),
+                        true,
+                    );
+                }
+            }
+        }
+    }
+    if let (Some(o), Companion::NewWorld) = (&report.online, report.companion) {
+        let limits = [0.15, 0.25, 0.15];
+        for k in 0..3 {
+            push(
+                format!("online/{}", names[k]),
+                format!("online on new-world companions, {}", names[k]),
+                format!("≤ {:.0} %", 100.0 * limits[k]),
+                o.all[k].error,
+                o.all[k].error.is_some_and(|e| e <= limits[k]),
+                true,
+            );
+        }
+    }
+    if let Some(u) = &report.unseen {
+        for kind in unseen_kinds().iter().filter(|k| **k != TerrainKind::Grass) {
+            let share = u
+                .decomposition
+                .unknown_first_by_kind
+                .get(kind.name())
+                .map(|(a, b)| *a as f64 / (*b).max(1) as f64);
+            push(
+                format!("{comp}/unseen/{}", kind.name()),
+                format!(
+                    "{} (absent from training): unknown in its first 10 s",
+                    kind.name()
+                ),
+                "≥ 90 %".into(),
+                share,
+                share.is_some_and(|s| s >= 0.9),
+                false,
+            );
+        }
+    }
+    out
+}
+
+/// The checks as a table: MET or MISSED for each target, and REGRESSED where a figure is
+/// worse than its floor.
+pub fn render_checks(checks: &[TargetCheck]) -> String {
+    let mut s = String::from(
+        "| target | required | measured | regression floor | |\n|---|---|---|---|---|\n",
+    );
+    for c in checks {
+        let ratio = c.target.contains('×');
+        let show = |v: Option<f64>| match v {
+            Some(v) if ratio => format!("{v:.2}×"),
+            Some(v) => format!("{:.1} %", 100.0 * v),
+            None => "–".into(),
+        };
+        let (m, f) = (show(c.measured), show(c.floor));
+        let verdict = if c.regressed {
+            "REGRESSED (below its floor)"
+        } else if c.met {
+            "MET"
+        } else {
+            "MISSED"
+        };
+        s.push_str(&format!(
+            "| {} | {} | {m} | {f} | {verdict} |\n",
+            c.what, c.target
+        ));
+    }
     s
 }

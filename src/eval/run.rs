@@ -50,6 +50,15 @@ impl Score {
         self.error = Some(self.sum / self.n as f64);
         self.baseline = (self.n_base > 0).then(|| self.sum_base / self.n_base as f64);
     }
+    /// Adds `n` chips whose mean error was `mean` (no baseline).
+    pub fn add_mean(&mut self, mean: f64, n: u64) {
+        self.n += n;
+        self.sum += mean * n as f64;
+        if self.n > 0 {
+            self.error = Some(self.sum / self.n as f64);
+        }
+    }
+
     pub fn merge(&mut self, o: &Score) {
         self.n += o.n;
         self.sum += o.sum;
@@ -121,7 +130,13 @@ pub struct Decomposition {
     pub confusion: std::collections::BTreeMap<String, u64>,
     /// Per true kind, the chips in range and how many of them were called unknown.
     pub unknown_by_kind: std::collections::BTreeMap<String, (u64, u64)>,
+    /// The same over the chips seen in the first [`FIRST_SECONDS`] after the kind's first
+    /// chip in range was seen (per drive, then added up).
+    pub unknown_first_by_kind: std::collections::BTreeMap<String, (u64, u64)>,
 }
+
+/// The span after a kind first comes into view over which its unknown share is reported (s).
+pub const FIRST_SECONDS: f64 = 10.0;
 
 /// The scores of one drive (or of all).
 #[derive(Debug, Clone, Default, Serialize)]
@@ -145,6 +160,9 @@ pub struct DriveScore {
     pub pass: PassStats,
     #[serde(skip)]
     scored: Vec<ScoredChip>,
+    /// Per true kind, `(stamp, known)` of every chip in range (drives with truth).
+    #[serde(skip)]
+    seen_by_kind: std::collections::BTreeMap<String, Vec<(i64, bool)>>,
 }
 
 impl DriveScore {
@@ -230,6 +248,7 @@ impl DriveScore {
         }
         d.kind_oracle = any_kind.then_some(kind_oracle);
         d.unknown_by_kind = std::mem::take(&mut self.decomposition.unknown_by_kind);
+        d.unknown_first_by_kind = std::mem::take(&mut self.decomposition.unknown_first_by_kind);
         self.decomposition = d;
     }
 }
@@ -353,6 +372,11 @@ pub fn evaluate_drive(
                     .or_default();
                 e.0 += u64::from(!r.payload.known);
                 e.1 += 1;
+                score
+                    .seen_by_kind
+                    .entry(k.clone())
+                    .or_default()
+                    .push((r.seen.stamp_ns, r.payload.known));
             }
             if let Some(label) = r.label {
                 score.chips_labelled += 1;
@@ -406,6 +430,20 @@ pub fn evaluate_drive(
         progress,
     )?;
     score.pass = pass;
+    for (kind, seen) in std::mem::take(&mut score.seen_by_kind) {
+        let Some(first) = seen.iter().map(|s| s.0).min() else {
+            continue;
+        };
+        let until = first + (FIRST_SECONDS * 1e9) as i64;
+        let early: Vec<bool> = seen.iter().filter(|s| s.0 < until).map(|s| s.1).collect();
+        score.decomposition.unknown_first_by_kind.insert(
+            kind,
+            (
+                early.iter().filter(|k| !**k).count() as u64,
+                early.len() as u64,
+            ),
+        );
+    }
     score.decompose();
     Ok(score)
 }
@@ -439,14 +477,21 @@ pub fn total(scores: &[DriveScore]) -> DriveScore {
                 acc[k].merge(&ks[k]);
             }
         }
-        for (kind, (u, n)) in &s.decomposition.unknown_by_kind {
-            let acc = t
-                .decomposition
-                .unknown_by_kind
-                .entry(kind.clone())
-                .or_default();
-            acc.0 += u;
-            acc.1 += n;
+        for (from, to) in [
+            (
+                &s.decomposition.unknown_by_kind,
+                &mut t.decomposition.unknown_by_kind,
+            ),
+            (
+                &s.decomposition.unknown_first_by_kind,
+                &mut t.decomposition.unknown_first_by_kind,
+            ),
+        ] {
+            for (kind, (u, n)) in from {
+                let acc = to.entry(kind.clone()).or_default();
+                acc.0 += u;
+                acc.1 += n;
+            }
         }
     }
     t.decompose();
@@ -532,15 +577,18 @@ pub fn render_table(scores: &[DriveScore]) -> String {
                 }
             }
             if !dc.by_kind.is_empty() {
-                s.push_str("  by true terrain kind, against the measured labels (unknown share of its chips in range):\n");
+                s.push_str("  by true terrain kind, against the measured labels (share of its chips in range called unknown):\n");
             }
             for (kind, t) in &dc.by_kind {
-                let unk = dc
-                    .unknown_by_kind
-                    .get(kind)
-                    .map_or(String::new(), |(u, n)| {
-                        format!(" ({:.1} % unknown)", 100.0 * *u as f64 / (*n).max(1) as f64)
-                    });
+                let share = |m: &std::collections::BTreeMap<String, (u64, u64)>| {
+                    m.get(kind)
+                        .map_or(0.0, |(u, n)| 100.0 * *u as f64 / (*n).max(1) as f64)
+                };
+                let unk = format!(
+                    " ({:.0} % unknown, {:.0} % in its first {FIRST_SECONDS:.0} s)",
+                    share(&dc.unknown_by_kind),
+                    share(&dc.unknown_first_by_kind)
+                );
                 s.push_str(&scores_row(&format!("    {kind}{unk}"), t));
             }
             if let Some(t) = &dc.kind_oracle {
