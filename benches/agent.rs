@@ -1,8 +1,11 @@
 //! Benchmark of the agent's per-frame prediction (the shared `FramePredictor` path): one
 //! decoded 640×480 frame → chips → features → normalisation → VTI from a bank of 200
-//! exemplars, on one thread. Target: ≤ 5 ms median. Before criterion's figures it prints the
-//! median and least wall time of `TERRAMEM_BENCH_N` (default 100) single frames per region;
-//! `TERRAMEM_BENCH_TABLE_ONLY=1` stops there.
+//! exemplars, on one thread; and the same with the frame's chips fused into the terrain map
+//! (their footprints through the simulator's camera, the map's window moved with the
+//! vehicle). Target: ≤ 5 ms median over the ground band the default range gives
+//! (`ground_6m`). Before criterion's figures it prints the median and least wall time of
+//! `TERRAMEM_BENCH_N` (default 100) single frames per region; `TERRAMEM_BENCH_TABLE_ONLY=1`
+//! stops there.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use image::{Rgb, RgbImage};
@@ -85,9 +88,73 @@ fn predict(c: &mut Criterion) {
         .build()
         .expect("pool");
     let mut p = FramePredictor::new(&bank, Learner::Fcm).expect("predictor");
+    // the simulator's camera and the rows within the default range
+    let sim = terramem::sim::drive::SimParams::default();
+    let (fx, fy, cx, cy) = sim.intrinsics();
+    let camera = terramem::geometry::CameraModel::new(
+        640,
+        480,
+        fx,
+        fy,
+        cx,
+        cy,
+        terramem::sim::drive::base_from_camera(&sim.robot),
+    )
+    .expect("camera");
+    let roi_6m = terramem::labels::RoiModel {
+        camera: Some(camera.clone()),
+        max_range_m: terramem::replay::DEFAULT_MAX_RANGE_M,
+    }
+    .roi(640, 480);
     let mut g = c.benchmark_group("agent_predict_640x480_200ex");
     g.measurement_time(Duration::from_secs(4)).sample_size(20);
+    // prediction and fusion of one frame, the vehicle moving 0.1 m a frame
+    {
+        let mut map = terramem::fusion::TerrainMap::new(terramem::fusion::MapParams::default());
+        let mut x = 0.0f64;
+        let mut step = |p: &mut FramePredictor| {
+            let mut pred = p.predict(&bank, &img, roi_6m, 0, 0).expect("predict");
+            x += 0.1;
+            let pose = terramem::geometry::Pose2::new(x, 0.0, 0.0);
+            map.recentre(x, 0.0);
+            let fps: Vec<_> = pred
+                .chips
+                .iter()
+                .map(|c| {
+                    terramem::geometry::chip_footprint(
+                        &camera,
+                        &pose,
+                        c.x,
+                        c.y,
+                        c.w,
+                        c.h,
+                        terramem::replay::DEFAULT_MAX_RANGE_M,
+                    )
+                })
+                .collect();
+            map.add_frame(&mut pred.chips, &fps);
+            pred.chips.len()
+        };
+        let n = step(&mut p);
+        let mut ms: Vec<f64> = (0..100)
+            .map(|_| {
+                pool.install(|| {
+                    let t = std::time::Instant::now();
+                    black_box(step(&mut p));
+                    t.elapsed().as_secs_f64() * 1e3
+                })
+            })
+            .collect();
+        ms.sort_by(f64::total_cmp);
+        eprintln!(
+            "ground_6m with fusion: {n} chips; {} single frames: median {:.2} ms, least {:.2} ms",
+            ms.len(),
+            ms[ms.len() / 2],
+            ms[0]
+        );
+    }
     for (name, roi) in [
+        ("ground_6m", roi_6m),
         ("paper_crop", Roi::paper_crop(640, 480)),
         // the band below the horizon and within labelling range that the simulator's camera
         // gives (rows 108..480, 390 chips): the agent's default ROI on the simulated drives

@@ -1,7 +1,8 @@
-//! Feature extraction benchmarks: the default five features on one 640x480 frame (realistic
-//! below-horizon ROI rows 108..480 with 26x15 = 390 chips, and the paper crop, 1 and 2
-//! threads), cost against window size (std and entropy, 5/11/17/33, 1 thread), and cost
-//! against frame size (320x240, 640x480, 1280x720, 1 thread, rows below 22.5% of the height).
+//! Feature extraction benchmarks: the default features and the paper's five (`paper`) on one
+//! 640x480 frame (realistic below-horizon ROI rows 108..480 with 26x15 = 390 chips, and the
+//! paper crop, 1 and 2 threads), cost against window size (std and entropy, 5/11/17/33, 1
+//! thread), and cost against frame size (320x240, 640x480, 1280x720, 1 thread, rows below
+//! 22.5% of the height).
 //!
 //! Throughput is in pixels of the frame. Run with `cargo bench --bench features`; set
 //! `TERRAMEM_BENCH_QUICK=1` for shorter measurement. The thread-CPU table printed first is the
@@ -138,25 +139,25 @@ fn cpu_table() {
         return;
     }
     println!("thread CPU ms per frame, 1 thread, mean of {n}:");
-    for (name, roi) in [
-        (
-            "default5 640x480 ground rows 108..480 (390 chips)",
-            ground_roi(640, 480),
-        ),
-        (
-            "default5 640x480 paper crop (208 chips)",
-            Roi::paper_crop(640, 480),
-        ),
-        (
-            "default5 640x480 full frame (520 chips)",
-            Roi::full(640, 480),
-        ),
+    for (set, names) in [
+        ("default", terramem::features::DEFAULT_FEATURES.to_vec()),
+        ("paper", terramem::features::PAPER_FEATURES.to_vec()),
     ] {
-        let mut fx = FeatureExtractor::new(FeatureParams::new().check().unwrap());
-        let ms = cpu_ms(&p1, n, || {
-            fx.extract(&f, roi).unwrap();
-        });
-        println!("  {name}: {ms:.2} ms");
+        for (name, roi) in [
+            (
+                "640x480 ground rows 108..480 (390 chips)",
+                ground_roi(640, 480),
+            ),
+            ("640x480 paper crop (208 chips)", Roi::paper_crop(640, 480)),
+            ("640x480 full frame (520 chips)", Roi::full(640, 480)),
+        ] {
+            let config = FeatureParams::new().feature_names(&names).check().unwrap();
+            let mut fx = FeatureExtractor::new(config);
+            let ms = cpu_ms(&p1, n, || {
+                fx.extract(&f, roi).unwrap();
+            });
+            println!("  {set} {name}: {ms:.2} ms");
+        }
     }
     for kind in ["std", "ent"] {
         print!("  {kind}N_mean alone, ground ROI:");
@@ -203,7 +204,7 @@ fn cpu_table() {
             println!();
         }
     }
-    print!("  default5 by frame size, ground ROI:");
+    print!("  default by frame size, ground ROI:");
     for (w, h) in [(320u32, 240u32), (640, 480), (1280, 720)] {
         let f = frame(w, h);
         let mut fx = FeatureExtractor::new(FeatureParams::new().check().unwrap());
@@ -224,22 +225,31 @@ fn bench(c: &mut Criterion) {
         return;
     }
     let f = frame(640, 480);
-    let mut g = c.benchmark_group("default5_640x480");
-    configure(&mut g);
-    g.throughput(Throughput::Elements(640 * 480));
-    for threads in [1usize, 2] {
-        let p = pool(threads);
-        for (name, roi) in [
-            ("ground_rows108_390chips", ground_roi(640, 480)),
-            ("paper_crop_208chips", Roi::paper_crop(640, 480)),
-        ] {
-            let mut fx = FeatureExtractor::new(FeatureParams::new().check().unwrap());
-            g.bench_function(BenchmarkId::new(name, format!("{threads}_threads")), |b| {
-                p.install(|| b.iter(|| fx.extract(&f, roi).map(|g| g.len()).unwrap()))
-            });
+    for (group, names) in [
+        (
+            "default_640x480",
+            terramem::features::DEFAULT_FEATURES.to_vec(),
+        ),
+        ("paper_640x480", terramem::features::PAPER_FEATURES.to_vec()),
+    ] {
+        let mut g = c.benchmark_group(group);
+        configure(&mut g);
+        g.throughput(Throughput::Elements(640 * 480));
+        for threads in [1usize, 2] {
+            let p = pool(threads);
+            for (name, roi) in [
+                ("ground_rows108_390chips", ground_roi(640, 480)),
+                ("paper_crop_208chips", Roi::paper_crop(640, 480)),
+            ] {
+                let config = FeatureParams::new().feature_names(&names).check().unwrap();
+                let mut fx = FeatureExtractor::new(config);
+                g.bench_function(BenchmarkId::new(name, format!("{threads}_threads")), |b| {
+                    p.install(|| b.iter(|| fx.extract(&f, roi).map(|g| g.len()).unwrap()))
+                });
+            }
         }
+        g.finish();
     }
-    g.finish();
 
     let p1 = pool(1);
     let mut g = c.benchmark_group("window_size_640x480_ground_1thread");
@@ -261,7 +271,7 @@ fn bench(c: &mut Criterion) {
     }
     g.finish();
 
-    let mut g = c.benchmark_group("frame_size_default5_ground_1thread");
+    let mut g = c.benchmark_group("frame_size_default_ground_1thread");
     configure(&mut g);
     for (w, h) in [(320u32, 240u32), (640, 480), (1280, 720)] {
         let f = frame(w, h);

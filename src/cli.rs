@@ -477,7 +477,7 @@ pub fn run() -> Result<ExitCode> {
                     ..defaults
                 },
             };
-            cmd_run(&params, json, plot.as_deref())
+            cmd_run(&params, json, plot.as_deref()).map(|(code, _)| code)
         }
         Command::Demo {
             logs,
@@ -1096,7 +1096,7 @@ pub(crate) fn cmd_run(
     params: &terramem::agent::run::RunParams,
     json: bool,
     plot: Option<&std::path::Path>,
-) -> Result<ExitCode> {
+) -> Result<(ExitCode, terramem::agent::run::RunSummary)> {
     let stop = stop_flag();
     let spinner = ProgressBar::new_spinner();
     spinner.set_style(
@@ -1124,13 +1124,12 @@ pub(crate) fn cmd_run(
     if let Some(p) = plot {
         save_learning_curve(p, &curve)?;
     }
-    Ok(
-        if summary.interrupted || summary.problems > 0 || summary.input_error.is_some() {
-            ExitCode::from(3)
-        } else {
-            ExitCode::SUCCESS
-        },
-    )
+    let code = if summary.interrupted || summary.problems > 0 || summary.input_error.is_some() {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    };
+    Ok((code, summary))
 }
 
 fn cmd_paper(

@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use terramem::eval::run::{evaluate_drive, render_table, EvalParams};
+use terramem::eval::run::{evaluate_drive, render_table, DriveScore, EvalParams};
 use terramem::replay::ReplayParams;
 use terramem::sim::drive::SimParams;
 use terramem::viz::{FrameChoice, SheetSort, ShowParams};
@@ -39,6 +39,51 @@ fn copy_dir(from: &Path, to: &Path) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The demo's verdict: the offline bank (per frame and fused) and the online agent against
+/// the training mean, each value, with the target of at least 2× better.
+fn against_the_mean(offline: &DriveScore, online: &terramem::agent::AgentStats) -> String {
+    let names = ["resistance", "roughness", "friction"];
+    let pct = |x: Option<f64>| x.map_or("–".into(), |v| format!("{:.1} %", 100.0 * v));
+    let times = |e: Option<f64>, b: Option<f64>| match (e, b) {
+        (Some(e), Some(b)) if e > 0.0 => {
+            let r = b / e;
+            format!("{r:.2}× ({})", if r >= 2.0 { "MET" } else { "MISSED" })
+        }
+        _ => "–".into(),
+    };
+    let mut s = String::from(
+        "\nagainst the training mean (target: at least 2× better on every value):\n\n| | value | error | training mean | times better |\n|---|---|---|---|---|\n",
+    );
+    for (k, name) in names.iter().enumerate() {
+        let m = &offline.measured[k];
+        s.push_str(&format!(
+            "| offline bank, per frame | {name} | {} | {} | {} |\n",
+            pct(m.error),
+            pct(m.baseline),
+            times(m.error, m.baseline)
+        ));
+    }
+    for (k, name) in names.iter().enumerate() {
+        let f = &offline.fused[k];
+        s.push_str(&format!(
+            "| offline bank, fused | {name} | {} | {} | {} |\n",
+            pct(f.error),
+            pct(f.baseline),
+            times(f.error, f.baseline)
+        ));
+    }
+    for (k, name) in names.iter().enumerate() {
+        let (e, b) = (online.online_error[k], online.online_baseline.error[k]);
+        s.push_str(&format!(
+            "| online agent, as it predicted | {name} | {} | {} | {} |\n",
+            pct(e),
+            pct(b),
+            times(e, b)
+        ));
+    }
+    s
 }
 
 pub fn run(
@@ -133,7 +178,7 @@ pub fn run(
         agent: terramem::agent::AgentParams::default(),
     };
     let curve = out.join("learning_curve.png");
-    cli::cmd_run(&run_params, false, Some(&curve))?;
+    let (_, online_run) = cli::cmd_run(&run_params, false, Some(&curve))?;
     if cli::stop_flag().load(std::sync::atomic::Ordering::Relaxed) {
         anyhow::bail!("stopped during the online run");
     }
@@ -185,6 +230,7 @@ pub fn run(
         bank.display()
     );
     print!("{}", render_table(&scores));
+    print!("{}", against_the_mean(&scores[0], &online_run.agent));
     eprintln!("\nresults in {}:", out.display());
     eprintln!("  frame panels:   {}/frame_*.png", out.display());
     eprintln!(

@@ -248,6 +248,9 @@ pub struct AgentStats {
     pub online_late: OnlineErrors,
     /// The fused values (the terrain map, contract section 4 `fused`) scored the same way.
     pub online_fused: OnlineErrors,
+    /// The training-mean baseline on the same chips: the means of the bank the agent
+    /// started from (or of its first bank, from a cold start).
+    pub online_baseline: OnlineErrors,
     /// Most chips that waited for labels at once.
     pub max_pending: usize,
     /// Exemplars now.
@@ -334,8 +337,10 @@ pub struct Agent {
     job: Option<RefitJob>,
     now_ns: i64,
     version: u64,
-    /// Online errors: all, early, late, fused.
-    online: [ErrorSums; 4],
+    /// Online errors: all, early, late, fused, baseline.
+    online: [ErrorSums; 5],
+    /// The training means the baseline predicts (fixed with the first bank).
+    baseline: Option<[Option<f64>; 3]>,
     first_frame_ns: Option<i64>,
 }
 
@@ -400,6 +405,7 @@ impl Agent {
             exemplars: bank.as_ref().map_or(0, |b| b.exemplars().len()),
             ..Default::default()
         };
+        let baseline = bank.as_ref().map(|b| b.training_means());
         Ok(Self {
             labeler: Labeler::new(robot, params.labels)?,
             map: params.fusion.map(crate::fusion::TerrainMap::new),
@@ -420,7 +426,8 @@ impl Agent {
             job: None,
             now_ns: i64::MIN,
             version: 0,
-            online: [ErrorSums::default(); 4],
+            online: [ErrorSums::default(); 5],
+            baseline,
             first_frame_ns: None,
         })
     }
@@ -678,6 +685,9 @@ impl Agent {
         self.online[0].add(predicted, measured);
         self.online[if since_s < ONLINE_SPLIT_S { 1 } else { 2 }].add(predicted, measured);
         self.online[3].add(fused, measured);
+        let baseline = *self.baseline.get_or_insert_with(|| bank.training_means());
+        self.online[4].add(baseline, measured);
+        self.stats.online_baseline = self.online[4].summary();
         self.stats.online_error = self.online[0].errors();
         self.stats.online_n = self.online[0].n;
         self.stats.online_early = self.online[1].summary();

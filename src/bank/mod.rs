@@ -1069,6 +1069,23 @@ impl ExemplarBank {
     pub fn set_calibration(&mut self, c: Option<Calibration>) {
         self.calibration = c;
     }
+    /// The training-mean baseline (contract section 5): each VTI's mean over the labelled
+    /// chips the bank's tags were built from.
+    pub fn training_means(&self) -> [Option<f64>; 3] {
+        let mut out = [None; 3];
+        for (k, slot) in out.iter_mut().enumerate() {
+            let (mut s, mut n) = (0.0, 0u64);
+            for e in &self.exemplars {
+                if let Some(t) = e.tags()[k] {
+                    s += t.mean * t.count as f64;
+                    n += t.count;
+                }
+            }
+            *slot = (n > 0).then(|| s / n as f64);
+        }
+        out
+    }
+
     /// The model predictions come from unless the caller asks for another.
     pub fn learner(&self) -> Learner {
         self.params.learner

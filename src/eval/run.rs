@@ -283,21 +283,9 @@ impl Default for EvalParams {
     }
 }
 
-/// The training-mean baseline of a bank: each VTI's mean over the labelled training chips.
+/// The training-mean baseline of a bank ([`ExemplarBank::training_means`]).
 pub fn training_means(bank: &ExemplarBank) -> [Option<f64>; 3] {
-    let mut out = [None; 3];
-    for (k, slot) in out.iter_mut().enumerate() {
-        let (mut s, mut n) = (0.0, 0u64);
-        for e in bank.exemplars() {
-            let tag = [e.resistance, e.roughness, e.friction][k];
-            if let Some(t) = tag {
-                s += t.mean * t.count as f64;
-                n += t.count;
-            }
-        }
-        *slot = (n > 0).then(|| s / n as f64);
-    }
-    out
+    bank.training_means()
 }
 
 fn values(c: &ChipOut) -> [Option<f64>; 3] {

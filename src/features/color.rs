@@ -103,6 +103,22 @@ impl LabLut {
         116.0 * lab_f(y) - 16.0
     }
 
+    /// L\*, a\* and b\* of a row of packed RGB pixels (`rgb.len() == 3 * l.len()`, and `a`,
+    /// `b` as long as `l`), as f64: the same values as [`LabLut::lab`], in portable blocks of
+    /// eight pixels (the table reads one by one, the cube roots and the rest in straight-line
+    /// code the compiler vectorises).
+    pub fn lab_row(&self, rgb: &[u8], l: &mut [f64], a: &mut [f64], b: &mut [f64]) {
+        let n = l.len().min(a.len()).min(b.len()).min(rgb.len() / 3);
+        let full = n / 8 * 8;
+        lab_blocks(&self.tab, &rgb[..3 * full], l, a, b);
+        for i in full..n {
+            let [lv, av, bv] = self.lab([rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]]);
+            l[i] = lv as f64;
+            a[i] = av as f64;
+            b[i] = bv as f64;
+        }
+    }
+
     /// L* of a row of packed RGB pixels (`rgb.len() == 3 * out.len()`), as f64; the same
     /// values as [`LabLut::l`], sixteen or eight pixels at a time on CPUs with AVX-512 or
     /// AVX2 (chosen at run time), else in portable blocks of eight.
@@ -119,6 +135,38 @@ impl LabLut {
         let fy = lab_f(t[1][0][r] + t[1][1][g] + t[1][2][b]);
         let fz = lab_f(t[2][0][r] + t[2][1][g] + t[2][2][b]);
         [116.0 * fy - 16.0, 500.0 * (fx - fy), 200.0 * (fy - fz)]
+    }
+}
+
+/// [`LabLut::lab_row`] over whole blocks of eight pixels (`rgb.len()` a multiple of 24):
+/// the table reads one by one, then the cube roots and the rest of the formula on the
+/// block, which the compiler vectorises (compiled for AVX2 too, chosen at run time; the same
+/// IEEE operations, so the same values).
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn lab_blocks(t: &[[[f32; 256]; 3]; 3], rgb: &[u8], l: &mut [f64], a: &mut [f64], b: &mut [f64]) {
+    for (i, p8) in rgb.chunks_exact(24).enumerate() {
+        let mut v = [[0.0f32; 8]; 3];
+        for (k, p) in p8.chunks_exact(3).enumerate() {
+            let (r, g, bl) = (p[0] as usize, p[1] as usize, p[2] as usize);
+            for (row, vr) in v.iter_mut().enumerate() {
+                vr[k] = t[row][0][r] + t[row][1][g] + t[row][2][bl];
+            }
+        }
+        let mut f = [[0.0f32; 8]; 3];
+        for (fr, vr) in f.iter_mut().zip(&v) {
+            for (fk, &vk) in fr.iter_mut().zip(vr) {
+                let c = fast_cbrt(vk.max(EPSILON));
+                let lin = KAPPA * vk + DELTA;
+                *fk = if vk > EPSILON { c } else { lin };
+            }
+        }
+        let o = 8 * i;
+        let (lo, ao, bo) = (&mut l[o..o + 8], &mut a[o..o + 8], &mut b[o..o + 8]);
+        for k in 0..8 {
+            lo[k] = (116.0 * f[1][k] - 16.0) as f64;
+            ao[k] = (500.0 * (f[0][k] - f[1][k])) as f64;
+            bo[k] = (200.0 * (f[1][k] - f[2][k])) as f64;
+        }
     }
 }
 
@@ -493,6 +541,24 @@ mod tests {
             assert!((got[0] as f64 - want.l).abs() < 2e-3, "{p:?}");
             assert!((got[1] as f64 - want.a).abs() < 2e-3, "{p:?}");
             assert!((got[2] as f64 - want.b).abs() < 2e-3, "{p:?}");
+        }
+    }
+
+    #[test]
+    fn lab_row_equals_lab_pixel_by_pixel() {
+        let lut = LabLut::new();
+        // every 8-bit level of each channel, in a row whose length is not a multiple of 8
+        let n = 256 * 3 + 5;
+        let mut rgb = Vec::with_capacity(3 * n);
+        for i in 0..n {
+            let v = (i % 256) as u8;
+            rgb.extend_from_slice(&[v, v.wrapping_mul(7), 255 - v]);
+        }
+        let (mut l, mut a, mut b) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        lut.lab_row(&rgb, &mut l, &mut a, &mut b);
+        for i in 0..n {
+            let want = lut.lab([rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]]);
+            assert_eq!([l[i], a[i], b[i]], want.map(f64::from), "pixel {i}");
         }
     }
 }

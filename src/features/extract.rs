@@ -409,11 +409,6 @@ impl FeatureExtractor {
                 p.resize(ww * wh, 0.0);
             }
         }
-        // the work rectangle's pixels of frame row `y` (work-rectangle row), as RGB triples
-        let row_px = |y: usize| {
-            let s = 3 * ((wr.y0 + y) * fw + wr.x0);
-            raw[s..s + 3 * ww].chunks_exact(3)
-        };
         if need[1] || need[2] {
             for p in [&mut *lp, &mut *ap, &mut *bp] {
                 p.resize(ww * wh, 0.0);
@@ -425,12 +420,8 @@ impl FeatureExtractor {
                 .zip(sums.par_iter_mut())
                 .enumerate()
                 .for_each(|(y, ((((lr, ar), br), (gr, qr)), sum))| {
-                    for (((px, l), a), b) in row_px(y).zip(&mut *lr).zip(ar).zip(br) {
-                        let [lv, av, bv] = lut.lab([px[0], px[1], px[2]]);
-                        *l = lv as f64;
-                        *a = av as f64;
-                        *b = bv as f64;
-                    }
+                    let s = 3 * ((wr.y0 + y) * fw + wr.x0);
+                    lut.lab_row(&raw[s..s + 3 * ww], lr, ar, br);
                     derived(lr, gr, qr, sum);
                 });
         } else if need[0] {

@@ -625,6 +625,13 @@ pub fn replay(
             let mut bank =
                 ExemplarBank::build(&training, &bank_params, meta.clone()).map_err(bank_err)?;
             let (fit, check) = split(&held_out);
+            // the calibration bank from at most CALIBRATION_CHIPS of the first part, evenly
+            // spread: its errors calibrate the confidence, at a fraction of the final fit
+            let fit: Vec<usize> = fit
+                .iter()
+                .copied()
+                .step_by(fit.len().div_ceil(CALIBRATION_CHIPS).max(1))
+                .collect();
             if !fit.is_empty() && check.len() >= 20 {
                 let mut part = ExemplarBank::build(&training.subset(&fit), &bank_params, meta)
                     .map_err(bank_err)?;
@@ -651,6 +658,9 @@ pub fn replay(
     report.fcm_iterations = bank.fit_report().n_iterations;
     Ok((Some(bank), report))
 }
+
+/// At most this many chips build the bank whose held-out errors calibrate the confidence.
+const CALIBRATION_CHIPS: usize = 8000;
 
 /// `(n_samples, nf)` raw features of the samples.
 fn raw_matrix(items: &[Sample], nf: usize) -> Array2<f32> {

@@ -59,7 +59,7 @@ fn span(values: impl Iterator<Item = f64>, default: (f64, f64)) -> (f64, f64) {
     (lo, hi)
 }
 
-/// Weighted histograms of the exemplar tag means of each VTI value (weight: the exemplar's
+/// Weighted histograms of the exemplar tag values (medians) of each VTI value (weight: the exemplar's
 /// training chips), side by side; the x axis covers the value's colour range (widened to the
 /// data) in 20 bins, each bar in the colour of its centre value. Size
 /// [`VTI_DISTRIBUTION_SIZE`].
@@ -71,7 +71,7 @@ pub fn plot_vti_distribution(bank: &ExemplarBank) -> Result<RgbImage, VizError> 
             let tags: Vec<(f64, f64)> = bank
                 .exemplars()
                 .iter()
-                .filter_map(|e| kind.of_exemplar(e).map(|t| (t.mean, e.n_chips as f64)))
+                .filter_map(|e| kind.of_exemplar(e).map(|t| (t.value, e.n_chips as f64)))
                 .filter(|(m, _)| m.is_finite())
                 .collect();
             let (lo, hi) = kind.bounds();

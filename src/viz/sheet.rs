@@ -89,7 +89,7 @@ pub(crate) fn cell_size(chip_w: u32, chip_h: u32) -> (u32, u32) {
 
 /// Every exemplar of `bank` in a grid of up to 8 columns, in the order of `sort`: the chip
 /// enlarged [`SHEET_SCALE`] times, below it "#index  n=chips" and one line per VTI value,
-/// "symbol mean ± spread (count)" after a swatch of its colour (or "symbol –" when untagged).
+/// "symbol value ± spread (count)" (the value: the median it predicts) after a swatch of its colour (or "symbol –" when untagged).
 /// A header line names the bank size and the order. Cells are `max(3·chip_w, 128)` px wide and
 /// `3·chip_h + 60` px high, separated by [`GAP`].
 pub fn bank_sheet(bank: &ExemplarBank, sort: SheetSort) -> RgbImage {
@@ -137,7 +137,7 @@ pub fn bank_sheet(bank: &ExemplarBank, sort: SheetSort) -> RgbImage {
         for kind in VtiKind::ALL {
             ty += LINE_H;
             let tag = kind.of_exemplar(e);
-            let sw = colour(kind, tag.map(|t| t.mean), true);
+            let sw = colour(kind, tag.map(|t| t.value), true);
             for dy in 0..SWATCH {
                 for dx in 0..SWATCH {
                     out.put_pixel(x + dx, ty + 2 + dy, sw);
@@ -147,7 +147,7 @@ pub fn bank_sheet(bank: &ExemplarBank, sort: SheetSort) -> RgbImage {
                 Some(t) => format!(
                     "{} {} ± {} ({})",
                     kind.symbol(),
-                    short(t.mean),
+                    short(t.value),
                     short(t.spread),
                     t.count
                 ),
