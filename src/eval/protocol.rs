@@ -110,6 +110,10 @@ pub struct ProtocolRow {
 pub struct ProtocolReport {
     pub companion: Companion,
     pub seconds: f64,
+    pub width: u32,
+    pub height: u32,
+    /// The features the banks were built with (`NAME*W` where weighted).
+    pub features: Vec<String>,
     pub rows: Vec<ProtocolRow>,
     /// The online agent on the companion drives (FCM, the first cluster count).
     pub online: Option<OnlineResult>,
@@ -257,6 +261,19 @@ fn online_drive(
     Ok(())
 }
 
+/// The cluster count whose bank the targets are checked on: the default when asked for,
+/// else the first.
+fn main_clusters(clusters: &[usize]) -> usize {
+    if clusters.contains(&crate::replay::DEFAULT_CLUSTERS) {
+        crate::replay::DEFAULT_CLUSTERS
+    } else {
+        clusters
+            .first()
+            .copied()
+            .unwrap_or(crate::replay::DEFAULT_CLUSTERS)
+    }
+}
+
 /// Runs the protocol for every learner and cluster count.
 pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<ProtocolReport, Error> {
     std::fs::create_dir_all(dir)
@@ -268,14 +285,24 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Protocol
         None
     };
     let stopped = || stop.load(std::sync::atomic::Ordering::Relaxed);
+    let features = p
+        .features
+        .clone()
+        .unwrap_or_else(|| ReplayParams::default().features);
     let mut report = ProtocolReport {
         companion: p.companion,
         seconds: p.seconds,
+        width: p.width,
+        height: p.height,
+        features: features.weighted_names(),
         rows: Vec::new(),
         online: None,
         unseen: None,
     };
-    for (i, &clusters) in p.clusters.iter().enumerate() {
+    // the online agent and the unseen drive use the bank of the default cluster count, or of
+    // the first one asked for
+    let main_clusters = main_clusters(&p.clusters);
+    for &clusters in &p.clusters {
         let learner_bank = if p.learners.contains(&Learner::Tree) {
             Learner::Tree
         } else {
@@ -329,7 +356,7 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Protocol
                 score(&test)?,
             );
         }
-        if i == 0 {
+        if clusters == main_clusters {
             bank.set_learner(Learner::Fcm);
             if p.online {
                 let mut acc = OnlineResult::default();
@@ -462,8 +489,12 @@ pub struct TargetCheck {
 }
 
 /// Regression floors, by check: the figures of CI's run (`paper --seconds 20` over the real
-/// photos of `../shared/textures`, both companions), rounded up (errors) or down (shares),
-/// as of the code that first met them. A run with other settings may land on either side.
+/// photos of `../shared/textures`, both companions, 320×240, the default features and
+/// cluster count), with slack, as of the code that first met them. They are checked on runs
+/// of those settings only: other settings land on either side (longer drives visit more
+/// regions, for one).
+const FLOORS_SECONDS: f64 = 20.0;
+/// The floors themselves, by check key.
 const FLOORS: &[(&str, f64)] = &[
     // regression floor: measured 14.8 / 19.6 / 5.5 %
     ("same-site/fcm/resistance", 0.19),
@@ -492,9 +523,16 @@ fn floor_of(key: &str) -> Option<f64> {
 }
 
 /// Compares the report with the project's targets (issue: "Predictions worth acting on")
-/// and the regression floors.
+/// on the rows of the default cluster count (or the first asked for), and with the
+/// regression floors, which hold for the default cluster count only.
 pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
     let mut out = Vec::new();
+    let counts: Vec<usize> = report.rows.iter().map(|r| r.clusters).collect();
+    let main = main_clusters(&counts);
+    let floors_apply = main == crate::replay::DEFAULT_CLUSTERS
+        && report.seconds == FLOORS_SECONDS
+        && (report.width, report.height) == (320, 240)
+        && report.features == crate::features::FeatureConfig::default().weighted_names();
     let comp = match report.companion {
         Companion::SameSite => "same-site",
         Companion::NewWorld => "new-world",
@@ -506,7 +544,7 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
                     measured: Option<f64>,
                     met: bool,
                     lower_is_better: bool| {
-        let floor = floor_of(&key);
+        let floor = floor_of(&key).filter(|_| floors_apply);
         let regressed = match (floor, measured) {
             (Some(f), Some(m)) => {
                 if lower_is_better {
@@ -532,7 +570,7 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
         Companion::SameSite => [0.097, 0.30, 0.10],
         Companion::NewWorld => [0.20, 0.35, 0.15],
     };
-    for r in &report.rows {
+    for r in report.rows.iter().filter(|r| r.clusters == main) {
         let l = format!("{:?}", r.learner).to_lowercase();
         for k in 0..3 {
             let sc = &r.test.measured[k];

@@ -8,6 +8,7 @@
 //! after every message that could be read.
 
 pub mod cdr;
+pub mod db3;
 pub mod inspect;
 pub mod msg;
 pub mod reader;
@@ -15,7 +16,7 @@ pub mod write;
 
 use crate::robot::{Robot, RobotError, RobotSource};
 use msg::{CameraInfo, CompressedImage, Image, Imu, JointState, MsgType, Odometry, TfMessage};
-use reader::{MergedReader, RawMessage, ReadOptions, Source, StreamReader};
+use reader::{Input, MergedReader, RawMessage, ReadOptions, Source, Storage, StreamReader};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
@@ -58,6 +59,8 @@ pub enum LogError {
         topic: String,
         problems: String,
     },
+    #[error("{path}: {why}")]
+    Storage { path: String, why: String },
     #[error("image on {topic} at {t_ns} ns: {why}")]
     Image {
         topic: String,
@@ -556,21 +559,53 @@ pub struct Drive {
     saw_compressed: bool,
 }
 
-/// The inputs behind a path: `-` is stdin, a folder is a rosbag2 folder, else one file.
-pub fn open_sources(path: &str, read: ReadOptions) -> Result<Vec<StreamReader>, LogError> {
-    if path == "-" {
-        return Ok(vec![StreamReader::open(Source::Stdin, 0, read)?]);
-    }
+/// The storage behind a path: a rosbag2 folder's (from its `metadata.yaml`), a `.db3` file's
+/// sqlite3, else MCAP (a file or stdin).
+pub fn storage_of(path: &str) -> Result<reader::Bag, LogError> {
     let p = Path::new(path);
-    let files = if p.is_dir() {
-        reader::rosbag2_files(p)?
+    if path != "-" && p.is_dir() {
+        return reader::rosbag2_folder(p);
+    }
+    let storage = if path == "-" {
+        Storage::Mcap
     } else {
-        vec![p.to_path_buf()]
+        Storage::of_file(p).unwrap_or(Storage::Mcap)
     };
-    files
+    let compression = if p
+        .file_name()
+        .is_some_and(|n| n.to_string_lossy().ends_with(".zstd"))
+    {
+        db3::Compression::File
+    } else {
+        db3::Compression::None
+    };
+    Ok(reader::Bag {
+        files: vec![p.to_path_buf()],
+        storage,
+        compression,
+        version: None,
+    })
+}
+
+/// The inputs behind a path: `-` is stdin, a folder is a rosbag2 folder (MCAP or sqlite3
+/// storage), a `.db3` file is one sqlite3 storage file, else one MCAP file.
+pub fn open_sources(path: &str, read: ReadOptions) -> Result<Vec<Input>, LogError> {
+    if path == "-" {
+        let stdin = StreamReader::open(Source::Stdin, 0, read)?;
+        return Ok(vec![Input::Mcap(Box::new(stdin))]);
+    }
+    let bag = storage_of(path)?;
+    bag.files
         .into_iter()
         .enumerate()
-        .map(|(i, f)| StreamReader::open(Source::File(f), i, read))
+        .map(|(i, f)| match bag.storage {
+            Storage::Mcap => {
+                StreamReader::open(Source::File(f), i, read).map(|r| Input::Mcap(Box::new(r)))
+            }
+            Storage::Sqlite3 => {
+                db3::Db3Reader::open(&f, i, bag.compression).map(|r| Input::Db3(Box::new(r)))
+            }
+        })
         .collect()
 }
 

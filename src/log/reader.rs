@@ -346,33 +346,108 @@ impl StreamReader {
     }
 }
 
-/// Lists the `.mcap` files of a rosbag2 folder, in the order `metadata.yaml` gives (or by
-/// name when it lists none).
-pub fn rosbag2_files(dir: &Path) -> Result<Vec<PathBuf>, LogError> {
+/// rosbag2's storage plugins this crate reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Storage {
+    Mcap,
+    Sqlite3,
+}
+
+impl Storage {
+    /// The storage of a file, by its name (`.mcap`, `.db3`, `.db3.zstd`).
+    pub fn of_file(p: &Path) -> Option<Storage> {
+        let name = p.file_name()?.to_string_lossy().to_ascii_lowercase();
+        if name.ends_with(".mcap") || name.ends_with(".mcap.zstd") {
+            Some(Storage::Mcap)
+        } else if name.ends_with(".db3") || name.ends_with(".db3.zstd") {
+            Some(Storage::Sqlite3)
+        } else {
+            None
+        }
+    }
+}
+
+/// What a rosbag2 folder (or a bare storage file) holds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Bag {
+    /// The storage files, in the order `metadata.yaml` lists them (time order for a split
+    /// bag), or by name.
+    pub files: Vec<PathBuf>,
+    pub storage: Storage,
+    pub compression: super::db3::Compression,
+    /// `metadata.yaml`'s `version`, when there is one.
+    pub version: Option<u32>,
+}
+
+/// A `key: value` line of `metadata.yaml`, unquoted (the first one).
+fn metadata_value<'a>(text: &'a str, key: &str) -> Option<&'a str> {
+    text.lines()
+        .filter_map(|l| l.trim().strip_prefix(key)?.strip_prefix(':'))
+        .map(|v| v.trim().trim_matches(['"', '\'']))
+        .next()
+}
+
+/// The rosbag2 metadata versions this crate reads (ROS 2 Foxy to Jazzy).
+pub const METADATA_VERSIONS: std::ops::RangeInclusive<u32> = 4..=9;
+
+/// Reads a rosbag2 folder's `metadata.yaml`: the storage files (in its order, or by name when
+/// it lists none), the storage plugin (its `storage_identifier`, else the files' names) and
+/// the compression (`compression_mode` FILE or MESSAGE with `compression_format` zstd).
+pub fn rosbag2_folder(dir: &Path) -> Result<Bag, LogError> {
+    use super::db3::Compression;
     let meta = dir.join("metadata.yaml");
+    let not_a_drive = |why: String| LogError::NotADrive {
+        path: dir.display().to_string(),
+        why,
+    };
     let io = |e: std::io::Error| LogError::Io {
         path: dir.display().to_string(),
         source: e,
     };
-    let listed: Vec<PathBuf> = match std::fs::read_to_string(&meta) {
-        Ok(text) => metadata_files(&text)
-            .into_iter()
-            .filter(|l| l.ends_with(".mcap"))
-            .map(|l| dir.join(l))
-            .collect(),
-        Err(_) => {
-            return Err(LogError::NotADrive {
-                path: dir.display().to_string(),
-                why: "a folder counts as a drive only when it is a rosbag2 folder with a metadata.yaml beside its .mcap files".into(),
-            })
+    let text = std::fs::read_to_string(&meta).map_err(|_| {
+        not_a_drive("a folder counts as a drive only when it is a rosbag2 folder with a metadata.yaml beside its storage files (.mcap or .db3)".into())
+    })?;
+    let version = metadata_value(&text, "version").and_then(|v| v.parse::<u32>().ok());
+    if let Some(v) = version.filter(|v| !METADATA_VERSIONS.contains(v)) {
+        return Err(not_a_drive(format!(
+            "metadata.yaml has version {v}; versions {}..={} are read (ROS 2 Foxy to Jazzy)",
+            METADATA_VERSIONS.start(),
+            METADATA_VERSIONS.end()
+        )));
+    }
+    let compression = match metadata_value(&text, "compression_mode").map(str::to_ascii_uppercase) {
+        None => Compression::None,
+        Some(m) if m.is_empty() || m == "NONE" => Compression::None,
+        Some(m) => {
+            let format = metadata_value(&text, "compression_format").unwrap_or("");
+            if !format.eq_ignore_ascii_case("zstd") {
+                return Err(not_a_drive(format!(
+                    "metadata.yaml says compression_format `{format}`: only zstd is read; decompress with `ros2 bag convert`"
+                )));
+            }
+            match m.as_str() {
+                "MESSAGE" => Compression::Message,
+                "FILE" => Compression::File,
+                other => {
+                    return Err(not_a_drive(format!(
+                        "metadata.yaml says compression_mode `{other}`: FILE or MESSAGE are read"
+                    )))
+                }
+            }
         }
     };
+    let declared = metadata_value(&text, "storage_identifier").map(str::to_ascii_lowercase);
+    let listed: Vec<PathBuf> = metadata_files(&text)
+        .into_iter()
+        .map(|l| dir.join(l))
+        .collect();
     let mut files = if listed.is_empty() {
         let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
             .map_err(io)?
             .filter_map(Result::ok)
             .map(|e| e.path())
-            .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+            .filter(|p| Storage::of_file(p).is_some())
             .collect();
         found.sort();
         found
@@ -381,13 +456,72 @@ pub fn rosbag2_files(dir: &Path) -> Result<Vec<PathBuf>, LogError> {
     };
     let mut seen = std::collections::HashSet::new();
     files.retain(|f| seen.insert(f.clone()));
+    let storage = match declared.as_deref() {
+        Some("mcap") => Storage::Mcap,
+        Some("sqlite3") => Storage::Sqlite3,
+        Some(other) => {
+            return Err(not_a_drive(format!(
+                "metadata.yaml says storage_identifier `{other}`: mcap and sqlite3 are read"
+            )))
+        }
+        None => match files.first().and_then(|f| Storage::of_file(f)) {
+            Some(s) => s,
+            None => {
+                return Err(not_a_drive(
+                    "the rosbag2 folder holds no .mcap or .db3 file".into(),
+                ))
+            }
+        },
+    };
+    files.retain(|f| Storage::of_file(f) == Some(storage));
     if files.is_empty() {
-        return Err(LogError::NotADrive {
-            path: dir.display().to_string(),
-            why: "the rosbag2 folder holds no .mcap file".into(),
-        });
+        return Err(not_a_drive(format!(
+            "the rosbag2 folder holds no {} file",
+            match storage {
+                Storage::Mcap => ".mcap",
+                Storage::Sqlite3 => ".db3",
+            }
+        )));
     }
-    Ok(files)
+    if storage == Storage::Mcap && compression == Compression::Message {
+        return Err(not_a_drive(
+            "compression_mode MESSAGE with MCAP storage is not read: MCAP compresses its own chunks; convert with `ros2 bag convert`".into(),
+        ));
+    }
+    if storage == Storage::Mcap && compression == Compression::File {
+        return Err(not_a_drive(
+            "compression_mode FILE with MCAP storage is not read; decompress the .mcap.zstd files with `zstd -d`".into(),
+        ));
+    }
+    Ok(Bag {
+        files,
+        storage,
+        compression,
+        version,
+    })
+}
+
+/// One input of a drive: an MCAP stream or a rosbag2 sqlite3 file.
+pub enum Input {
+    Mcap(Box<StreamReader>),
+    Db3(Box<super::db3::Db3Reader>),
+}
+
+impl Input {
+    pub fn source(&self) -> &Source {
+        match self {
+            Input::Mcap(r) => r.source(),
+            Input::Db3(r) => r.source(),
+        }
+    }
+
+    /// The next message or attachment; `Ok(None)` at the end.
+    pub fn next_event(&mut self) -> Result<Option<DecodeEvent>, LogError> {
+        match self {
+            Input::Mcap(r) => r.next_event(),
+            Input::Db3(r) => r.next_event(),
+        }
+    }
 }
 
 /// The storage files a rosbag2 `metadata.yaml` names: the `relative_file_paths` list (block
@@ -547,7 +681,7 @@ pub fn find_attachment(path: &Path, name: &str) -> Result<Option<Vec<u8>>, LogEr
 /// are still returned, the other inputs are read to their end, and then the first error
 /// ends the stream.
 pub struct MergedReader {
-    inputs: Vec<StreamReader>,
+    inputs: Vec<Input>,
     pending: Vec<Option<RawMessage>>,
     primed: bool,
     attachments: Vec<(String, Vec<u8>)>,
@@ -556,7 +690,7 @@ pub struct MergedReader {
 }
 
 impl MergedReader {
-    pub fn new(inputs: Vec<StreamReader>) -> Self {
+    pub fn new(inputs: Vec<Input>) -> Self {
         let n = inputs.len();
         Self {
             inputs,
@@ -569,7 +703,7 @@ impl MergedReader {
 
     /// The inputs' sources.
     pub fn sources(&self) -> Vec<&Source> {
-        self.inputs.iter().map(StreamReader::source).collect()
+        self.inputs.iter().map(Input::source).collect()
     }
 
     /// Attachments seen so far (name, bytes).
