@@ -47,6 +47,7 @@ fn drive() -> (Robot, Vec<LogEvent>, Vec<ChipBox>) {
         let s = *v.state();
         let t_ns = (i * 10_000_000) as i64;
         events.push(LogEvent::Imu {
+            frame_id: "base_link".into(),
             t_ns,
             linear_acceleration: [s.accel, 0.0, 9.81 + 0.1 * ((i * 7919) % 13) as f64 / 13.0],
             angular_velocity: [0.0, 0.0, s.yaw_rate],
@@ -58,6 +59,7 @@ fn drive() -> (Robot, Vec<LogEvent>, Vec<ChipBox>) {
                 effort: w.effort.to_vec(),
             });
             events.push(LogEvent::Odom {
+                child_frame_id: "base_footprint".into(),
                 t_ns,
                 position: [s.x, s.y, 0.0],
                 orientation: [0.0, 0.0, (s.yaw / 2.0).sin(), (s.yaw / 2.0).cos()],

@@ -71,6 +71,10 @@ where
         labeler.push(&e)
     })?;
     while !queue.is_empty() {
+        // the camera's frame, for its tf chain (frames of one drive share it)
+        if let Some((_, m)) = queue.first() {
+            labeler.set_image_frame(&m.frame_id);
+        }
         // While the workers process this batch, the next one is read ahead (its events held
         // back), then everything is applied in log order as if read after the flush: the
         // labeler sees exactly the sequence a one-step-at-a-time pass gives it.

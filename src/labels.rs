@@ -9,11 +9,12 @@
 //! [`Labeler::finish`] resolves whatever still waits.
 
 use crate::features::{ChipBox, Roi};
+use crate::geometry::tf::TfTree;
 use crate::geometry::{
     base_from_camera_fallback, chip_footprint, contact_patches, CameraModel, Contact, Footprint,
     GeometryError, Pose2, Trajectory, WheelGeometry, WheelTrackIndex,
 };
-use crate::log::msg::{CameraInfo, TfMessage};
+use crate::log::msg::CameraInfo;
 use crate::log::LogEvent;
 use crate::robot::Robot;
 use crate::vti::{Side, VtiConfig, VtiParams, VtiParamsError, VtiProcessor, VtiSample};
@@ -204,9 +205,15 @@ pub struct Labeler<T> {
     trajectory: Trajectory,
     index: WheelTrackIndex,
     last_patches: Option<(i64, Patches)>,
-    intrinsics: Option<(u32, u32, [f64; 9])>,
+    intrinsics: Option<CameraInfo>,
     base_from_camera: Option<Isometry3<f64>>,
     camera: Option<CameraModel>,
+    /// The log's transforms.
+    tf: TfTree,
+    /// The camera's frame: the images' `frame_id`, else camera_info's.
+    image_frame: Option<String>,
+    /// Where the camera's mounting came from.
+    camera_source: CameraSource,
     pending: VecDeque<Pending<T>>,
     stats: LabelStats,
     contacts_buf: Vec<Contact>,
@@ -249,30 +256,30 @@ pub fn pitch_of(q: [f64; 4]) -> f64 {
 
 /// The pose of base_footprint in odom from an Odometry message.
 pub fn pose_of(position: [f64; 3], orientation: [f64; 4]) -> Pose2 {
+    Pose2::from_isometry3(&odom_isometry(position, orientation))
+}
+
+/// An Odometry pose as an isometry (x, y, z, w quaternion).
+fn odom_isometry(position: [f64; 3], orientation: [f64; 4]) -> Isometry3<f64> {
     let q = UnitQuaternion::from_quaternion(Quaternion::new(
         orientation[3],
         orientation[0],
         orientation[1],
         orientation[2],
     ));
-    let iso = Isometry3::from_parts(Translation3::new(position[0], position[1], position[2]), q);
-    Pose2::from_isometry3(&iso)
+    Isometry3::from_parts(Translation3::new(position[0], position[1], position[2]), q)
 }
 
-/// The camera extrinsics in a `/tf_static` message: a transform from `base_footprint` (or
-/// `base_link`, taken as coincident) to an optical frame.
-pub fn camera_extrinsics(tf: &TfMessage) -> Option<Isometry3<f64>> {
-    tf.transforms
-        .iter()
-        .filter(|t| t.header.frame_id == "base_footprint" || t.header.frame_id == "base_link")
-        .find(|t| t.child_frame_id.contains("optical") || t.child_frame_id.contains("camera"))
-        .map(|t| {
-            let [x, y, z, w] = t.rotation;
-            Isometry3::from_parts(
-                Translation3::new(t.translation[0], t.translation[1], t.translation[2]),
-                UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)),
-            )
-        })
+/// Where the camera's mounting (base_from_camera) came from.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CameraSource {
+    /// Not known yet (no camera_info, or no chain and no `[camera]`).
+    None,
+    /// The log's tf tree: the chain of frames from the base frame to the camera's.
+    Tf(Vec<String>),
+    /// The robot file's `[camera]` section (no tf chain to the camera's frame).
+    RobotFile,
 }
 
 impl<T> Labeler<T> {
@@ -303,6 +310,9 @@ impl<T> Labeler<T> {
             intrinsics: None,
             base_from_camera: None,
             camera: None,
+            tf: TfTree::new(),
+            image_frame: None,
+            camera_source: CameraSource::None,
             pending: VecDeque::new(),
             stats: LabelStats::default(),
             contacts_buf: Vec::new(),
@@ -341,45 +351,138 @@ impl<T> Labeler<T> {
         self.trajectory.pose_at(t_ns)
     }
 
+    /// Where the camera's mounting came from (for `inspect`).
+    pub fn camera_source(&self) -> &CameraSource {
+        &self.camera_source
+    }
+
+    /// The log's tf tree so far.
+    pub fn tf(&self) -> &TfTree {
+        &self.tf
+    }
+
+    /// The camera's frame (the images' `frame_id`, else camera_info's), once known.
+    pub fn camera_frame(&self) -> Option<&str> {
+        self.image_frame.as_deref().or(self
+            .intrinsics
+            .as_ref()
+            .map(|i| i.header.frame_id.as_str())
+            .filter(|f| !f.is_empty()))
+    }
+
+    /// Declares the frame of the images that follow (their header's `frame_id`).
+    pub fn set_image_frame(&mut self, frame: &str) {
+        if frame.is_empty() || self.image_frame.as_deref() == Some(frame) {
+            return;
+        }
+        self.image_frame = Some(frame.trim_start_matches('/').to_string());
+        self.rebuild_camera();
+    }
+
+    /// The camera's mounting: the tf chain from the base frame to the camera's frame, else
+    /// the robot file's `[camera]`.
+    fn mounting(&mut self) -> Option<Isometry3<f64>> {
+        let base = self.robot.vehicle.base_frame.clone();
+        if let Some(frame) = self.camera_frame().map(str::to_string) {
+            if let Some(b) = self.tf.lookup(&base, &frame) {
+                let chain = self.tf.chain(&base, &frame).unwrap_or_default();
+                self.camera_source = CameraSource::Tf(chain);
+                return Some(b);
+            }
+        }
+        match &self.robot.camera {
+            Some(c) => {
+                self.camera_source = CameraSource::RobotFile;
+                Some(base_from_camera_fallback(
+                    c.height_m,
+                    c.pitch_deg,
+                    c.forward_m,
+                ))
+            }
+            None => {
+                self.camera_source = CameraSource::None;
+                None
+            }
+        }
+    }
+
     fn rebuild_camera(&mut self) {
-        let Some((w, h, k)) = self.intrinsics else {
+        let Some(info) = self.intrinsics.clone() else {
             return;
         };
-        let b = self.base_from_camera.unwrap_or_else(|| {
-            let c = &self.robot.camera;
-            base_from_camera_fallback(c.height_m, c.pitch_deg, c.forward_m)
-        });
-        match CameraModel::from_intrinsics(w, h, k, b) {
+        let Some(b) = self.mounting() else {
+            self.camera = None;
+            return;
+        };
+        if self.base_from_camera == Some(b) && self.camera.is_some() {
+            return;
+        }
+        self.base_from_camera = Some(b);
+        match CameraModel::from_camera_info(&info, b) {
             Ok(cam) => self.camera = Some(cam),
             Err(e) => tracing::warn!("camera model not usable: {e}"),
         }
     }
 
     fn camera_info(&mut self, info: &CameraInfo) {
-        let key = (info.width, info.height, info.k);
-        if self.intrinsics != Some(key) {
-            self.intrinsics = Some(key);
+        let changed = self.intrinsics.as_ref().is_none_or(|old| {
+            (
+                old.width,
+                old.height,
+                old.k,
+                &old.d,
+                &old.distortion_model,
+                &old.header.frame_id,
+            ) != (
+                info.width,
+                info.height,
+                info.k,
+                &info.d,
+                &info.distortion_model,
+                &info.header.frame_id,
+            )
+        });
+        if changed {
+            self.intrinsics = Some(info.clone());
+            self.camera = None;
             self.rebuild_camera();
         }
+    }
+
+    /// `base_from_frame` for a sensor's frame, through the tf tree; `None` when the frame is
+    /// the base frame, empty, or not in the tree (the readings are then taken as they are).
+    fn base_from(&self, frame: &str) -> Option<Isometry3<f64>> {
+        let base = &self.robot.vehicle.base_frame;
+        let frame = frame.trim_start_matches('/');
+        if frame.is_empty() || frame == base {
+            return None;
+        }
+        self.tf.lookup(base, frame)
     }
 
     /// Feeds one non-image event (images go through [`Labeler::add_frame`]).
     pub fn push(&mut self, event: &LogEvent) {
         match event {
             LogEvent::CameraInfo { info, .. } => self.camera_info(info),
-            LogEvent::Tf { tf, .. } => {
-                if let Some(b) = camera_extrinsics(tf) {
-                    if self.base_from_camera != Some(b) {
-                        self.base_from_camera = Some(b);
-                        self.rebuild_camera();
-                    }
+            LogEvent::Tf { tf, is_static, .. } => {
+                if self.tf.add_message(tf, *is_static) > 0 {
+                    self.rebuild_camera();
                 }
             }
             LogEvent::Imu {
                 t_ns,
+                frame_id,
                 linear_acceleration,
                 ..
-            } => self.vti.push_imu(*t_ns, linear_acceleration[2]),
+            } => {
+                // into the base frame's axes (a rotation: the lever arm is left out)
+                let a = nalgebra::Vector3::from(*linear_acceleration);
+                let z = match self.base_from(frame_id) {
+                    Some(b) => (b.rotation * a).z,
+                    None => a.z,
+                };
+                self.vti.push_imu(*t_ns, z);
+            }
             LogEvent::Wheels {
                 t_ns,
                 velocity,
@@ -387,14 +490,26 @@ impl<T> Labeler<T> {
             } => self.vti.push_joints(*t_ns, velocity, effort),
             LogEvent::Odom {
                 t_ns,
+                child_frame_id,
                 position,
                 orientation,
                 speed_mps,
                 yaw_rate,
             } => {
+                // the pose of the base frame: odom_from_base = odom_from_child · child_from_base
+                let (position, orientation) = match self.base_from(child_frame_id) {
+                    Some(base_from_child) => {
+                        let odom_from_child = odom_isometry(*position, *orientation);
+                        let odom_from_base = odom_from_child * base_from_child.inverse();
+                        let t = odom_from_base.translation.vector;
+                        let q = odom_from_base.rotation.coords;
+                        ([t.x, t.y, t.z], [q.x, q.y, q.z, q.w])
+                    }
+                    None => (*position, *orientation),
+                };
                 self.vti
-                    .push_odom(*t_ns, *speed_mps, -pitch_of(*orientation), *yaw_rate);
-                let pose = pose_of(*position, *orientation);
+                    .push_odom(*t_ns, *speed_mps, -pitch_of(orientation), *yaw_rate);
+                let pose = pose_of(position, orientation);
                 if self.trajectory.push(*t_ns, pose).is_ok() {
                     self.latest_pose = Some((*t_ns, pose));
                     let patches = contact_patches(&self.wheels, &pose);
@@ -710,6 +825,7 @@ pub fn label_drive(
         }
         match &event {
             LogEvent::Image(img) => {
+                labeler.set_image_frame(&img.frame_id);
                 let Some((w, h)) = labeler.camera().map(|c| (c.width(), c.height())) else {
                     labeler.add_frame(frame, img.t_ns, std::iter::empty());
                     frame += 1;

@@ -1,5 +1,6 @@
-//! The robot file (contract section 2): vehicle geometry and mass, the camera fallback
-//! mounting, topic overrides. Read from TOML, checked field by field.
+//! The robot file (contract section 2): vehicle geometry and mass, the robot's base frame,
+//! the camera mounting used where the log has no tf chain to the camera, topic overrides.
+//! Read from TOML, checked field by field.
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -64,6 +65,14 @@ pub struct Vehicle {
     /// Quasi-steady gate: maximum |acceleration|.
     #[serde(default = "default_max_accel")]
     pub max_accel_mps2: f64,
+    /// The robot's base frame (REP 105): on the ground under the middle of the axles. Camera,
+    /// IMU and odometry are brought into it through the log's tf tree.
+    #[serde(default = "default_base_frame")]
+    pub base_frame: String,
+}
+
+fn default_base_frame() -> String {
+    "base_footprint".into()
 }
 
 fn default_contact_length() -> f64 {
@@ -76,7 +85,8 @@ fn default_max_accel() -> f64 {
     0.5
 }
 
-/// `[camera]`: used only where the log has no `/tf_static` for the camera.
+/// `[camera]`: used only where the log's tf tree has no chain from the base frame to the
+/// camera's frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraMount {
@@ -87,6 +97,15 @@ pub struct CameraMount {
     pub forward_m: f64,
 }
 
+impl CameraMount {
+    /// The simulator's camera: 0.8 m up, pitched 20° down, 0.25 m ahead of base_footprint.
+    pub const SIMULATED: CameraMount = CameraMount {
+        height_m: 0.80,
+        pitch_deg: 20.0,
+        forward_m: 0.25,
+    };
+}
+
 /// `[topics]`: each overrides a default of contract section 1.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -95,8 +114,12 @@ pub struct Topics {
     pub image_raw: String,
     pub camera_info: String,
     pub tf_static: String,
+    /// Dynamic transforms (`tf2_msgs/msg/TFMessage`), for links that move.
+    pub tf: String,
     pub imu: String,
-    pub joint_states: String,
+    /// One topic, or a list when the wheels' states come on several topics.
+    #[serde(with = "one_or_many")]
+    pub joint_states: Vec<String>,
     pub odom: String,
 }
 
@@ -107,10 +130,37 @@ impl Default for Topics {
             image_raw: "/camera/image_raw".into(),
             camera_info: "/camera/camera_info".into(),
             tf_static: "/tf_static".into(),
+            tf: "/tf".into(),
             imu: "/imu/data".into(),
-            joint_states: "/joint_states".into(),
+            joint_states: vec!["/joint_states".into()],
             odom: "/odom".into(),
         }
+    }
+}
+
+/// A string, or a list of strings, in TOML: `"/a"` or `["/a", "/b"]`.
+mod one_or_many {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum OneOrMany {
+        One(String),
+        Many(Vec<String>),
+    }
+
+    pub fn serialize<S: Serializer>(v: &[String], s: S) -> Result<S::Ok, S::Error> {
+        match v {
+            [one] => one.serialize(s),
+            many => many.serialize(s),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<String>, D::Error> {
+        Ok(match OneOrMany::deserialize(d)? {
+            OneOrMany::One(s) => vec![s],
+            OneOrMany::Many(v) => v,
+        })
     }
 }
 
@@ -119,7 +169,9 @@ impl Default for Topics {
 #[serde(deny_unknown_fields)]
 pub struct Robot {
     pub vehicle: Vehicle,
-    pub camera: CameraMount,
+    /// Only where the log has no tf chain to the camera (`inspect` says which was used).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<CameraMount>,
     #[serde(default)]
     pub topics: Topics,
 }
@@ -145,12 +197,9 @@ impl Robot {
                 contact_length_m: default_contact_length(),
                 min_speed_mps: default_min_speed(),
                 max_accel_mps2: default_max_accel(),
+                base_frame: default_base_frame(),
             },
-            camera: CameraMount {
-                height_m: 0.80,
-                pitch_deg: 20.0,
-                forward_m: 0.25,
-            },
+            camera: Some(CameraMount::SIMULATED),
             topics: Topics::default(),
         }
     }
@@ -181,7 +230,6 @@ impl Robot {
 
     fn check(&self, origin: RobotSource) -> Result<(), RobotError> {
         let v = &self.vehicle;
-        let c = &self.camera;
         let positive = |x: f64| x.is_finite() && x > 0.0;
         let rule = |field, rule| {
             Err(RobotError::Invalid {
@@ -229,6 +277,18 @@ impl Robot {
         if !positive(v.max_accel_mps2) {
             return rule("vehicle.max_accel_mps2", "must be positive");
         }
+        if v.base_frame.trim().is_empty() {
+            return rule(
+                "vehicle.base_frame",
+                "must name a frame (usually base_footprint)",
+            );
+        }
+        if self.topics.joint_states.is_empty() {
+            return rule("topics.joint_states", "must name at least one topic");
+        }
+        let Some(c) = &self.camera else {
+            return Ok(());
+        };
         if !positive(c.height_m) {
             return rule(
                 "camera.height_m",
@@ -290,5 +350,28 @@ image = "/camera/image_raw/compressed"
         let bad = CONTRACT_EXAMPLE.replace("pitch_deg = 20.0", "pitch_deg = 120.0");
         let e = Robot::from_toml(&bad, RobotSource::Builtin).unwrap_err();
         assert!(e.to_string().contains("camera.pitch_deg"), "{e}");
+    }
+
+    #[test]
+    fn camera_is_optional_and_joint_topics_may_be_a_list() {
+        let start = CONTRACT_EXAMPLE.find("[camera]").unwrap();
+        let end = CONTRACT_EXAMPLE.find("[topics]").unwrap();
+        let text = format!(
+            "{}{}\njoint_states = [\"/joint_states\", \"/wheel_joint_states\"]\n",
+            &CONTRACT_EXAMPLE[..start],
+            &CONTRACT_EXAMPLE[end..]
+        );
+        let r = Robot::from_toml(&text, RobotSource::Builtin).unwrap();
+        assert_eq!(r.camera, None);
+        assert_eq!(
+            r.topics.joint_states,
+            ["/joint_states", "/wheel_joint_states"]
+        );
+        assert_eq!(r.vehicle.base_frame, "base_footprint");
+        let again = Robot::from_toml(&r.to_toml(), RobotSource::Builtin).unwrap();
+        assert_eq!(again, r);
+        // one topic round-trips as a string
+        let b = Robot::builtin().to_toml();
+        assert!(b.contains("joint_states = \"/joint_states\""), "{b}");
     }
 }

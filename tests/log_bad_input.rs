@@ -387,7 +387,7 @@ fn raw_image_with_wrong_size_or_encoding_is_counted() {
         let t = T0 + k * 100_000_000 + 1;
         let payload = match k {
             3 => raw_image("rgb8", 8, 4, 24, &good[..95]),
-            5 => raw_image("yuv422", 8, 4, 16, &good[..64]),
+            5 => raw_image("nv12", 8, 4, 16, &good[..64]),
             _ => raw_image("rgb8", 8, 4, 24, &good),
         };
         msgs.push(Msg::cdr("/camera/image_raw", MsgType::Image, t, payload));
@@ -416,7 +416,7 @@ fn raw_image_with_wrong_size_or_encoding_is_counted() {
     assert!(c
         .problems
         .keys()
-        .any(|k| k.contains("yuv422") && k.contains("mono8")));
+        .any(|k| k.contains("nv12") && k.contains("mono8")));
     let report = inspect(path.to_str().unwrap(), None).unwrap();
     assert_eq!(
         topic(&report, "/camera/image_raw")
@@ -443,6 +443,7 @@ fn image_decoders_name_what_is_wrong() {
     let e = raw_to_rgb(&raw).unwrap_err();
     assert!(e.contains("95") && e.contains("96"), "{e}");
     let msg = ImageMsg {
+        frame_id: "camera_optical_frame".into(),
         t_ns: 42,
         topic: Arc::from("/camera/image_raw"),
         kind: ImageKind::Raw,
@@ -455,13 +456,22 @@ fn image_decoders_name_what_is_wrong() {
     );
 
     let yuv = Image {
-        encoding: "yuv422".into(),
+        encoding: "nv12".into(),
         step: 16,
         data: &data[..64],
         ..raw.clone()
     };
     let e = raw_to_rgb(&yuv).unwrap_err();
-    for enc in ["yuv422", "rgb8", "bgr8", "rgba8", "bgra8", "mono8"] {
+    for enc in [
+        "nv12",
+        "rgb8",
+        "bgr8",
+        "rgba8",
+        "bgra8",
+        "mono8",
+        "bayer_rggb8",
+        "yuv422",
+    ] {
         assert!(e.contains(enc), "`{enc}` not in: {e}");
     }
     // Step shorter than a row.
@@ -478,6 +488,7 @@ fn image_decoders_name_what_is_wrong() {
         data: jpeg(),
     };
     let msg = ImageMsg {
+        frame_id: "camera_optical_frame".into(),
         t_ns: 7,
         topic: Arc::from("/cam"),
         kind: ImageKind::Compressed,
@@ -495,6 +506,7 @@ fn image_decoders_name_what_is_wrong() {
         data: &[1, 2, 3],
     };
     let msg = ImageMsg {
+        frame_id: "camera_optical_frame".into(),
         payload: junk.encode(),
         ..msg
     };
@@ -798,11 +810,16 @@ fn missing_wheel_joint_is_named() {
     let path = fixture(&dir, "joints.mcap", &msgs, &Layout::default());
     let mut drive = open(&path);
     let (events, _) = read_all(&mut drive);
+    // messages that give some of the wheels are merged, not errors; a wheel that never
+    // appears is named once the drive is read
     assert_eq!(count(&events, "wheels"), 0);
-    let c = &drive.counts()["/joint_states"];
-    assert_eq!(
-        c.problems["wheel joint `rear_left_wheel` missing from JointState"],
-        50
+    let e = drive.check_roles().unwrap_err().to_string();
+    assert!(
+        e.contains("`rear_left_wheel`")
+            && e.contains("never appear")
+            && e.contains("`rear_right_wheel`")
+            && e.contains("terramem robot"),
+        "{e}"
     );
     let report = inspect(path.to_str().unwrap(), None).unwrap();
     let w = role(&report, Role::Wheels);

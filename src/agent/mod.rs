@@ -495,6 +495,7 @@ impl Agent {
             }
         };
         let (width, height) = image.dimensions();
+        self.labeler.set_image_frame(&msg.frame_id);
         let roi = self.labeler.roi(width, height);
         let predicted = match (&self.bank, self.predictor.as_mut()) {
             (Some(bank), Some(p)) => p

@@ -1,5 +1,8 @@
-//! The pinhole camera over flat ground: pixel rays in `base_footprint`, pixel ↔ ground
-//! projection, the horizon row and the rows of the image whose ground lies within range.
+//! The camera over flat ground: pixel rays in `base_footprint`, pixel ↔ ground projection,
+//! the horizon row and the rows of the image whose ground lies within range. A pinhole, or a
+//! pinhole behind a lens whose distortion camera_info gives (`plumb_bob`,
+//! `rational_polynomial`: OpenCV's model), so `image_raw` straight from a camera is projected
+//! right.
 //!
 //! Pixel coordinates `(u, v)` are continuous, in the OpenCV/CameraInfo convention: the centre
 //! of pixel column `i` is at `u = i` (so pixel `i` spans `[i − 0.5, i + 0.5)`), `v` grows down.
@@ -32,6 +35,86 @@ pub struct CameraModel {
     cx: f64,
     cy: f64,
     base_from_camera: Isometry3<f64>,
+    #[serde(default)]
+    distortion: Distortion,
+}
+
+/// Lens distortion, OpenCV's model (camera_info `d`), on normalised image coordinates
+/// `(x, y)` (the pinhole's `((u − cx)/fx, (v − cy)/fy)`): with `r² = x² + y²`,
+/// `x_d = x·ρ + 2 p1 x y + p2 (r² + 2x²)`, `y_d = y·ρ + p1 (r² + 2y²) + 2 p2 x y`, where
+/// `ρ = (1 + k1 r² + k2 r⁴ + k3 r⁶) / (1 + k4 r² + k5 r⁴ + k6 r⁶)` (k4..k6 = 0 for plumb_bob).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum Distortion {
+    /// Rectified images.
+    #[default]
+    None,
+    /// `[k1, k2, p1, p2, k3, k4, k5, k6]`.
+    Lens([f64; 8]),
+}
+
+impl Distortion {
+    /// From camera_info's `distortion_model` and `d`. All-zero (or empty) coefficients are
+    /// no distortion whatever the model's name.
+    pub fn from_camera_info(model: &str, d: &[f64]) -> Result<Self, GeometryError> {
+        if d.iter().all(|&v| v == 0.0) {
+            return Ok(Distortion::None);
+        }
+        let unknown = || GeometryError::UnknownDistortion {
+            model: model.to_string(),
+            d: d.to_vec(),
+        };
+        if !d.iter().all(|v| v.is_finite()) {
+            return Err(unknown());
+        }
+        let mut c = [0.0; 8];
+        match model {
+            "plumb_bob" | "" if d.len() == 5 || d.len() == 4 => c[..d.len()].copy_from_slice(d),
+            "rational_polynomial" if d.len() == 8 || d.len() == 5 => {
+                c[..d.len()].copy_from_slice(d)
+            }
+            _ => return Err(unknown()),
+        }
+        Ok(Distortion::Lens(c))
+    }
+
+    /// Distorts normalised coordinates.
+    pub fn distort(&self, x: f64, y: f64) -> (f64, f64) {
+        match self {
+            Distortion::None => (x, y),
+            Distortion::Lens([k1, k2, p1, p2, k3, k4, k5, k6]) => {
+                let r2 = x * x + y * y;
+                let (r4, r6) = (r2 * r2, r2 * r2 * r2);
+                let rho = (1.0 + k1 * r2 + k2 * r4 + k3 * r6) / (1.0 + k4 * r2 + k5 * r4 + k6 * r6);
+                (
+                    x * rho + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+                    y * rho + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+                )
+            }
+        }
+    }
+
+    /// Undistorts normalised coordinates: the `(x, y)` that [`Self::distort`] maps to
+    /// `(xd, yd)`, by OpenCV's fixed-point iteration (to 1e-12, at most 100 steps).
+    pub fn undistort(&self, xd: f64, yd: f64) -> (f64, f64) {
+        let Distortion::Lens([k1, k2, p1, p2, k3, k4, k5, k6]) = self else {
+            return (xd, yd);
+        };
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..100 {
+            let r2 = x * x + y * y;
+            let (r4, r6) = (r2 * r2, r2 * r2 * r2);
+            let icdist = (1.0 + k4 * r2 + k5 * r4 + k6 * r6) / (1.0 + k1 * r2 + k2 * r4 + k3 * r6);
+            let dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+            let dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+            let (nx, ny) = ((xd - dx) * icdist, (yd - dy) * icdist);
+            let done = (nx - x).abs() < 1e-12 && (ny - y).abs() < 1e-12;
+            (x, y) = (nx, ny);
+            if done || !(x.is_finite() && y.is_finite()) {
+                break;
+            }
+        }
+        (x, y)
+    }
 }
 
 /// The robot-file fallback mount (contract section 2, `[camera]`): the optical centre at
@@ -106,7 +189,28 @@ impl CameraModel {
             cx,
             cy,
             base_from_camera,
+            distortion: Distortion::None,
         })
+    }
+
+    /// From a camera_info (its size, `k`, and its lens distortion) and the mounting.
+    pub fn from_camera_info(
+        info: &crate::log::msg::CameraInfo,
+        base_from_camera: Isometry3<f64>,
+    ) -> Result<Self, GeometryError> {
+        let mut cam = Self::from_intrinsics(info.width, info.height, info.k, base_from_camera)?;
+        cam.distortion = Distortion::from_camera_info(&info.distortion_model, &info.d)?;
+        Ok(cam)
+    }
+
+    /// The same camera behind a lens with `distortion`.
+    pub fn with_distortion(mut self, distortion: Distortion) -> Self {
+        self.distortion = distortion;
+        self
+    }
+
+    pub fn distortion(&self) -> &Distortion {
+        &self.distortion
     }
 
     pub fn width(&self) -> u32 {
@@ -135,9 +239,12 @@ impl CameraModel {
         Point3::from(self.base_from_camera.translation.vector)
     }
 
-    /// Unit direction, in base, of the ray through pixel `(u, v)`.
+    /// Unit direction, in base, of the ray through pixel `(u, v)` (undistorted first).
     pub fn pixel_ray(&self, u: f64, v: f64) -> Vector3<f64> {
-        let ray_camera = Vector3::new((u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0);
+        let (x, y) = self
+            .distortion
+            .undistort((u - self.cx) / self.fx, (v - self.cy) / self.fy);
+        let ray_camera = Vector3::new(x, y, 1.0);
         (self.base_from_camera.rotation * ray_camera).normalize()
     }
 
@@ -161,10 +268,8 @@ impl CameraModel {
         if q.z.is_nan() || q.z <= MIN_DEPTH_M {
             return None;
         }
-        Some(Point2::new(
-            self.fx * q.x / q.z + self.cx,
-            self.fy * q.y / q.z + self.cy,
-        ))
+        let (x, y) = self.distortion.distort(q.x / q.z, q.y / q.z);
+        Some(Point2::new(self.fx * x + self.cx, self.fy * y + self.cy))
     }
 
     /// The image row of the horizon (rays parallel to the ground) at the principal column
@@ -398,6 +503,69 @@ mod tests {
             prop_assert!((h - expected).abs() < 1e-6);
             // The ray through the horizon row is horizontal.
             prop_assert!(cam.pixel_ray(cam.cx(), h).z.abs() < 1e-9);
+        }
+    }
+
+    /// OpenCV's distortion written out independently (cv::projectPoints' formula).
+    fn distort_reference(d: [f64; 8], x: f64, y: f64) -> (f64, f64) {
+        let [k1, k2, p1, p2, k3, k4, k5, k6] = d;
+        let r2 = x * x + y * y;
+        let radial =
+            (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)));
+        let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+        let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+        (xd, yd)
+    }
+
+    const PLUMB_BOB: [f64; 8] = [-0.28, 0.07, 0.0008, -0.0005, 0.0, 0.0, 0.0, 0.0];
+    const RATIONAL: [f64; 8] = [0.4, -0.05, 0.0006, 0.0003, 0.01, 0.7, 0.02, 0.002];
+
+    #[test]
+    fn distortion_models_come_from_camera_info() {
+        assert_eq!(
+            Distortion::from_camera_info("plumb_bob", &[0.0; 5]).unwrap(),
+            Distortion::None
+        );
+        assert_eq!(
+            Distortion::from_camera_info("", &[]).unwrap(),
+            Distortion::None
+        );
+        assert_eq!(
+            Distortion::from_camera_info("plumb_bob", &PLUMB_BOB[..5]).unwrap(),
+            Distortion::Lens(PLUMB_BOB)
+        );
+        assert_eq!(
+            Distortion::from_camera_info("rational_polynomial", &RATIONAL).unwrap(),
+            Distortion::Lens(RATIONAL)
+        );
+        let e = Distortion::from_camera_info("equidistant", &[0.1, 0.0, 0.0, 0.0]).unwrap_err();
+        assert!(e.to_string().contains("equidistant"), "{e}");
+    }
+
+    proptest! {
+        /// Distortion is the formula written out; undistortion inverts it; a pixel of a
+        /// distorted camera projects to the ground point that projects back onto it.
+        #[test]
+        fn lens_distortion_matches_the_model(
+            x in -0.6f64..0.6, y in -0.45f64..0.45, rational in proptest::bool::ANY,
+        ) {
+            let d = if rational { RATIONAL } else { PLUMB_BOB };
+            let lens = Distortion::Lens(d);
+            let (xd, yd) = lens.distort(x, y);
+            let (rx, ry) = distort_reference(d, x, y);
+            prop_assert!((xd - rx).abs() < 1e-12 && (yd - ry).abs() < 1e-12);
+            let (ux, uy) = lens.undistort(xd, yd);
+            prop_assert!((ux - x).abs() < 1e-9 && (uy - y).abs() < 1e-9, "{ux} {uy} vs {x} {y}");
+            let cam = camera(0.8, 20.0, 0.25).with_distortion(lens);
+            let (u, v) = (cam.fx() * xd + cam.cx(), cam.fy() * yd + cam.cy());
+            if let Some(g) = cam.pixel_to_ground(u, v) {
+                let back = cam.ground_to_pixel(Point3::new(g.x, g.y, 0.0)).unwrap();
+                prop_assert!((back.x - u).abs() < 1e-6 && (back.y - v).abs() < 1e-6);
+                // and the undistorted ray is the pinhole camera's through the ideal pixel
+                let pin = camera(0.8, 20.0, 0.25);
+                let g2 = pin.pixel_to_ground(cam.fx() * x + cam.cx(), cam.fy() * y + cam.cy()).unwrap();
+                prop_assert!((g - g2).norm() < 1e-6);
+            }
         }
     }
 }

@@ -22,6 +22,7 @@ pub mod camera;
 pub mod footprint;
 pub mod index;
 pub mod pose;
+pub mod tf;
 pub mod wheels;
 
 pub use camera::{base_from_camera_fallback, CameraModel};
@@ -46,6 +47,8 @@ pub enum GeometryError {
     NotPinholeK { k: [f64; 9] },
     #[error("base_from_camera must be finite")]
     NonFiniteTransform,
+    #[error("camera_info distortion model `{model}` with coefficients {d:?} is not read: plumb_bob and rational_polynomial are; rectify the images (image_proc) or give image_rect")]
+    UnknownDistortion { model: String, d: Vec<f64> },
     #[error("camera must be above the ground (base_from_camera z = {height_m} m)")]
     CameraBelowGround { height_m: f64 },
     #[error("times must increase: got {t_ns} ns after {last_ns} ns")]

@@ -221,7 +221,7 @@ fn role_detail(
             Role::CameraInfo => robot.topics.camera_info.clone(),
             Role::Tf => robot.topics.tf_static.clone(),
             Role::Imu => robot.topics.imu.clone(),
-            Role::Wheels => robot.topics.joint_states.clone(),
+            Role::Wheels => robot.topics.joint_states.join(" or "),
             Role::Odom => robot.topics.odom.clone(),
         };
         let fallback = match role {

@@ -7,6 +7,7 @@
 //! broken file (truncated, bad chunk CRC, unknown compression) ends the stream with an error
 //! after every message that could be read.
 
+pub mod camera;
 pub mod cdr;
 pub mod db3;
 pub mod inspect;
@@ -19,6 +20,7 @@ use msg::{CameraInfo, CompressedImage, Image, Imu, JointState, MsgType, Odometry
 use reader::{Input, MergedReader, RawMessage, ReadOptions, Source, Storage, StreamReader};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use thiserror::Error;
 
 /// Why a log could not be read.
@@ -61,6 +63,13 @@ pub enum LogError {
     },
     #[error("{path}: {why}")]
     Storage { path: String, why: String },
+    #[error("{path}: wheel joint(s) {missing} never appear in the JointState messages of {topics}, which name {seen}: set [vehicle] wheel_joints in the robot file to the wheels' joint names (`terramem robot LOG` writes a robot file from the log)")]
+    MissingJoint {
+        path: String,
+        missing: String,
+        topics: String,
+        seen: String,
+    },
     #[error("image on {topic} at {t_ns} ns: {why}")]
     Image {
         topic: String,
@@ -175,11 +184,11 @@ pub fn role_of(topic: &str, robot: &Robot) -> Option<Role> {
         Some(Role::Camera)
     } else if topic == t.camera_info {
         Some(Role::CameraInfo)
-    } else if topic == t.tf_static {
+    } else if topic == t.tf_static || topic == t.tf {
         Some(Role::Tf)
     } else if topic == t.imu {
         Some(Role::Imu)
-    } else if topic == t.joint_states {
+    } else if t.joint_states.iter().any(|j| j == topic) {
         Some(Role::Wheels)
     } else if topic == t.odom {
         Some(Role::Odom)
@@ -200,6 +209,8 @@ pub enum ImageKind {
 pub struct ImageMsg {
     pub t_ns: i64,
     pub topic: std::sync::Arc<str>,
+    /// The header's frame: the camera's optical frame, as the tf tree names it.
+    pub frame_id: std::sync::Arc<str>,
     pub kind: ImageKind,
     /// The whole CDR payload.
     pub payload: Vec<u8>,
@@ -224,75 +235,20 @@ impl ImageMsg {
         match self.kind {
             ImageKind::Compressed => {
                 let c = self.compressed()?;
-                let format = compressed_format(&c.format).ok_or_else(|| {
-                    self.err(format!(
-                        "unknown compressed format `{}`: only jpeg and png are read",
-                        c.format
-                    ))
-                })?;
+                let format = camera::compressed_format(&c.format).map_err(|e| self.err(e))?;
                 let img = image::load_from_memory_with_format(c.data, format)
                     .map_err(|e| self.err(format!("cannot decode {:?}: {e}", format)))?;
                 Ok(img.into_rgb8())
             }
             ImageKind::Raw => {
                 let raw = Image::decode(&self.payload).map_err(|e| self.err(e.to_string()))?;
-                raw_to_rgb(&raw).map_err(|why| self.err(why))
+                camera::raw_to_rgb(&raw).map_err(|why| self.err(why))
             }
         }
     }
 }
 
-fn compressed_format(format: &str) -> Option<image::ImageFormat> {
-    let f = format.to_ascii_lowercase();
-    if f.contains("jpeg") || f.contains("jpg") {
-        Some(image::ImageFormat::Jpeg)
-    } else if f.contains("png") {
-        Some(image::ImageFormat::Png)
-    } else {
-        None
-    }
-}
-
-/// The raw image encodings this crate reads.
-pub const RAW_ENCODINGS: &str = "rgb8, bgr8, rgba8, bgra8 and mono8";
-
-/// Checks a raw image's size and converts it to RGB.
-pub fn raw_to_rgb(raw: &Image<'_>) -> Result<image::RgbImage, String> {
-    let channels: usize = match raw.encoding.as_str() {
-        "rgb8" | "bgr8" => 3,
-        "rgba8" | "bgra8" => 4,
-        "mono8" => 1,
-        other => {
-            return Err(format!(
-                "unknown encoding `{other}`: {RAW_ENCODINGS} are read"
-            ))
-        }
-    };
-    let (w, h, step) = (raw.width as usize, raw.height as usize, raw.step as usize);
-    let expected = h.checked_mul(step).ok_or("height × step overflows")?;
-    if raw.data.len() != expected {
-        return Err(format!(
-            "data is {} bytes, but height × step = {h} × {step} = {expected}",
-            raw.data.len()
-        ));
-    }
-    if step < w.saturating_mul(channels) {
-        return Err(format!("step {step} is less than width × {channels} bytes"));
-    }
-    let mut out = image::RgbImage::new(raw.width, raw.height);
-    for (y, row) in raw.data.chunks_exact(step.max(1)).take(h).enumerate() {
-        for x in 0..w {
-            let p = &row[x * channels..x * channels + channels];
-            let rgb = match raw.encoding.as_str() {
-                "rgb8" | "rgba8" => [p[0], p[1], p[2]],
-                "bgr8" | "bgra8" => [p[2], p[1], p[0]],
-                _ => [p[0], p[0], p[0]],
-            };
-            out.put_pixel(x as u32, y as u32, image::Rgb(rgb));
-        }
-    }
-    Ok(out)
-}
+pub use camera::{raw_to_rgb, RAW_ENCODINGS};
 
 /// A decoded message, by role. Times are the log time in nanoseconds.
 // CameraInfo is stored inline: events are moved once each, and boxing would change the API.
@@ -307,14 +263,22 @@ pub enum LogEvent {
     Tf {
         t_ns: i64,
         tf: TfMessage,
+        /// From the static topic (`/tf_static`) rather than `/tf`.
+        is_static: bool,
     },
     Imu {
         t_ns: i64,
-        /// m/s², gravity included, base_link axes.
+        /// The frame the readings are in (`header.frame_id`; the labeler rotates them into
+        /// the base frame through the tf tree).
+        frame_id: String,
+        /// m/s², gravity included, in `frame_id`'s axes.
         linear_acceleration: [f64; 3],
         angular_velocity: [f64; 3],
     },
-    /// Wheel velocities (rad/s) and efforts (N·m), in the robot file's `wheel_joints` order.
+    /// Wheel velocities (rad/s) and efforts (N·m), in the robot file's `wheel_joints` order;
+    /// the latest of each wheel where they come in several messages or topics. `effort` is
+    /// empty where the log gives none (or only zeros): resistance and friction then cannot
+    /// be measured.
     Wheels {
         t_ns: i64,
         velocity: Vec<f64>,
@@ -322,7 +286,10 @@ pub enum LogEvent {
     },
     Odom {
         t_ns: i64,
-        /// Pose of base_footprint in odom.
+        /// The frame whose pose this is (`child_frame_id`: base_footprint, or base_link,
+        /// which the labeler brings to the base frame through the tf tree).
+        child_frame_id: String,
+        /// Pose of `child_frame_id` in odom.
         position: [f64; 3],
         /// Quaternion x, y, z, w.
         orientation: [f64; 4],
@@ -350,43 +317,87 @@ fn finite(xs: &[f64]) -> bool {
     xs.iter().all(|x| x.is_finite())
 }
 
-/// Decodes one raw message for its role. `Ok(None)` for topics without a role.
+/// Decodes one raw message for its role, on its own. `Ok(None)` for topics without a role,
+/// and for a JointState that gives only some of the wheels ([`Drive`] merges those).
 pub fn decode_event(raw: &RawMessage, robot: &Robot) -> Result<Option<LogEvent>, Problem> {
     Ok(match decode_parts(raw, robot)? {
         None => None,
         Some(Decoded::Event(e)) => Some(e),
-        Some(Decoded::Image(kind)) => Some(image_event(raw, kind, raw.data.clone())),
-    })
-}
-
-/// [`decode_event`] for a message the caller is done with: an image keeps the payload
-/// without copying it.
-pub fn decode_event_owned(raw: RawMessage, robot: &Robot) -> Result<Option<LogEvent>, Problem> {
-    Ok(match decode_parts(&raw, robot)? {
-        None => None,
-        Some(Decoded::Event(e)) => Some(e),
-        Some(Decoded::Image(kind)) => {
-            let mut raw = raw;
-            let data = std::mem::take(&mut raw.data);
-            Some(image_event(&raw, kind, data))
+        Some(Decoded::Image(kind, frame)) => Some(image_event(raw, kind, frame, raw.data.clone())),
+        Some(Decoded::Wheels(t, readings)) => {
+            WheelMerge::default().push(robot.vehicle.wheel_joints.len(), t, readings)
         }
     })
 }
 
-fn image_event(raw: &RawMessage, kind: ImageKind, payload: Vec<u8>) -> LogEvent {
+fn image_event(raw: &RawMessage, kind: ImageKind, frame: Arc<str>, payload: Vec<u8>) -> LogEvent {
     LogEvent::Image(ImageMsg {
         t_ns: raw.log_time_ns as i64,
         topic: raw.channel.topic.clone(),
+        frame_id: frame,
         kind,
         payload,
     })
 }
 
+/// The wheels a JointState message gives, by index into the robot file's `wheel_joints`:
+/// velocity and effort (`None` without an effort entry).
+type WheelReadings = Vec<(usize, f64, Option<f64>)>;
+
 /// A decoded message, or a checked image whose payload the caller attaches.
 #[allow(clippy::large_enum_variant)] // returned once per message, never stored
 enum Decoded {
     Event(LogEvent),
-    Image(ImageKind),
+    Image(ImageKind, Arc<str>),
+    /// Some or all wheels of a JointState, to merge ([`WheelMerge`]).
+    Wheels(i64, WheelReadings),
+}
+
+/// Wheel readings merged across JointState messages and topics: the latest velocity and
+/// effort of each wheel; a `Wheels` event once every wheel has been updated since the last.
+#[derive(Debug, Clone, Default)]
+struct WheelMerge {
+    latest: Vec<Option<(f64, Option<f64>)>>,
+    updated: Vec<bool>,
+}
+
+impl WheelMerge {
+    /// The wheels (by index) no message has given yet.
+    fn never_seen(&self, n: usize) -> Vec<usize> {
+        (0..n)
+            .filter(|&i| self.latest.get(i).is_none_or(Option::is_none))
+            .collect()
+    }
+}
+
+impl WheelMerge {
+    fn push(&mut self, n: usize, t_ns: i64, readings: WheelReadings) -> Option<LogEvent> {
+        if self.latest.len() != n {
+            self.latest = vec![None; n];
+            self.updated = vec![false; n];
+        }
+        for (i, v, e) in readings {
+            if let Some(slot) = self.latest.get_mut(i) {
+                *slot = Some((v, e));
+                self.updated[i] = true;
+            }
+        }
+        if !self.updated.iter().all(|&u| u) {
+            return None;
+        }
+        self.updated.iter_mut().for_each(|u| *u = false);
+        let velocity: Vec<f64> = self.latest.iter().map(|l| l.map_or(0.0, |l| l.0)).collect();
+        let effort: Option<Vec<f64>> = self.latest.iter().map(|l| l.and_then(|l| l.1)).collect();
+        // all zeros: a driver that fills the field without measuring it
+        let effort = effort
+            .filter(|e| e.iter().any(|&x| x != 0.0))
+            .unwrap_or_default();
+        Some(LogEvent::Wheels {
+            t_ns,
+            velocity,
+            effort,
+        })
+    }
 }
 
 fn decode_parts(raw: &RawMessage, robot: &Robot) -> Result<Option<Decoded>, Problem> {
@@ -412,40 +423,18 @@ fn decode_parts(raw: &RawMessage, robot: &Robot) -> Result<Option<Decoded>, Prob
     let d = |e: cdr::CdrError| Problem::Decode(e.to_string());
     let event = match ty {
         MsgType::CompressedImage | MsgType::Image => {
-            let kind = if ty == MsgType::Image {
-                // Check the size now, so bad frames are counted where they are read.
+            let (kind, frame) = if ty == MsgType::Image {
+                // Check the encoding and size now, so bad frames are counted where they are
+                // read.
                 let img = Image::decode(&raw.data).map_err(d)?;
-                let channels = match img.encoding.as_str() {
-                    "rgb8" | "bgr8" => 3u64,
-                    "rgba8" | "bgra8" => 4,
-                    "mono8" => 1,
-                    other => {
-                        return Err(Problem::BadImage(format!(
-                            "unknown encoding `{other}` ({RAW_ENCODINGS} are read)"
-                        )))
-                    }
-                };
-                let expected = u64::from(img.height) * u64::from(img.step);
-                if img.data.len() as u64 != expected
-                    || u64::from(img.step) < u64::from(img.width) * channels
-                {
-                    return Err(Problem::BadImage(format!(
-                        "data is {} bytes, height × step is {expected}",
-                        img.data.len()
-                    )));
-                }
-                ImageKind::Raw
+                camera::check_raw(&img).map_err(Problem::BadImage)?;
+                (ImageKind::Raw, img.header.frame_id)
             } else {
                 let c = CompressedImage::decode(&raw.data).map_err(d)?;
-                if compressed_format(&c.format).is_none() {
-                    return Err(Problem::BadImage(format!(
-                        "unknown compressed format `{}` (jpeg and png are read)",
-                        c.format
-                    )));
-                }
-                ImageKind::Compressed
+                camera::compressed_format(&c.format).map_err(Problem::BadImage)?;
+                (ImageKind::Compressed, c.header.frame_id)
             };
-            return Ok(Some(Decoded::Image(kind)));
+            return Ok(Some(Decoded::Image(kind, frame.into())));
         }
         MsgType::CameraInfo => LogEvent::CameraInfo {
             t_ns,
@@ -454,6 +443,7 @@ fn decode_parts(raw: &RawMessage, robot: &Robot) -> Result<Option<Decoded>, Prob
         MsgType::TfMessage => LogEvent::Tf {
             t_ns,
             tf: TfMessage::decode(&raw.data).map_err(d)?,
+            is_static: *raw.channel.topic == *robot.topics.tf_static,
         },
         MsgType::Imu => {
             let m = Imu::decode(&raw.data).map_err(d)?;
@@ -462,6 +452,7 @@ fn decode_parts(raw: &RawMessage, robot: &Robot) -> Result<Option<Decoded>, Prob
             }
             LogEvent::Imu {
                 t_ns,
+                frame_id: m.header.frame_id,
                 linear_acceleration: m.linear_acceleration,
                 angular_velocity: m.angular_velocity,
             }
@@ -469,30 +460,39 @@ fn decode_parts(raw: &RawMessage, robot: &Robot) -> Result<Option<Decoded>, Prob
         MsgType::JointState => {
             let m = JointState::decode(&raw.data).map_err(d)?;
             let joints = &robot.vehicle.wheel_joints;
-            let mut velocity = Vec::with_capacity(joints.len());
-            let mut effort = Vec::with_capacity(joints.len());
-            for j in joints {
-                let i = m
-                    .name
-                    .iter()
-                    .position(|n| n == j)
-                    .ok_or_else(|| Problem::MissingJoint(j.clone()))?;
-                let (Some(&v), Some(&e)) = (m.velocity.get(i), m.effort.get(i)) else {
+            let mut readings = Vec::with_capacity(joints.len());
+            for (k, j) in joints.iter().enumerate() {
+                let Some(i) = m.name.iter().position(|n| n == j) else {
+                    continue;
+                };
+                let Some(&v) = m.velocity.get(i) else {
                     return Err(Problem::Decode(format!(
-                        "joint `{j}` has no velocity or effort entry"
+                        "joint `{j}` has no velocity entry ({} velocities for {} names)",
+                        m.velocity.len(),
+                        m.name.len()
                     )));
                 };
-                velocity.push(v);
-                effort.push(e);
+                // an empty effort array: not measured; a shorter one: malformed
+                let e = match m.effort.get(i) {
+                    Some(&e) => Some(e),
+                    None if m.effort.is_empty() => None,
+                    None => {
+                        return Err(Problem::Decode(format!(
+                            "joint `{j}` has no effort entry ({} efforts for {} names)",
+                            m.effort.len(),
+                            m.name.len()
+                        )))
+                    }
+                };
+                if !v.is_finite() || e.is_some_and(|e| !e.is_finite()) {
+                    return Err(Problem::NonFinite);
+                }
+                readings.push((k, v, e));
             }
-            if !finite(&velocity) || !finite(&effort) {
-                return Err(Problem::NonFinite);
+            if readings.is_empty() {
+                return Err(Problem::MissingJoint(joints.join(", ")));
             }
-            LogEvent::Wheels {
-                t_ns,
-                velocity,
-                effort,
-            }
+            return Ok(Some(Decoded::Wheels(t_ns, readings)));
         }
         MsgType::Odometry => {
             let m = Odometry::decode(&raw.data).map_err(d)?;
@@ -505,6 +505,7 @@ fn decode_parts(raw: &RawMessage, robot: &Robot) -> Result<Option<Decoded>, Prob
             }
             LogEvent::Odom {
                 t_ns,
+                child_frame_id: m.child_frame_id,
                 position: m.position,
                 orientation: m.orientation,
                 speed_mps: m.linear[0],
@@ -557,6 +558,9 @@ pub struct Drive {
     robot_source: RobotSource,
     counts: BTreeMap<String, TopicCounts>,
     saw_compressed: bool,
+    wheels: WheelMerge,
+    /// Every joint name the JointState messages gave.
+    joint_names: std::collections::BTreeSet<String>,
 }
 
 /// The storage behind a path: a rosbag2 folder's (from its `metadata.yaml`), a `.db3` file's
@@ -670,6 +674,8 @@ impl Drive {
             robot_source,
             counts: BTreeMap::new(),
             saw_compressed: compressed_logged,
+            wheels: WheelMerge::default(),
+            joint_names: Default::default(),
         })
     }
 
@@ -714,19 +720,34 @@ impl Drive {
             counts.last_time_ns = Some(raw.log_time_ns);
             let topic = raw.channel.clone();
             let t_ns = raw.log_time_ns;
-            match decode_event_owned(raw, &self.robot) {
-                Ok(Some(LogEvent::Image(img))) => {
+            if role_of(&topic.topic, &self.robot) == Some(Role::Wheels)
+                && self.joint_names.len() < 256
+            {
+                if let Ok(js) = JointState::decode(&raw.data) {
+                    self.joint_names.extend(js.name);
+                }
+            }
+            match decode_parts(&raw, &self.robot) {
+                Ok(Some(Decoded::Image(kind, frame))) => {
                     // The raw topic is used only when the compressed one is absent (contract
                     // section 1): known from the summary for files, from the first compressed
                     // frame for streams.
-                    if img.kind == ImageKind::Compressed {
+                    if kind == ImageKind::Compressed {
                         self.saw_compressed = true;
                     } else if self.saw_compressed {
                         continue;
                     }
-                    return Ok(Some(LogEvent::Image(img)));
+                    let mut raw = raw;
+                    let data = std::mem::take(&mut raw.data);
+                    return Ok(Some(image_event(&raw, kind, frame, data)));
                 }
-                Ok(Some(event)) => return Ok(Some(event)),
+                Ok(Some(Decoded::Wheels(t, readings))) => {
+                    let n = self.robot.vehicle.wheel_joints.len();
+                    if let Some(event) = self.wheels.push(n, t, readings) {
+                        return Ok(Some(event));
+                    }
+                }
+                Ok(Some(Decoded::Event(event))) => return Ok(Some(event)),
                 Ok(None) => {}
                 Err(problem) => {
                     tracing::debug!(topic = %topic.topic, t_ns, %problem, "message skipped");
@@ -740,6 +761,30 @@ impl Drive {
     /// Checks that every required role was seen, naming what is missing.
     pub fn check_roles(&self) -> Result<(), LogError> {
         let seen: Vec<&String> = self.counts.keys().collect();
+        let joints = &self.robot.vehicle.wheel_joints;
+        let has_wheel_topic = self
+            .counts
+            .keys()
+            .any(|t| role_of(t, &self.robot) == Some(Role::Wheels));
+        let never = self.wheels.never_seen(joints.len());
+        if has_wheel_topic && !never.is_empty() {
+            let list = |v: Vec<String>| {
+                v.iter()
+                    .map(|n| format!("`{n}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            return Err(LogError::MissingJoint {
+                path: self.name.clone(),
+                missing: list(never.iter().map(|&i| joints[i].clone()).collect()),
+                topics: self.robot.topics.joint_states.join(", "),
+                seen: if self.joint_names.is_empty() {
+                    "no joint".into()
+                } else {
+                    list(self.joint_names.iter().cloned().collect())
+                },
+            });
+        }
         for role in Role::ALL.into_iter().filter(|r| r.required()) {
             let has = self
                 .counts
@@ -785,10 +830,13 @@ pub fn missing_topic(path: &str, role: Role, robot: &Robot, seen: &[&String]) ->
             "set [topics] image or image_raw in the robot file",
         ),
         Role::CameraInfo => (t.camera_info.clone(), "set [topics] camera_info"),
-        Role::Tf => (t.tf_static.clone(), "set [topics] tf_static"),
+        Role::Tf => (
+            format!("{} (or {})", t.tf_static, t.tf),
+            "set [topics] tf_static",
+        ),
         Role::Imu => (t.imu.clone(), "set [topics] imu in the robot file"),
         Role::Wheels => (
-            t.joint_states.clone(),
+            t.joint_states.join(" or "),
             "set [topics] joint_states in the robot file",
         ),
         Role::Odom => (t.odom.clone(), "set [topics] odom in the robot file"),

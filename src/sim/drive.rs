@@ -192,7 +192,10 @@ fn header(t_ns: i64, frame: &str) -> Header {
 
 /// The base_footprint → camera optical frame transform of a robot's camera mounting.
 pub fn base_from_camera(robot: &Robot) -> nalgebra::Isometry3<f64> {
-    let c = &robot.camera;
+    let c = robot
+        .camera
+        .as_ref()
+        .unwrap_or(&crate::robot::CameraMount::SIMULATED);
     camera_pose(
         nalgebra::Point3::new(c.forward_m, 0.0, c.height_m),
         0.0,
@@ -264,7 +267,12 @@ pub fn simulate(
     w.add_topic(&topics.camera_info, MsgType::CameraInfo)?;
     w.add_topic(&topics.image, MsgType::CompressedImage)?;
     w.add_topic(&topics.imu, MsgType::Imu)?;
-    w.add_topic(&topics.joint_states, MsgType::JointState)?;
+    let joint_topic = topics
+        .joint_states
+        .first()
+        .cloned()
+        .unwrap_or_else(|| "/joint_states".into());
+    w.add_topic(&joint_topic, MsgType::JointState)?;
     w.add_topic(&topics.odom, MsgType::Odometry)?;
 
     let b_from_c = base_from_camera(robot);
@@ -349,10 +357,7 @@ pub fn simulate(
                     .map(|i| wheels.effort[i % 4] + 0.005 * normal(&mut rng))
                     .collect(),
             };
-            pending.push((
-                t_ns,
-                Pending::Ready(topics.joint_states.clone(), js.encode()),
-            ));
+            pending.push((t_ns, Pending::Ready(joint_topic.clone(), js.encode())));
             let odom = Odometry {
                 header: header(t_ns, "odom"),
                 child_frame_id: "base_footprint".into(),

@@ -86,8 +86,11 @@ pub struct VtiStats {
     /// Messages dropped because they did not move their topic's time forward.
     pub out_of_order: u64,
     /// Joint messages whose `velocities` or `efforts` did not have one entry per wheel joint
-    /// (that array was ignored; an empty `efforts` counts here too).
+    /// (that array was ignored).
     pub malformed_joint: u64,
+    /// Joint messages without efforts (the log gives none): resistance and friction cannot be
+    /// measured from them.
+    pub no_effort: u64,
     /// Wheel-speed samples removed as spikes (on the common clock, in emitted samples).
     pub spikes_removed: u64,
     /// Samples emitted.
@@ -252,17 +255,23 @@ impl VtiProcessor {
 
     /// A `/joint_states` message: wheel velocities (rad/s) and efforts (N·m), one per wheel
     /// joint in `config.wheel_sides()` order. NaN / infinite values are skipped one by one;
-    /// an array of the wrong length is ignored (counted in `malformed_joint`).
+    /// an array of the wrong length is ignored (counted in `malformed_joint`); an empty
+    /// `efforts` means the log has none (counted in `no_effort`).
     pub fn push_joints(&mut self, t_ns: i64, velocities: &[f64], efforts: &[f64]) {
         if !self.topics[JOINTS].advance(t_ns) {
             self.stats.out_of_order += 1;
             return;
         }
         let n = self.config.n_wheels();
-        for (values, channels) in [
-            (velocities, &mut self.velocity),
-            (efforts, &mut self.effort),
+        for (is_effort, values, channels) in [
+            (false, velocities, &mut self.velocity),
+            (true, efforts, &mut self.effort),
         ] {
+            if is_effort && values.is_empty() {
+                // no effort in the log: resistance and friction cannot be measured
+                self.stats.no_effort += 1;
+                continue;
+            }
             if values.len() != n {
                 self.stats.malformed_joint += 1;
                 continue;

@@ -409,9 +409,13 @@ fn out_of_order_and_malformed_messages_are_counted() {
     p.push_imu(50, 9.8);
     p.push_joints(10, &[1.0; 4], &[]);
     p.push_joints(20, &[1.0; 3], &[0.0; 4]);
+    p.push_joints(30, &[1.0; 4], &[0.0; 2]);
     let st = p.stats();
     assert_eq!(st.out_of_order, 2);
+    // three wheel velocities for four wheels, two efforts for four
     assert_eq!(st.malformed_joint, 2);
+    // no effort at all: not malformed, not measured
+    assert_eq!(st.no_effort, 1);
     // empty input: nothing, no panic
     let mut q = VtiProcessor::new(config());
     assert!(q.drain_ready().is_empty());
