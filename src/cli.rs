@@ -635,7 +635,14 @@ pub fn run() -> Result<ExitCode> {
                 eprintln!("stopped: the scores above are partial");
                 return Ok(ExitCode::from(3));
             }
-            Ok(ExitCode::SUCCESS)
+            let mut code = ExitCode::SUCCESS;
+            for d in &scores {
+                if let Some(why) = &d.pass.no_labels {
+                    eprintln!("warning: {}: {why}", d.log);
+                    code = ExitCode::from(3);
+                }
+            }
+            Ok(code)
         }
         Command::Labels {
             log,
@@ -767,7 +774,7 @@ fn cmd_labels(
     let stop = stop_flag();
     let spinner = ProgressBar::new_spinner();
     spinner.set_message("labelling");
-    let stats = label_drive(&mut drive, params, &stop, |r| {
+    let summary = label_drive(&mut drive, params, &stop, |r| {
         let Some(label) = r.label else { return };
         n += 1;
         n_res += u64::from(label.resistance.is_some());
@@ -800,7 +807,9 @@ fn cmd_labels(
     let file = w.into_inner().map_err(|e| e.into_error())?;
     file.sync_all()?;
     std::fs::rename(&tmp, out).with_context(|| format!("moving into place {}", out.display()))?;
+    let stats = summary.stats;
     let share = |k: u64| 100.0 * k as f64 / stats.chips_resolved.max(1) as f64;
+    eprintln!("camera mounting: {}", camera_source_text(&summary.camera));
     eprintln!(
         "frames: {} ({} before the camera model, {} without a pose)\nchips: {} in range of {} seen\nlabelled: {} chips ({:.1} %): resistance {:.1} %, roughness {:.1} %, friction {:.1} %",
         stats.frames, stats.frames_without_camera, stats.frames_without_pose,
@@ -822,11 +831,31 @@ fn cmd_labels(
         );
     }
     eprintln!("wrote {}", out.display());
-    Ok(if drive.problems() > 0 || stop.load(Ordering::Relaxed) {
-        ExitCode::from(3)
-    } else {
-        ExitCode::SUCCESS
-    })
+    for note in &summary.notes {
+        eprintln!("note: {log}: {note}");
+    }
+    if let Some(why) = &summary.no_labels {
+        eprintln!("warning: {log}: {why}");
+    }
+    Ok(
+        if drive.problems() > 0 || stop.load(Ordering::Relaxed) || summary.no_labels.is_some() {
+            ExitCode::from(3)
+        } else {
+            ExitCode::SUCCESS
+        },
+    )
+}
+
+/// Where the camera's mounting came from, for people.
+pub(crate) fn camera_source_text(c: &terramem::labels::CameraSource) -> String {
+    use terramem::labels::CameraSource;
+    match c {
+        CameraSource::Tf(chain) => format!("the log's tf tree: {}", chain.join(" → ")),
+        CameraSource::RobotFile => {
+            "the robot file's [camera] (no tf chain to the camera's frame)".into()
+        }
+        CameraSource::None => "none: no camera_info, or no tf chain and no [camera]".into(),
+    }
 }
 
 /// `chips`: the labelled chips of `logs` as CSV.
@@ -963,11 +992,26 @@ pub(crate) fn cmd_replay(
     })
     .with_context(|| format!("building the bank {}", bank_dir.display()))?;
     pb.finish_and_clear();
+    let diagnoses: Vec<String> = report
+        .logs
+        .iter()
+        .filter_map(|(log, st)| st.no_labels.as_ref().map(|w| format!("{log}: {w}")))
+        .collect();
+    for d in &diagnoses {
+        eprintln!("warning: {d}");
+    }
     let Some(bank) = bank else {
-        eprintln!(
-            "stopped: the bank {} was left as it was",
-            bank_dir.display()
-        );
+        if report.interrupted {
+            eprintln!(
+                "stopped: the bank {} was left as it was",
+                bank_dir.display()
+            );
+        } else {
+            eprintln!(
+                "no chip got a label, so no bank was built; {} was left as it was",
+                bank_dir.display()
+            );
+        }
         return Ok(ExitCode::from(3));
     };
     save_bank(&bank, bank_dir)
@@ -989,6 +1033,11 @@ pub(crate) fn cmd_replay(
     }
     let wall = started.elapsed().as_secs_f64();
     let log_s: f64 = report.logs.iter().map(|(_, s)| s.log_seconds).sum();
+    let code = if diagnoses.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(3)
+    };
     eprintln!(
         "{} bank {}: {} exemplars from {} labelled chips (sample of {}; {} FCM iterations)\nreplayed {:.1} s of log in {:.1} s ({:.1}x real time)",
         if report.extended { "extended" } else { "built" },
@@ -1001,7 +1050,7 @@ pub(crate) fn cmd_replay(
         wall,
         log_s / wall.max(1e-9)
     );
-    Ok(ExitCode::SUCCESS)
+    Ok(code)
 }
 
 pub(crate) fn cmd_eval(
@@ -1124,7 +1173,14 @@ pub(crate) fn cmd_run(
     if let Some(p) = plot {
         save_learning_curve(p, &curve)?;
     }
-    let code = if summary.interrupted || summary.problems > 0 || summary.input_error.is_some() {
+    if let Some(why) = &summary.no_labels {
+        eprintln!("warning: {}: {why}", params.log);
+    }
+    let code = if summary.interrupted
+        || summary.problems > 0
+        || summary.input_error.is_some()
+        || summary.no_labels.is_some()
+    {
         ExitCode::from(3)
     } else {
         ExitCode::SUCCESS

@@ -28,13 +28,15 @@ pub struct FrameCtx {
 }
 
 /// Counts for the summary of one pass.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct PassStats {
     pub frames_seen: u64,
     pub frames_processed: u64,
     pub frames_undecodable: u64,
     pub log_seconds: f64,
     pub interrupted: bool,
+    /// Why no chip got a label although the vehicle drove ([`Labeler::diagnosis`]).
+    pub no_labels: Option<String>,
 }
 
 /// Runs one pass over a drive. `work` runs in parallel on each selected frame (every
@@ -112,6 +114,13 @@ where
     }
     labeler.finish().into_iter().for_each(&mut resolved);
     stats.log_seconds = clock.seconds();
+    stats.no_labels = labeler.diagnosis();
+    if let Some(why) = &stats.no_labels {
+        tracing::warn!("{}: {why}", drive.name());
+    }
+    for note in labeler.notes() {
+        tracing::warn!("{}: {note}", drive.name());
+    }
     Ok(stats)
 }
 

@@ -149,9 +149,17 @@ struct Pending<T> {
     payload: T,
 }
 
+/// A drive that moved this long (s) and labelled no chip gets a diagnosis
+/// ([`Labeler::diagnosis`]).
+pub const MIN_DRIVEN_S: f64 = 10.0;
+
 /// Counters for the summary.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct LabelStats {
+    /// Log time the odometry said the vehicle moved at the quasi-steady gate's speed or more.
+    pub moving_s: f64,
+    /// Log time the wheels turned that fast (radius × mean wheel speed).
+    pub wheels_turning_s: f64,
     pub frames: u64,
     pub frames_without_camera: u64,
     pub frames_without_pose: u64,
@@ -222,6 +230,9 @@ pub struct Labeler<T> {
     last_drain_ns: Option<i64>,
     last_prune_ns: Option<i64>,
     frame_size: Option<(u32, u32)>,
+    /// Time and "moving" of the last odometry and wheel messages, for the diagnosis.
+    last_odom_motion: Option<(i64, bool)>,
+    last_wheel_motion: Option<(i64, bool)>,
 }
 
 /// The VTI configuration of a robot.
@@ -313,6 +324,8 @@ impl<T> Labeler<T> {
             tf: TfTree::new(),
             image_frame: None,
             camera_source: CameraSource::None,
+            last_odom_motion: None,
+            last_wheel_motion: None,
             pending: VecDeque::new(),
             stats: LabelStats::default(),
             contacts_buf: Vec::new(),
@@ -349,6 +362,67 @@ impl<T> Labeler<T> {
     /// The odometry pose at a time, if known.
     pub fn pose_at(&self, t_ns: i64) -> Option<Pose2> {
         self.trajectory.pose_at(t_ns)
+    }
+
+    /// Why no chip got a label, when the vehicle drove for [`MIN_DRIVEN_S`] and none did: the
+    /// likely cause and what to do. `None` when chips were labelled or the vehicle did not
+    /// drive that long.
+    pub fn diagnosis(&self) -> Option<String> {
+        let st = &self.stats;
+        let driven = st.moving_s.max(st.wheels_turning_s);
+        if st.chips_labelled > 0 || driven < MIN_DRIVEN_S {
+            return None;
+        }
+        let base = &self.robot.vehicle.base_frame;
+        let why = if self.intrinsics.is_none() {
+            format!(
+                "no camera_info was read on {}: the chips' ground cannot be found without the intrinsics; set [topics] camera_info in the robot file",
+                self.robot.topics.camera_info
+            )
+        } else if self.camera.is_none() || (st.frames > 0 && st.frames_without_camera == st.frames)
+        {
+            match self.camera_frame() {
+                Some(f) if self.robot.camera.is_none() => format!(
+                    "the camera chain: the tf tree has no chain from `{base}` to the camera's frame `{f}`, and the robot file has no [camera]; record the camera's transforms in /tf_static, set [vehicle] base_frame, or add [camera] (height_m, pitch_deg, forward_m) to the robot file"
+                ),
+                Some(f) => format!(
+                    "the camera chain: no usable camera model for frame `{f}` (its images are {} and camera_info's size differs, or the mounting puts the camera at or below the ground)",
+                    self.frame_size.map_or("of no known size".into(), |(w, h)| format!("{w}×{h}"))
+                ),
+                None => "the camera chain: neither the images nor camera_info name a frame, and the robot file has no [camera]".into(),
+            }
+        } else if st.chips_seen == 0 || st.chips_out_of_range == st.chips_seen {
+            format!(
+                "no chip in range: every chip's ground lies beyond {:.0} m or above the horizon (is the camera pitched up, or the tf chain's rotation wrong? `terramem inspect` shows the rows in range)",
+                self.params.max_range_m
+            )
+        } else if st.moving_s < 1.0 {
+            format!(
+                "no motion: the wheels turned for {:.0} s but the odometry ({}) never reported a speed of {} m/s or more, so no measurement counts (contract section 3: the odometry is the true ground speed)",
+                st.wheels_turning_s, self.robot.topics.odom, self.robot.vehicle.min_speed_mps
+            )
+        } else if self.vti.stats().no_effort > 0 && self.vti.stats().samples_emitted == 0 {
+            "no effort: the JointState messages carry no wheel effort, so resistance and friction cannot be measured, and no roughness was measured either".into()
+        } else {
+            "no wheel crossed the ground the camera saw: check that the camera looks forward (the tf chain) and that the wheel joints in the robot file are the driven wheels".into()
+        };
+        Some(format!(
+            "the vehicle drove for {driven:.0} s and no chip was labelled; likely cause: {why}"
+        ))
+    }
+
+    /// What the drive could not measure although chips were labelled: today, resistance and
+    /// friction when the wheel driver records no effort. Empty when everything was measured.
+    pub fn notes(&self) -> Vec<String> {
+        let vti = self.vti.stats();
+        let mut notes = Vec::new();
+        if vti.no_effort > 0 {
+            notes.push(format!(
+                "{} JointState messages carried no wheel effort: resistance and friction were not measured from them (contract section 3 needs effort in N·m); record effort in the wheel driver's JointState, or expect only roughness labels",
+                vti.no_effort
+            ));
+        }
+        notes
     }
 
     /// Where the camera's mounting came from (for `inspect`).
@@ -487,7 +561,19 @@ impl<T> Labeler<T> {
                 t_ns,
                 velocity,
                 effort,
-            } => self.vti.push_joints(*t_ns, velocity, effort),
+            } => {
+                let rim = self.robot.vehicle.wheel_radius_m * velocity.iter().sum::<f64>().abs()
+                    / velocity.len().max(1) as f64;
+                let moving = rim >= self.robot.vehicle.min_speed_mps.max(0.05);
+                if let Some((t, was)) = self.last_wheel_motion {
+                    if was && moving {
+                        self.stats.wheels_turning_s +=
+                            (*t_ns - t).clamp(0, 1_000_000_000) as f64 * 1e-9;
+                    }
+                }
+                self.last_wheel_motion = Some((*t_ns, moving));
+                self.vti.push_joints(*t_ns, velocity, effort)
+            }
             LogEvent::Odom {
                 t_ns,
                 child_frame_id,
@@ -509,6 +595,13 @@ impl<T> Labeler<T> {
                 };
                 self.vti
                     .push_odom(*t_ns, *speed_mps, -pitch_of(orientation), *yaw_rate);
+                let moving = speed_mps.abs() >= self.robot.vehicle.min_speed_mps.max(0.05);
+                if let Some((t, was)) = self.last_odom_motion {
+                    if was && moving {
+                        self.stats.moving_s += (*t_ns - t).clamp(0, 1_000_000_000) as f64 * 1e-9;
+                    }
+                }
+                self.last_odom_motion = Some((*t_ns, moving));
                 let pose = pose_of(position, orientation);
                 if self.trajectory.push(*t_ns, pose).is_ok() {
                     self.latest_pose = Some((*t_ns, pose));
@@ -809,6 +902,18 @@ impl<T> Labeler<T> {
     }
 }
 
+/// What [`label_drive`] did.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LabelSummary {
+    pub stats: LabelStats,
+    /// Where the camera's mounting came from.
+    pub camera: CameraSource,
+    /// Why no chip got a label although the vehicle drove ([`Labeler::diagnosis`]).
+    pub no_labels: Option<String>,
+    /// What could not be measured ([`Labeler::notes`]).
+    pub notes: Vec<String>,
+}
+
 /// Labels a whole drive in one pass, without decoding images (chips need only the frame
 /// size, which the camera model knows). `sink` gets every resolved chip, labelled or not.
 pub fn label_drive(
@@ -816,7 +921,7 @@ pub fn label_drive(
     params: LabelParams,
     stop: &std::sync::atomic::AtomicBool,
     mut sink: impl FnMut(Resolved<()>),
-) -> Result<LabelStats, crate::Error> {
+) -> Result<LabelSummary, crate::Error> {
     let mut labeler: Labeler<()> = Labeler::new(drive.robot(), params)?;
     let mut frame = 0u64;
     while let Some(event) = drive.next_event()? {
@@ -841,7 +946,12 @@ pub fn label_drive(
     }
     drive.check_roles()?;
     labeler.finish().into_iter().for_each(&mut sink);
-    Ok(labeler.stats())
+    Ok(LabelSummary {
+        stats: labeler.stats(),
+        camera: labeler.camera_source().clone(),
+        no_labels: labeler.diagnosis(),
+        notes: labeler.notes(),
+    })
 }
 
 #[cfg(test)]

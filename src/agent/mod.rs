@@ -466,6 +466,14 @@ impl Agent {
     pub fn label_stats(&self) -> crate::labels::LabelStats {
         self.labeler.stats()
     }
+    /// Why no chip got a label although the vehicle drove ([`Labeler::diagnosis`]).
+    pub fn no_labels(&self) -> Option<String> {
+        self.labeler.diagnosis()
+    }
+    /// Where the camera's mounting came from.
+    pub fn camera_source(&self) -> &crate::labels::CameraSource {
+        self.labeler.camera_source()
+    }
     /// The terrain map the predictions are fused into (`None` with fusion off).
     pub fn map(&self) -> Option<&crate::fusion::TerrainMap> {
         self.map.as_ref()

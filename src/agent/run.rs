@@ -50,6 +50,8 @@ pub struct RunSummary {
     pub problems: u64,
     pub out_bank: PathBuf,
     pub agent: AgentStats,
+    /// Why no chip got a label although the vehicle drove.
+    pub no_labels: Option<String>,
 }
 
 impl RunSummary {
@@ -267,6 +269,7 @@ pub fn run(
         problems: drive.problems(),
         out_bank,
         agent: agent.stats().clone(),
+        no_labels: agent.no_labels(),
     })
 }
 

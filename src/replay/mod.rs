@@ -91,6 +91,12 @@ impl Default for ReplayParams {
 }
 
 impl ReplayParams {
+    /// The speed from which the vehicle's measurements count (the contract's quasi-steady
+    /// gate), for messages.
+    fn labels_min_speed(&self) -> f64 {
+        0.3
+    }
+
     /// The bank settings these replay settings stand for.
     pub fn bank_params(&self) -> BankParams {
         BankParams::new(self.clusters)
@@ -551,11 +557,16 @@ pub fn replay(
         }
     }
     if reservoir.items.is_empty() {
-        return Err(Error::Other(format!(
-            "no chip of {} got a label: did the vehicle drive (≥ {} m/s) over ground the camera saw? Check with `terramem labels LOG --out labels.jsonl`",
-            logs.join(", "),
-            0.3
-        )));
+        // nothing to build from: the drives' diagnoses say why (exit 3 in the CLI)
+        if report.logs.iter().all(|(_, st)| st.no_labels.is_none()) {
+            for (log, st) in report.logs.iter_mut() {
+                st.no_labels = Some(format!(
+                    "no chip of {log} got a label: did the vehicle drive (≥ {} m/s) over ground the camera saw? Check with `terramem labels LOG --out labels.jsonl` and `terramem inspect LOG`",
+                    params.labels_min_speed()
+                ));
+            }
+        }
+        return Ok((None, report));
     }
     let mut items = std::mem::take(&mut reservoir.items);
     let held_out = holdout_mask(&items, params.holdout);
