@@ -902,6 +902,74 @@ impl<T> Labeler<T> {
     }
 }
 
+/// Where a frame's chips see the ground, from the camera model the drive ended with: what
+/// `inspect` shows to check the geometry before a bank is built on it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GeometryCheck {
+    pub width: u32,
+    pub height: u32,
+    /// Height (m) of the camera's centre above the base frame's ground plane.
+    pub camera_height_m: f64,
+    /// The image row of the horizon (`None` for a camera looking straight down or up).
+    pub horizon_row: Option<f64>,
+    /// The labelling range (m).
+    pub max_range_m: f64,
+    /// The rows `[first, last)` that see ground within the range: the chips' region.
+    pub roi_rows: Option<(u32, u32)>,
+    /// Range (m) of the ground at the centre of the lowest chip row (the nearest ground).
+    pub lowest_chip_row_m: Option<f64>,
+    /// Range (m) of the ground at the centre of the highest chip row (the farthest).
+    pub highest_chip_row_m: Option<f64>,
+    /// Chips a frame has over the whole image, and those whose footprint lies within range.
+    pub chips_per_frame: usize,
+    pub chips_in_range_per_frame: usize,
+}
+
+impl GeometryCheck {
+    /// The check for `camera` with the chips of `params`.
+    pub fn of(camera: &CameraModel, params: &LabelParams) -> Self {
+        let (w, h) = (camera.width(), camera.height());
+        let roi_model = RoiModel {
+            camera: Some(camera.clone()),
+            max_range_m: params.max_range_m,
+        };
+        let roi_rows = camera.ground_roi_rows(params.max_range_m);
+        let chips = crate::features::chip_grid(roi_model.roi(w, h), params.chip_size);
+        let in_range = chips
+            .iter()
+            .filter(|c| {
+                chip_footprint(
+                    camera,
+                    &Pose2::identity(),
+                    c.x,
+                    c.y,
+                    c.w,
+                    c.h,
+                    params.max_range_m,
+                )
+                .is_some()
+            })
+            .count();
+        let row_range = |y: Option<u32>| {
+            y.and_then(|y| {
+                camera.row_min_range_m(f64::from(y) + f64::from(params.chip_size) / 2.0 - 0.5)
+            })
+        };
+        Self {
+            width: w,
+            height: h,
+            camera_height_m: camera.centre_in_base().z,
+            horizon_row: camera.horizon_row(),
+            max_range_m: params.max_range_m,
+            roi_rows,
+            lowest_chip_row_m: row_range(chips.iter().map(|c| c.y).max()),
+            highest_chip_row_m: row_range(chips.iter().map(|c| c.y).min()),
+            chips_per_frame: crate::features::chip_grid(Roi::full(w, h), params.chip_size).len(),
+            chips_in_range_per_frame: in_range,
+        }
+    }
+}
+
 /// What [`label_drive`] did.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct LabelSummary {
@@ -912,6 +980,8 @@ pub struct LabelSummary {
     pub no_labels: Option<String>,
     /// What could not be measured ([`Labeler::notes`]).
     pub notes: Vec<String>,
+    /// Where the chips see the ground (`None` when no camera model was found).
+    pub geometry: Option<GeometryCheck>,
 }
 
 /// Labels a whole drive in one pass, without decoding images (chips need only the frame
@@ -951,6 +1021,7 @@ pub fn label_drive(
         camera: labeler.camera_source().clone(),
         no_labels: labeler.diagnosis(),
         notes: labeler.notes(),
+        geometry: labeler.camera().map(|c| GeometryCheck::of(c, &params)),
     })
 }
 

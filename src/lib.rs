@@ -21,6 +21,7 @@ pub mod log;
 pub mod predict;
 pub mod replay;
 pub mod robot;
+pub mod robot_draft;
 pub mod sim;
 pub mod viz;
 pub mod vti;

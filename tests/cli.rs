@@ -23,10 +23,10 @@ fn text(o: &Output) -> String {
 }
 
 /// Every command that `--help` lists; each is exercised by a test (`run`: tests/agent.rs, `show`:
-/// tests/show.rs).
-const WORKING: [&str; 11] = [
-    "chips", "curve", "demo", "eval", "inspect", "labels", "paper", "replay", "run", "show",
-    "simulate",
+/// tests/show.rs, `robot`: tests/robot_draft.rs).
+const WORKING: [&str; 12] = [
+    "chips", "curve", "demo", "eval", "inspect", "labels", "paper", "replay", "robot", "run",
+    "show", "simulate",
 ];
 
 #[test]
@@ -101,6 +101,52 @@ fn simulate_then_inspect() {
         .unwrap();
     assert_eq!(imu["messages"], 200);
     assert!((r["duration_s"].as_f64().unwrap() - 2.0).abs() < 0.05);
+
+    // The geometry check, against the simulator's mounting (0.8 m up, pitched 20° down,
+    // 0.25 m ahead) and intrinsics written out: the horizon at v = cy − fy·tan 20°, and the
+    // ground of row v (centre column) at 0.25 + 0.8 / tan(20° + atan((v − cy)/fy)).
+    assert_eq!(r["storage"]["storage"], "mcap");
+    let check = &r["check"]["summary"];
+    assert_eq!(
+        check["camera"]["tf"],
+        serde_json::json!(["base_footprint", "camera_optical_frame"])
+    );
+    let g = &check["geometry"];
+    let (_, fy, _, cy) = terramem::sim::drive::SimParams {
+        width: 160,
+        height: 120,
+        ..Default::default()
+    }
+    .intrinsics();
+    let pitch = 20f64.to_radians();
+    let horizon = g["horizon_row"].as_f64().unwrap();
+    assert!((horizon - (cy - fy * pitch.tan())).abs() < 1e-6, "{g}");
+    assert!((g["camera_height_m"].as_f64().unwrap() - 0.8).abs() < 1e-9);
+    let ground = |v: f64| 0.25 + 0.8 / (pitch + ((v - cy) / fy).atan()).tan();
+    let (y0, y1) = (
+        g["roi_rows"][0].as_u64().unwrap() as f64,
+        g["roi_rows"][1].as_u64().unwrap() as f64,
+    );
+    let lowest = y0 + 24.0 * (((y1 - y0) / 24.0).floor() - 1.0);
+    for (key, y) in [("lowest_chip_row_m", lowest), ("highest_chip_row_m", y0)] {
+        let m = g[key].as_f64().unwrap();
+        assert!(
+            (m - ground(y + 11.5)).abs() < 1e-6,
+            "{key}: {m} vs {}",
+            ground(y + 11.5)
+        );
+    }
+    assert!(
+        ground(y0 - 1.0) >= 6.0 - 1e-9 || y0 == 0.0,
+        "row above the region is in range"
+    );
+    assert_eq!(g["chips_per_frame"], 30); // (160 / 24) × (120 / 24) = 6 × 5
+    let o = terramem(&["inspect", out.to_str().unwrap()]);
+    let t = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        t.contains("camera mounting  the log's tf tree: base_footprint → camera_optical_frame"),
+        "{t}"
+    );
 }
 
 #[test]

@@ -4,7 +4,10 @@
 //! labelled the same. CI also reads bags written by Python's `rosbags` (an independent
 //! rosbag2 writer; `tests/interop/make_ros_fixtures.py`).
 
-use rusqlite::Connection;
+#[path = "db3_common/mod.rs"]
+mod db3_common;
+
+use db3_common::write_db3;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use terramem::log::reader::{MergedReader, RawMessage};
@@ -39,55 +42,6 @@ fn raw_messages(log: &Path) -> Vec<RawMessage> {
         out.push(m);
     }
     out
-}
-
-/// Writes `msgs` into a `.db3` with rosbag2's (Humble) schema; `compress` each payload.
-fn write_db3(path: &Path, msgs: &[RawMessage], compress: bool) {
-    let conn = Connection::open(path).expect("db");
-    conn.execute_batch(
-        "CREATE TABLE schema(schema_version INTEGER PRIMARY KEY, ros_distro TEXT NOT NULL);
-         INSERT INTO schema VALUES (3, 'humble');
-         CREATE TABLE metadata(id INTEGER PRIMARY KEY, metadata_version INTEGER NOT NULL, metadata TEXT NOT NULL);
-         CREATE TABLE topics(id INTEGER PRIMARY KEY, name TEXT NOT NULL, type TEXT NOT NULL,
-             serialization_format TEXT NOT NULL, offered_qos_profiles TEXT NOT NULL);
-         CREATE TABLE messages(id INTEGER PRIMARY KEY, topic_id INTEGER NOT NULL,
-             timestamp INTEGER NOT NULL, data BLOB NOT NULL);
-         CREATE INDEX timestamp_idx ON messages (timestamp ASC);",
-    )
-    .expect("schema");
-    let mut topics: Vec<String> = Vec::new();
-    let tx = conn.unchecked_transaction().expect("tx");
-    for m in msgs {
-        let name = m.channel.topic.to_string();
-        let id = match topics.iter().position(|t| *t == name) {
-            Some(i) => i + 1,
-            None => {
-                topics.push(name.clone());
-                tx.execute(
-                    "INSERT INTO topics VALUES (?1, ?2, ?3, ?4, '')",
-                    rusqlite::params![
-                        topics.len() as i64,
-                        name,
-                        m.channel.schema_name.to_string(),
-                        m.channel.message_encoding.to_string()
-                    ],
-                )
-                .expect("topic");
-                topics.len()
-            }
-        };
-        let data = if compress {
-            zstd::stream::encode_all(&m.data[..], 3).expect("zstd")
-        } else {
-            m.data.clone()
-        };
-        tx.execute(
-            "INSERT INTO messages (topic_id, timestamp, data) VALUES (?1, ?2, ?3)",
-            rusqlite::params![id as i64, m.log_time_ns as i64, data],
-        )
-        .expect("message");
-    }
-    tx.commit().expect("commit");
 }
 
 fn metadata(files: &[&str], mode: &str) -> String {

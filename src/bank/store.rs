@@ -75,7 +75,10 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> BankError + '_ {
 
 /// Writes `bytes` to `path` atomically (temp file beside it, fsync, rename, fsync dir).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), BankError> {
-    let dir = path.parent().unwrap_or(Path::new("."));
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())

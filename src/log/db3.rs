@@ -17,7 +17,8 @@ use std::sync::Arc;
 const PAGE: usize = 512;
 
 /// How the messages of a bag are compressed (rosbag2's `compression_mode`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Compression {
     #[default]
     None,

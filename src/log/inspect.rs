@@ -36,10 +36,66 @@ pub struct RoleReport {
     pub detail: String,
 }
 
+/// How the log is stored.
+#[derive(Debug, Clone, Serialize)]
+pub struct StorageReport {
+    pub storage: super::reader::Storage,
+    /// rosbag2's `compression_mode` (zstd).
+    pub compression: super::db3::Compression,
+    /// `metadata.yaml`'s version, for a rosbag2 folder.
+    pub metadata_version: Option<u32>,
+    /// The storage files, in reading order.
+    pub files: Vec<String>,
+    pub bytes: u64,
+}
+
+impl StorageReport {
+    fn of(path: &str) -> Result<Self, LogError> {
+        let bag = super::storage_of(path)?;
+        Ok(Self {
+            storage: bag.storage,
+            compression: bag.compression,
+            metadata_version: bag.version,
+            bytes: bag
+                .files
+                .iter()
+                .filter_map(|f| std::fs::metadata(f).ok())
+                .map(|m| m.len())
+                .sum(),
+            files: bag.files.iter().map(|f| f.display().to_string()).collect(),
+        })
+    }
+
+    /// One line for people: `sqlite3, 2 files, 41.2 MB, zstd per message, metadata v5`.
+    pub fn text(&self) -> String {
+        let mut s = match self.storage {
+            super::reader::Storage::Mcap => "mcap".to_string(),
+            super::reader::Storage::Sqlite3 => "sqlite3".to_string(),
+        };
+        if self.files.len() != 1 {
+            s.push_str(&format!(", {} files", self.files.len()));
+        }
+        if self.bytes > 0 {
+            s.push_str(&format!(", {:.1} MB", self.bytes as f64 / 1e6));
+        }
+        match self.compression {
+            super::db3::Compression::None => {}
+            super::db3::Compression::Message => s.push_str(", zstd per message"),
+            super::db3::Compression::File => s.push_str(", zstd per file"),
+        }
+        if let Some(v) = self.metadata_version {
+            s.push_str(&format!(", metadata.yaml version {v}"));
+        }
+        s
+    }
+}
+
 /// The whole report.
 #[derive(Debug, Clone, Serialize)]
 pub struct InspectReport {
     pub path: String,
+    /// `None` for standard input.
+    pub storage: Option<StorageReport>,
     pub robot: Option<String>,
     pub topics: Vec<TopicReport>,
     pub duration_s: f64,
@@ -53,13 +109,20 @@ struct RoleFacts {
     image_size: Option<(u32, u32)>,
     info_size: Option<(u32, u32)>,
     info_k_ok: Option<bool>,
-    tf_frames: Vec<(String, String)>,
-    joint_names: Option<Vec<String>>,
+    tf_frames: std::collections::BTreeSet<(String, String)>,
+    /// Every joint name the wheel topics carry, in order of first appearance.
+    joint_names: Vec<String>,
+    wheel_messages_decoded: bool,
 }
 
 /// Reads the whole log and reports. A broken file still gives the report of what was read
 /// before the break, with the error in `error`.
 pub fn inspect(path: &str, robot_file: Option<&Path>) -> Result<InspectReport, LogError> {
+    let storage = if path == "-" {
+        None
+    } else {
+        Some(StorageReport::of(path)?)
+    };
     let mut reader = MergedReader::new(open_sources(path, Default::default())?);
     let robot: Option<(Robot, String)> = match resolve_robot(path, robot_file, &mut reader) {
         Ok((r, src)) => Some((r, src.to_string())),
@@ -67,6 +130,7 @@ pub fn inspect(path: &str, robot_file: Option<&Path>) -> Result<InspectReport, L
         Err(e @ LogError::Mcap { .. }) => {
             return Ok(InspectReport {
                 path: path.into(),
+                storage,
                 robot: None,
                 topics: vec![],
                 duration_s: 0.0,
@@ -118,10 +182,16 @@ pub fn inspect(path: &str, robot_file: Option<&Path>) -> Result<InspectReport, L
         if role.is_none() {
             continue;
         }
-        // Joint names are looked at before decoding, so a missing joint is reported by name.
-        if role == Some(Role::Wheels) && facts.joint_names.is_none() {
+        // Joint names are looked at before decoding, so a missing joint is reported by name;
+        // drivers split the wheels over several messages and topics, so all are collected.
+        if role == Some(Role::Wheels) {
             if let Ok(js) = super::msg::JointState::decode(&raw.data) {
-                facts.joint_names = Some(js.name);
+                facts.wheel_messages_decoded = true;
+                for n in js.name {
+                    if !facts.joint_names.contains(&n) {
+                        facts.joint_names.push(n);
+                    }
+                }
             }
         }
         match decode_event(&raw, robot) {
@@ -140,7 +210,7 @@ pub fn inspect(path: &str, robot_file: Option<&Path>) -> Result<InspectReport, L
                 for tr in tf.transforms {
                     facts
                         .tf_frames
-                        .push((tr.header.frame_id, tr.child_frame_id));
+                        .insert((tr.header.frame_id, tr.child_frame_id));
                 }
             }
             Ok(_) => {}
@@ -169,6 +239,7 @@ pub fn inspect(path: &str, robot_file: Option<&Path>) -> Result<InspectReport, L
     };
     Ok(InspectReport {
         path: path.into(),
+        storage,
         robot: robot.map(|(_, s)| s),
         topics,
         duration_s: last.saturating_sub(first) as f64 * 1e-9,
@@ -263,26 +334,25 @@ fn role_detail(
     }
     let mut ok = skipped < t.messages;
     match role {
-        Role::Wheels => {
-            if let Some(names) = &facts.joint_names {
-                let missing: Vec<&String> = robot
-                    .vehicle
-                    .wheel_joints
-                    .iter()
-                    .filter(|j| !names.contains(j))
-                    .collect();
-                if !missing.is_empty() {
-                    ok = false;
-                    notes.push(format!(
-                        "; wheel joint(s) {} missing from JointState, which names {}",
-                        missing
-                            .iter()
-                            .map(|s| format!("`{s}`"))
-                            .collect::<Vec<_>>()
-                            .join(", "),
-                        names.join(", ")
-                    ));
-                }
+        Role::Wheels if facts.wheel_messages_decoded => {
+            let names = &facts.joint_names;
+            let missing: Vec<&String> = robot
+                .vehicle
+                .wheel_joints
+                .iter()
+                .filter(|j| !names.contains(j))
+                .collect();
+            if !missing.is_empty() {
+                ok = false;
+                notes.push(format!(
+                    "; wheel joint(s) {} missing from JointState, which names {}",
+                    missing
+                        .iter()
+                        .map(|s| format!("`{s}`"))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    names.join(", ")
+                ));
             }
         }
         Role::CameraInfo => {
@@ -301,14 +371,20 @@ fn role_detail(
             }
         }
         Role::Tf => {
-            let has = facts
+            // Whether the links chain the base frame to the camera is the geometry check's
+            // (`terramem inspect` runs it after this report): here, what the tree holds.
+            let mut frames: Vec<&str> = facts
                 .tf_frames
                 .iter()
-                .any(|(parent, _)| parent == "base_footprint" || parent == "base_link");
-            if !has {
-                ok = false;
-                notes.push("; no transform from base_footprint to the camera (the robot file's [camera] will be used)".into());
-            }
+                .flat_map(|(p, c)| [p.as_str(), c.as_str()])
+                .collect();
+            frames.sort_unstable();
+            frames.dedup();
+            notes.push(format!(
+                "; {} links between {} frames",
+                facts.tf_frames.len(),
+                frames.len()
+            ));
         }
         Role::Camera => {
             if let Some((w, h)) = facts.image_size {
@@ -328,6 +404,9 @@ fn fmt_time(ns: u64) -> String {
 pub fn render_text(r: &InspectReport) -> String {
     let mut s = String::new();
     s.push_str(&format!("log: {}\n", r.path));
+    if let Some(st) = &r.storage {
+        s.push_str(&format!("storage: {}\n", st.text()));
+    }
     s.push_str(&format!(
         "robot: {}\n",
         r.robot.as_deref().unwrap_or("none (pass --robot FILE)")

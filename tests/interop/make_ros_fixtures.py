@@ -131,6 +131,16 @@ no_camera_chain      /tf_static is robot_state_publisher's message without camer
                      fail loudly.
 compressed_depth     realsense_mcap with the CompressedImage format "16UC1; compressedDepth png"
                      (same JPEG bytes): terramem must refuse it by its format with a clear message.
+robot_description    realsense_mcap plus `/robot_description` (std_msgs/msg/String, latched, logged
+                     at the /tf_static time): a URDF of the source's vehicle, as
+                     robot_state_publisher publishes it. Links base_footprint, base_link (mass =
+                     vehicle mass - 4 x 2.0 kg) and <wheel>_link (mass 2.0, collision cylinder of
+                     the wheel radius, length 0.1, origin rpy = (pi/2, 0, 0)); joints
+                     base_footprint_joint (fixed, xyz 0 0 0.13) and the Husky wheel names of 4
+                     (continuous, parent base_link, xyz = (+-wheelbase/2, +-track/2,
+                     radius - 0.13), front +x, left +y). `terramem robot` must draft the
+                     source's robot file from it (mass, radius, track, wheelbase, joints, sides,
+                     topics, no [camera]).
 """
 from __future__ import annotations
 
@@ -661,6 +671,45 @@ class Variant:
     image: str = "compressed"        # compressed | compressed_depth | raw:<enc> | distorted:<model>
     joints: str = "husky"            # husky | split_messages | split_topics | no_effort | zero_effort
     camera_chain: bool = True
+    robot_description: bool = False
+
+
+TOPIC_ROBOT_DESCRIPTION = "/robot_description"
+WHEEL_MASS = 2.0
+
+
+def urdf_text(robot: dict) -> str:
+    """The URDF of the robot_description variant (see the module docstring)."""
+    v = robot["vehicle"]
+    r, half_track, half_base = v["wheel_radius_m"], v["track_width_m"] / 2, v["wheelbase_m"] / 2
+    body = v["mass_kg"] - 4 * WHEEL_MASS
+    parts = [
+        '<?xml version="1.0"?>',
+        '<robot name="fixture">',
+        '  <link name="base_footprint"/>',
+        f'  <link name="base_link"><inertial><mass value="{body!r}"/></inertial></link>',
+        '  <joint name="base_footprint_joint" type="fixed">',
+        '    <parent link="base_footprint"/><child link="base_link"/>',
+        f'    <origin xyz="0 0 {TF_FOOTPRINT_BASE[0][2]!r}" rpy="0 0 0"/>',
+        '  </joint>',
+    ]
+    for corner in ("front_left", "front_right", "rear_left", "rear_right"):
+        x = half_base if corner.startswith("front") else -half_base
+        y = half_track if corner.endswith("left") else -half_track
+        z = r - TF_FOOTPRINT_BASE[0][2]
+        parts += [
+            f'  <link name="{corner}_wheel_link">',
+            f'    <inertial><mass value="{WHEEL_MASS!r}"/></inertial>',
+            f'    <collision><origin xyz="0 0 0" rpy="{math.pi / 2!r} 0 0"/>'
+            f'<geometry><cylinder radius="{r!r}" length="0.1"/></geometry></collision>',
+            '  </link>',
+            f'  <joint name="{corner}_wheel_joint" type="continuous">',
+            f'    <parent link="base_link"/><child link="{corner}_wheel_link"/>',
+            f'    <origin xyz="{x!r} {y!r} {z!r}" rpy="0 0 0"/><axis xyz="0 1 0"/>',
+            '  </joint>',
+        ]
+    parts.append("</robot>")
+    return "\n".join(parts) + "\n"
 
 
 def variants() -> list:
@@ -682,6 +731,7 @@ def variants() -> list:
           Variant("distorted_rational", image="distorted:rational_polynomial")]
     v += [Variant("no_camera_chain", camera_chain=False),
           Variant("compressed_depth", image="compressed_depth")]
+    v += [Variant("robot_description", robot_description=True)]
     return v
 
 
@@ -716,6 +766,8 @@ def build_messages(src: Source, var: Variant) -> list:
         if sm.topic == tp["tf_static"]:
             for tfm in tf_static_messages(src, m, var.camera_chain):
                 emit(TOPIC_TF_STATIC, tfm, t)
+            if var.robot_description:
+                emit(TOPIC_ROBOT_DESCRIPTION, T["std_msgs/msg/String"](data=urdf_text(src.robot)), t)
         elif sm.topic == tp["camera_info"]:
             emit(TOPIC_INFO, camera_info(m, distortion), t)
         elif sm.topic == tp["image"]:
@@ -747,6 +799,8 @@ def build_messages(src: Source, var: Variant) -> list:
 def topic_qos(topic: str, var: Variant) -> list:
     if topic == TOPIC_TF_STATIC:
         return [QOS_LATCHED, QOS_LATCHED] if var.camera_chain else [QOS_LATCHED]
+    if topic == TOPIC_ROBOT_DESCRIPTION:
+        return [QOS_LATCHED]
     if topic == TOPIC_IMU:
         return [QOS_SENSOR]
     return [QOS_RELIABLE]
