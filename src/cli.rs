@@ -745,7 +745,7 @@ pub(crate) fn cmd_inspect(
     json: bool,
     check_range: Option<f64>,
 ) -> Result<ExitCode> {
-    use terramem::labels::{label_drive, LabelParams};
+    use terramem::labels::label_drive;
     let report =
         inspect::inspect(log, robot.as_deref()).with_context(|| format!("inspecting {log}"))?;
     let bad: Vec<String> = report
@@ -759,18 +759,7 @@ pub(crate) fn cmd_inspect(
     // the report has consumed).
     let check = match check_range {
         Some(max_range_m) if bad.is_empty() && report.error.is_none() && log != "-" => {
-            let mut drive = terramem::log::Drive::open(
-                log,
-                &terramem::log::DriveOptions {
-                    robot,
-                    ..Default::default()
-                },
-            )
-            .with_context(|| format!("opening {log}"))?;
-            let params = LabelParams {
-                max_range_m,
-                ..LabelParams::default()
-            };
+            let (mut drive, params) = drive_for_labels(log, robot, max_range_m)?;
             let spinner = ProgressBar::new_spinner();
             spinner.set_message("checking the geometry and labels");
             let (mut chips, mut labelled) = (0u64, [0u64; 3]);
@@ -833,6 +822,27 @@ pub(crate) fn cmd_inspect(
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Opens `log` for labelling, with the labelling range `max_range_m`.
+fn drive_for_labels(
+    log: &str,
+    robot: Option<PathBuf>,
+    max_range_m: f64,
+) -> Result<(terramem::log::Drive, terramem::labels::LabelParams)> {
+    let drive = terramem::log::Drive::open(
+        log,
+        &terramem::log::DriveOptions {
+            robot,
+            ..Default::default()
+        },
+    )
+    .with_context(|| format!("opening {log}"))?;
+    let params = terramem::labels::LabelParams {
+        max_range_m,
+        ..terramem::labels::LabelParams::default()
+    };
+    Ok((drive, params))
 }
 
 /// `robot`: drafts a robot file from a log and writes it atomically.
@@ -929,19 +939,8 @@ fn cmd_labels(
     max_range: f64,
 ) -> Result<ExitCode> {
     use std::io::Write;
-    use terramem::labels::{label_drive, LabelParams};
-    let mut drive = terramem::log::Drive::open(
-        log,
-        &terramem::log::DriveOptions {
-            robot,
-            ..Default::default()
-        },
-    )
-    .with_context(|| format!("opening {log}"))?;
-    let params = LabelParams {
-        max_range_m: max_range,
-        ..LabelParams::default()
-    };
+    use terramem::labels::label_drive;
+    let (mut drive, params) = drive_for_labels(log, robot, max_range)?;
     let tmp = out.with_extension("jsonl.part");
     let file =
         std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;

@@ -564,7 +564,9 @@ mod tests {
                 // and the undistorted ray is the pinhole camera's through the ideal pixel
                 let pin = camera(0.8, 20.0, 0.25);
                 let g2 = pin.pixel_to_ground(cam.fx() * x + cam.cx(), cam.fy() * y + cam.cy()).unwrap();
-                prop_assert!((g - g2).norm() < 1e-6);
+                // the ground point's error grows as range² / height for a ray error, so
+                // near the horizon the tolerance scales with the range squared
+                prop_assert!((g - g2).norm() < 1e-6 * (1.0 + g.coords.norm_squared()), "{g} vs {g2}");
             }
         }
     }

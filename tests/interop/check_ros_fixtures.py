@@ -39,6 +39,9 @@ import sys
 import tempfile
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from compare_labels import err as contract_err, load as load_labels  # noqa: E402
+
 CHAIN = ("base_footprint → base_link → camera_link → camera_color_frame → "
          "camera_color_optical_frame")
 PIXELS_DIFFER = ("raw_bayer_", "raw_uyvy", "raw_yuyv", "raw_mono16")
@@ -47,20 +50,6 @@ VALUES = ("resistance", "roughness", "friction")
 
 def run(cmd, **kw):
     return subprocess.run([str(c) for c in cmd], capture_output=True, text=True, **kw)
-
-
-def load_labels(path):
-    out = {}
-    with open(path) as f:
-        for line in f:
-            r = json.loads(line)
-            out[(r["frame"], r["x"], r["y"])] = r
-    return out
-
-
-def contract_err(p, q):
-    d = (abs(p) + abs(q)) / 2
-    return 0.0 if d == 0 else abs(p - q) / d
 
 
 def compare_labels(src, fix, values=VALUES):
