@@ -3,15 +3,42 @@
 //! bank, run the online agent on the second (starting from a copy of that bank), evaluate the
 //! offline bank on the second, and draw a few frames and the bank's contact sheet.
 
-use crate::cli;
+use super::*;
+use super::{eval as eval_cmd, replay as replay_cmd, run as run_cmd, show as show_cmd, simulate as simulate_cmd};
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use terramem::eval::run::{evaluate_drive, render_table, DriveScore, EvalParams};
-use terramem::replay::ReplayParams;
+use terramem::pipeline::replay::ReplayParams;
 use terramem::sim::drive::SimParams;
-use terramem::viz::{FrameChoice, SheetSort, ShowParams};
+use terramem::study::{FrameChoice, ShowParams};
+use terramem::viz::SheetSort;
+
+#[derive(clap::Args, Debug)]
+pub(super) struct DemoArgs {
+        /// Where the drives go.
+        #[arg(long, default_value = "logs")]
+        logs: PathBuf,
+        /// Where the bank goes.
+        #[arg(long, default_value = "exemplars/demo")]
+        bank: PathBuf,
+        /// Where predictions and pictures go.
+        #[arg(long, default_value = "out/demo")]
+        out: PathBuf,
+        /// Length of each simulated drive (s).
+        #[arg(long, default_value_t = 60.0)]
+        seconds: f64,
+        /// Real terrain photos for the simulator (DIR/<kind>/*.png).
+        #[arg(long)]
+        textures: Option<PathBuf>,
+}
+
+/// `terramem demo`.
+pub(super) fn run(args: DemoArgs) -> Result<ExitCode> {
+    let DemoArgs { logs, bank, out, seconds, textures } = args;
+    demo(&logs, &bank, &out, seconds, textures)
+}
 
 /// Frames drawn by the demo's `show` step.
 const SHOW_FRAMES: usize = 4;
@@ -86,7 +113,7 @@ fn against_the_mean(offline: &DriveScore, online: &terramem::agent::AgentStats) 
     s
 }
 
-pub fn run(
+fn demo(
     logs: &Path,
     bank: &Path,
     out: &Path,
@@ -129,7 +156,7 @@ pub fn run(
             lighting: Some(lighting),
             ..SimParams::default()
         };
-        if cli::cmd_simulate(&params, path)? != ExitCode::SUCCESS {
+        if simulate_cmd::cmd_simulate(&params, path)? != ExitCode::SUCCESS {
             // A shorter drive must not be reused by the next demo.
             let _ = std::fs::remove_file(path);
             let _ = std::fs::remove_file(terramem::sim::drive::Truth::path_for(path));
@@ -142,7 +169,7 @@ pub fn run(
     // Built fresh beside the old bank, which is replaced only once the new one is saved.
     let fresh = out.join("bank-build");
     let _ = std::fs::remove_dir_all(&fresh);
-    if cli::cmd_replay(
+    if replay_cmd::cmd_replay(
         std::slice::from_ref(&train_s),
         &fresh,
         &ReplayParams::default(),
@@ -152,7 +179,7 @@ pub fn run(
     }
     let built = terramem::bank::ExemplarBank::load(&fresh)
         .with_context(|| format!("loading {}", fresh.display()))?;
-    terramem::replay::save_bank(&built, bank)
+    terramem::pipeline::replay::save_bank(&built, bank)
         .with_context(|| format!("saving the bank {}", bank.display()))?;
     let _ = std::fs::remove_dir_all(&fresh);
 
@@ -178,8 +205,8 @@ pub fn run(
         agent: terramem::agent::AgentParams::default(),
     };
     let curve = out.join("learning_curve.png");
-    let (_, online_run) = cli::cmd_run(&run_params, false, Some(&curve))?;
-    if cli::stop_flag().load(std::sync::atomic::Ordering::Relaxed) {
+    let (_, online_run) = run_cmd::cmd_run(&run_params, false, Some(&curve))?;
+    if stop_flag().load(std::sync::atomic::Ordering::Relaxed) {
         anyhow::bail!("stopped during the online run");
     }
 
@@ -187,7 +214,7 @@ pub fn run(
     eprintln!("[4/5] scoring the bank {} on {test_s}", bank.display());
     let offline = terramem::bank::ExemplarBank::load(bank)
         .with_context(|| format!("loading the bank {}", bank.display()))?;
-    let stop = cli::stop_flag();
+    let stop = stop_flag();
     let pb = ProgressBar::new(((seconds * 10.0) as u64).max(1));
     pb.set_style(
         ProgressStyle::with_template("      eval [{bar:30}] {percent:>3}% ({elapsed}, eta {eta})")
@@ -206,7 +233,7 @@ pub fn run(
     pb.finish_and_clear();
     let scores = vec![score];
     let error_plot = out.join("errors.png");
-    cli::save_eval_plot(&error_plot, &scores)?;
+    eval_cmd::save_eval_plot(&error_plot, &scores)?;
 
     // 5. Pictures.
     eprintln!("[5/5] drawing {SHOW_FRAMES} frames of {test_s} and the bank's contact sheet");
@@ -215,7 +242,7 @@ pub fn run(
         frames: FrameChoice::Spread(SHOW_FRAMES),
         ..ShowParams::default()
     };
-    cli::cmd_show(
+    show_cmd::cmd_show(
         bank,
         Some(&test_s),
         out,
@@ -223,7 +250,7 @@ pub fn run(
         Some(&show_mcap),
         SheetSort::Appearance,
     )?;
-    cli::cmd_show(bank, None, out, &show, None, SheetSort::Appearance)?;
+    show_cmd::cmd_show(bank, None, out, &show, None, SheetSort::Appearance)?;
 
     println!(
         "\nerror of the offline bank {} on {test_s}:",
@@ -245,7 +272,7 @@ pub fn run(
     eprintln!(
         "  for Foxglove:   {} (panels on {})",
         show_mcap.display(),
-        terramem::viz::PANEL_TOPIC
+        terramem::study::PANEL_TOPIC
     );
     eprintln!(
         "  predictions:    {} (online run); learnt bank: {}",
