@@ -16,8 +16,8 @@ use std::hint::black_box;
 use std::time::Duration;
 use terramem::bank::{BankMeta, BankParams, ChipLabels, ChipSource, ExemplarBank, TrainingSet};
 use terramem::features::{Normalization, Roi};
+use terramem::pipeline::replay::ReplayParams;
 use terramem::predict::{FramePredictor, Learner};
-use terramem::replay::ReplayParams;
 
 /// A bank of 200 exemplars from random (already normalised) features.
 fn bank() -> ExemplarBank {
@@ -103,14 +103,16 @@ fn predict(c: &mut Criterion) {
     .expect("camera");
     let roi_6m = terramem::labels::RoiModel {
         camera: Some(camera.clone()),
-        max_range_m: terramem::replay::DEFAULT_MAX_RANGE_M,
+        max_range_m: terramem::pipeline::replay::DEFAULT_MAX_RANGE_M,
     }
     .roi(640, 480);
     let mut g = c.benchmark_group("agent_predict_640x480_200ex");
     g.measurement_time(Duration::from_secs(4)).sample_size(20);
     // prediction and fusion of one frame, the vehicle moving 0.1 m a frame
     {
-        let mut map = terramem::fusion::TerrainMap::new(terramem::fusion::MapParams::default());
+        let mut map = terramem::predict::fusion::TerrainMap::new(
+            terramem::predict::fusion::MapParams::default(),
+        );
         let mut x = 0.0f64;
         let mut step = |p: &mut FramePredictor| {
             let mut pred = p.predict(&bank, &img, roi_6m, 0, 0).expect("predict");
@@ -128,7 +130,7 @@ fn predict(c: &mut Criterion) {
                         c.y,
                         c.w,
                         c.h,
-                        terramem::replay::DEFAULT_MAX_RANGE_M,
+                        terramem::pipeline::replay::DEFAULT_MAX_RANGE_M,
                     )
                 })
                 .collect();

@@ -8,12 +8,12 @@
 //! caller pushes events as they come and collects resolved chips; at the end of input,
 //! [`Labeler::finish`] resolves whatever still waits.
 
-use crate::features::{ChipBox, Roi};
 use crate::geometry::tf::TfTree;
 use crate::geometry::{
     base_from_camera_fallback, chip_footprint, contact_patches, CameraModel, Contact, Footprint,
     GeometryError, Pose2, Trajectory, WheelGeometry, WheelTrackIndex,
 };
+use crate::geometry::{ChipBox, Roi};
 use crate::log::msg::CameraInfo;
 use crate::log::LogEvent;
 use crate::robot::Robot;
@@ -934,7 +934,7 @@ impl GeometryCheck {
             max_range_m: params.max_range_m,
         };
         let roi_rows = camera.ground_roi_rows(params.max_range_m);
-        let chips = crate::features::chip_grid(roi_model.roi(w, h), params.chip_size);
+        let chips = crate::geometry::chip_grid(roi_model.roi(w, h), params.chip_size);
         let in_range = chips
             .iter()
             .filter(|c| {
@@ -964,7 +964,7 @@ impl GeometryCheck {
             roi_rows,
             lowest_chip_row_m: row_range(chips.iter().map(|c| c.y).max()),
             highest_chip_row_m: row_range(chips.iter().map(|c| c.y).min()),
-            chips_per_frame: crate::features::chip_grid(Roi::full(w, h), params.chip_size).len(),
+            chips_per_frame: crate::geometry::chip_grid(Roi::full(w, h), params.chip_size).len(),
             chips_in_range_per_frame: in_range,
         }
     }
@@ -1006,7 +1006,7 @@ pub fn label_drive(
                     frame += 1;
                     continue;
                 };
-                let chips = crate::features::chip_grid(labeler.roi(w, h), params.chip_size);
+                let chips = crate::geometry::chip_grid(labeler.roi(w, h), params.chip_size);
                 labeler.add_frame(frame, img.t_ns, chips.into_iter().map(|c| (c, ())));
                 frame += 1;
                 labeler.pop_resolved().into_iter().for_each(&mut sink);

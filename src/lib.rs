@@ -9,20 +9,23 @@
 //! `features` (chip appearance) → `bank` (fuzzy c-means, exemplars) → `eval` (scores), with
 //! `sim` making drives whose truth is known.
 
+// `unsafe` is allowed only in the feature kernels' files (`features::{color, entropy_avx512,
+// extract, filters}`), where the vector intrinsics are.
+#![deny(unsafe_code)]
+
 pub mod agent;
 pub mod bank;
 pub mod eval;
 pub mod features;
-pub mod frames;
-pub mod fusion;
 pub mod geometry;
 pub mod labels;
 pub mod log;
+pub mod pipeline;
 pub mod predict;
-pub mod replay;
 pub mod robot;
 pub mod robot_draft;
 pub mod sim;
+pub mod study;
 pub mod viz;
 pub mod vti;
 

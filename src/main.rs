@@ -2,7 +2,6 @@
 //! 2 usage (clap), 3 finished but some input was skipped or lost.
 
 mod cli;
-mod demo;
 
 use std::process::ExitCode;
 

@@ -134,7 +134,7 @@ fn learning_off_predicts_exactly_as_eval() {
         *per_topic.entry(m.channel.topic.clone()).or_default() += 1;
         if m.channel.topic == "/terramem/grid/resistance" {
             let g = terramem::log::msg::OccupancyGrid::decode(&m.data).expect("grid");
-            let map = terramem::fusion::MapParams::default();
+            let map = terramem::predict::fusion::MapParams::default();
             let side = (map.size_m / map.cell_m).round() as usize;
             assert_eq!(g.data.len(), side * side);
             assert_eq!(g.info.resolution as f64, map.cell_m);
@@ -381,7 +381,7 @@ fn learning_curve_scores_the_growing_bank_against_the_offline_one() {
         every: 5,
         ..Default::default()
     };
-    let curve = terramem::eval::curve::learning_curve(
+    let curve = terramem::study::curve::learning_curve(
         &f.a,
         &f.b,
         10.0,

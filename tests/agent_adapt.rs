@@ -106,7 +106,7 @@ fn drive_onto(
             ..common::small(90.0, 21)
         },
     );
-    let mut replay = terramem::replay::ReplayParams::default();
+    let mut replay = terramem::pipeline::replay::ReplayParams::default();
     if let Some(p) = std::env::var("TERRAMEM_ADAPT_PERCENTILE")
         .ok()
         .and_then(|p| p.parse().ok())
@@ -119,7 +119,7 @@ fn drive_onto(
             .check()
             .expect("features");
     }
-    let (bank, _) = terramem::replay::replay(
+    let (bank, _) = terramem::pipeline::replay::replay(
         &[train.display().to_string()],
         &dir.path().join("bank"),
         &replay,

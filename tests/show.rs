@@ -10,8 +10,9 @@ use std::process::{Command, Output};
 use std::sync::atomic::AtomicBool;
 use std::sync::OnceLock;
 use terramem::log::{Drive, DriveOptions, LogEvent};
-use terramem::replay::save_bank;
-use terramem::viz::{self, FrameChoice, GAP, TITLE_HEIGHT};
+use terramem::pipeline::replay::save_bank;
+use terramem::study::{self, FrameChoice};
+use terramem::viz::{self, GAP, TITLE_HEIGHT};
 
 struct Fixture {
     _dir: tempfile::TempDir,
@@ -123,7 +124,7 @@ fn panels_have_layout_size_and_hold_the_frame() {
     let mut got = Vec::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
-        assert_eq!(m.channel.topic, viz::PANEL_TOPIC);
+        assert_eq!(m.channel.topic, study::PANEL_TOPIC);
         let im = terramem::log::msg::Image::decode(&m.data).unwrap();
         assert_eq!(im.encoding, "rgb8");
         assert_eq!((im.width, im.height), expected_size(320, 240, 3));
@@ -140,11 +141,11 @@ fn library_marks_measured_and_truth_rows() {
     let bank = terramem::bank::ExemplarBank::load(&f.bank).unwrap();
     let stop = AtomicBool::new(false);
     let n = frames_of(&f.test).len() as u64;
-    let params = viz::ShowParams {
+    let params = study::ShowParams {
         frames: FrameChoice::Indices(vec![n / 2, n - 1]),
         ..Default::default()
     };
-    let shown = viz::show_drive(&bank, &f.test, &params, &stop, &mut |_| {}).unwrap();
+    let shown = study::show_drive(&bank, &f.test, &params, &stop, &mut |_| {}).unwrap();
     assert_eq!(
         shown.iter().map(|s| s.index).collect::<Vec<_>>(),
         [n / 2, n - 1]
@@ -164,7 +165,7 @@ fn frame_choice() {
     // 15 fps for 20 s.
     let stamps: Vec<i64> = (0..300).map(|i| 1_000 + i * 66_666_667).collect();
     assert_eq!(
-        viz::choose_frames(&FrameChoice::Spread(4), &stamps),
+        study::choose_frames(&FrameChoice::Spread(4), &stamps),
         [37, 112, 187, 262]
     );
     // Brute force: the first frame at or after each multiple of 5 s.
@@ -175,12 +176,15 @@ fn frame_choice() {
             want.push(i as u64);
         }
     }
-    assert_eq!(viz::choose_frames(&FrameChoice::Every(5.0), &stamps), want);
     assert_eq!(
-        viz::choose_frames(&FrameChoice::Indices(vec![200, 5, 400, 5]), &stamps),
+        study::choose_frames(&FrameChoice::Every(5.0), &stamps),
+        want
+    );
+    assert_eq!(
+        study::choose_frames(&FrameChoice::Indices(vec![200, 5, 400, 5]), &stamps),
         [5, 200]
     );
-    assert!(viz::choose_frames(&FrameChoice::Spread(4), &[]).is_empty());
+    assert!(study::choose_frames(&FrameChoice::Spread(4), &[]).is_empty());
 }
 
 #[test]

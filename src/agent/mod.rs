@@ -105,13 +105,13 @@ pub struct AgentParams {
     /// FCM).
     pub learner: Option<Learner>,
     /// Chips farther than this are not predicted nor learnt (m); the bank's range when
-    /// `None` ([`crate::replay::DEFAULT_MAX_RANGE_M`] for a cold start).
+    /// `None` ([`crate::pipeline::replay::DEFAULT_MAX_RANGE_M`] for a cold start).
     pub max_range_m: Option<f64>,
     pub seed: u64,
     /// Name recorded as the source of learnt chips.
     pub log_name: String,
-    /// The terrain map predictions are fused into ([`crate::fusion`]); `None`: no fusion.
-    pub fusion: Option<crate::fusion::MapParams>,
+    /// The terrain map predictions are fused into ([`crate::predict::fusion`]); `None`: no fusion.
+    pub fusion: Option<crate::predict::fusion::MapParams>,
 }
 
 impl Default for AgentParams {
@@ -135,12 +135,12 @@ impl Default for AgentParams {
                 max_pending: 20_000,
                 ..LabelParams::default()
             },
-            features: crate::replay::ReplayParams::default().features,
+            features: crate::pipeline::replay::ReplayParams::default().features,
             learner: None,
             max_range_m: None,
             seed: 1,
             log_name: String::new(),
-            fusion: Some(crate::fusion::MapParams::default()),
+            fusion: Some(crate::predict::fusion::MapParams::default()),
         }
     }
 }
@@ -324,7 +324,7 @@ pub struct Agent {
     /// Feature extractor for frames before the first bank (cold start).
     cold: Option<FeatureExtractor>,
     labeler: Labeler<ChipPayload>,
-    map: Option<crate::fusion::TerrainMap>,
+    map: Option<crate::predict::fusion::TerrainMap>,
     queue: VecDeque<Resolved<ChipPayload>>,
     warmup: Vec<Labelled>,
     candidates: VecDeque<Labelled>,
@@ -388,7 +388,7 @@ impl Agent {
                 }
                 params.labels.max_range_m = params
                     .max_range_m
-                    .unwrap_or(crate::replay::DEFAULT_MAX_RANGE_M);
+                    .unwrap_or(crate::pipeline::replay::DEFAULT_MAX_RANGE_M);
                 if params.learner == Some(Learner::Tree) {
                     return Err(AgentError::Setting(
                         "a cold start has no decision tree: use --learner fcm",
@@ -408,7 +408,7 @@ impl Agent {
         let baseline = bank.as_ref().map(|b| b.training_means());
         Ok(Self {
             labeler: Labeler::new(robot, params.labels)?,
-            map: params.fusion.map(crate::fusion::TerrainMap::new),
+            map: params.fusion.map(crate::predict::fusion::TerrainMap::new),
             rng: Xoshiro256Plus::seed_from_u64(params.seed ^ 0xa6e7_0001),
             params,
             bank,
@@ -475,7 +475,7 @@ impl Agent {
         self.labeler.camera_source()
     }
     /// The terrain map the predictions are fused into (`None` with fusion off).
-    pub fn map(&self) -> Option<&crate::fusion::TerrainMap> {
+    pub fn map(&self) -> Option<&crate::predict::fusion::TerrainMap> {
         self.map.as_ref()
     }
 
@@ -523,7 +523,7 @@ impl Agent {
             self.stats.frames_without_bank += 1;
         }
         if let Some(map) = self.map.as_mut() {
-            crate::fusion::fuse_frame(map, &self.labeler, msg.t_ns, &mut prediction);
+            crate::predict::fusion::fuse_frame(map, &self.labeler, msg.t_ns, &mut prediction);
         }
         self.stats.chips_predicted += prediction.chips.len() as u64;
         self.stats.chips_unknown += prediction.chips.iter().filter(|c| !c.known).count() as u64;

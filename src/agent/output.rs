@@ -55,21 +55,21 @@ pub fn badness(kind: Vti, value: f64) -> f64 {
     ((value - good) / (bad - good)).clamp(0.0, 1.0)
 }
 
-impl From<Vti> for crate::viz::VtiKind {
+impl From<Vti> for crate::predict::colour::VtiKind {
     fn from(v: Vti) -> Self {
         match v {
-            Vti::Resistance => crate::viz::VtiKind::Resistance,
-            Vti::Roughness => crate::viz::VtiKind::Roughness,
-            Vti::Friction => crate::viz::VtiKind::Friction,
+            Vti::Resistance => crate::predict::colour::VtiKind::Resistance,
+            Vti::Roughness => crate::predict::colour::VtiKind::Roughness,
+            Vti::Friction => crate::predict::colour::VtiKind::Friction,
         }
     }
 }
 
-/// The colour of a value, as every picture of terramem draws it ([`crate::viz::colour`]):
+/// The colour of a value, as every picture of terramem draws it ([`crate::predict::colour::colour`]):
 /// known chips go green (desirable) → yellow → red (least desirable); unknown chips go cyan
 /// (desirable) → magenta.
 pub fn colour(kind: Vti, value: f64, known: bool) -> [u8; 3] {
-    crate::viz::colour(kind.into(), Some(value), known).0
+    crate::predict::colour::colour(kind.into(), Some(value), known).0
 }
 
 /// The frame with each predicted chip blended (50 %) with its colour; chips without a value
@@ -170,7 +170,11 @@ pub fn grid(
 
 /// The terrain map's layer of one VTI as a planner's grid: each cell's badness (0 most
 /// desirable … 100 least) of its fused value, −1 where no known chip was seen.
-pub fn map_grid(layer: &crate::fusion::MapLayer, kind: Vti, stamp_ns: i64) -> OccupancyGrid {
+pub fn map_grid(
+    layer: &crate::predict::fusion::MapLayer,
+    kind: Vti,
+    stamp_ns: i64,
+) -> OccupancyGrid {
     let data = layer
         .values
         .iter()
@@ -266,7 +270,7 @@ impl Outputs {
     pub fn write(
         &mut self,
         outcome: &FrameOutcome,
-        map: Option<&crate::fusion::TerrainMap>,
+        map: Option<&crate::predict::fusion::TerrainMap>,
     ) -> Result<(), AgentError> {
         self.frames += 1;
         let pred = &outcome.prediction;

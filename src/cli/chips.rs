@@ -4,29 +4,36 @@ use super::*;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct ChipsArgs {
-        /// MCAP files or rosbag2 folders.
-        #[arg(required = true)]
-        logs: Vec<String>,
-        #[arg(long)]
-        robot: Option<PathBuf>,
-        /// Output CSV file.
-        #[arg(long)]
-        out: PathBuf,
-        /// Chip features by name (default: the default set).
-        #[arg(long, value_delimiter = ',')]
-        features: Option<Vec<String>>,
-        /// Use every n-th camera frame.
-        #[arg(long, default_value_t = 5)]
-        every: u64,
-        /// Compute features over the frame's whole region of interest, as prediction does
-        /// (default: over the labelled chips only).
-        #[arg(long)]
-        whole_roi: bool,
+    /// MCAP files or rosbag2 folders.
+    #[arg(required = true)]
+    logs: Vec<String>,
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Output CSV file.
+    #[arg(long)]
+    out: PathBuf,
+    /// Chip features by name (default: the default set).
+    #[arg(long, value_delimiter = ',')]
+    features: Option<Vec<String>>,
+    /// Use every n-th camera frame.
+    #[arg(long, default_value_t = 5)]
+    every: u64,
+    /// Compute features over the frame's whole region of interest, as prediction does
+    /// (default: over the labelled chips only).
+    #[arg(long)]
+    whole_roi: bool,
 }
 
 /// `terramem chips`.
 pub(super) fn run(args: ChipsArgs) -> Result<ExitCode> {
-    let ChipsArgs { logs, robot, out, features, every, whole_roi } = args;
+    let ChipsArgs {
+        logs,
+        robot,
+        out,
+        features,
+        every,
+        whole_roi,
+    } = args;
     let mut params = ReplayParams {
         every,
         robot,

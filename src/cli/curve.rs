@@ -4,24 +4,31 @@ use super::*;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct CurveArgs {
-        #[arg(long)]
-        train: String,
-        #[arg(long)]
-        test: String,
-        #[arg(long, default_value_t = 30.0)]
-        every: f64,
-        /// Score every n-th frame of TEST.
-        #[arg(long, default_value_t = 3)]
-        eval_every: u64,
-        #[arg(long)]
-        robot: Option<PathBuf>,
-        #[arg(long)]
-        json: bool,
+    #[arg(long)]
+    train: String,
+    #[arg(long)]
+    test: String,
+    #[arg(long, default_value_t = 30.0)]
+    every: f64,
+    /// Score every n-th frame of TEST.
+    #[arg(long, default_value_t = 3)]
+    eval_every: u64,
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
 }
 
 /// `terramem curve`.
 pub(super) fn run(args: CurveArgs) -> Result<ExitCode> {
-    let CurveArgs { train, test, every, eval_every, robot, json } = args;
+    let CurveArgs {
+        train,
+        test,
+        every,
+        eval_every,
+        robot,
+        json,
+    } = args;
     let eval = EvalParams {
         every: eval_every,
         robot,
@@ -29,18 +36,12 @@ pub(super) fn run(args: CurveArgs) -> Result<ExitCode> {
     };
     let stop = stop_flag();
     let pb = ProgressBar::new_spinner();
-    let curve = terramem::study::curve::learning_curve(
-        &train,
-        &test,
-        every,
-        &eval,
-        &stop,
-        &mut |s| {
+    let curve =
+        terramem::study::curve::learning_curve(&train, &test, every, &eval, &stop, &mut |s| {
             pb.set_message(format!("curve: scoring the bank after {s:.0} s of driving"));
             pb.tick();
-        },
-    )
-    .context("learning curve")?;
+        })
+        .context("learning curve")?;
     pb.finish_and_clear();
     if json {
         println!("{}", serde_json::to_string_pretty(&curve)?);
@@ -49,5 +50,3 @@ pub(super) fn run(args: CurveArgs) -> Result<ExitCode> {
     }
     Ok(ExitCode::SUCCESS)
 }
-
-

@@ -4,7 +4,10 @@
 //! offline bank on the second, and draw a few frames and the bank's contact sheet.
 
 use super::*;
-use super::{eval as eval_cmd, replay as replay_cmd, run as run_cmd, show as show_cmd, simulate as simulate_cmd};
+use super::{
+    eval as eval_cmd, replay as replay_cmd, run as run_cmd, show as show_cmd,
+    simulate as simulate_cmd,
+};
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -17,26 +20,32 @@ use terramem::viz::SheetSort;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct DemoArgs {
-        /// Where the drives go.
-        #[arg(long, default_value = "logs")]
-        logs: PathBuf,
-        /// Where the bank goes.
-        #[arg(long, default_value = "exemplars/demo")]
-        bank: PathBuf,
-        /// Where predictions and pictures go.
-        #[arg(long, default_value = "out/demo")]
-        out: PathBuf,
-        /// Length of each simulated drive (s).
-        #[arg(long, default_value_t = 60.0)]
-        seconds: f64,
-        /// Real terrain photos for the simulator (DIR/<kind>/*.png).
-        #[arg(long)]
-        textures: Option<PathBuf>,
+    /// Where the drives go.
+    #[arg(long, default_value = "logs")]
+    logs: PathBuf,
+    /// Where the bank goes.
+    #[arg(long, default_value = "exemplars/demo")]
+    bank: PathBuf,
+    /// Where predictions and pictures go.
+    #[arg(long, default_value = "out/demo")]
+    out: PathBuf,
+    /// Length of each simulated drive (s).
+    #[arg(long, default_value_t = 60.0)]
+    seconds: f64,
+    /// Real terrain photos for the simulator (DIR/<kind>/*.png).
+    #[arg(long)]
+    textures: Option<PathBuf>,
 }
 
 /// `terramem demo`.
 pub(super) fn run(args: DemoArgs) -> Result<ExitCode> {
-    let DemoArgs { logs, bank, out, seconds, textures } = args;
+    let DemoArgs {
+        logs,
+        bank,
+        out,
+        seconds,
+        textures,
+    } = args;
     demo(&logs, &bank, &out, seconds, textures)
 }
 

@@ -4,34 +4,44 @@ use super::*;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct EvalArgs {
-        #[arg(long)]
-        bank: PathBuf,
-        #[arg(required = true)]
-        logs: Vec<String>,
-        #[arg(long)]
-        robot: Option<PathBuf>,
-        /// The model to score (default: the one the bank was built with).
-        #[arg(long, value_enum)]
-        learner: Option<Learner>,
-        /// Chips farther than this are not predicted (m; default: the bank's range).
-        #[arg(long)]
-        max_range: Option<f64>,
-        /// Write every frame's predictions here (JSON Lines, contract section 4).
-        #[arg(long)]
-        predictions: Option<PathBuf>,
-        /// Predict every n-th frame only.
-        #[arg(long, default_value_t = 1)]
-        every: u64,
-        #[arg(long)]
-        json: bool,
-        /// Also draw the error table as bar charts (error vs baseline per VTI) into this PNG.
-        #[arg(long)]
-        plot: Option<PathBuf>,
+    #[arg(long)]
+    bank: PathBuf,
+    #[arg(required = true)]
+    logs: Vec<String>,
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// The model to score (default: the one the bank was built with).
+    #[arg(long, value_enum)]
+    learner: Option<Learner>,
+    /// Chips farther than this are not predicted (m; default: the bank's range).
+    #[arg(long)]
+    max_range: Option<f64>,
+    /// Write every frame's predictions here (JSON Lines, contract section 4).
+    #[arg(long)]
+    predictions: Option<PathBuf>,
+    /// Predict every n-th frame only.
+    #[arg(long, default_value_t = 1)]
+    every: u64,
+    #[arg(long)]
+    json: bool,
+    /// Also draw the error table as bar charts (error vs baseline per VTI) into this PNG.
+    #[arg(long)]
+    plot: Option<PathBuf>,
 }
 
 /// `terramem eval`.
 pub(super) fn run(args: EvalArgs) -> Result<ExitCode> {
-    let EvalArgs { bank, logs, robot, learner, max_range, predictions, every, json, plot } = args;
+    let EvalArgs {
+        bank,
+        logs,
+        robot,
+        learner,
+        max_range,
+        predictions,
+        every,
+        json,
+        plot,
+    } = args;
     let params = EvalParams {
         learner,
         max_range_m: max_range,

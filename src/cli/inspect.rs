@@ -1,28 +1,35 @@
 //! `terramem inspect`: a log's storage, topics and roles, then the geometry and labelling check.
 
 use super::*;
+use terramem::log::inspect as log_inspect;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct InspectArgs {
-        /// An MCAP file, a rosbag2 folder, or `-` for stdin.
-        log: String,
-        /// The robot file (TOML); default: the log's robot.toml attachment.
-        #[arg(long)]
-        robot: Option<PathBuf>,
-        /// Print JSON instead of text.
-        #[arg(long)]
-        json: bool,
-        /// The labelling range (m) the geometry check counts chips within (the bank's).
-        #[arg(long, default_value_t = terramem::pipeline::replay::DEFAULT_MAX_RANGE_M)]
-        max_range: f64,
-        /// Only the topics and roles: skip the geometry and labelling check.
-        #[arg(long)]
-        no_check: bool,
+    /// An MCAP file, a rosbag2 folder, or `-` for stdin.
+    log: String,
+    /// The robot file (TOML); default: the log's robot.toml attachment.
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+    /// The labelling range (m) the geometry check counts chips within (the bank's).
+    #[arg(long, default_value_t = terramem::pipeline::replay::DEFAULT_MAX_RANGE_M)]
+    max_range: f64,
+    /// Only the topics and roles: skip the geometry and labelling check.
+    #[arg(long)]
+    no_check: bool,
 }
 
 /// `terramem inspect`.
 pub(super) fn run(args: InspectArgs) -> Result<ExitCode> {
-    let InspectArgs { log, robot, json, max_range, no_check } = args;
+    let InspectArgs {
+        log,
+        robot,
+        json,
+        max_range,
+        no_check,
+    } = args;
     cmd_inspect(&log, robot, json, (!no_check).then_some(max_range))
 }
 
@@ -34,7 +41,7 @@ pub(crate) fn cmd_inspect(
 ) -> Result<ExitCode> {
     use terramem::labels::label_drive;
     let report =
-        inspect::inspect(log, robot.as_deref()).with_context(|| format!("inspecting {log}"))?;
+        log_inspect::inspect(log, robot.as_deref()).with_context(|| format!("inspecting {log}"))?;
     let bad: Vec<String> = report
         .roles
         .iter()
@@ -83,7 +90,7 @@ pub(crate) fn cmd_inspect(
         }
         writeln!(stdout, "{}", serde_json::to_string_pretty(&value)?)?;
     } else {
-        write!(stdout, "{}", inspect::render_text(&report))?;
+        write!(stdout, "{}", log_inspect::render_text(&report))?;
         if let Some((summary, chips, labelled)) = &check {
             write!(stdout, "{}", check_text(summary, *chips, labelled))?;
         }

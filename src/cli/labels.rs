@@ -4,21 +4,26 @@ use super::*;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct LabelsArgs {
-        /// An MCAP file, a rosbag2 folder, or `-` for stdin.
-        log: String,
-        #[arg(long)]
-        robot: Option<PathBuf>,
-        /// Output JSON Lines file, one line per labelled chip.
-        #[arg(long)]
-        out: PathBuf,
-        /// Chips whose ground lies farther than this are not labelled (m).
-        #[arg(long, default_value_t = 12.0)]
-        max_range: f64,
+    /// An MCAP file, a rosbag2 folder, or `-` for stdin.
+    log: String,
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Output JSON Lines file, one line per labelled chip.
+    #[arg(long)]
+    out: PathBuf,
+    /// Chips whose ground lies farther than this are not labelled (m).
+    #[arg(long, default_value_t = 12.0)]
+    max_range: f64,
 }
 
 /// `terramem labels`.
 pub(super) fn run(args: LabelsArgs) -> Result<ExitCode> {
-    let LabelsArgs { log, robot, out, max_range } = args;
+    let LabelsArgs {
+        log,
+        robot,
+        out,
+        max_range,
+    } = args;
     cmd_labels(&log, robot, &out, max_range)
 }
 

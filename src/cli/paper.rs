@@ -4,40 +4,51 @@ use super::*;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct PaperArgs {
-        /// Work folder for the drives and banks.
-        #[arg(long, default_value = "out/paper")]
-        dir: PathBuf,
-        #[arg(long)]
-        textures: Option<PathBuf>,
-        #[arg(long, value_delimiter = ',', default_value = "200")]
-        clusters: Vec<usize>,
-        /// Seconds per drive.
-        #[arg(long, default_value_t = 30.0)]
-        seconds: f64,
-        /// Frame size of the simulated drives (the paper's frames were 320x240).
-        #[arg(long, value_parser = parse_size, default_value = "320x240")]
-        size: (u32, u32),
-        /// Chip features by name or preset (default: `default`; `paper` for the paper's five).
-        #[arg(long, value_delimiter = ',')]
-        features: Option<Vec<String>>,
-        #[arg(long)]
-        json: bool,
-        /// Fail unless every held-out resistance and roughness error beats the training-mean
-        /// baseline (the check CI runs).
-        #[arg(long)]
-        check: bool,
-        /// Plot the held-out FCM error against the cluster count to this PNG.
-        #[arg(long)]
-        plot: Option<PathBuf>,
-        /// Where the test drives go: back over the training drive's site (the paper's
-        /// companion runs), or over a new world of the same terrain kinds.
-        #[arg(long, value_enum, default_value = "same-site")]
-        companion: terramem::study::protocol::Companion,
+    /// Work folder for the drives and banks.
+    #[arg(long, default_value = "out/paper")]
+    dir: PathBuf,
+    #[arg(long)]
+    textures: Option<PathBuf>,
+    #[arg(long, value_delimiter = ',', default_value = "200")]
+    clusters: Vec<usize>,
+    /// Seconds per drive.
+    #[arg(long, default_value_t = 30.0)]
+    seconds: f64,
+    /// Frame size of the simulated drives (the paper's frames were 320x240).
+    #[arg(long, value_parser = parse_size, default_value = "320x240")]
+    size: (u32, u32),
+    /// Chip features by name or preset (default: `default`; `paper` for the paper's five).
+    #[arg(long, value_delimiter = ',')]
+    features: Option<Vec<String>>,
+    #[arg(long)]
+    json: bool,
+    /// Fail unless every held-out resistance and roughness error beats the training-mean
+    /// baseline (the check CI runs).
+    #[arg(long)]
+    check: bool,
+    /// Plot the held-out FCM error against the cluster count to this PNG.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Where the test drives go: back over the training drive's site (the paper's
+    /// companion runs), or over a new world of the same terrain kinds.
+    #[arg(long, value_enum, default_value = "same-site")]
+    companion: terramem::study::protocol::Companion,
 }
 
 /// `terramem paper`.
 pub(super) fn run(args: PaperArgs) -> Result<ExitCode> {
-    let PaperArgs { dir, textures, clusters, seconds, size, features, json, check, plot, companion } = args;
+    let PaperArgs {
+        dir,
+        textures,
+        clusters,
+        seconds,
+        size,
+        features,
+        json,
+        check,
+        plot,
+        companion,
+    } = args;
     let features = match features {
         Some(names) => Some(
             terramem::features::FeatureParams::default()

@@ -4,56 +4,71 @@ use super::*;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct ReplayArgs {
-        /// MCAP files or rosbag2 folders.
-        #[arg(required = true)]
-        logs: Vec<String>,
-        /// The bank folder, e.g. exemplars/NAME.
-        #[arg(long)]
-        bank: PathBuf,
-        #[arg(long)]
-        robot: Option<PathBuf>,
-        /// Number of fuzzy c-means clusters (exemplars; the paper used 40).
-        #[arg(long, default_value_t = terramem::pipeline::replay::DEFAULT_CLUSTERS)]
-        clusters: usize,
-        #[arg(long, value_enum, default_value_t = Learner::Fcm)]
-        learner: Learner,
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Use every n-th camera frame (the paper used every fifth).
-        #[arg(long, default_value_t = 5)]
-        every: u64,
-        /// At most this many labelled chips are sampled for the fit.
-        #[arg(long, default_value_t = 40_000)]
-        max_chips: usize,
-        /// Chip features by name or preset (`paper`: the paper's five; default: `default`,
-        /// brightness-invariant colour and multi-scale texture).
-        #[arg(long, value_delimiter = ',')]
-        features: Option<Vec<String>>,
-        /// A chip farther from its exemplar than this percentile of that exemplar's training
-        /// chips' distances is unknown.
-        #[arg(long, default_value_t = 95.0)]
-        unknown_percentile: f64,
-        /// Choose the features by forward selection, scored on the held-out end of each
-        /// drive, among these candidates (`--features` gives them; the built-in candidate
-        /// list when `--features` is not given).
-        #[arg(long)]
-        select_features: bool,
-        /// Share of each drive's time, at its end, held out to calibrate the confidence and
-        /// to score a feature selection.
-        #[arg(long, default_value_t = 0.2)]
-        holdout: f64,
-        /// Exemplars each prediction blends (1: the nearest).
-        #[arg(long, default_value_t = 1)]
-        blend: usize,
-        /// Chips whose ground lies farther than this are neither labelled nor predicted (m;
-        /// default 6).
-        #[arg(long)]
-        max_range: Option<f64>,
+    /// MCAP files or rosbag2 folders.
+    #[arg(required = true)]
+    logs: Vec<String>,
+    /// The bank folder, e.g. exemplars/NAME.
+    #[arg(long)]
+    bank: PathBuf,
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Number of fuzzy c-means clusters (exemplars; the paper used 40).
+    #[arg(long, default_value_t = terramem::pipeline::replay::DEFAULT_CLUSTERS)]
+    clusters: usize,
+    #[arg(long, value_enum, default_value_t = Learner::Fcm)]
+    learner: Learner,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Use every n-th camera frame (the paper used every fifth).
+    #[arg(long, default_value_t = 5)]
+    every: u64,
+    /// At most this many labelled chips are sampled for the fit.
+    #[arg(long, default_value_t = 40_000)]
+    max_chips: usize,
+    /// Chip features by name or preset (`paper`: the paper's five; default: `default`,
+    /// brightness-invariant colour and multi-scale texture).
+    #[arg(long, value_delimiter = ',')]
+    features: Option<Vec<String>>,
+    /// A chip farther from its exemplar than this percentile of that exemplar's training
+    /// chips' distances is unknown.
+    #[arg(long, default_value_t = 95.0)]
+    unknown_percentile: f64,
+    /// Choose the features by forward selection, scored on the held-out end of each
+    /// drive, among these candidates (`--features` gives them; the built-in candidate
+    /// list when `--features` is not given).
+    #[arg(long)]
+    select_features: bool,
+    /// Share of each drive's time, at its end, held out to calibrate the confidence and
+    /// to score a feature selection.
+    #[arg(long, default_value_t = 0.2)]
+    holdout: f64,
+    /// Exemplars each prediction blends (1: the nearest).
+    #[arg(long, default_value_t = 1)]
+    blend: usize,
+    /// Chips whose ground lies farther than this are neither labelled nor predicted (m;
+    /// default 6).
+    #[arg(long)]
+    max_range: Option<f64>,
 }
 
 /// `terramem replay`.
 pub(super) fn run(args: ReplayArgs) -> Result<ExitCode> {
-    let ReplayArgs { logs, bank, robot, clusters, learner, seed, every, max_chips, features, unknown_percentile, select_features, holdout, blend, max_range } = args;
+    let ReplayArgs {
+        logs,
+        bank,
+        robot,
+        clusters,
+        learner,
+        seed,
+        every,
+        max_chips,
+        features,
+        unknown_percentile,
+        select_features,
+        holdout,
+        blend,
+        max_range,
+    } = args;
     if !(0.0..1.0).contains(&holdout) {
         anyhow::bail!("--holdout must be in [0, 1), got {holdout}");
     }

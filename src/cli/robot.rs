@@ -4,14 +4,14 @@ use super::*;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct RobotArgs {
-        /// An MCAP file or a rosbag2 folder.
-        log: String,
-        /// Where to write the robot file (refused if it exists, unless --force).
-        #[arg(long, default_value = "robot.toml")]
-        out: PathBuf,
-        /// Overwrite --out.
-        #[arg(long)]
-        force: bool,
+    /// An MCAP file or a rosbag2 folder.
+    log: String,
+    /// Where to write the robot file (refused if it exists, unless --force).
+    #[arg(long, default_value = "robot.toml")]
+    out: PathBuf,
+    /// Overwrite --out.
+    #[arg(long)]
+    force: bool,
 }
 
 /// `terramem robot`.

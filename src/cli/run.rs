@@ -4,48 +4,62 @@ use super::*;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct RunArgs {
-        /// An MCAP file, a rosbag2 folder, or `-` for stdin.
-        log: String,
-        /// The bank folder to start from; started cold (empty) when it does not exist.
-        #[arg(long)]
-        bank: PathBuf,
-        #[arg(long)]
-        robot: Option<PathBuf>,
-        /// Keep reading a log that is still being written.
-        #[arg(long)]
-        follow: bool,
-        /// `off` freezes the bank: prediction only.
-        #[arg(long, value_enum, default_value_t = OnOff::On)]
-        learn: OnOff,
-        /// Where the learnt bank goes (default: --bank, updated in place atomically).
-        #[arg(long)]
-        out_bank: Option<PathBuf>,
-        #[arg(long, default_value_t = 200)]
-        max_exemplars: usize,
-        /// Checkpoint the bank every this many seconds of log time.
-        #[arg(long, default_value_t = 30.0)]
-        checkpoint_every: f64,
-        /// Seconds of wheel tracks and VTI samples kept for labelling chips: memory stays
-        /// flat however long the drive; a chip gets no label from a crossing older than this.
-        #[arg(long, default_value_t = 300.0)]
-        label_history: f64,
-        /// Every frame's predictions (JSON Lines, contract section 4).
-        #[arg(long)]
-        predictions: Option<PathBuf>,
-        /// An MCAP for Foxglove: overlays, ground grids and predictions.
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Print the summary as JSON on stdout.
-        #[arg(long)]
-        json: bool,
-        /// Draw the learning curve (the online error before learning over drive time) here.
-        #[arg(long)]
-        plot: Option<PathBuf>,
+    /// An MCAP file, a rosbag2 folder, or `-` for stdin.
+    log: String,
+    /// The bank folder to start from; started cold (empty) when it does not exist.
+    #[arg(long)]
+    bank: PathBuf,
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Keep reading a log that is still being written.
+    #[arg(long)]
+    follow: bool,
+    /// `off` freezes the bank: prediction only.
+    #[arg(long, value_enum, default_value_t = OnOff::On)]
+    learn: OnOff,
+    /// Where the learnt bank goes (default: --bank, updated in place atomically).
+    #[arg(long)]
+    out_bank: Option<PathBuf>,
+    #[arg(long, default_value_t = 200)]
+    max_exemplars: usize,
+    /// Checkpoint the bank every this many seconds of log time.
+    #[arg(long, default_value_t = 30.0)]
+    checkpoint_every: f64,
+    /// Seconds of wheel tracks and VTI samples kept for labelling chips: memory stays
+    /// flat however long the drive; a chip gets no label from a crossing older than this.
+    #[arg(long, default_value_t = 300.0)]
+    label_history: f64,
+    /// Every frame's predictions (JSON Lines, contract section 4).
+    #[arg(long)]
+    predictions: Option<PathBuf>,
+    /// An MCAP for Foxglove: overlays, ground grids and predictions.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print the summary as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    /// Draw the learning curve (the online error before learning over drive time) here.
+    #[arg(long)]
+    plot: Option<PathBuf>,
 }
 
 /// `terramem run`.
 pub(super) fn run(args: RunArgs) -> Result<ExitCode> {
-    let RunArgs { log, bank, robot, follow, learn, out_bank, max_exemplars, checkpoint_every, label_history, predictions, out, json, plot } = args;
+    let RunArgs {
+        log,
+        bank,
+        robot,
+        follow,
+        learn,
+        out_bank,
+        max_exemplars,
+        checkpoint_every,
+        label_history,
+        predictions,
+        out,
+        json,
+        plot,
+    } = args;
     let defaults = terramem::agent::AgentParams::default();
     let params = terramem::agent::run::RunParams {
         log,

@@ -4,37 +4,47 @@ use super::*;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct ShowArgs {
-        /// The bank folder, e.g. exemplars/NAME.
-        #[arg(long)]
-        bank: PathBuf,
-        /// An MCAP file or rosbag2 folder; without it, pictures of the bank alone.
-        #[arg(long)]
-        log: Option<String>,
-        /// Frame indices to show, e.g. 0,100,200 (default: 4 spread over the drive).
-        #[arg(long, value_delimiter = ',', conflicts_with = "every")]
-        frames: Option<Vec<u64>>,
-        /// Show a frame every this long, e.g. 5s (seconds of log time).
-        #[arg(long, value_parser = parse_seconds)]
-        every: Option<f64>,
-        /// Folder for the PNG files.
-        #[arg(long)]
-        out: PathBuf,
-        #[arg(long)]
-        robot: Option<PathBuf>,
-        /// Also write the panels to this MCAP (sensor_msgs/msg/Image on /terramem/show/panel).
-        #[arg(long)]
-        mcap: Option<PathBuf>,
-        /// The model to show (default: the one the bank was built with).
-        #[arg(long, value_enum)]
-        learner: Option<Learner>,
-        /// Order of the exemplars on the bank sheet.
-        #[arg(long, value_enum, default_value_t = SheetSort::Appearance)]
-        sort: SheetSort,
+    /// The bank folder, e.g. exemplars/NAME.
+    #[arg(long)]
+    bank: PathBuf,
+    /// An MCAP file or rosbag2 folder; without it, pictures of the bank alone.
+    #[arg(long)]
+    log: Option<String>,
+    /// Frame indices to show, e.g. 0,100,200 (default: 4 spread over the drive).
+    #[arg(long, value_delimiter = ',', conflicts_with = "every")]
+    frames: Option<Vec<u64>>,
+    /// Show a frame every this long, e.g. 5s (seconds of log time).
+    #[arg(long, value_parser = parse_seconds)]
+    every: Option<f64>,
+    /// Folder for the PNG files.
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Also write the panels to this MCAP (sensor_msgs/msg/Image on /terramem/show/panel).
+    #[arg(long)]
+    mcap: Option<PathBuf>,
+    /// The model to show (default: the one the bank was built with).
+    #[arg(long, value_enum)]
+    learner: Option<Learner>,
+    /// Order of the exemplars on the bank sheet.
+    #[arg(long, value_enum, default_value_t = SheetSort::Appearance)]
+    sort: SheetSort,
 }
 
 /// `terramem show`.
 pub(super) fn run(args: ShowArgs) -> Result<ExitCode> {
-    let ShowArgs { bank, log, frames, every, out, robot, mcap, learner, sort } = args;
+    let ShowArgs {
+        bank,
+        log,
+        frames,
+        every,
+        out,
+        robot,
+        mcap,
+        learner,
+        sort,
+    } = args;
     let choice = match (frames, every) {
         (Some(f), _) => FrameChoice::Indices(f),
         (None, Some(s)) => FrameChoice::Every(s),
@@ -103,7 +113,8 @@ pub(crate) fn cmd_show(
             pb.set_length(((b - a) as f64 * 1e-8) as u64 + 1);
             t0_ns = Some(*a);
         }
-        params.frames = FrameChoice::Indices(terramem::study::choose_frames(&params.frames, &stamps));
+        params.frames =
+            FrameChoice::Indices(terramem::study::choose_frames(&params.frames, &stamps));
     }
     let frames = terramem::study::show_drive(&bank, log, &params, &stop, &mut |s| {
         pb.set_position((s * 10.0) as u64)
@@ -126,7 +137,8 @@ pub(crate) fn cmd_show(
         );
     }
     if let Some(m) = mcap {
-        terramem::study::write_panels_mcap(m, &frames).with_context(|| format!("writing {}", m.display()))?;
+        terramem::study::write_panels_mcap(m, &frames)
+            .with_context(|| format!("writing {}", m.display()))?;
         eprintln!(
             "{} panels on {} -> {}",
             frames.len(),

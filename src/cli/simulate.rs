@@ -4,40 +4,50 @@ use super::*;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct SimulateArgs {
-        /// Output MCAP file; the truth goes beside it as NAME.truth.json.
-        #[arg(long)]
-        out: PathBuf,
-        /// Length of the drive in seconds.
-        #[arg(long, default_value_t = 60.0)]
-        seconds: f64,
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Real terrain photos in DIR/<kind>/*.png (default: procedural textures).
-        #[arg(long)]
-        textures: Option<PathBuf>,
-        /// Image size, WIDTHxHEIGHT.
-        #[arg(long, default_value = "640x480", value_parser = parse_size)]
-        size: (u32, u32),
-        /// Drive over the world (layout, kinds, textures) of this seed instead of the drive's
-        /// own: drives with one world seed and different seeds are companion drives over one
-        /// site, on other routes.
-        #[arg(long)]
-        world_seed: Option<u64>,
-        /// Overall light level (1 = nominal; drawn from the seed, 0.85 to 1.15, by default).
-        #[arg(long)]
-        lighting: Option<f32>,
-        /// The terrain kinds of the world (default: all nine), e.g. asphalt,grass,sand; a kind
-        /// named twice is drawn twice as often.
-        #[arg(long, value_delimiter = ',')]
-        kinds: Option<Vec<String>>,
-        /// Seed of the procedural textures (default: the world seed, else the drive's seed).
-        #[arg(long)]
-        texture_seed: Option<u64>,
+    /// Output MCAP file; the truth goes beside it as NAME.truth.json.
+    #[arg(long)]
+    out: PathBuf,
+    /// Length of the drive in seconds.
+    #[arg(long, default_value_t = 60.0)]
+    seconds: f64,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Real terrain photos in DIR/<kind>/*.png (default: procedural textures).
+    #[arg(long)]
+    textures: Option<PathBuf>,
+    /// Image size, WIDTHxHEIGHT.
+    #[arg(long, default_value = "640x480", value_parser = parse_size)]
+    size: (u32, u32),
+    /// Drive over the world (layout, kinds, textures) of this seed instead of the drive's
+    /// own: drives with one world seed and different seeds are companion drives over one
+    /// site, on other routes.
+    #[arg(long)]
+    world_seed: Option<u64>,
+    /// Overall light level (1 = nominal; drawn from the seed, 0.85 to 1.15, by default).
+    #[arg(long)]
+    lighting: Option<f32>,
+    /// The terrain kinds of the world (default: all nine), e.g. asphalt,grass,sand; a kind
+    /// named twice is drawn twice as often.
+    #[arg(long, value_delimiter = ',')]
+    kinds: Option<Vec<String>>,
+    /// Seed of the procedural textures (default: the world seed, else the drive's seed).
+    #[arg(long)]
+    texture_seed: Option<u64>,
 }
 
 /// `terramem simulate`.
 pub(super) fn run(args: SimulateArgs) -> Result<ExitCode> {
-    let SimulateArgs { out, seconds, seed, textures, size, world_seed, lighting, kinds, texture_seed } = args;
+    let SimulateArgs {
+        out,
+        seconds,
+        seed,
+        textures,
+        size,
+        world_seed,
+        lighting,
+        kinds,
+        texture_seed,
+    } = args;
     use terramem::sim::world::{TerrainKind, World};
     let kinds = match kinds {
         Some(names) => names

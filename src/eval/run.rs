@@ -5,9 +5,9 @@
 
 use super::relative_error;
 use crate::bank::ExemplarBank;
-use crate::frames::{drive_frames, PassStats};
 use crate::labels::{LabelParams, Labeler};
 use crate::log::{Drive, DriveOptions};
+use crate::pipeline::frames::{drive_frames, PassStats};
 use crate::predict::{ChipOut, FramePrediction, FramePredictor, Learner};
 use crate::sim::drive::Truth;
 use crate::Error;
@@ -257,7 +257,7 @@ impl DriveScore {
 #[derive(Debug, Clone)]
 pub struct EvalParams {
     /// The terrain map the fused values come from; `None`: no fusion.
-    pub fusion: Option<crate::fusion::MapParams>,
+    pub fusion: Option<crate::predict::fusion::MapParams>,
     /// The model to score; the bank's own when `None`.
     pub learner: Option<Learner>,
     /// Chips farther than this are not predicted nor scored (m); the bank's range when `None`.
@@ -272,7 +272,7 @@ pub struct EvalParams {
 impl Default for EvalParams {
     fn default() -> Self {
         Self {
-            fusion: Some(crate::fusion::MapParams::default()),
+            fusion: Some(crate::predict::fusion::MapParams::default()),
             learner: None,
             max_range_m: None,
             every: 1,
@@ -316,7 +316,7 @@ pub fn evaluate_drive(
         truth: truth.as_ref().map(|_| [Score::default(); 3]),
         ..Default::default()
     };
-    let mut map = params.fusion.map(crate::fusion::TerrainMap::new);
+    let mut map = params.fusion.map(crate::predict::fusion::TerrainMap::new);
     let pass = drive_frames(
         &mut drive,
         &mut labeler,
@@ -329,7 +329,7 @@ pub fn evaluate_drive(
         },
         |labeler, ctx, mut pred| {
             if let Some(map) = map.as_mut() {
-                crate::fusion::fuse_frame(map, labeler, ctx.stamp_ns, &mut pred);
+                crate::predict::fusion::fuse_frame(map, labeler, ctx.stamp_ns, &mut pred);
             }
             on_frame(&pred)?;
             score.frames += 1;

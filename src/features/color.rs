@@ -8,6 +8,9 @@
 //! `f(t) = t^(1/3)` if `t > (6/29)^3`, else `t * 841/108 + 4/29`;
 //! `L = 116 f(Y/Yn) - 16`, `a = 500 (f(X/Xn) - f(Y/Yn))`, `b = 200 (f(Y/Yn) - f(Z/Zn))`.
 
+// One of the four files where the vector kernels live: the crate denies `unsafe` elsewhere.
+#![allow(unsafe_code)]
+
 use palette::{white_point::WhitePoint, FromColor, LinSrgb, Srgb, Xyz};
 
 /// Precomputed tables: `tab[row][channel][value]` = (row of the XYZ matrix / white) times the
@@ -186,7 +189,7 @@ impl LRowPath {
     fn available(self) -> bool {
         #[cfg(target_arch = "x86_64")]
         {
-            use std::arch::is_x86_feature_detected as has;
+            use crate::features::simd::has;
             match self {
                 LRowPath::Avx512 => {
                     // AVX2 too: the row's last pixels take the AVX2 path

@@ -16,6 +16,9 @@
 //! integer the portable path keeps incrementally, so `H = log2 n - s / n` is the same
 //! f64 operation on the same operands.
 
+// One of the four files where the vector kernels live: the crate denies `unsafe` elsewhere.
+#![allow(unsafe_code)]
+
 use super::filters::{QuantPlane, Rect};
 
 /// Byte indices for `vpermt2b` that take the low byte of each u16 of two registers: bytes
@@ -51,7 +54,7 @@ pub enum Path {
 pub fn path(area: usize, levels: usize) -> Option<Path> {
     #[cfg(target_arch = "x86_64")]
     {
-        use std::arch::is_x86_feature_detected as has;
+        use crate::features::simd::has;
         let bw = has!("avx512f") && has!("avx512bw");
         let vbmi = has!("avx512dq") && has!("avx512vbmi") && has!("avx512ifma");
         if area < N && levels <= 64 && bw && vbmi {
@@ -140,7 +143,7 @@ pub fn local_entropy_wide(
     );
     #[cfg(target_arch = "x86_64")]
     {
-        use std::arch::is_x86_feature_detected as has;
+        use crate::features::simd::has;
         let vbmi = has!("avx512dq") && has!("avx512vbmi") && has!("avx512ifma");
         if bytes && vbmi && has!("avx512vbmi2") {
             // SAFETY: as below, and the CPU has the byte permutes and the word compress

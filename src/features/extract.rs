@@ -24,13 +24,16 @@
 //! rectangle, so a weak edge whose hysteresis link to a strong edge lies outside it is lost.
 //! `bright` and `grad` are computed on the whole frame (equalisation is a whole-frame step).
 
-use super::chips::{chip_grid_into, ChipBox, Roi};
+// One of the four files where the vector kernels live: the crate denies `unsafe` elsewhere.
+#![allow(unsafe_code)]
+
 use super::color::LabLut;
 use super::filters::{
     canny, lane_sum, lanes_total, local_entropy_band, quantize, CannyScratch, EntropyScratch,
     Integral, MaskDilation, QuantPlane, Rect, Root,
 };
 use super::params::{ChipStat, FeatureConfig, FeatureImage, FeatureSpec};
+use crate::geometry::chips::{chip_grid_into, ChipBox, Roi};
 use image::RgbImage;
 use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis};
 use rayon::prelude::*;
@@ -843,7 +846,7 @@ fn chip_sums(values: &[f64], keep: Option<&[u8]>, rows: ChipRows, t: [Term; 2]) 
     }
     #[cfg(target_arch = "x86_64")]
     {
-        use std::arch::is_x86_feature_detected as has;
+        use crate::features::simd::has;
         if has!("avx512f") && has!("avx512dq") {
             // SAFETY: the CPU has AVX-512 F and DQ (detected just above)
             if let Some(w) = unsafe { wide_sums_avx512(values, keep, rows, t) } {
@@ -1663,7 +1666,7 @@ mod tests {
                         // each vector path this CPU has, where it takes the terms
                         #[cfg(target_arch = "x86_64")]
                         {
-                            use std::arch::is_x86_feature_detected as has;
+                            use crate::features::simd::has;
                             let mut vector = Vec::new();
                             if has!("avx2") {
                                 // SAFETY: the CPU has AVX2

@@ -8,6 +8,9 @@
 //! the rectangle's width as stride; the input plane may extend beyond it, and pixels outside
 //! the rectangle but inside the plane are used by windows that reach them.
 
+// One of the four files where the vector kernels live: the crate denies `unsafe` elsewhere.
+#![allow(unsafe_code)]
+
 use rayon::prelude::*;
 
 /// Half-open rectangle of pixels in plane coordinates: columns `x0..x1`, rows `y0..y1`.
@@ -67,7 +70,7 @@ fn integral_row(
     c: f64,
 ) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
+    if crate::features::simd::has!("avx512f") {
         // SAFETY: the CPU has AVX-512 F (detected just above)
         return unsafe { integral_row_avx512((above1, above2), (below1, below2), row, c) };
     }

@@ -13,14 +13,14 @@
 //! figures (the default five features over a 640x480 frame take a few milliseconds on one
 //! core; the project issue's 4 ms budget for the whole frame is not met yet).
 
-mod chips;
 mod color;
 mod entropy_avx512;
 mod extract;
 pub mod filters;
 mod params;
+pub mod simd;
 
-pub use chips::{chip_grid, chip_image, ChipBox, Roi};
+pub use crate::geometry::chips::{chip_grid, chip_image, ChipBox, Roi};
 pub use color::LabLut;
 pub use extract::{ChipGrid, FeatureError, FeatureExtractor, Normalization, STD_FLOOR};
 pub use params::{

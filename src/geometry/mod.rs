@@ -19,6 +19,7 @@
 //!   "which wheel contacts fall inside this footprint" without an all-pairs search.
 
 pub mod camera;
+pub mod chips;
 pub mod footprint;
 pub mod index;
 pub mod pose;
@@ -26,6 +27,7 @@ pub mod tf;
 pub mod wheels;
 
 pub use camera::{base_from_camera_fallback, CameraModel};
+pub use chips::{chip_grid, chip_image, ChipBox, Roi};
 pub use footprint::{chip_footprint, Aabb, Footprint, DEFAULT_MAX_RANGE_M};
 pub use index::{Contact, WheelTrackIndex, DEFAULT_CELL_SIZE_M};
 pub use pose::{wrap_angle, Pose2, Trajectory, DEFAULT_EXTRAPOLATION_NS};

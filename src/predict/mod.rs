@@ -3,6 +3,9 @@
 //! each chip's VTI from its exemplar (or from the decision tree), with confidence and a
 //! known/unknown flag.
 
+pub mod colour;
+pub mod fusion;
+
 use crate::bank::{ChipPrediction, ExemplarBank};
 use crate::features::{ChipBox, FeatureConfig, FeatureExtractor, Normalization, Roi};
 use image::RgbImage;
@@ -38,7 +41,7 @@ pub struct ChipOut {
     pub exemplar: usize,
     pub known: bool,
     /// The values of the terrain map over the chip's ground once this frame is fused in
-    /// ([`crate::fusion`]); absent where there is no map or the chip has no footprint.
+    /// ([`crate::predict::fusion`]); absent where there is no map or the chip has no footprint.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fused: Option<Fused>,
 }

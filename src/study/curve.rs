@@ -2,10 +2,10 @@
 //! seconds of drive time a copy of its bank is scored on a companion drive, next to the bank
 //! that offline `replay` builds from the whole drive.
 
-use super::run::{evaluate_drive, DriveScore, EvalParams};
 use crate::agent::{Agent, AgentParams};
+use crate::eval::run::{evaluate_drive, DriveScore, EvalParams};
 use crate::log::{Drive, DriveOptions};
-use crate::replay::{replay, ReplayParams};
+use crate::pipeline::replay::{replay, ReplayParams};
 use crate::Error;
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -15,11 +15,11 @@
 //! everything with the project's targets and with the regression floors measured on CI's
 //! run.
 
-use super::run::{evaluate_drive, total, DriveScore, EvalParams, Score};
 use crate::agent::{Agent, AgentParams};
+use crate::eval::run::{evaluate_drive, total, DriveScore, EvalParams, Score};
 use crate::log::{Drive, DriveOptions};
+use crate::pipeline::replay::{replay, ReplayParams};
 use crate::predict::Learner;
-use crate::replay::{replay, ReplayParams};
 use crate::sim::drive::{simulate, SimParams};
 use crate::sim::world::{TerrainKind, World};
 use crate::Error;
@@ -85,7 +85,7 @@ impl Default for ProtocolParams {
             width: 320,
             height: 240,
             textures: None,
-            clusters: vec![crate::replay::DEFAULT_CLUSTERS],
+            clusters: vec![crate::pipeline::replay::DEFAULT_CLUSTERS],
             learners: vec![Learner::Fcm, Learner::Tree],
             seed: 1,
             features: None,
@@ -264,13 +264,13 @@ fn online_drive(
 /// The cluster count whose bank the targets are checked on: the default when asked for,
 /// else the first.
 fn main_clusters(clusters: &[usize]) -> usize {
-    if clusters.contains(&crate::replay::DEFAULT_CLUSTERS) {
-        crate::replay::DEFAULT_CLUSTERS
+    if clusters.contains(&crate::pipeline::replay::DEFAULT_CLUSTERS) {
+        crate::pipeline::replay::DEFAULT_CLUSTERS
     } else {
         clusters
             .first()
             .copied()
-            .unwrap_or(crate::replay::DEFAULT_CLUSTERS)
+            .unwrap_or(crate::pipeline::replay::DEFAULT_CLUSTERS)
     }
 }
 
@@ -529,7 +529,7 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
     let mut out = Vec::new();
     let counts: Vec<usize> = report.rows.iter().map(|r| r.clusters).collect();
     let main = main_clusters(&counts);
-    let floors_apply = main == crate::replay::DEFAULT_CLUSTERS
+    let floors_apply = main == crate::pipeline::replay::DEFAULT_CLUSTERS
         && report.seconds == FLOORS_SECONDS
         && (report.width, report.height) == (320, 240)
         && report.features == crate::features::FeatureConfig::default().weighted_names();

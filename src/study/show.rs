@@ -7,19 +7,19 @@
 //! [`Labeler`] (payload: the chip's slot), and each panel is drawn at the end, when all its
 //! chips have resolved.
 
-use super::colour::{measured_values, VtiKind};
-use super::frame::{reconstruction, vti_map};
-use super::layout::panel;
-use super::VizError;
 use crate::bank::{ChipPrediction, ExemplarBank};
 use crate::features::ChipBox;
-use crate::frames::drive_frames;
 use crate::labels::{ChipLabel, LabelParams, Labeler};
 use crate::log::msg::{Header, Image, MsgType, Time};
 use crate::log::write::RosWriter;
 use crate::log::{Drive, DriveOptions, LogEvent};
+use crate::pipeline::frames::drive_frames;
+use crate::predict::colour::{measured_values, VtiKind};
 use crate::predict::{FramePrediction, FramePredictor, Learner};
 use crate::sim::drive::Truth;
+use crate::viz::panel;
+use crate::viz::VizError;
+use crate::viz::{reconstruction, vti_map};
 use crate::Error;
 use image::RgbImage;
 use std::path::{Path, PathBuf};

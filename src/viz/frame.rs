@@ -1,11 +1,11 @@
 //! Per-frame pictures: the exemplar reconstruction (paper Fig. 5) and the colour-coded VTI map
 //! with its colour bar (Fig. 7–9).
 
-use super::colour::{colour, VtiKind};
 use super::text::{draw_text, Align};
 use super::VizError;
 use crate::bank::{ChipPrediction, ExemplarBank};
 use crate::features::ChipBox;
+use crate::predict::colour::{colour, VtiKind};
 use image::imageops::{self, FilterType};
 use image::{Rgb, RgbImage};
 

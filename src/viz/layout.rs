@@ -1,9 +1,9 @@
 //! Titled images in a grid: the generic [`grid`] and the frame / reconstruction / VTI maps
 //! [`panel`] built on it.
 
-use super::colour::VtiKind;
 use super::frame::blit;
 use super::text::{draw_text, text_width, Align};
+use crate::predict::colour::VtiKind;
 use image::{Rgb, RgbImage};
 
 /// Space between cells and around the border, px.

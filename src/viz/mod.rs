@@ -6,15 +6,13 @@
 //! [`save_png`]. Text is drawn with the DejaVu Sans font embedded from `assets/fonts/`, so no
 //! system font or fontconfig is needed.
 
-mod colour;
 mod frame;
 mod layout;
 mod plots;
 mod sheet;
-pub mod show;
 mod text;
 
-pub use colour::{
+pub use crate::predict::colour::{
     colour, measured_values, predicted_values, VtiKind, NO_VALUE, UNKNOWN_BAD, UNKNOWN_GOOD,
 };
 pub use frame::{
@@ -28,10 +26,6 @@ pub use plots::{
     LEARNING_CURVE_SIZE, VTI_DISTRIBUTION_SIZE,
 };
 pub use sheet::{bank_sheet, SheetSort, SHEET_SCALE};
-pub use show::{
-    choose_frames, panel_file_name, show_drive, write_panels_mcap, FrameChoice, ShowParams,
-    ShownFrame, PANEL_TOPIC,
-};
 
 use image::RgbImage;
 use std::path::Path;

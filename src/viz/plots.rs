@@ -1,10 +1,10 @@
 //! Plots of a bank and of evaluation results, drawn by plotters into RGB buffers with the
 //! embedded font.
 
-use super::colour::{colour, VtiKind};
 use super::text::{ensure_font, FAMILY};
 use super::VizError;
 use crate::bank::ExemplarBank;
+use crate::predict::colour::{colour, VtiKind};
 use image::RgbImage;
 use plotters::coord::Shift;
 use plotters::prelude::*;

@@ -1,11 +1,11 @@
 //! The contact sheet of an exemplar bank: every exemplar's chip, enlarged, with its index, its
 //! coverage and its VTI tags.
 
-use super::colour::{colour, VtiKind};
 use super::frame::blit;
 use super::layout::{fit_text, BACKGROUND, GAP};
 use super::text::{draw_text, Align};
 use crate::bank::{Exemplar, ExemplarBank};
+use crate::predict::colour::{colour, VtiKind};
 use image::imageops::{self, FilterType};
 use image::{Rgb, RgbImage};
 use std::cmp::Ordering;

@@ -26,6 +26,7 @@ pub mod filters;
 pub mod params;
 pub mod physics;
 pub mod processor;
+pub mod stats;
 #[cfg(test)]
 mod synthetic_tests;
 

@@ -35,12 +35,12 @@ pub fn small(seconds: f64, seed: u64) -> SimParams {
 /// Replays `logs` into a new bank `dir/name` with `clusters` exemplars and saves it.
 pub fn bank(dir: &Path, name: &str, logs: &[&Path], clusters: usize) -> PathBuf {
     let bank = dir.join(name);
-    let params = terramem::replay::ReplayParams {
+    let params = terramem::pipeline::replay::ReplayParams {
         clusters,
-        ..terramem::replay::ReplayParams::default()
+        ..terramem::pipeline::replay::ReplayParams::default()
     };
     let logs: Vec<String> = logs.iter().map(|p| p.display().to_string()).collect();
-    let (built, _) = terramem::replay::replay(
+    let (built, _) = terramem::pipeline::replay::replay(
         &logs,
         &bank,
         &params,
@@ -48,6 +48,6 @@ pub fn bank(dir: &Path, name: &str, logs: &[&Path], clusters: usize) -> PathBuf 
         &mut |_, _| {},
     )
     .expect("replay");
-    terramem::replay::save_bank(&built.expect("bank"), &bank).expect("save");
+    terramem::pipeline::replay::save_bank(&built.expect("bank"), &bank).expect("save");
     bank
 }

@@ -18,9 +18,9 @@ use crate::bank::{
     BankMeta, BankParams, ChipLabels, ChipSource, ExemplarBank, ProvenanceEntry, TrainingSet,
 };
 use crate::features::{chip_image, ChipBox, FeatureConfig, FeatureExtractor, Normalization};
-use crate::frames::{drive_frames, PassStats};
 use crate::labels::{LabelParams, Labeler};
 use crate::log::{Drive, DriveOptions};
+use crate::pipeline::frames::{drive_frames, PassStats};
 use crate::predict::Learner;
 use crate::Error;
 use image::RgbImage;
@@ -272,7 +272,7 @@ fn frame_samples(
             .into_iter()
             .map(|c| {
                 let v: Vec<f64> = c.iter().map(|&x| f64::from(x)).collect();
-                crate::eval::median(&v).unwrap_or(0.0) as f32
+                crate::vti::stats::median(&v).unwrap_or(0.0) as f32
             })
             .collect()
     } else {
