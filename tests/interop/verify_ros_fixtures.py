@@ -18,7 +18,7 @@ geometry is redone here with 4x4 matrices (the writer works with quaternions). F
   odometry moved back to base_footprint through the tree equals the source (1e-12);
 * the wheel joints named in the robot file carry the source's position/velocity/effort;
 * images: compressed bytes and format; raw rgb8/bgr8/rgb16/bgr16 exactly the Pillow-decoded
-  source; mono16 exactly OpenCV's RGB2GRAY * 257; Bayer exactly the source channel of each
+  source; mono16 OpenCV's RGB2GRAY * 257 (to its rounding); Bayer exactly the source channel of each
   pixel's own colour; yuv422 / yuv422_yuy2 within 1 of the float BT.601 limited-range formula
   (chroma from the pair's mean) and decoding back with OpenCV within a small mean error;
   distorted images undistorted with cv2.undistort match the source away from the border;
@@ -403,7 +403,15 @@ def check_raw_frame(m, enc, src_rgb):
         v = rows.reshape(-1).view("<u2").reshape(h, w, ch).astype(np.int64)
         want = cv2.cvtColor(src_rgb, cv2.COLOR_RGB2GRAY)[..., None] if enc == "mono16" else \
             (src_rgb if enc == "rgb16" else src_rgb[..., ::-1])
-        check(np.array_equal(v, want.astype(np.int64) * 257), f"{enc} values are not source * 257")
+        if enc == "mono16":
+            # OpenCV's vector paths round the grey sum's half-way cases their own way (AVX2
+            # and AVX-512 builds differ): within one level on under 1 % of pixels
+            check(np.all(v % 257 == 0), "mono16 values are not grey * 257")
+            d = np.abs(v // 257 - want.astype(np.int64))
+            check(d.max() <= 1 and np.count_nonzero(d) <= 0.01 * d.size,
+                  f"mono16 differs from OpenCV's grey by up to {d.max()} levels")
+        else:
+            check(np.array_equal(v, want.astype(np.int64) * 257), f"{enc} values are not source * 257")
     elif enc.startswith("bayer_"):
         check(m.step == w, "step")
         pattern = enc[len("bayer_"):-1]
