@@ -46,8 +46,8 @@ fn bank() -> ExemplarBank {
     let grid = fx.extract(&frame, Roi::full(640, 480)).expect("features");
     let norm = Normalization::fit(grid.features().view());
     let meta = BankMeta {
-        feature_config: serde_json::to_value(&config).expect("config"),
-        normalization: serde_json::to_value(&norm).expect("norm"),
+        feature_config: config.clone(),
+        normalization: norm,
         provenance: Vec::new(),
     };
     // Centres that snap to the same chip merge, so ask for a few more until at least 200

@@ -87,7 +87,8 @@ mod tests {
     }
 }
 
-/// Any error of the library, for functions that span modules.
+/// Any error of the library, for functions that span modules: each module's own error, or
+/// one of the few that belong to no single module.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     #[error(transparent)]
@@ -96,6 +97,33 @@ pub enum Error {
     Labels(#[from] labels::LabelError),
     #[error(transparent)]
     Sim(#[from] sim::drive::SimError),
-    #[error("{0}")]
-    Other(String),
+    #[error("features: {0}")]
+    Features(#[from] features::FeatureError),
+    #[error("features: {0}")]
+    FeatureParams(#[from] features::FeatureParamsError),
+    #[error(transparent)]
+    Bank(#[from] bank::BankError),
+    #[error(transparent)]
+    Predict(#[from] predict::PredictError),
+    #[error(transparent)]
+    Agent(#[from] agent::AgentError),
+    #[error(transparent)]
+    Viz(#[from] viz::VizError),
+    #[error("{what} {}: {source}", path.display())]
+    Io {
+        what: &'static str,
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    #[error("writing JSON: {0}")]
+    Json(#[from] serde_json::Error),
+    /// Ctrl-C: the work stopped after saving what it had.
+    #[error("stopped {0}")]
+    Stopped(&'static str),
+    #[error("feature selection needs labelled chips both before and in the held-out part of the drives ({fit} and {check} here): replay longer drives or raise the hold-out share")]
+    SelectionNeedsLabels { fit: usize, check: usize },
+    #[error("feature selection found no candidate with a finite held-out error: are the held-out chips labelled?")]
+    SelectionFoundNothing,
+    #[error("{0:?} needs the whole drive twice: give --frames when reading stdin")]
+    ShowNeedsFrames(String),
 }

@@ -817,23 +817,14 @@ impl Agent {
             self.stats.learn_errors += 1;
             return;
         }
-        let meta = match (
-            serde_json::to_value(&self.params.features),
-            serde_json::to_value(&norm),
-        ) {
-            (Ok(fc), Ok(nv)) => BankMeta {
-                feature_config: fc,
-                normalization: nv,
-                provenance: vec![ProvenanceEntry {
-                    log: self.params.log_name.clone(),
-                    added: "terramem run: cold start".into(),
-                    n_chips: n,
-                }],
-            },
-            _ => {
-                self.stats.learn_errors += 1;
-                return;
-            }
+        let meta = BankMeta {
+            feature_config: self.params.features.clone(),
+            normalization: norm.clone(),
+            provenance: vec![ProvenanceEntry {
+                log: self.params.log_name.clone(),
+                added: "terramem run: cold start".into(),
+                n_chips: n,
+            }],
         };
         let training = TrainingSet {
             features,

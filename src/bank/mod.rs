@@ -13,6 +13,7 @@ mod fcm_params;
 pub mod levels;
 pub mod store;
 
+use crate::features::{FeatureConfig, Normalization};
 use image::RgbImage;
 use ndarray::{Array2, ArrayView1, ArrayView2};
 use rand::RngCore;
@@ -226,13 +227,14 @@ pub struct ProvenanceEntry {
     pub n_chips: usize,
 }
 
-/// What the caller stores alongside the exemplars, opaque to the bank.
+/// How the bank's chips were described, stored alongside the exemplars: new chips must be
+/// described and normalised the same way before they are compared with them.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct BankMeta {
     /// The feature extractor's configuration.
-    pub feature_config: serde_json::Value,
-    /// The feature normalisation (e.g. per-feature mean and scale).
-    pub normalization: serde_json::Value,
+    pub feature_config: FeatureConfig,
+    /// The feature normalisation (per-feature mean, scale and weight).
+    pub normalization: Normalization,
     pub provenance: Vec<ProvenanceEntry>,
 }
 
@@ -919,8 +921,8 @@ pub struct ExemplarBank {
     n_features: usize,
     exemplars: Vec<Exemplar>,
     unknown_threshold: f32,
-    feature_config: serde_json::Value,
-    normalization: serde_json::Value,
+    feature_config: FeatureConfig,
+    normalization: Normalization,
     tree: Option<TreeModel>,
     provenance: Vec<ProvenanceEntry>,
     report: FitReport,
@@ -1044,12 +1046,12 @@ impl ExemplarBank {
     pub fn fit_report(&self) -> &FitReport {
         &self.report
     }
-    /// The caller's feature configuration, as given.
-    pub fn feature_config(&self) -> &serde_json::Value {
+    /// How the bank's chips were described.
+    pub fn feature_config(&self) -> &FeatureConfig {
         &self.feature_config
     }
-    /// The caller's normalisation, as given.
-    pub fn normalization(&self) -> &serde_json::Value {
+    /// How the bank's chip features were normalised.
+    pub fn normalization(&self) -> &Normalization {
         &self.normalization
     }
     /// The decision-tree variant, if fitted.

@@ -50,8 +50,8 @@ struct ExemplarRecord {
 struct BankFile {
     format_version: u64,
     n_features: usize,
-    feature_config: serde_json::Value,
-    normalization: serde_json::Value,
+    feature_config: crate::features::FeatureConfig,
+    normalization: crate::features::Normalization,
     unknown_threshold: f32,
     params: BankParams,
     fit: FitReport,
@@ -291,6 +291,16 @@ impl ExemplarBank {
                 radius: r.radius,
                 truth: r.truth,
             });
+        }
+        let norm = &file.normalization;
+        if !norm.mean.is_empty()
+            && (norm.mean.len() != file.n_features || norm.std.len() != file.n_features)
+        {
+            return Err(inconsistent(format!(
+                "the normalisation has {} features, n_features is {}",
+                norm.mean.len(),
+                file.n_features
+            )));
         }
         if let Some(t) = &file.tree {
             if t.n_features() != file.n_features {

@@ -60,8 +60,12 @@ fn training(seed: u64) -> TrainingSet {
 
 fn meta() -> BankMeta {
     BankMeta {
-        feature_config: serde_json::json!({"chip_px": 24, "features": ["L", "sd5", "sd11"]}),
-        normalization: serde_json::json!({"mean": [0.0, 0.0, 0.0, 0.0, 0.0], "scale": [1.0, 1.0, 1.0, 1.0, 1.0]}),
+        feature_config: crate::features::FeatureConfig::default(),
+        normalization: crate::features::Normalization {
+            mean: vec![0.0; 5],
+            std: vec![1.0; 5],
+            weight: Vec::new(),
+        },
         provenance: vec![ProvenanceEntry {
             log: "drive0.mcap".into(),
             added: "2026-01-01T00:00:00Z".into(),

@@ -95,9 +95,15 @@ pub(crate) fn cmd_eval(
             &stop,
             &mut |frame| {
                 if let Some(w) = out.as_mut() {
-                    serde_json::to_writer(&mut *w, frame)
-                        .map_err(|e| terramem::Error::Other(e.to_string()))?;
-                    writeln!(w).map_err(|e| terramem::Error::Other(e.to_string()))?;
+                    let io = |source| terramem::Error::Io {
+                        what: "writing",
+                        path: predictions
+                            .unwrap_or(std::path::Path::new("-"))
+                            .to_path_buf(),
+                        source,
+                    };
+                    serde_json::to_writer(&mut *w, frame)?;
+                    writeln!(w).map_err(io)?;
                 }
                 Ok(())
             },

@@ -310,7 +310,7 @@ pub fn evaluate_drive(
     let mut workers = (0..params.threads.max(1))
         .map(|_| FramePredictor::new(bank, learner))
         .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| Error::Other(e.to_string()))?;
+        .map_err(Error::from)?;
     let mut score = DriveScore {
         log: log.to_string(),
         truth: truth.as_ref().map(|_| [Score::default(); 3]),
@@ -325,7 +325,7 @@ pub fn evaluate_drive(
         &mut workers,
         |p: &mut FramePredictor, img, ctx| {
             p.predict(bank, img, ctx.roi, ctx.stamp_ns, ctx.index)
-                .map_err(|e| Error::Other(e.to_string()))
+                .map_err(Error::from)
         },
         |labeler, ctx, mut pred| {
             if let Some(map) = map.as_mut() {

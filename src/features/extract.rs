@@ -1108,7 +1108,7 @@ pub const STD_FLOOR: f32 = 1e-6;
 /// Weighted z-score normalisation: `weight · (x − mean) / std`, per feature. The weights set
 /// how much each feature counts in the distances between chips (1 for all unless a feature
 /// selection chose others).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Normalization {
     /// `(n_features,)`
     pub mean: Vec<f32>,

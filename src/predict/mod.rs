@@ -15,10 +15,6 @@ use thiserror::Error;
 
 #[derive(Debug, Error)]
 pub enum PredictError {
-    #[error("bank's feature configuration is unreadable: {0}")]
-    FeatureConfig(String),
-    #[error("bank's normalisation is unreadable: {0}")]
-    Normalization(String),
     #[error("features: {0}")]
     Features(#[from] crate::features::FeatureError),
     #[error("the bank was built without a decision tree: rebuild it with `terramem replay --learner tree`")]
@@ -89,11 +85,7 @@ pub fn bank_settings(
 
 /// The feature configuration and normalisation stored in a bank.
 pub fn bank_features(bank: &ExemplarBank) -> Result<(FeatureConfig, Normalization), PredictError> {
-    let config: FeatureConfig = serde_json::from_value(bank.feature_config().clone())
-        .map_err(|e| PredictError::FeatureConfig(e.to_string()))?;
-    let norm: Normalization = serde_json::from_value(bank.normalization().clone())
-        .map_err(|e| PredictError::Normalization(e.to_string()))?;
-    Ok((config, norm))
+    Ok((bank.feature_config().clone(), bank.normalization().clone()))
 }
 
 /// Predicts frames with a bank, reusing its buffers from frame to frame.

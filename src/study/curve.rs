@@ -39,7 +39,7 @@ pub fn learning_curve(
     stop: &AtomicBool,
     progress: &mut dyn FnMut(f64),
 ) -> Result<Curve, Error> {
-    let agent_err = |e: crate::agent::AgentError| Error::Other(e.to_string());
+    let agent_err = Error::Agent;
     let mut drive = Drive::open(train, &DriveOptions::with_robot(eval.robot.clone()))?;
     let params = AgentParams {
         log_name: train.to_string(),
@@ -86,7 +86,7 @@ pub fn learning_curve(
         }
         agent.step(event);
         if stop.load(Ordering::Relaxed) {
-            return Err(Error::Other("stopped".into()));
+            return Err(Error::Stopped("during the learning curve"));
         }
     }
     agent.finish();
@@ -109,7 +109,7 @@ pub fn learning_curve(
         &mut |_, _| {},
     )?;
     let _ = std::fs::remove_dir_all(&dir);
-    let bank = bank.ok_or_else(|| Error::Other("stopped".into()))?;
+    let bank = bank.ok_or(Error::Stopped("during the learning curve"))?;
     let offline = evaluate_drive(&bank, test, eval, stop, &mut |_| Ok(()), &mut |_| {})?;
     Ok(Curve {
         points,

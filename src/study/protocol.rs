@@ -158,7 +158,7 @@ pub fn make_drives(
                     // A shorter drive must not be reused by the next run.
                     let _ = std::fs::remove_file(&outcome.log);
                     let _ = std::fs::remove_file(&outcome.truth);
-                    return Err(Error::Other("stopped while simulating".into()));
+                    return Err(Error::Stopped("while simulating"));
                 }
             }
             list.push(out.display().to_string());
@@ -198,7 +198,7 @@ pub fn make_unseen_drive(
         if outcome.interrupted {
             let _ = std::fs::remove_file(&outcome.log);
             let _ = std::fs::remove_file(&outcome.truth);
-            return Err(Error::Other("stopped while simulating".into()));
+            return Err(Error::Stopped("while simulating"));
         }
     }
     Ok(out.display().to_string())
@@ -231,11 +231,10 @@ fn online_drive(
         log_name: log.to_string(),
         ..AgentParams::default()
     };
-    let mut agent = Agent::new(Some(bank.clone()), drive.robot(), params)
-        .map_err(|e| Error::Other(e.to_string()))?;
+    let mut agent = Agent::new(Some(bank.clone()), drive.robot(), params).map_err(Error::from)?;
     while let Some(event) = drive.next_event()? {
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
-            return Err(Error::Other("stopped".into()));
+            return Err(Error::Stopped("during the protocol"));
         }
         agent.step(event);
     }
@@ -276,8 +275,11 @@ fn main_clusters(clusters: &[usize]) -> usize {
 
 /// Runs the protocol for every learner and cluster count.
 pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<ProtocolReport, Error> {
-    std::fs::create_dir_all(dir)
-        .map_err(|e| Error::Other(format!("creating {}: {e}", dir.display())))?;
+    std::fs::create_dir_all(dir).map_err(|source| Error::Io {
+        what: "creating",
+        path: dir.to_path_buf(),
+        source,
+    })?;
     let (train, test) = make_drives(dir, p, stop)?;
     let unseen_log = if p.unseen {
         Some(make_unseen_drive(dir, p, stop)?)
@@ -321,10 +323,10 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Protocol
         let _ = std::fs::remove_dir_all(&bank_dir);
         let (bank, _) = replay(&train, &bank_dir, &params, stop, &mut |_, _| {})?;
         let Some(mut bank) = bank else {
-            return Err(Error::Other("stopped".into()));
+            return Err(Error::Stopped("during the protocol"));
         };
         if stopped() {
-            return Err(Error::Other("stopped".into()));
+            return Err(Error::Stopped("during the protocol"));
         }
         for &learner in &p.learners {
             let eval = EvalParams {
@@ -344,7 +346,9 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Protocol
                     )?);
                 }
                 if stopped() {
-                    return Err(Error::Other("stopped: the scores would be partial".into()));
+                    return Err(Error::Stopped(
+                        "during scoring: the scores would be partial",
+                    ));
                 }
                 Ok(total(&all))
             };

@@ -176,7 +176,7 @@ fn truth_value(kind: VtiKind, v: &crate::sim::world::Vti) -> f64 {
 }
 
 fn viz_err(e: VizError) -> Error {
-    Error::Other(e.to_string())
+    Error::Viz(e)
 }
 
 /// Draws the panel of one held frame.
@@ -242,11 +242,7 @@ pub fn show_drive(
             v.dedup();
             v
         }
-        other if log == "-" => {
-            return Err(Error::Other(format!(
-                "{other:?} needs the whole drive twice: give --frames when reading stdin"
-            )))
-        }
+        other if log == "-" => return Err(Error::ShowNeedsFrames(format!("{other:?}"))),
         other => choose_frames(other, &frame_stamps(log, params.robot.clone())?),
     };
     let truth = Truth::beside(log)?;
@@ -257,7 +253,7 @@ pub fn show_drive(
     let mut workers = (0..params.threads.max(1))
         .map(|_| FramePredictor::new(bank, learner))
         .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| Error::Other(e.to_string()))?;
+        .map_err(Error::from)?;
     let mut held: Vec<Held> = Vec::new();
     // (slot, chip), label, footprint centre of every resolved chip.
     let mut done: Vec<Done> = Vec::new();
@@ -274,7 +270,7 @@ pub fn show_drive(
             }
             let pred = p
                 .predict(bank, img, ctx.roi, ctx.stamp_ns, ctx.index)
-                .map_err(|e| Error::Other(e.to_string()))?;
+                .map_err(Error::from)?;
             Ok(Some((pred, p.bank_predictions().to_vec(), img.clone())))
         },
         |labeler, ctx, r| {

@@ -256,15 +256,11 @@ fn frame_samples(
     let mut relit_grids = Vec::new();
     if work.relight {
         for gain in RELIGHTS {
-            let g = fx
-                .extract(&relit(&image, gain), roi)
-                .map_err(|e| Error::Other(e.to_string()))?;
+            let g = fx.extract(&relit(&image, gain), roi).map_err(Error::from)?;
             relit_grids.push(g.features().clone());
         }
     }
-    let grid = fx
-        .extract(&image, roi)
-        .map_err(|e| Error::Other(e.to_string()))?;
+    let grid = fx.extract(&image, roi).map_err(Error::from)?;
     let row_of = |b: &ChipBox| grid.boxes().iter().position(|g| g == b);
     let frame_median: Vec<f32> = if whole_roi {
         grid.features()
@@ -502,15 +498,14 @@ pub fn replay(
     progress: &mut dyn FnMut(usize, f64),
 ) -> Result<(Option<ExemplarBank>, ReplayReport), Error> {
     let existing = if bank_dir.join(crate::bank::store::BANK_FILE).exists() {
-        Some(ExemplarBank::load(bank_dir).map_err(|e| Error::Other(e.to_string()))?)
+        Some(ExemplarBank::load(bank_dir).map_err(Error::from)?)
     } else {
         None
     };
     // Extending a bank: its chips must be described as the bank describes them.
     let mut params = params.clone();
     if let Some(bank) = &existing {
-        let (config, _) =
-            crate::predict::bank_features(bank).map_err(|e| Error::Other(e.to_string()))?;
+        let (config, _) = crate::predict::bank_features(bank).map_err(Error::from)?;
         params.features = config;
     }
     let params = &params;
@@ -596,16 +591,11 @@ pub fn replay(
     }
     let raw = raw_matrix(&items, config.n_features());
     let norm = match &existing {
-        Some(bank) => {
-            crate::predict::bank_features(bank)
-                .map_err(|e| Error::Other(e.to_string()))?
-                .1
-        }
+        Some(bank) => crate::predict::bank_features(bank).map_err(Error::from)?.1,
         None => Normalization::fit(raw.view()).with_weights(weights),
     };
     let mut features = raw;
-    norm.apply(features.view_mut())
-        .map_err(|e| Error::Other(e.to_string()))?;
+    norm.apply(features.view_mut()).map_err(Error::from)?;
     let training = TrainingSet {
         features,
         chips: items.iter().map(|s| s.chip.clone()).collect(),
@@ -613,7 +603,7 @@ pub fn replay(
         truth: items.iter().map(|s| s.truth.clone()).collect(),
         sources: items.into_iter().map(|s| s.source).collect(),
     };
-    let bank_err = |e: crate::bank::BankError| Error::Other(e.to_string());
+    let bank_err = Error::Bank;
     let mut bank = match existing {
         Some(mut bank) => {
             let mut rng = Xoshiro256Plus::seed_from_u64(params.seed);
@@ -626,10 +616,8 @@ pub fn replay(
         }
         None => {
             let meta = BankMeta {
-                feature_config: serde_json::to_value(&config)
-                    .map_err(|e| Error::Other(e.to_string()))?,
-                normalization: serde_json::to_value(&norm)
-                    .map_err(|e| Error::Other(e.to_string()))?,
+                feature_config: config.clone(),
+                normalization: norm.clone(),
                 provenance,
             };
             let bank_params = params.bank_params();
@@ -732,13 +720,20 @@ pub fn save_bank(bank: &ExemplarBank, dir: &Path) -> Result<(), Error> {
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent)
-        .map_err(|e| Error::Other(format!("creating {}: {e}", parent.display())))?;
+    std::fs::create_dir_all(parent).map_err(|source| Error::Io {
+        what: "creating",
+        path: parent.to_path_buf(),
+        source,
+    })?;
     let tmp = parent.join(format!(".{name}.new-{}", std::process::id()));
     let old = parent.join(format!(".{name}.old-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
-    bank.save(&tmp).map_err(|e| Error::Other(e.to_string()))?;
-    let io = |what: &str, e: std::io::Error| Error::Other(format!("{what} {}: {e}", dir.display()));
+    bank.save(&tmp).map_err(Error::from)?;
+    let io = |what: &'static str, source: std::io::Error| Error::Io {
+        what,
+        path: dir.to_path_buf(),
+        source,
+    };
     if dir.exists() {
         std::fs::rename(dir, &old).map_err(|e| io("moving aside", e))?;
     }

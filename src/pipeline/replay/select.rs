@@ -115,8 +115,7 @@ impl Split<'_> {
         let fit = self.raw.select(Axis(0), &self.fit).select(Axis(1), cols);
         let norm = Normalization::fit(fit.view()).with_weights(w.to_vec());
         let mut x = fit;
-        norm.apply(x.view_mut())
-            .map_err(|e| Error::Other(e.to_string()))?;
+        norm.apply(x.view_mut()).map_err(Error::from)?;
         let n = x.nrows();
         let training = TrainingSet {
             features: x,
@@ -126,13 +125,12 @@ impl Split<'_> {
             truth: Vec::new(),
         };
         let bank = ExemplarBank::build(&training, &params.bank_params(), Default::default())
-            .map_err(|e| Error::Other(e.to_string()))?;
+            .map_err(Error::from)?;
         let mut sums = [(0.0f64, 0u64); 3];
         let mut preds = Vec::new();
         for m in std::iter::once(self.raw).chain(self.relit) {
             let mut y = m.select(Axis(0), &self.check).select(Axis(1), cols);
-            norm.apply(y.view_mut())
-                .map_err(|e| Error::Other(e.to_string()))?;
+            norm.apply(y.view_mut()).map_err(Error::from)?;
             bank.predict_batch(y.view(), &mut preds);
             self.add_errors(&preds, &mut sums);
         }
@@ -201,11 +199,10 @@ pub fn forward(
         }
     }
     if fit.is_empty() || check.len() < 20 {
-        return Err(Error::Other(format!(
-            "feature selection needs labelled chips both before and in the held-out part of the drives ({} and {} here): replay longer drives or raise the hold-out share",
-            fit.len(),
-            check.len()
-        )));
+        return Err(Error::SelectionNeedsLabels {
+            fit: fit.len(),
+            check: check.len(),
+        });
     }
     let split = Split {
         raw,
@@ -221,7 +218,7 @@ pub fn forward(
     let mut best = f64::INFINITY;
     while chosen.len() < sel.max_features.min(names.len()) {
         if stop.load(Ordering::Relaxed) {
-            return Err(Error::Other("stopped during the feature selection".into()));
+            return Err(Error::Stopped("during the feature selection"));
         }
         let trials: Vec<Result<(usize, Step), Error>> = (0..names.len())
             .into_par_iter()
@@ -250,15 +247,13 @@ pub fn forward(
         steps.push(step);
     }
     if chosen.is_empty() {
-        return Err(Error::Other(
-            "feature selection found no candidate with a finite held-out error: are the held-out chips labelled?".into(),
-        ));
+        return Err(Error::SelectionFoundNothing);
     }
     // one pass of weights: ½ or 2 where that lowers the error
     for k in 0..chosen.len() {
         for w in [0.5f32, 2.0] {
             if stop.load(Ordering::Relaxed) {
-                return Err(Error::Other("stopped during the feature selection".into()));
+                return Err(Error::Stopped("during the feature selection"));
             }
             let mut trial = weights.clone();
             trial[k] = w;
@@ -287,7 +282,7 @@ pub fn forward(
     let config = FeatureParams::clone(candidates.params())
         .feature_names(&weighted)
         .check()
-        .map_err(|e| Error::Other(e.to_string()))?;
+        .map_err(Error::from)?;
     Ok(Selection {
         config,
         cols: chosen,
