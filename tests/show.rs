@@ -9,8 +9,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::atomic::AtomicBool;
 use std::sync::OnceLock;
+use terramem::bank::save_bank;
 use terramem::log::{Drive, DriveOptions, LogEvent};
-use terramem::pipeline::replay::save_bank;
 use terramem::study::{self, FrameChoice};
 use terramem::viz::{self, GAP, TITLE_HEIGHT};
 

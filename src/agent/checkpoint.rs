@@ -1,5 +1,5 @@
 //! Checkpoints of the learnt bank, in the manner of the mcap `Writer`: saves are atomic
-//! folder swaps ([`crate::pipeline::replay::save_bank`]), due every `every_s` of log time when the bank
+//! folder swaps ([`crate::bank::save_bank`]), due every `every_s` of log time when the bank
 //! changed; [`Checkpointer::finish`] is explicit and idempotent; after a failed save the
 //! checkpointer is poisoned and refuses further saves rather than leave a mix on disk.
 //!
@@ -97,7 +97,7 @@ impl Checkpointer {
         if self.saved_version == Some(version) {
             return Ok(false);
         }
-        if let Err(e) = crate::pipeline::replay::save_bank(bank, &self.dir) {
+        if let Err(e) = crate::bank::save_bank(bank, &self.dir) {
             self.poisoned = true;
             return Err(CheckpointError::Save {
                 path: self.dir.display().to_string(),

@@ -23,7 +23,7 @@ pub mod run;
 
 use crate::bank::{
     BankError, BankMeta, BankParams, ChipLabels, ChipSource, ExemplarBank, ProvenanceEntry,
-    TrainingSet,
+    TrainingRow, TrainingSet,
 };
 use crate::features::{chip_image, FeatureConfig, FeatureExtractor, Normalization, Roi};
 use crate::geometry::Pose2;
@@ -808,15 +808,21 @@ impl Agent {
         if n == 0 {
             return;
         }
-        let mut features = Array2::<f32>::zeros((n, nf));
-        for (mut row, c) in features.rows_mut().into_iter().zip(&chips) {
-            row.iter_mut().zip(&c.features).for_each(|(d, s)| *d = *s);
-        }
-        let norm = Normalization::fit(features.view()).with_weights(self.params.features.weights());
-        if norm.apply(features.view_mut()).is_err() {
+        let rows = chips
+            .into_iter()
+            .map(|c| TrainingRow {
+                features: c.features,
+                chip: c.chip,
+                labels: c.labels,
+                source: c.source,
+                truth: None,
+            })
+            .collect();
+        let weights = self.params.features.weights();
+        let Ok((training, norm)) = TrainingSet::from_rows(rows, nf, None, weights) else {
             self.stats.learn_errors += 1;
             return;
-        }
+        };
         let meta = BankMeta {
             feature_config: self.params.features.clone(),
             normalization: norm.clone(),
@@ -825,13 +831,6 @@ impl Agent {
                 added: "terramem run: cold start".into(),
                 n_chips: n,
             }],
-        };
-        let training = TrainingSet {
-            features,
-            chips: chips.iter().map(|c| c.chip.clone()).collect(),
-            labels: chips.iter().map(|c| c.labels).collect(),
-            sources: chips.iter().map(|c| c.source.clone()).collect(),
-            truth: Vec::new(),
         };
         let clusters = self
             .params
@@ -902,18 +901,20 @@ impl Agent {
         let Some(bank) = self.bank.as_ref() else {
             return;
         };
-        let recent: Vec<Labelled> = self.recent.drain(..).collect();
-        let nf = bank.n_features();
-        let mut features = Array2::<f32>::zeros((recent.len(), nf));
-        for (mut row, c) in features.rows_mut().into_iter().zip(&recent) {
-            row.iter_mut().zip(&c.features).for_each(|(d, s)| *d = *s);
-        }
-        let training = TrainingSet {
-            features,
-            chips: recent.iter().map(|c| c.chip.clone()).collect(),
-            labels: recent.iter().map(|c| c.labels).collect(),
-            sources: recent.into_iter().map(|c| c.source).collect(),
-            truth: Vec::new(),
+        let rows = self
+            .recent
+            .drain(..)
+            .map(|c| TrainingRow {
+                features: c.features,
+                chip: c.chip,
+                labels: c.labels,
+                source: c.source,
+                truth: None,
+            })
+            .collect();
+        let Ok(training) = TrainingSet::from_normalised_rows(rows, bank.n_features()) else {
+            self.stats.learn_errors += 1;
+            return;
         };
         let old: Vec<Vec<f32>> = bank
             .exemplars()

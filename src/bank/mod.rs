@@ -25,7 +25,7 @@ use thiserror::Error;
 use crate::vti::relative_error;
 use fcm::{lane_dot, memberships_from_d2, sq_dist, FcmError, FcmParams};
 use levels::{LevelTables, TreeModel};
-pub use store::BANK_FORMAT_VERSION;
+pub use store::{save_bank, BANK_FORMAT_VERSION};
 
 /// Which model gives the VTI values.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
@@ -81,7 +81,75 @@ pub struct TrainingSet {
     pub truth: Vec<Option<String>>,
 }
 
+/// One labelled chip as gathered, its features raw (not normalised).
+#[derive(Clone, Debug)]
+pub struct TrainingRow {
+    /// `(n_features,)`
+    pub features: Vec<f32>,
+    pub chip: RgbImage,
+    pub labels: ChipLabels,
+    pub source: ChipSource,
+    /// The ground-truth class, where one is known.
+    pub truth: Option<String>,
+}
+
 impl TrainingSet {
+    /// The training set of `rows` (each of `n_features` raw features), normalised by `norm`,
+    /// or, when `norm` is `None`, by a normalisation fitted on the rows with `weights`. Returns
+    /// the normalisation used with it: the bank keeps it, to describe new chips the same way.
+    /// This is how every bank's chips are prepared (`replay`, the agent's first bank).
+    pub fn from_rows(
+        rows: Vec<TrainingRow>,
+        n_features: usize,
+        norm: Option<Normalization>,
+        weights: Vec<f32>,
+    ) -> Result<(TrainingSet, Normalization), BankError> {
+        let mut set = Self::from_normalised_rows(rows, n_features)?;
+        let norm =
+            norm.unwrap_or_else(|| Normalization::fit(set.features.view()).with_weights(weights));
+        norm.apply(set.features.view_mut())
+            .map_err(|_| BankError::FeatureLength {
+                got: n_features,
+                expected: norm.mean.len(),
+            })?;
+        Ok((set, norm))
+    }
+
+    /// The training set of `rows` whose features are normalised already (the agent's refits,
+    /// from chips it described with its bank's normalisation).
+    pub fn from_normalised_rows(
+        rows: Vec<TrainingRow>,
+        n_features: usize,
+    ) -> Result<TrainingSet, BankError> {
+        let mut features = Array2::<f32>::zeros((rows.len(), n_features));
+        for (mut row, r) in features.rows_mut().into_iter().zip(&rows) {
+            if r.features.len() != n_features {
+                return Err(BankError::FeatureLength {
+                    got: r.features.len(),
+                    expected: n_features,
+                });
+            }
+            row.iter_mut().zip(&r.features).for_each(|(d, s)| *d = *s);
+        }
+        let any_truth = rows.iter().any(|r| r.truth.is_some());
+        let mut set = TrainingSet {
+            features,
+            chips: Vec::with_capacity(rows.len()),
+            labels: Vec::with_capacity(rows.len()),
+            sources: Vec::with_capacity(rows.len()),
+            truth: Vec::new(),
+        };
+        for r in rows {
+            set.chips.push(r.chip);
+            set.labels.push(r.labels);
+            set.sources.push(r.source);
+            if any_truth {
+                set.truth.push(r.truth);
+            }
+        }
+        Ok(set)
+    }
+
     /// Number of chips.
     pub fn len(&self) -> usize {
         self.features.nrows()

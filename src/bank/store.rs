@@ -73,6 +73,35 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> BankError + '_ {
     }
 }
 
+/// Saves `bank` so that a reader sees the old bank or the new one, never a mix: the new one is
+/// written beside the old (each file atomically), then the folders are swapped. A kill between
+/// the two renames leaves only the old folder, moved aside as `.NAME.old-PID`, which
+/// [`ExemplarBank::load`]'s callers recover (the agent's checkpoints do).
+pub fn save_bank(bank: &ExemplarBank, dir: &Path) -> Result<(), BankError> {
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "bank".into());
+    let parent = dir
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).map_err(io_err(parent))?;
+    let tmp = parent.join(format!(".{name}.new-{}", std::process::id()));
+    let old = parent.join(format!(".{name}.old-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    bank.save(&tmp)?;
+    if dir.exists() {
+        std::fs::rename(dir, &old).map_err(io_err(dir))?;
+    }
+    if let Err(e) = std::fs::rename(&tmp, dir) {
+        let _ = std::fs::rename(&old, dir);
+        return Err(io_err(dir)(e));
+    }
+    let _ = std::fs::remove_dir_all(&old);
+    Ok(())
+}
+
 /// Writes `bytes` to `path` atomically (temp file beside it, fsync, rename, fsync dir).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), BankError> {
     let dir = path

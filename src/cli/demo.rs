@@ -188,7 +188,7 @@ fn demo(
     }
     let built = terramem::bank::ExemplarBank::load(&fresh)
         .with_context(|| format!("loading {}", fresh.display()))?;
-    terramem::pipeline::replay::save_bank(&built, bank)
+    terramem::bank::save_bank(&built, bank)
         .with_context(|| format!("saving the bank {}", bank.display()))?;
     let _ = std::fs::remove_dir_all(&fresh);
 

@@ -48,6 +48,6 @@ pub fn bank(dir: &Path, name: &str, logs: &[&Path], clusters: usize) -> PathBuf 
         &mut |_, _| {},
     )
     .expect("replay");
-    terramem::pipeline::replay::save_bank(&built.expect("bank"), &bank).expect("save");
+    terramem::bank::save_bank(&built.expect("bank"), &bank).expect("save");
     bank
 }

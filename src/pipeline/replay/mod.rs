@@ -15,9 +15,10 @@ pub mod select;
 
 use crate::bank::levels::LevelTables;
 use crate::bank::{
-    BankMeta, BankParams, ChipLabels, ChipSource, ExemplarBank, ProvenanceEntry, TrainingSet,
+    BankMeta, BankParams, ChipLabels, ChipSource, ExemplarBank, ProvenanceEntry, TrainingRow,
+    TrainingSet,
 };
-use crate::features::{chip_image, ChipBox, FeatureConfig, FeatureExtractor, Normalization};
+use crate::features::{chip_image, ChipBox, FeatureConfig, FeatureExtractor};
 use crate::labels::{LabelParams, Labeler};
 use crate::log::{Drive, DriveOptions};
 use crate::pipeline::frames::{drive_frames, PassStats};
@@ -589,20 +590,19 @@ pub fn replay(
         weights = chosen.weights.clone();
         report.selection = Some(chosen);
     }
-    let raw = raw_matrix(&items, config.n_features());
-    let norm = match &existing {
-        Some(bank) => crate::predict::bank_features(bank).map_err(Error::from)?.1,
-        None => Normalization::fit(raw.view()).with_weights(weights),
-    };
-    let mut features = raw;
-    norm.apply(features.view_mut()).map_err(Error::from)?;
-    let training = TrainingSet {
-        features,
-        chips: items.iter().map(|s| s.chip.clone()).collect(),
-        labels: items.iter().map(|s| s.labels).collect(),
-        truth: items.iter().map(|s| s.truth.clone()).collect(),
-        sources: items.into_iter().map(|s| s.source).collect(),
-    };
+    let rows = items
+        .into_iter()
+        .map(|s| TrainingRow {
+            features: s.features,
+            chip: s.chip,
+            labels: s.labels,
+            source: s.source,
+            truth: s.truth,
+        })
+        .collect();
+    let existing_norm = existing.as_ref().map(|b| b.normalization().clone());
+    let (training, norm) =
+        TrainingSet::from_rows(rows, config.n_features(), existing_norm, weights)?;
     let bank_err = Error::Bank;
     let mut bank = match existing {
         Some(mut bank) => {
@@ -707,42 +707,6 @@ fn split(held_out: &[bool]) -> (Vec<usize>, Vec<usize>) {
         }
     }
     (fit, check)
-}
-
-/// Saves a bank so that a reader sees the old bank or the new one, never a mix: the new one
-/// is written beside the old, then the folders are swapped.
-pub fn save_bank(bank: &ExemplarBank, dir: &Path) -> Result<(), Error> {
-    let name = dir
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "bank".into());
-    let parent = dir
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).map_err(|source| Error::Io {
-        what: "creating",
-        path: parent.to_path_buf(),
-        source,
-    })?;
-    let tmp = parent.join(format!(".{name}.new-{}", std::process::id()));
-    let old = parent.join(format!(".{name}.old-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&tmp);
-    bank.save(&tmp).map_err(Error::from)?;
-    let io = |what: &'static str, source: std::io::Error| Error::Io {
-        what,
-        path: dir.to_path_buf(),
-        source,
-    };
-    if dir.exists() {
-        std::fs::rename(dir, &old).map_err(|e| io("moving aside", e))?;
-    }
-    if let Err(e) = std::fs::rename(&tmp, dir) {
-        let _ = std::fs::rename(&old, dir);
-        return Err(io("moving into place", e));
-    }
-    let _ = std::fs::remove_dir_all(&old);
-    Ok(())
 }
 
 #[cfg(test)]
