@@ -1,0 +1,162 @@
+//! Chips to build a bank from: their labels, where each was seen, and the training set prepared from them.
+
+use super::*;
+
+/// The VTI labels of one chip; `None` where nothing was measured.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ChipLabels {
+    /// Rolling-resistance coefficient C_rr (no unit).
+    pub resistance: Option<f64>,
+    /// Vertical disturbance per unit speed ρ (1/s).
+    pub roughness: Option<f64>,
+    /// Peak friction coefficient μ (no unit).
+    pub friction: Option<f64>,
+}
+
+/// Where a chip came from.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ChipSource {
+    /// The log (drive) it was cut from.
+    pub log: String,
+    /// Log time of the frame, ns.
+    pub stamp_ns: i64,
+    /// Top-left pixel of the chip in the frame as logged.
+    pub x: u32,
+    pub y: u32,
+}
+
+/// Chips to build a bank from. All four fields have one entry per chip.
+#[derive(Clone, Debug, Default)]
+pub struct TrainingSet {
+    /// `(n_chips, n_features)`, already normalised.
+    pub features: Array2<f32>,
+    /// `(n_chips,)` chip images.
+    pub chips: Vec<RgbImage>,
+    /// `(n_chips,)`
+    pub labels: Vec<ChipLabels>,
+    /// `(n_chips,)`
+    pub sources: Vec<ChipSource>,
+    /// `(n_chips,)` or empty: each chip's ground-truth class where one is known (the
+    /// simulator's terrain kind), kept per exemplar as a histogram for diagnosis.
+    pub truth: Vec<Option<String>>,
+}
+
+/// One labelled chip as gathered, its features raw (not normalised).
+#[derive(Clone, Debug)]
+pub struct TrainingRow {
+    /// `(n_features,)`
+    pub features: Vec<f32>,
+    pub chip: RgbImage,
+    pub labels: ChipLabels,
+    pub source: ChipSource,
+    /// The ground-truth class, where one is known.
+    pub truth: Option<String>,
+}
+
+impl TrainingSet {
+    /// The training set of `rows` (each of `n_features` raw features), normalised by `norm`,
+    /// or, when `norm` is `None`, by a normalisation fitted on the rows with `weights`. Returns
+    /// the normalisation used with it: the bank keeps it, to describe new chips the same way.
+    /// This is how every bank's chips are prepared (`replay`, the agent's first bank).
+    pub fn from_rows(
+        rows: Vec<TrainingRow>,
+        n_features: usize,
+        norm: Option<Normalization>,
+        weights: Vec<f32>,
+    ) -> Result<(TrainingSet, Normalization), BankError> {
+        let mut set = Self::from_normalised_rows(rows, n_features)?;
+        let norm =
+            norm.unwrap_or_else(|| Normalization::fit(set.features.view()).with_weights(weights));
+        norm.apply(set.features.view_mut())
+            .map_err(|_| BankError::FeatureLength {
+                got: n_features,
+                expected: norm.mean.len(),
+            })?;
+        Ok((set, norm))
+    }
+
+    /// The training set of `rows` whose features are normalised already (the agent's refits,
+    /// from chips it described with its bank's normalisation).
+    pub fn from_normalised_rows(
+        rows: Vec<TrainingRow>,
+        n_features: usize,
+    ) -> Result<TrainingSet, BankError> {
+        let mut features = Array2::<f32>::zeros((rows.len(), n_features));
+        for (mut row, r) in features.rows_mut().into_iter().zip(&rows) {
+            if r.features.len() != n_features {
+                return Err(BankError::FeatureLength {
+                    got: r.features.len(),
+                    expected: n_features,
+                });
+            }
+            row.iter_mut().zip(&r.features).for_each(|(d, s)| *d = *s);
+        }
+        let any_truth = rows.iter().any(|r| r.truth.is_some());
+        let mut set = TrainingSet {
+            features,
+            chips: Vec::with_capacity(rows.len()),
+            labels: Vec::with_capacity(rows.len()),
+            sources: Vec::with_capacity(rows.len()),
+            truth: Vec::new(),
+        };
+        for r in rows {
+            set.chips.push(r.chip);
+            set.labels.push(r.labels);
+            set.sources.push(r.source);
+            if any_truth {
+                set.truth.push(r.truth);
+            }
+        }
+        Ok(set)
+    }
+
+    /// Number of chips.
+    pub fn len(&self) -> usize {
+        self.features.nrows()
+    }
+
+    /// Whether there are no chips.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The chips at `idx`, in that order.
+    pub fn subset(&self, idx: &[usize]) -> TrainingSet {
+        TrainingSet {
+            features: self.features.select(ndarray::Axis(0), idx),
+            chips: idx.iter().map(|&i| self.chips[i].clone()).collect(),
+            labels: idx.iter().map(|&i| self.labels[i]).collect(),
+            sources: idx.iter().map(|&i| self.sources[i].clone()).collect(),
+            truth: if self.truth.is_empty() {
+                Vec::new()
+            } else {
+                idx.iter().map(|&i| self.truth[i].clone()).collect()
+            },
+        }
+    }
+
+    pub(super) fn validate(&self) -> Result<(), BankError> {
+        let n = self.features.nrows();
+        if !self.truth.is_empty() && self.truth.len() != n {
+            return Err(BankError::TrainingSetShape {
+                what: "truth classes",
+                got: self.truth.len(),
+                expected: n,
+            });
+        }
+        for (what, got) in [
+            ("chips", self.chips.len()),
+            ("labels", self.labels.len()),
+            ("sources", self.sources.len()),
+        ] {
+            if got != n {
+                return Err(BankError::TrainingSetShape {
+                    what,
+                    got,
+                    expected: n,
+                });
+            }
+        }
+        Ok(())
+    }
+}
