@@ -8,6 +8,8 @@
 //! caller pushes events as they come and collects resolved chips; at the end of input,
 //! [`Labeler::finish`] resolves whatever still waits.
 
+mod camera;
+mod check;
 use crate::geometry::tf::TfTree;
 use crate::geometry::{
     base_from_camera_fallback, chip_footprint, contact_patches, CameraModel, Contact, Footprint,
@@ -18,6 +20,8 @@ use crate::log::msg::CameraInfo;
 use crate::log::LogEvent;
 use crate::robot::Robot;
 use crate::vti::{Side, VtiConfig, VtiParams, VtiParamsError, VtiProcessor, VtiSample};
+pub use camera::*;
+pub use check::*;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -281,18 +285,6 @@ fn odom_isometry(position: [f64; 3], orientation: [f64; 4]) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::new(position[0], position[1], position[2]), q)
 }
 
-/// Where the camera's mounting (base_from_camera) came from.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum CameraSource {
-    /// Not known yet (no camera_info, or no chain and no `[camera]`).
-    None,
-    /// The log's tf tree: the chain of frames from the base frame to the camera's.
-    Tf(Vec<String>),
-    /// The robot file's `[camera]` section (no tf chain to the camera's frame).
-    RobotFile,
-}
-
 impl<T> Labeler<T> {
     pub fn new(robot: &Robot, params: LabelParams) -> Result<Self, LabelError> {
         if params.max_range_m.is_nan() || params.max_range_m <= 0.0 {
@@ -346,10 +338,6 @@ impl<T> Labeler<T> {
     pub fn params(&self) -> &LabelParams {
         &self.params
     }
-    /// The camera model, once CameraInfo has been seen.
-    pub fn camera(&self) -> Option<&CameraModel> {
-        self.camera.as_ref()
-    }
     /// Chips waiting for their ground to be crossed.
     pub fn pending(&self) -> usize {
         self.pending.len()
@@ -362,176 +350,6 @@ impl<T> Labeler<T> {
     /// The odometry pose at a time, if known.
     pub fn pose_at(&self, t_ns: i64) -> Option<Pose2> {
         self.trajectory.pose_at(t_ns)
-    }
-
-    /// Why no chip got a label, when the vehicle drove for [`MIN_DRIVEN_S`] and none did: the
-    /// likely cause and what to do. `None` when chips were labelled or the vehicle did not
-    /// drive that long.
-    pub fn diagnosis(&self) -> Option<String> {
-        let st = &self.stats;
-        let driven = st.moving_s.max(st.wheels_turning_s);
-        if st.chips_labelled > 0 || driven < MIN_DRIVEN_S {
-            return None;
-        }
-        let base = &self.robot.vehicle.base_frame;
-        let why = if self.intrinsics.is_none() {
-            format!(
-                "no camera_info was read on {}: the chips' ground cannot be found without the intrinsics; set [topics] camera_info in the robot file",
-                self.robot.topics.camera_info
-            )
-        } else if self.camera.is_none() || (st.frames > 0 && st.frames_without_camera == st.frames)
-        {
-            match self.camera_frame() {
-                Some(f) if self.robot.camera.is_none() => format!(
-                    "the camera chain: the tf tree has no chain from `{base}` to the camera's frame `{f}`, and the robot file has no [camera]; record the camera's transforms in /tf_static, set [vehicle] base_frame, or add [camera] (height_m, pitch_deg, forward_m) to the robot file"
-                ),
-                Some(f) => format!(
-                    "the camera chain: no usable camera model for frame `{f}` (its images are {} and camera_info's size differs, or the mounting puts the camera at or below the ground)",
-                    self.frame_size.map_or("of no known size".into(), |(w, h)| format!("{w}×{h}"))
-                ),
-                None => "the camera chain: neither the images nor camera_info name a frame, and the robot file has no [camera]".into(),
-            }
-        } else if st.chips_seen == 0 || st.chips_out_of_range == st.chips_seen {
-            format!(
-                "no chip in range: every chip's ground lies beyond {:.0} m or above the horizon (is the camera pitched up, or the tf chain's rotation wrong? `terramem inspect` shows the rows in range)",
-                self.params.max_range_m
-            )
-        } else if st.moving_s < 1.0 {
-            format!(
-                "no motion: the wheels turned for {:.0} s but the odometry ({}) never reported a speed of {} m/s or more, so no measurement counts (contract section 3: the odometry is the true ground speed)",
-                st.wheels_turning_s, self.robot.topics.odom, self.robot.vehicle.min_speed_mps
-            )
-        } else if self.vti.stats().no_effort > 0 && self.vti.stats().samples_emitted == 0 {
-            "no effort: the JointState messages carry no wheel effort, so resistance and friction cannot be measured, and no roughness was measured either".into()
-        } else {
-            "no wheel crossed the ground the camera saw: check that the camera looks forward (the tf chain) and that the wheel joints in the robot file are the driven wheels".into()
-        };
-        Some(format!(
-            "the vehicle drove for {driven:.0} s and no chip was labelled; likely cause: {why}"
-        ))
-    }
-
-    /// What the drive could not measure although chips were labelled: today, resistance and
-    /// friction when the wheel driver records no effort. Empty when everything was measured.
-    pub fn notes(&self) -> Vec<String> {
-        let vti = self.vti.stats();
-        let mut notes = Vec::new();
-        if vti.no_effort > 0 {
-            notes.push(format!(
-                "{} JointState messages carried no wheel effort: resistance and friction were not measured from them (contract section 3 needs effort in N·m); record effort in the wheel driver's JointState, or expect only roughness labels",
-                vti.no_effort
-            ));
-        }
-        notes
-    }
-
-    /// Where the camera's mounting came from (for `inspect`).
-    pub fn camera_source(&self) -> &CameraSource {
-        &self.camera_source
-    }
-
-    /// The log's tf tree so far.
-    pub fn tf(&self) -> &TfTree {
-        &self.tf
-    }
-
-    /// The camera's frame (the images' `frame_id`, else camera_info's), once known.
-    pub fn camera_frame(&self) -> Option<&str> {
-        self.image_frame.as_deref().or(self
-            .intrinsics
-            .as_ref()
-            .map(|i| i.header.frame_id.as_str())
-            .filter(|f| !f.is_empty()))
-    }
-
-    /// Declares the frame of the images that follow (their header's `frame_id`).
-    pub fn set_image_frame(&mut self, frame: &str) {
-        if frame.is_empty() || self.image_frame.as_deref() == Some(frame) {
-            return;
-        }
-        self.image_frame = Some(frame.trim_start_matches('/').to_string());
-        self.rebuild_camera();
-    }
-
-    /// The camera's mounting: the tf chain from the base frame to the camera's frame, else
-    /// the robot file's `[camera]`.
-    fn mounting(&mut self) -> Option<Isometry3<f64>> {
-        let base = self.robot.vehicle.base_frame.clone();
-        if let Some(frame) = self.camera_frame().map(str::to_string) {
-            if let Some(b) = self.tf.lookup(&base, &frame) {
-                let chain = self.tf.chain(&base, &frame).unwrap_or_default();
-                self.camera_source = CameraSource::Tf(chain);
-                return Some(b);
-            }
-        }
-        match &self.robot.camera {
-            Some(c) => {
-                self.camera_source = CameraSource::RobotFile;
-                Some(base_from_camera_fallback(
-                    c.height_m,
-                    c.pitch_deg,
-                    c.forward_m,
-                ))
-            }
-            None => {
-                self.camera_source = CameraSource::None;
-                None
-            }
-        }
-    }
-
-    fn rebuild_camera(&mut self) {
-        let Some(info) = self.intrinsics.clone() else {
-            return;
-        };
-        let Some(b) = self.mounting() else {
-            self.camera = None;
-            return;
-        };
-        if self.base_from_camera == Some(b) && self.camera.is_some() {
-            return;
-        }
-        self.base_from_camera = Some(b);
-        match CameraModel::from_camera_info(&info, b) {
-            Ok(cam) => self.camera = Some(cam),
-            Err(e) => tracing::warn!("camera model not usable: {e}"),
-        }
-    }
-
-    fn camera_info(&mut self, info: &CameraInfo) {
-        let changed = self.intrinsics.as_ref().is_none_or(|old| {
-            (
-                old.width,
-                old.height,
-                old.k,
-                &old.d,
-                &old.distortion_model,
-                &old.header.frame_id,
-            ) != (
-                info.width,
-                info.height,
-                info.k,
-                &info.d,
-                &info.distortion_model,
-                &info.header.frame_id,
-            )
-        });
-        if changed {
-            self.intrinsics = Some(info.clone());
-            self.camera = None;
-            self.rebuild_camera();
-        }
-    }
-
-    /// `base_from_frame` for a sensor's frame, through the tf tree; `None` when the frame is
-    /// the base frame, empty, or not in the tree (the readings are then taken as they are).
-    fn base_from(&self, frame: &str) -> Option<Isometry3<f64>> {
-        let base = &self.robot.vehicle.base_frame;
-        let frame = frame.trim_start_matches('/');
-        if frame.is_empty() || frame == base {
-            return None;
-        }
-        self.tf.lookup(base, frame)
     }
 
     /// Feeds one non-image event (images go through [`Labeler::add_frame`]).
@@ -900,129 +718,6 @@ impl<T> Labeler<T> {
         };
         label.any().then_some(label)
     }
-}
-
-/// Where a frame's chips see the ground, from the camera model the drive ended with: what
-/// `inspect` shows to check the geometry before a bank is built on it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct GeometryCheck {
-    pub width: u32,
-    pub height: u32,
-    /// Height (m) of the camera's centre above the base frame's ground plane.
-    pub camera_height_m: f64,
-    /// The image row of the horizon (`None` for a camera looking straight down or up).
-    pub horizon_row: Option<f64>,
-    /// The labelling range (m).
-    pub max_range_m: f64,
-    /// The rows `[first, last)` that see ground within the range: the chips' region.
-    pub roi_rows: Option<(u32, u32)>,
-    /// Range (m) of the ground at the centre of the lowest chip row (the nearest ground).
-    pub lowest_chip_row_m: Option<f64>,
-    /// Range (m) of the ground at the centre of the highest chip row (the farthest).
-    pub highest_chip_row_m: Option<f64>,
-    /// Chips a frame has over the whole image, and those whose footprint lies within range.
-    pub chips_per_frame: usize,
-    pub chips_in_range_per_frame: usize,
-}
-
-impl GeometryCheck {
-    /// The check for `camera` with the chips of `params`.
-    pub fn of(camera: &CameraModel, params: &LabelParams) -> Self {
-        let (w, h) = (camera.width(), camera.height());
-        let roi_model = RoiModel {
-            camera: Some(camera.clone()),
-            max_range_m: params.max_range_m,
-        };
-        let roi_rows = camera.ground_roi_rows(params.max_range_m);
-        let chips = crate::geometry::chip_grid(roi_model.roi(w, h), params.chip_size);
-        let in_range = chips
-            .iter()
-            .filter(|c| {
-                chip_footprint(
-                    camera,
-                    &Pose2::identity(),
-                    c.x,
-                    c.y,
-                    c.w,
-                    c.h,
-                    params.max_range_m,
-                )
-                .is_some()
-            })
-            .count();
-        let row_range = |y: Option<u32>| {
-            y.and_then(|y| {
-                camera.row_min_range_m(f64::from(y) + f64::from(params.chip_size) / 2.0 - 0.5)
-            })
-        };
-        Self {
-            width: w,
-            height: h,
-            camera_height_m: camera.centre_in_base().z,
-            horizon_row: camera.horizon_row(),
-            max_range_m: params.max_range_m,
-            roi_rows,
-            lowest_chip_row_m: row_range(chips.iter().map(|c| c.y).max()),
-            highest_chip_row_m: row_range(chips.iter().map(|c| c.y).min()),
-            chips_per_frame: crate::geometry::chip_grid(Roi::full(w, h), params.chip_size).len(),
-            chips_in_range_per_frame: in_range,
-        }
-    }
-}
-
-/// What [`label_drive`] did.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct LabelSummary {
-    pub stats: LabelStats,
-    /// Where the camera's mounting came from.
-    pub camera: CameraSource,
-    /// Why no chip got a label although the vehicle drove ([`Labeler::diagnosis`]).
-    pub no_labels: Option<String>,
-    /// What could not be measured ([`Labeler::notes`]).
-    pub notes: Vec<String>,
-    /// Where the chips see the ground (`None` when no camera model was found).
-    pub geometry: Option<GeometryCheck>,
-}
-
-/// Labels a whole drive in one pass, without decoding images (chips need only the frame
-/// size, which the camera model knows). `sink` gets every resolved chip, labelled or not.
-pub fn label_drive(
-    drive: &mut crate::log::Drive,
-    params: LabelParams,
-    stop: &std::sync::atomic::AtomicBool,
-    mut sink: impl FnMut(Resolved<()>),
-) -> Result<LabelSummary, crate::Error> {
-    let mut labeler: Labeler<()> = Labeler::new(drive.robot(), params)?;
-    let mut frame = 0u64;
-    while let Some(event) = drive.next_event()? {
-        if stop.load(std::sync::atomic::Ordering::Relaxed) {
-            break;
-        }
-        match &event {
-            LogEvent::Image(img) => {
-                labeler.set_image_frame(&img.frame_id);
-                let Some((w, h)) = labeler.camera().map(|c| (c.width(), c.height())) else {
-                    labeler.add_frame(frame, img.t_ns, std::iter::empty());
-                    frame += 1;
-                    continue;
-                };
-                let chips = crate::geometry::chip_grid(labeler.roi(w, h), params.chip_size);
-                labeler.add_frame(frame, img.t_ns, chips.into_iter().map(|c| (c, ())));
-                frame += 1;
-                labeler.pop_resolved().into_iter().for_each(&mut sink);
-            }
-            other => labeler.push(other),
-        }
-    }
-    drive.check_roles()?;
-    labeler.finish().into_iter().for_each(&mut sink);
-    Ok(LabelSummary {
-        stats: labeler.stats(),
-        camera: labeler.camera_source().clone(),
-        no_labels: labeler.diagnosis(),
-        notes: labeler.notes(),
-        geometry: labeler.camera().map(|c| GeometryCheck::of(c, &params)),
-    })
 }
 
 #[cfg(test)]
