@@ -1,4 +1,5 @@
-//! Clustering a pool of chips into exemplars: weighted tag statistics, the FCM fit, snapping the centres to real chips, each exemplar's unknown radius.
+//! Clustering a pool of chips into exemplars: weighted tag statistics, the FCM fit, snapping
+//! the centres to real chips, each exemplar's unknown radius.
 
 use super::*;
 

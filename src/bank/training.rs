@@ -1,4 +1,5 @@
-//! Chips to build a bank from: their labels, where each was seen, and the training set prepared from them.
+//! Chips to build a bank from: their labels, where each was seen, and the training set prepared
+//! from them.
 
 use super::*;
 

@@ -1,4 +1,5 @@
-//! Where the camera sits: its mounting from the tf chain (or the robot file's `[camera]`), the model rebuilt from camera_info, and what `inspect` reports of them.
+//! Where the camera sits: its mounting from the tf chain (or the robot file's `[camera]`), the
+//! model rebuilt from camera_info, and what `inspect` reports of them.
 
 use super::*;
 

@@ -1,4 +1,5 @@
-//! What to tell the user about a drive's labelling: the no-label diagnosis, notes on what cannot be measured, the geometry check, and labelling a whole drive (`terramem labels`).
+//! What to tell the user about a drive's labelling: the no-label diagnosis, notes on what
+//! cannot be measured, the geometry check, and labelling a whole drive (`terramem labels`).
 
 use super::*;
 
