@@ -5,6 +5,7 @@
 //! What the log cannot tell is written as `nan` with a `FILL IN` comment, so the file refuses
 //! to load, naming the field, until the user fills it in.
 
+mod urdf;
 use crate::geometry::tf::TfTree;
 use crate::log::msg::{CameraInfo, CompressedImage, Image, Imu, JointState, Odometry, StringMsg};
 use crate::log::msg::{MsgType, TfMessage};
@@ -14,6 +15,7 @@ use crate::robot::{Robot, RobotSource, Topics};
 use crate::vti::Side;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use std::collections::BTreeMap;
+use urdf::*;
 
 /// Log time read after the first message (s): enough for every topic of a drive to show,
 /// latched ones (`/tf_static`, `/robot_description`) come first.
@@ -220,115 +222,6 @@ fn camera_namespace(topic: &str) -> &str {
     t.rsplit_once('/').map_or("", |(ns, _)| ns)
 }
 
-/// Pose of every URDF link in the root link's frame, the masses, and each joint's child.
-#[derive(Debug, Default)]
-struct Urdf {
-    /// link → pose in the root link.
-    link_pose: BTreeMap<String, Isometry3<f64>>,
-    /// joint → child link.
-    joint_child: BTreeMap<String, String>,
-    /// link → wheel radius from its collision (else visual) cylinder or sphere.
-    link_radius: BTreeMap<String, f64>,
-    mass_kg: f64,
-    links_with_mass: usize,
-}
-
-fn xyz(s: Option<&str>) -> Option<[f64; 3]> {
-    let v: Vec<f64> = s?
-        .split_whitespace()
-        .map(str::parse)
-        .collect::<Result<_, _>>()
-        .ok()?;
-    (v.len() == 3 && v.iter().all(|x| x.is_finite())).then(|| [v[0], v[1], v[2]])
-}
-
-/// Parses the parts of a URDF the robot file needs; `Err` says why it cannot.
-fn parse_urdf(text: &str) -> Result<Urdf, String> {
-    let doc = roxmltree::Document::parse(text).map_err(|e| format!("not valid XML: {e}"))?;
-    let root = doc.root_element();
-    if root.tag_name().name() != "robot" {
-        return Err(format!(
-            "the root element is <{}>, not <robot>",
-            root.tag_name().name()
-        ));
-    }
-    let mut u = Urdf::default();
-    let mut parent_of: BTreeMap<String, (String, Isometry3<f64>)> = BTreeMap::new();
-    let mut links = Vec::new();
-    for node in root.children().filter(|n| n.is_element()) {
-        match node.tag_name().name() {
-            "link" => {
-                let Some(name) = node.attribute("name") else {
-                    continue;
-                };
-                links.push(name.to_string());
-                let mass = node
-                    .descendants()
-                    .find(|n| n.has_tag_name("mass"))
-                    .and_then(|n| n.attribute("value"))
-                    .and_then(|v| v.trim().parse::<f64>().ok())
-                    .filter(|m| m.is_finite() && *m > 0.0);
-                if let Some(m) = mass {
-                    u.mass_kg += m;
-                    u.links_with_mass += 1;
-                }
-                let radius = ["collision", "visual"].iter().find_map(|kind| {
-                    node.children()
-                        .filter(|n| n.has_tag_name(*kind))
-                        .flat_map(|n| n.descendants())
-                        .find(|n| n.has_tag_name("cylinder") || n.has_tag_name("sphere"))
-                        .and_then(|n| n.attribute("radius"))
-                        .and_then(|r| r.trim().parse::<f64>().ok())
-                        .filter(|r| r.is_finite() && *r > 0.0)
-                });
-                if let Some(r) = radius {
-                    u.link_radius.insert(name.to_string(), r);
-                }
-            }
-            "joint" => {
-                let (Some(name), Some(parent), Some(child)) = (
-                    node.attribute("name"),
-                    node.children()
-                        .find(|n| n.has_tag_name("parent"))
-                        .and_then(|n| n.attribute("link")),
-                    node.children()
-                        .find(|n| n.has_tag_name("child"))
-                        .and_then(|n| n.attribute("link")),
-                ) else {
-                    continue;
-                };
-                let origin = node.children().find(|n| n.has_tag_name("origin"));
-                let t = origin
-                    .and_then(|o| xyz(o.attribute("xyz")))
-                    .unwrap_or([0.0; 3]);
-                let r = origin
-                    .and_then(|o| xyz(o.attribute("rpy")))
-                    .unwrap_or([0.0; 3]);
-                let iso = Isometry3::from_parts(
-                    Translation3::new(t[0], t[1], t[2]),
-                    UnitQuaternion::from_euler_angles(r[0], r[1], r[2]),
-                );
-                parent_of.insert(child.to_string(), (parent.to_string(), iso));
-                u.joint_child.insert(name.to_string(), child.to_string());
-            }
-            _ => {}
-        }
-    }
-    for link in &links {
-        let mut pose = Isometry3::identity();
-        let mut at = link.clone();
-        for _ in 0..=links.len() {
-            let Some((parent, iso)) = parent_of.get(&at) else {
-                break;
-            };
-            pose = iso * pose;
-            at = parent.clone();
-        }
-        u.link_pose.insert(link.clone(), pose);
-    }
-    Ok(u)
-}
-
 /// A wheel: its joint, side, and (where known) its centre in the base frame and its radius.
 struct Wheel {
     joint: String,
@@ -345,12 +238,16 @@ fn side_name(s: Option<Side>) -> &'static str {
     }
 }
 
-fn draft_from(scan: &Scan, path: &str) -> Draft {
-    let mut found = Vec::new();
-    let mut fill_in = Vec::new();
-    let defaults = Topics::default();
+/// The camera topics a draft names: the colour image (compressed or raw), camera_info, and
+/// the frame the images are in.
+struct CameraTopics {
+    image: Option<(String, TopicSeen)>,
+    image_raw: Option<(String, TopicSeen)>,
+    info: Option<String>,
+    frame: Option<String>,
+}
 
-    // ---- camera topics
+fn find_camera(scan: &Scan, found: &mut Vec<String>) -> CameraTopics {
     let compressed: Vec<_> = topics_of(scan, MsgType::CompressedImage)
         .into_iter()
         .filter(|(n, t)| !is_depth(n, t.format.as_deref()))
@@ -402,7 +299,20 @@ fn draft_from(scan: &Scan, path: &str) -> Draft {
         .filter(|f| !f.is_empty())
         .or_else(|| info.and_then(|(_, t)| t.frame_id.clone()));
 
-    // ---- tf: base frame and the camera chain
+    CameraTopics {
+        image,
+        image_raw,
+        info: info.map(|(n, _)| (*n).clone()),
+        frame: camera_frame,
+    }
+}
+
+/// The base frame (base_footprint, else base_link) and the tf chain from it to the camera.
+fn find_chain(
+    scan: &Scan,
+    camera_frame: &Option<String>,
+    found: &mut Vec<String>,
+) -> (String, Option<Vec<String>>) {
     let base_frame = ["base_footprint", "base_link"]
         .into_iter()
         .find(|f| scan.tf.has_frame(f))
@@ -419,7 +329,12 @@ fn draft_from(scan: &Scan, path: &str) -> Draft {
         (None, None) => {}
     }
 
-    // ---- IMU, odometry
+    (base_frame, chain)
+}
+
+/// The IMU and odometry topics.
+fn find_imu_odom(scan: &Scan, found: &mut Vec<String>) -> (Option<String>, Option<String>) {
+    let defaults = Topics::default();
     let imus = topics_of(scan, MsgType::Imu);
     let imu = imus
         .iter()
@@ -458,7 +373,21 @@ fn draft_from(scan: &Scan, path: &str) -> Draft {
         ));
     }
 
-    // ---- wheels
+    (
+        imu.map(|(n, _)| (*n).clone()),
+        odom.map(|(n, _)| (*n).clone()),
+    )
+}
+
+/// The wheel joints, each with its side, centre and radius (from the URDF or the tf tree),
+/// ordered as the robot file wants them, and the JointState topics they came on.
+fn find_wheels(
+    scan: &Scan,
+    base_frame: &str,
+    found: &mut Vec<String>,
+    fill_in: &mut Vec<String>,
+) -> (Option<Urdf>, Vec<Wheel>, Vec<String>) {
+    let defaults = Topics::default();
     let urdf = scan.urdf.as_deref().map(parse_urdf);
     match &urdf {
         Some(Ok(u)) => found.push(format!(
@@ -486,43 +415,10 @@ fn draft_from(scan: &Scan, path: &str) -> Draft {
     };
     let base_in_urdf = urdf
         .as_ref()
-        .and_then(|u| u.link_pose.get(&base_frame).copied());
+        .and_then(|u| u.link_pose.get(base_frame).copied());
     let mut wheels: Vec<Wheel> = wheel_joints
         .iter()
-        .map(|(name, _)| {
-            let urdf_link = urdf.as_ref().and_then(|u| u.joint_child.get(name));
-            let from_urdf = urdf.as_ref().zip(urdf_link).and_then(|(u, link)| {
-                let pose = u.link_pose.get(link)?;
-                let base = base_in_urdf?;
-                Some(base.inverse() * pose * Point3::origin())
-            });
-            // robot_state_publisher's wheel links, by the joint's name without `_joint`
-            let stem = name.strip_suffix("_joint").unwrap_or(name);
-            let from_tf = [stem.to_string(), format!("{stem}_link")]
-                .iter()
-                .chain(urdf_link)
-                .find_map(|link| scan.tf.lookup(&base_frame, link))
-                .map(|iso| iso * Point3::origin());
-            let centre = from_urdf.or(from_tf);
-            let side = Side::from_joint_name(name).or_else(|| {
-                centre.filter(|c| c.y.abs() > 0.01).map(|c| {
-                    if c.y > 0.0 {
-                        Side::Left
-                    } else {
-                        Side::Right
-                    }
-                })
-            });
-            Wheel {
-                joint: name.clone(),
-                side,
-                centre,
-                radius: urdf
-                    .as_ref()
-                    .zip(urdf_link)
-                    .and_then(|(u, l)| u.link_radius.get(l).copied()),
-            }
-        })
+        .map(|(name, _)| wheel_of(scan, base_frame, urdf.as_ref(), base_in_urdf, name))
         .collect();
     // Where names do not give the side, the robot file's rule is left, right, left, right
     // in the order listed: order by position (front first, left before right).
@@ -580,7 +476,55 @@ fn draft_from(scan: &Scan, path: &str) -> Draft {
         }
     }
 
-    // ---- vehicle values
+    (urdf, wheels, joint_topics)
+}
+
+/// A wheel joint's side (from its name, else its position), centre in the base frame and
+/// radius, from the URDF where it has the joint's link, else from the tf tree.
+fn wheel_of(
+    scan: &Scan,
+    base_frame: &str,
+    urdf: Option<&Urdf>,
+    base_in_urdf: Option<Isometry3<f64>>,
+    name: &str,
+) -> Wheel {
+    let urdf_link = urdf.and_then(|u| u.joint_child.get(name));
+    let from_urdf = urdf.zip(urdf_link).and_then(|(u, link)| {
+        let pose = u.link_pose.get(link)?;
+        let base = base_in_urdf?;
+        Some(base.inverse() * pose * Point3::origin())
+    });
+    // robot_state_publisher's wheel links, by the joint's name without `_joint`
+    let stem = name.strip_suffix("_joint").unwrap_or(name);
+    let from_tf = [stem.to_string(), format!("{stem}_link")]
+        .iter()
+        .chain(urdf_link)
+        .find_map(|link| scan.tf.lookup(base_frame, link))
+        .map(|iso| iso * Point3::origin());
+    let centre = from_urdf.or(from_tf);
+    let side =
+        Side::from_joint_name(name).or_else(|| {
+            centre.filter(|c| c.y.abs() > 0.01).map(|c| {
+                if c.y > 0.0 {
+                    Side::Left
+                } else {
+                    Side::Right
+                }
+            })
+        });
+    Wheel {
+        joint: name.to_string(),
+        side,
+        centre,
+        radius: urdf
+            .as_ref()
+            .zip(urdf_link)
+            .and_then(|(u, l)| u.link_radius.get(l).copied()),
+    }
+}
+
+/// Mass, wheel radius, track and wheelbase, each known (and from where) or left to fill in.
+fn vehicle_values(urdf: &Option<Urdf>, wheels: &[Wheel], base_frame: &str) -> [Value; 4] {
     let mass = match &urdf {
         Some(u) if u.links_with_mass > 0 => Value::known(
             u.mass_kg,
@@ -642,6 +586,86 @@ fn draft_from(scan: &Scan, path: &str) -> Draft {
         Value::unknown("the distance between the front and rear axles (m)")
     };
 
+    [mass, radius, track, wheelbase]
+}
+
+/// A topic found in the log, with what was seen on it.
+type FoundTopic = Option<(String, TopicSeen)>;
+
+/// The robot file's `[topics]`: each role's topic found in the log, else the default.
+fn render_topics(
+    t: &mut String,
+    scan: &Scan,
+    (image, image_raw, info): (&FoundTopic, &FoundTopic, Option<&String>),
+    (imu, odom): (Option<&String>, Option<&String>),
+    joint_topics: &[String],
+) {
+    let defaults = Topics::default();
+    t.push_str("\n[topics]\n");
+    let topic = |t: &mut String, key: &str, v: Option<&String>, default: &str| {
+        let value = v.map_or(default, String::as_str);
+        let note = if v.is_none() {
+            "  # not in the log: the default"
+        } else {
+            ""
+        };
+        t.push_str(&format!("{key} = {}{note}\n", toml_str(value)));
+    };
+    let image_topic = image.as_ref().map(|(n, _)| n.clone()).or_else(|| {
+        // only a raw camera: keep the compressed default beside it, as the robot file wants both
+        image_raw
+            .as_ref()
+            .map(|(n, _)| format!("{}/compressed", n.trim_end_matches('/')))
+    });
+    topic(t, "image", image_topic.as_ref(), &defaults.image);
+    let raw_topic = image_raw.as_ref().map(|(n, _)| n.clone()).or_else(|| {
+        image
+            .as_ref()
+            .map(|(n, _)| n.strip_suffix("/compressed").unwrap_or(n).to_string())
+    });
+    topic(t, "image_raw", raw_topic.as_ref(), &defaults.image_raw);
+    topic(t, "camera_info", info, &defaults.camera_info);
+    let tfs = topics_of(scan, MsgType::TfMessage);
+    let tf_static = tfs
+        .iter()
+        .find(|(n, _)| n.contains("static"))
+        .map(|(n, _)| *n);
+    let tf_dynamic = tfs
+        .iter()
+        .find(|(n, _)| !n.contains("static"))
+        .map(|(n, _)| *n);
+    topic(t, "tf_static", tf_static, &defaults.tf_static);
+    topic(t, "tf", tf_dynamic, &defaults.tf);
+    topic(t, "imu", imu, &defaults.imu);
+    t.push_str(&format!(
+        "joint_states = {}\n",
+        match joint_topics {
+            [one] => toml_str(one),
+            many => format!(
+                "[{}]",
+                many.iter()
+                    .map(|s| toml_str(s))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        }
+    ));
+    topic(t, "odom", odom, &defaults.odom);
+}
+
+fn draft_from(scan: &Scan, path: &str) -> Draft {
+    let mut found = Vec::new();
+    let mut fill_in = Vec::new();
+    let CameraTopics {
+        image,
+        image_raw,
+        info,
+        frame: camera_frame,
+    } = find_camera(scan, &mut found);
+    let (base_frame, chain) = find_chain(scan, &camera_frame, &mut found);
+    let (imu, odom) = find_imu_odom(scan, &mut found);
+    let (urdf, wheels, joint_topics) = find_wheels(scan, &base_frame, &mut found, &mut fill_in);
+    let [mass, radius, track, wheelbase] = vehicle_values(&urdf, &wheels, &base_frame);
     // ---- the file
     let mut t = String::new();
     t.push_str(&format!(
@@ -701,61 +725,13 @@ fn draft_from(scan: &Scan, path: &str) -> Draft {
             fill_in.push("camera.height_m, camera.pitch_deg, camera.forward_m: the camera's mounting (or record its transforms in /tf_static)".into());
         }
     }
-    t.push_str("\n[topics]\n");
-    let topic = |t: &mut String, key: &str, v: Option<&String>, default: &str| {
-        let value = v.map_or(default, String::as_str);
-        let note = if v.is_none() {
-            "  # not in the log: the default"
-        } else {
-            ""
-        };
-        t.push_str(&format!("{key} = {}{note}\n", toml_str(value)));
-    };
-    let image_topic = image.as_ref().map(|(n, _)| n.clone()).or_else(|| {
-        // only a raw camera: keep the compressed default beside it, as the robot file wants both
-        image_raw
-            .as_ref()
-            .map(|(n, _)| format!("{}/compressed", n.trim_end_matches('/')))
-    });
-    topic(&mut t, "image", image_topic.as_ref(), &defaults.image);
-    let raw_topic = image_raw.as_ref().map(|(n, _)| n.clone()).or_else(|| {
-        image
-            .as_ref()
-            .map(|(n, _)| n.strip_suffix("/compressed").unwrap_or(n).to_string())
-    });
-    topic(&mut t, "image_raw", raw_topic.as_ref(), &defaults.image_raw);
-    topic(
+    render_topics(
         &mut t,
-        "camera_info",
-        info.map(|(n, _)| *n),
-        &defaults.camera_info,
+        scan,
+        (&image, &image_raw, info.as_ref()),
+        (imu.as_ref(), odom.as_ref()),
+        &joint_topics,
     );
-    let tfs = topics_of(scan, MsgType::TfMessage);
-    let tf_static = tfs
-        .iter()
-        .find(|(n, _)| n.contains("static"))
-        .map(|(n, _)| *n);
-    let tf_dynamic = tfs
-        .iter()
-        .find(|(n, _)| !n.contains("static"))
-        .map(|(n, _)| *n);
-    topic(&mut t, "tf_static", tf_static, &defaults.tf_static);
-    topic(&mut t, "tf", tf_dynamic, &defaults.tf);
-    topic(&mut t, "imu", imu.map(|(n, _)| *n), &defaults.imu);
-    t.push_str(&format!(
-        "joint_states = {}\n",
-        match joint_topics.as_slice() {
-            [one] => toml_str(one),
-            many => format!(
-                "[{}]",
-                many.iter()
-                    .map(|s| toml_str(s))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ),
-        }
-    ));
-    topic(&mut t, "odom", odom.map(|(n, _)| *n), &defaults.odom);
     Draft {
         text: t,
         found,
