@@ -1,4 +1,5 @@
-//! The parts of a URDF (`/robot_description`) a robot file needs: each link's pose in the root link, the masses, each joint's child link and the wheels' cylinder radii.
+//! The parts of a URDF (`/robot_description`) a robot file needs: each link's pose in the root
+//! link, the masses, each joint's child link and the wheels' cylinder radii.
 
 use super::*;
 
