@@ -5,11 +5,14 @@
 //! This is the exemplar method of Karlson & Witus, "Terrain Understanding for Robot
 //! Navigation". The modules follow the data:
 //!
-//! `log` (MCAP in) → `vti` (proprioceptive labels) → `geometry` (flat earth, footprints) →
-//! `features` (chip appearance) → `bank` (fuzzy c-means, exemplars) → `eval` (scores), with
-//! `sim` making drives whose truth is known.
+//! `log` (drives in) → `vti` (proprioceptive labels) → `geometry` (tf, camera, flat earth,
+//! footprints) → `labels` (VTI tied to chips) → `features` (chip appearance) → `bank` (fuzzy
+//! c-means, exemplars) → `predict` (one per-frame path, the terrain map) → `pipeline` (the drive
+//! loop, building banks) → `agent` (online) / `eval` (scores) / `viz` (pictures) → `study`
+//! (what joins them over whole drives), with `sim` making drives whose truth is known. No
+//! module imports one above it (`tests/layers.rs`).
 
-// `unsafe` is allowed only in the feature kernels' files (`features::{color, entropy_avx512,
+// `unsafe` is allowed only in the feature kernels' modules (`features::{color, entropy_avx512,
 // extract, filters}`), where the vector intrinsics are.
 #![deny(unsafe_code)]
 
