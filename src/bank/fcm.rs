@@ -208,6 +208,48 @@ impl<'a, T: 'a> FitWith<'a, Array2<f32>, T, FcmError> for FcmValidParams {
 }
 
 impl FcmValidParams {
+    /// The centres the iteration starts from: given, precomputed, drawn at random, or by
+    /// weighted k-means++ (the default).
+    fn initial_centres(
+        &self,
+        init_centres: Option<ArrayView2<f32>>,
+        xs: &[f32],
+        (n, nf): (usize, usize),
+        w: Option<&[f32]>,
+        rng: &mut Xoshiro256Plus,
+    ) -> Result<Vec<f32>, FcmError> {
+        let c = self.n_clusters();
+        let precomputed = match self.init() {
+            FcmInit::Precomputed(a) => Some(a.view()),
+            _ => None,
+        };
+        let given = match init_centres {
+            Some(v) => Some(v.reborrow()),
+            None => precomputed,
+        };
+        let centres: Vec<f32> = if let Some(v) = given {
+            if v.dim() != (c, nf) {
+                return Err(FcmError::InitShape {
+                    got_rows: v.nrows(),
+                    got_cols: v.ncols(),
+                    n_clusters: c,
+                    n_features: nf,
+                });
+            }
+            v.iter().copied().collect()
+        } else if matches!(self.init(), FcmInit::Random) {
+            let idx = rand::seq::index::sample(rng, n, c).into_vec();
+            let mut v = Vec::with_capacity(c * nf);
+            for i in idx {
+                v.extend_from_slice(&xs[i * nf..(i + 1) * nf]);
+            }
+            v
+        } else {
+            kmeans_plusplus(xs, nf, w, c, rng)
+        };
+        Ok(centres)
+    }
+
     /// The one fitting path behind `fit` and `fit_with`.
     ///
     /// * `init_centres`: `(n_clusters, n_features)` warm start; overrides [`FcmInit`].
@@ -239,34 +281,8 @@ impl FcmValidParams {
         let m = self.fuzzifier();
 
         let mut rng = self.rng().clone();
-        let precomputed = match self.init() {
-            FcmInit::Precomputed(a) => Some(a.view()),
-            _ => None,
-        };
-        let given = match init_centres {
-            Some(v) => Some(v.reborrow()),
-            None => precomputed,
-        };
-        let mut centres: Vec<f32> = if let Some(v) = given {
-            if v.dim() != (c, nf) {
-                return Err(FcmError::InitShape {
-                    got_rows: v.nrows(),
-                    got_cols: v.ncols(),
-                    n_clusters: c,
-                    n_features: nf,
-                });
-            }
-            v.iter().copied().collect()
-        } else if matches!(self.init(), FcmInit::Random) {
-            let idx = rand::seq::index::sample(&mut rng, n, c).into_vec();
-            let mut v = Vec::with_capacity(c * nf);
-            for i in idx {
-                v.extend_from_slice(&xs[i * nf..(i + 1) * nf]);
-            }
-            v
-        } else {
-            kmeans_plusplus(xs, nf, w.as_deref(), c, &mut rng)
-        };
+        let mut centres =
+            self.initial_centres(init_centres, xs, (n, nf), w.as_deref(), &mut rng)?;
 
         let mut pass = Pass::new(c, nf);
         let mut history: Vec<f64> = Vec::new();

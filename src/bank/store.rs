@@ -6,7 +6,7 @@
 
 use std::fs;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use image::{ImageEncoder, Rgb, RgbImage};
 use serde::{Deserialize, Serialize};
@@ -100,6 +100,22 @@ pub fn save_bank(bank: &ExemplarBank, dir: &Path) -> Result<(), BankError> {
     }
     let _ = std::fs::remove_dir_all(&old);
     Ok(())
+}
+
+/// An exemplar's chip image, as saved in the bank.
+fn read_chip(png: &Path) -> Result<RgbImage, BankError> {
+    match image::open(png) {
+        Ok(img) => Ok(img.to_rgb8()),
+        Err(image::ImageError::IoError(e)) if e.kind() == std::io::ErrorKind::NotFound => {
+            Err(BankError::MissingChip {
+                path: png.display().to_string(),
+            })
+        }
+        Err(source) => Err(BankError::Image {
+            path: png.display().to_string(),
+            source,
+        }),
+    }
 }
 
 /// Writes `bytes` to `path` atomically (temp file beside it, fsync, rename, fsync dir).
@@ -293,21 +309,7 @@ impl ExemplarBank {
                     r.png
                 )));
             }
-            let png: PathBuf = dir.join(rel);
-            let chip = match image::open(&png) {
-                Ok(img) => img.to_rgb8(),
-                Err(image::ImageError::IoError(e)) if e.kind() == std::io::ErrorKind::NotFound => {
-                    return Err(BankError::MissingChip {
-                        path: png.display().to_string(),
-                    })
-                }
-                Err(source) => {
-                    return Err(BankError::Image {
-                        path: png.display().to_string(),
-                        source,
-                    })
-                }
-            };
+            let chip = read_chip(&dir.join(rel))?;
             exemplars.push(Exemplar {
                 features: r.features,
                 chip,

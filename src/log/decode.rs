@@ -100,6 +100,45 @@ impl WheelMerge {
     }
 }
 
+/// The wheels' readings in a JointState, by index in the robot file's `wheel_joints`: joints it
+/// does not name are skipped; a named joint without a velocity, or with an effort array shorter
+/// than its names, is malformed; an empty effort array means effort was not measured.
+fn wheel_readings(
+    m: &JointState,
+    joints: &[String],
+) -> Result<Vec<(usize, f64, Option<f64>)>, Problem> {
+    let mut readings = Vec::with_capacity(joints.len());
+    for (k, j) in joints.iter().enumerate() {
+        let Some(i) = m.name.iter().position(|n| n == j) else {
+            continue;
+        };
+        let Some(&v) = m.velocity.get(i) else {
+            return Err(Problem::Decode(format!(
+                "joint `{j}` has no velocity entry ({} velocities for {} names)",
+                m.velocity.len(),
+                m.name.len()
+            )));
+        };
+        // an empty effort array: not measured; a shorter one: malformed
+        let e = match m.effort.get(i) {
+            Some(&e) => Some(e),
+            None if m.effort.is_empty() => None,
+            None => {
+                return Err(Problem::Decode(format!(
+                    "joint `{j}` has no effort entry ({} efforts for {} names)",
+                    m.effort.len(),
+                    m.name.len()
+                )))
+            }
+        };
+        if !v.is_finite() || e.is_some_and(|e| !e.is_finite()) {
+            return Err(Problem::NonFinite);
+        }
+        readings.push((k, v, e));
+    }
+    Ok(readings)
+}
+
 pub(super) fn decode_parts(raw: &RawMessage, robot: &Robot) -> Result<Option<Decoded>, Problem> {
     let Some(role) = role_of(&raw.channel.topic, robot) else {
         return Ok(None);
@@ -160,35 +199,7 @@ pub(super) fn decode_parts(raw: &RawMessage, robot: &Robot) -> Result<Option<Dec
         MsgType::JointState => {
             let m = JointState::decode(&raw.data).map_err(d)?;
             let joints = &robot.vehicle.wheel_joints;
-            let mut readings = Vec::with_capacity(joints.len());
-            for (k, j) in joints.iter().enumerate() {
-                let Some(i) = m.name.iter().position(|n| n == j) else {
-                    continue;
-                };
-                let Some(&v) = m.velocity.get(i) else {
-                    return Err(Problem::Decode(format!(
-                        "joint `{j}` has no velocity entry ({} velocities for {} names)",
-                        m.velocity.len(),
-                        m.name.len()
-                    )));
-                };
-                // an empty effort array: not measured; a shorter one: malformed
-                let e = match m.effort.get(i) {
-                    Some(&e) => Some(e),
-                    None if m.effort.is_empty() => None,
-                    None => {
-                        return Err(Problem::Decode(format!(
-                            "joint `{j}` has no effort entry ({} efforts for {} names)",
-                            m.effort.len(),
-                            m.name.len()
-                        )))
-                    }
-                };
-                if !v.is_finite() || e.is_some_and(|e| !e.is_finite()) {
-                    return Err(Problem::NonFinite);
-                }
-                readings.push((k, v, e));
-            }
+            let readings = wheel_readings(&m, joints)?;
             if readings.is_empty() {
                 return Err(Problem::MissingJoint(joints.join(", ")));
             }

@@ -182,39 +182,8 @@ pub fn inspect(path: &str, robot_file: Option<&Path>) -> Result<InspectReport, L
         if role.is_none() {
             continue;
         }
-        // Joint names are looked at before decoding, so a missing joint is reported by name;
-        // drivers split the wheels over several messages and topics, so all are collected.
-        if role == Some(Role::Wheels) {
-            if let Ok(js) = super::msg::JointState::decode(&raw.data) {
-                facts.wheel_messages_decoded = true;
-                for n in js.name {
-                    if !facts.joint_names.contains(&n) {
-                        facts.joint_names.push(n);
-                    }
-                }
-            }
-        }
-        match decode_event(&raw, robot) {
-            Ok(Some(LogEvent::Image(img))) => {
-                if facts.image_size.is_none() {
-                    facts.image_size = image_size(&img);
-                }
-            }
-            Ok(Some(LogEvent::CameraInfo { info, .. })) => {
-                facts.info_size.get_or_insert((info.width, info.height));
-                facts.info_k_ok.get_or_insert(
-                    info.k[0] > 0.0 && info.k[4] > 0.0 && info.k.iter().all(|k| k.is_finite()),
-                );
-            }
-            Ok(Some(LogEvent::Tf { tf, .. })) => {
-                for tr in tf.transforms {
-                    facts
-                        .tf_frames
-                        .insert((tr.header.frame_id, tr.child_frame_id));
-                }
-            }
-            Ok(_) => {}
-            Err(p) => *t.problems.entry(p.to_string()).or_default() += 1,
+        if let Err(p) = note_facts(&raw, robot, role, &mut facts) {
+            *t.problems.entry(p.to_string()).or_default() += 1;
         }
     }
     let mut topics: Vec<TopicReport> = topics.into_values().collect();
@@ -246,6 +215,51 @@ pub fn inspect(path: &str, robot_file: Option<&Path>) -> Result<InspectReport, L
         roles,
         error,
     })
+}
+
+/// What one message of a role tells the role checks (image and camera_info sizes, tf frames,
+/// wheel joint names), or the problem decoding it.
+fn note_facts(
+    raw: &super::RawMessage,
+    robot: &Robot,
+    role: Option<Role>,
+    facts: &mut RoleFacts,
+) -> Result<(), Problem> {
+    // Joint names are looked at before decoding, so a missing joint is reported by name;
+    // drivers split the wheels over several messages and topics, so all are collected.
+    if role == Some(Role::Wheels) {
+        if let Ok(js) = super::msg::JointState::decode(&raw.data) {
+            facts.wheel_messages_decoded = true;
+            for n in js.name {
+                if !facts.joint_names.contains(&n) {
+                    facts.joint_names.push(n);
+                }
+            }
+        }
+    }
+    match decode_event(raw, robot) {
+        Ok(Some(LogEvent::Image(img))) => {
+            if facts.image_size.is_none() {
+                facts.image_size = image_size(&img);
+            }
+        }
+        Ok(Some(LogEvent::CameraInfo { info, .. })) => {
+            facts.info_size.get_or_insert((info.width, info.height));
+            facts.info_k_ok.get_or_insert(
+                info.k[0] > 0.0 && info.k[4] > 0.0 && info.k.iter().all(|k| k.is_finite()),
+            );
+        }
+        Ok(Some(LogEvent::Tf { tf, .. })) => {
+            for tr in tf.transforms {
+                facts
+                    .tf_frames
+                    .insert((tr.header.frame_id, tr.child_frame_id));
+            }
+        }
+        Ok(_) => {}
+        Err(p) => return Err(p),
+    }
+    Ok(())
 }
 
 fn image_size(img: &super::ImageMsg) -> Option<(u32, u32)> {

@@ -526,29 +526,23 @@ fn floor_of(key: &str) -> Option<f64> {
     FLOORS.iter().find(|(k, _)| *k == key).map(|(_, v)| *v)
 }
 
-/// Compares the report with the project's targets (issue: "Predictions worth acting on")
-/// on the rows of the default cluster count (or the first asked for), and with the
-/// regression floors, which hold for the default cluster count only.
-pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
-    let mut out = Vec::new();
-    let counts: Vec<usize> = report.rows.iter().map(|r| r.clusters).collect();
-    let main = main_clusters(&counts);
-    let floors_apply = main == crate::pipeline::replay::DEFAULT_CLUSTERS
-        && report.seconds == FLOORS_SECONDS
-        && (report.width, report.height) == (320, 240)
-        && report.features == crate::features::FeatureConfig::default().weighted_names();
-    let comp = match report.companion {
-        Companion::SameSite => "same-site",
-        Companion::NewWorld => "new-world",
-    };
-    let names = ["resistance", "roughness", "friction"];
-    let mut push = |key: String,
-                    what: String,
-                    target: String,
-                    measured: Option<f64>,
-                    met: bool,
-                    lower_is_better: bool| {
-        let floor = floor_of(&key).filter(|_| floors_apply);
+/// The checks being collected, with the floors when they apply.
+struct Checks {
+    out: Vec<TargetCheck>,
+    floors_apply: bool,
+}
+
+impl Checks {
+    fn push(
+        &mut self,
+        key: String,
+        what: String,
+        target: String,
+        measured: Option<f64>,
+        met: bool,
+        lower_is_better: bool,
+    ) {
+        let floor = floor_of(&key).filter(|_| self.floors_apply);
         let regressed = match (floor, measured) {
             (Some(f), Some(m)) => {
                 if lower_is_better {
@@ -560,7 +554,7 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
             (Some(_), None) => true,
             _ => false,
         };
-        out.push(TargetCheck {
+        self.out.push(TargetCheck {
             key,
             what,
             target,
@@ -569,7 +563,38 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
             floor,
             regressed,
         });
+    }
+}
+
+/// Compares the report with the project's targets (issue: "Predictions worth acting on")
+/// on the rows of the default cluster count (or the first asked for), and with the
+/// regression floors, which hold for the default cluster count only.
+pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
+    let counts: Vec<usize> = report.rows.iter().map(|r| r.clusters).collect();
+    let main = main_clusters(&counts);
+    let floors_apply = main == crate::pipeline::replay::DEFAULT_CLUSTERS
+        && report.seconds == FLOORS_SECONDS
+        && (report.width, report.height) == (320, 240)
+        && report.features == crate::features::FeatureConfig::default().weighted_names();
+    let comp = match report.companion {
+        Companion::SameSite => "same-site",
+        Companion::NewWorld => "new-world",
     };
+    let mut c = Checks {
+        out: Vec::new(),
+        floors_apply,
+    };
+    check_rows(report, main, comp, &mut c);
+    check_online(report, &mut c);
+    check_unseen(report, comp, &mut c);
+    c.out
+}
+
+const NAMES: [&str; 3] = ["resistance", "roughness", "friction"];
+
+/// The offline rows' targets: errors, times better than the mean, unknown share, known chips.
+fn check_rows(report: &ProtocolReport, main: usize, comp: &str, c: &mut Checks) {
+    let names = NAMES;
     let limits: [f64; 3] = match report.companion {
         Companion::SameSite => [0.097, 0.30, 0.10],
         Companion::NewWorld => [0.20, 0.35, 0.15],
@@ -579,7 +604,7 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
         for k in 0..3 {
             let sc = &r.test.measured[k];
             if r.learner == Learner::Fcm {
-                push(
+                c.push(
                     format!("{comp}/{l}/{}", names[k]),
                     format!("{comp} {}, {l}", names[k]),
                     format!("≤ {:.1} %", 100.0 * limits[k]),
@@ -592,7 +617,7 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
                 (Some(e), Some(b)) if e > 0.0 => Some(b / e),
                 _ => None,
             };
-            push(
+            c.push(
                 format!("{comp}/{l}/{}/vs-baseline", names[k]),
                 format!(
                     "{comp} {}, {l}: times better than the training mean",
@@ -606,7 +631,7 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
         }
         if r.learner == Learner::Fcm {
             let unk = r.test.unknown_share();
-            push(
+            c.push(
                 format!("{comp}/unknown"),
                 format!("{comp}: share of the companions' chips (known kinds) called unknown"),
                 "≤ 5 %".into(),
@@ -621,7 +646,7 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
                     d.unknown[k].error,
                     r.test.measured[k].baseline,
                 );
-                push(
+                c.push(
                     format!("{comp}/known-vs-mean/{name}"),
                     format!("{comp} {name}: known chips against the training mean"),
                     "better".into(),
@@ -630,7 +655,7 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
                     true,
                 );
                 if un.is_some() {
-                    push(
+                    c.push(
                         format!("{comp}/known-vs-unknown/{name}"),
                         format!("{comp} {name}: known chips against unknown ones"),
                         "better".into(),
@@ -642,10 +667,15 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
             }
         }
     }
+}
+
+/// The online agent's targets on new-world companions.
+fn check_online(report: &ProtocolReport, c: &mut Checks) {
+    let names = NAMES;
     if let (Some(o), Companion::NewWorld) = (&report.online, report.companion) {
         let limits = [0.15, 0.25, 0.15];
         for k in 0..3 {
-            push(
+            c.push(
                 format!("online/{}", names[k]),
                 format!("online on new-world companions, {}", names[k]),
                 format!("≤ {:.0} %", 100.0 * limits[k]),
@@ -655,6 +685,10 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
             );
         }
     }
+}
+
+/// Kinds absent from training: unknown in their first 10 s.
+fn check_unseen(report: &ProtocolReport, comp: &str, c: &mut Checks) {
     if let Some(u) = &report.unseen {
         for kind in unseen_kinds().iter().filter(|k| **k != TerrainKind::Grass) {
             let share = u
@@ -662,7 +696,7 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
                 .unknown_first_by_kind
                 .get(kind.name())
                 .map(|(a, b)| *a as f64 / (*b).max(1) as f64);
-            push(
+            c.push(
                 format!("{comp}/unseen/{}", kind.name()),
                 format!(
                     "{} (absent from training): unknown in its first 10 s",
@@ -675,7 +709,6 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
             );
         }
     }
-    out
 }
 
 /// The checks as a table: MET or MISSED for each target, and REGRESSED where a figure is
