@@ -197,16 +197,7 @@ impl Agent {
         if n == 0 {
             return;
         }
-        let rows = chips
-            .into_iter()
-            .map(|c| TrainingRow {
-                features: c.features,
-                chip: c.chip,
-                labels: c.labels,
-                source: c.source,
-                truth: None,
-            })
-            .collect();
+        let rows = chips.into_iter().map(TrainingRow::from).collect();
         let weights = self.params.features.weights();
         let Ok((training, norm)) = TrainingSet::from_rows(rows, nf, None, weights) else {
             self.stats.learn_errors += 1;
@@ -290,17 +281,7 @@ impl Agent {
         let Some(bank) = self.bank.as_ref() else {
             return;
         };
-        let rows = self
-            .recent
-            .drain(..)
-            .map(|c| TrainingRow {
-                features: c.features,
-                chip: c.chip,
-                labels: c.labels,
-                source: c.source,
-                truth: None,
-            })
-            .collect();
+        let rows = self.recent.drain(..).map(TrainingRow::from).collect();
         let Ok(training) = TrainingSet::from_normalised_rows(rows, bank.n_features()) else {
             self.stats.learn_errors += 1;
             return;

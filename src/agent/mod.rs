@@ -310,6 +310,18 @@ struct Labelled {
     source: ChipSource,
 }
 
+impl From<Labelled> for TrainingRow {
+    fn from(c: Labelled) -> Self {
+        TrainingRow {
+            features: c.features,
+            chip: c.chip,
+            labels: c.labels,
+            source: c.source,
+            truth: None,
+        }
+    }
+}
+
 /// A refit running in a worker thread, with the exemplars it started from.
 struct RefitJob {
     handle: std::thread::JoinHandle<Result<(ExemplarBank, crate::bank::FitReport), BankError>>,
