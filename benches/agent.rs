@@ -38,6 +38,7 @@ fn bank() -> ExemplarBank {
             .collect(),
         sources: vec![ChipSource::default(); n],
         truth: Vec::new(),
+        weights: Vec::new(),
     };
     // Identity normalisation over the raw features would leave them unscaled; take the
     // frame's own statistics instead so chips land among the exemplars.

@@ -204,6 +204,7 @@ mod tests {
             ],
             sources: vec![ChipSource::default(); n],
             truth: Vec::new(),
+            weights: Vec::new(),
         };
         ExemplarBank::build(&training, &BankParams::new(2), BankMeta::default()).unwrap()
     }

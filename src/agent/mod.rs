@@ -318,6 +318,7 @@ impl From<Labelled> for TrainingRow {
             labels: c.labels,
             source: c.source,
             truth: None,
+            weight: 1.0,
         }
     }
 }

@@ -25,6 +25,15 @@ impl Stat {
         }
     }
 
+    /// The statistics of one value standing for `w` chips.
+    pub(super) fn weighted(mut self, w: f32) -> Self {
+        if self.count > 0 && w != 1.0 {
+            self.count = (w.round() as u64).max(1);
+            self.weight = f64::from(w);
+        }
+        self
+    }
+
     pub(super) fn from_tag(t: Option<Tag>) -> Self {
         match t {
             Some(t) if t.count > 0 => Self {
@@ -154,14 +163,14 @@ impl<'a> Pool<'a> {
 
     pub(super) fn with_training(mut self, t: &'a TrainingSet) -> Self {
         for i in 0..t.len() {
-            let l = &t.labels[i];
-            self.weights.push(1.0);
+            let (l, w) = (&t.labels[i], t.weight(i));
+            self.weights.push(w);
             self.chips.push(&t.chips[i]);
             self.sources.push(&t.sources[i]);
             self.stats.push([
-                Stat::from_value(l.resistance),
-                Stat::from_value(l.roughness),
-                Stat::from_value(l.friction),
+                Stat::from_value(l.resistance).weighted(w),
+                Stat::from_value(l.roughness).weighted(w),
+                Stat::from_value(l.friction).weighted(w),
             ]);
             let truth = t.truth.get(i).and_then(|c| c.as_deref());
             self.items.push(ItemLabels::Chip(l, truth));
@@ -229,11 +238,11 @@ impl Assigned {
                     .zip([l.resistance, l.roughness, l.friction])
                 {
                     if let Some(v) = v.filter(|v| v.is_finite()) {
-                        vals.push((v, scale));
+                        vals.push((v, scale * f64::from(w)));
                     }
                 }
                 if let Some(t) = truth {
-                    *self.truth.entry((*t).to_string()).or_default() += 1;
+                    *self.truth.entry((*t).to_string()).or_default() += (w.round() as u64).max(1);
                 }
             }
             ItemLabels::Exemplar(e) => {

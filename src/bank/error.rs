@@ -13,6 +13,8 @@ pub enum BankError {
         got: usize,
         expected: usize,
     },
+    #[error("a chip's weight must be finite and > 0, got {0}")]
+    ChipWeight(f32),
     #[error("training set is empty")]
     EmptyTrainingSet,
     #[error("feature row {row} is not finite")]
@@ -64,6 +66,8 @@ pub enum BankError {
         #[source]
         source: image::ImageError,
     },
+    #[error(transparent)]
+    Partial(Box<partial::PartialError>),
     #[error("{path}: {source}")]
     Io {
         path: String,

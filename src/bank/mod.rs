@@ -14,6 +14,7 @@ pub mod fcm;
 mod fcm_params;
 pub mod levels;
 mod params;
+pub mod partial;
 pub mod store;
 mod training;
 

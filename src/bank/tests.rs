@@ -55,6 +55,7 @@ fn training(seed: u64) -> TrainingSet {
         labels,
         sources,
         truth: Vec::new(),
+        weights: Vec::new(),
     }
 }
 

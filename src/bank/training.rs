@@ -40,6 +40,9 @@ pub struct TrainingSet {
     /// `(n_chips,)` or empty: each chip's ground-truth class where one is known (the
     /// simulator's terrain kind), kept per exemplar as a histogram for diagnosis.
     pub truth: Vec<Option<String>>,
+    /// `(n_chips,)` or empty for all 1: how many chips each one stands for (a chip sampled
+    /// from a larger set, or an exemplar folded in from another bank).
+    pub weights: Vec<f32>,
 }
 
 /// One labelled chip as gathered, its features raw (not normalised).
@@ -52,6 +55,8 @@ pub struct TrainingRow {
     pub source: ChipSource,
     /// The ground-truth class, where one is known.
     pub truth: Option<String>,
+    /// How many chips it stands for (1 for a chip as gathered).
+    pub weight: f32,
 }
 
 impl TrainingSet {
@@ -93,14 +98,22 @@ impl TrainingSet {
             row.iter_mut().zip(&r.features).for_each(|(d, s)| *d = *s);
         }
         let any_truth = rows.iter().any(|r| r.truth.is_some());
+        let any_weight = rows.iter().any(|r| r.weight != 1.0);
         let mut set = TrainingSet {
             features,
             chips: Vec::with_capacity(rows.len()),
             labels: Vec::with_capacity(rows.len()),
             sources: Vec::with_capacity(rows.len()),
             truth: Vec::new(),
+            weights: Vec::new(),
         };
         for r in rows {
+            if !(r.weight.is_finite() && r.weight > 0.0) {
+                return Err(BankError::ChipWeight(r.weight));
+            }
+            if any_weight {
+                set.weights.push(r.weight);
+            }
             set.chips.push(r.chip);
             set.labels.push(r.labels);
             set.sources.push(r.source);
@@ -114,6 +127,11 @@ impl TrainingSet {
     /// Number of chips.
     pub fn len(&self) -> usize {
         self.features.nrows()
+    }
+
+    /// How many chips chip `i` stands for (1 without weights).
+    pub fn weight(&self, i: usize) -> f32 {
+        self.weights.get(i).copied().unwrap_or(1.0)
     }
 
     /// Whether there are no chips.
@@ -133,6 +151,11 @@ impl TrainingSet {
             } else {
                 idx.iter().map(|&i| self.truth[i].clone()).collect()
             },
+            weights: if self.weights.is_empty() {
+                Vec::new()
+            } else {
+                idx.iter().map(|&i| self.weights[i]).collect()
+            },
         }
     }
 
@@ -142,6 +165,13 @@ impl TrainingSet {
             return Err(BankError::TrainingSetShape {
                 what: "truth classes",
                 got: self.truth.len(),
+                expected: n,
+            });
+        }
+        if !self.weights.is_empty() && self.weights.len() != n {
+            return Err(BankError::TrainingSetShape {
+                what: "chip weights",
+                got: self.weights.len(),
                 expected: n,
             });
         }

@@ -22,6 +22,7 @@ mod demo;
 mod eval;
 mod inspect;
 mod labels;
+mod merge;
 mod paper;
 mod replay;
 mod robot;
@@ -144,6 +145,9 @@ enum Command {
     Chips(chips::ChipsArgs),
     /// Build (or extend) an exemplar bank from logged drives.
     Replay(replay::ReplayArgs),
+    /// Merge partial banks (from `replay --partial`) and banks saved by `run` into one bank,
+    /// or into one partial bank: a fleet's reduce step.
+    Merge(merge::MergeArgs),
     /// Predict every chip of held-out drives with a bank and score it (contract section 5).
     Eval(eval::EvalArgs),
     /// On a fresh machine: simulate a training and a test drive (if logs/ lacks them), build a
@@ -180,6 +184,7 @@ pub fn run() -> Result<ExitCode> {
         Command::Labels(args) => labels::run(args),
         Command::Chips(args) => chips::run(args),
         Command::Replay(args) => replay::run(args),
+        Command::Merge(args) => merge::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Demo(args) => demo::run(args),
         Command::Paper(args) => paper::run(args),

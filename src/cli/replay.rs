@@ -8,8 +8,12 @@ pub(super) struct ReplayArgs {
     #[arg(required = true)]
     logs: Vec<String>,
     /// The bank folder, e.g. exemplars/NAME.
+    #[arg(long, required_unless_present = "partial", conflicts_with = "partial")]
+    bank: Option<PathBuf>,
+    /// Write a partial bank (the labelled chips' sample, for `terramem merge`) instead of a
+    /// bank: a fleet's map step, e.g. OUT.tmpart.
     #[arg(long)]
-    bank: PathBuf,
+    partial: Option<PathBuf>,
     #[arg(long)]
     robot: Option<PathBuf>,
     /// Number of fuzzy c-means clusters (exemplars; the paper used 40).
@@ -56,6 +60,7 @@ pub(super) fn run(args: ReplayArgs) -> Result<ExitCode> {
     let ReplayArgs {
         logs,
         bank,
+        partial,
         robot,
         clusters,
         learner,
@@ -104,9 +109,71 @@ pub(super) fn run(args: ReplayArgs) -> Result<ExitCode> {
             .context("--features")?;
     }
     if select_features {
+        if partial.is_some() {
+            anyhow::bail!(
+                "--select-features needs every drive's chips together: choose the features on one machine (`terramem replay LOGS --bank DIR --select-features`), then map with the `--features` it prints"
+            );
+        }
         params.select = Some(terramem::pipeline::replay::select::SelectParams::default());
     }
-    cmd_replay(&logs, &bank, &params)
+    match (partial, bank) {
+        (Some(out), _) => cmd_replay_partial(&logs, &out, &params),
+        (None, Some(bank)) => cmd_replay(&logs, &bank, &params),
+        (None, None) => anyhow::bail!("give --bank DIR or --partial OUT"),
+    }
+}
+
+/// `terramem replay --partial`: a fleet's map step.
+fn cmd_replay_partial(
+    logs: &[String],
+    out: &std::path::Path,
+    params: &ReplayParams,
+) -> Result<ExitCode> {
+    let stop = stop_flag();
+    let started = std::time::Instant::now();
+    let pb = ProgressBar::new_spinner();
+    pb.set_style(
+        ProgressStyle::with_template("{spinner} replay {msg} ({elapsed})")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
+    let (partial, report) =
+        terramem::pipeline::replay::replay_partial(logs, params, &stop, &mut |i, s| {
+            pb.set_message(format!(
+                "{} [{}/{}]: {:.0} s of log",
+                logs[i],
+                i + 1,
+                logs.len(),
+                s
+            ));
+            pb.tick();
+        })
+        .with_context(|| format!("writing the partial bank {}", out.display()))?;
+    pb.finish_and_clear();
+    let Some(partial) = partial else {
+        eprintln!("stopped: {} was not written", out.display());
+        return Ok(ExitCode::from(130));
+    };
+    terramem::bank::partial::write_partial(&partial, out)
+        .with_context(|| format!("saving the partial bank {}", out.display()))?;
+    let mut code = ExitCode::SUCCESS;
+    for (log, st) in &report.logs {
+        if let Some(w) = &st.no_labels {
+            eprintln!("warning: {log}: {w}");
+            code = ExitCode::from(3);
+        }
+    }
+    let log_s: f64 = report.logs.iter().map(|(_, s)| s.log_seconds).sum();
+    let wall = started.elapsed().as_secs_f64();
+    eprintln!(
+        "wrote partial bank {}: {} labelled chips, {} kept\nreplayed {:.1} s of log in {:.1} s ({:.1}x real time)",
+        out.display(),
+        partial.header.chips_seen,
+        partial.rows().len(),
+        log_s,
+        wall,
+        log_s / wall.max(1e-9)
+    );
+    Ok(code)
 }
 
 pub(crate) fn cmd_replay(

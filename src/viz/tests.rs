@@ -52,6 +52,7 @@ fn training() -> TrainingSet {
         labels,
         sources,
         truth: Vec::new(),
+        weights: Vec::new(),
     }
 }
 

@@ -53,6 +53,26 @@ impl Normalization {
         self.weight.get(k).copied().unwrap_or(1.0)
     }
 
+    /// The raw features of a normalised row (the inverse of [`Self::apply`]); a feature of
+    /// weight 0 comes back as its mean.
+    pub fn invert(&self, z: &[f32]) -> Vec<f32> {
+        z.iter()
+            .enumerate()
+            .map(|(k, &v)| {
+                let (m, s, w) = (
+                    self.mean.get(k).copied().unwrap_or(0.0),
+                    self.std.get(k).copied().unwrap_or(1.0),
+                    self.weight_of(k),
+                );
+                if w == 0.0 {
+                    m
+                } else {
+                    v / w * s + m
+                }
+            })
+            .collect()
+    }
+
     /// Normalises `features` `(n_samples, n_features)` in place.
     pub fn apply(&self, mut features: ArrayViewMut2<f32>) -> Result<(), FeatureError> {
         let nf = features.ncols();

@@ -14,6 +14,7 @@
 pub mod select;
 
 use crate::bank::levels::LevelTables;
+use crate::bank::partial::{PartialBank, PartialDrive};
 use crate::bank::{
     BankMeta, BankParams, ChipLabels, ChipSource, ExemplarBank, ProvenanceEntry, TrainingRow,
     TrainingSet,
@@ -489,6 +490,78 @@ pub fn gather(
     Ok((stats, labelled))
 }
 
+/// Walks `logs` in turn, handing every labelled chip to `sink`, and reports each drive in
+/// `report` and in the returned provenance. Stops early (with `report.interrupted`) on `stop`.
+fn gather_logs(
+    logs: &[String],
+    params: &ReplayParams,
+    work: Gather,
+    report: &mut ReplayReport,
+    sink: &mut dyn FnMut(Sample),
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(usize, f64),
+) -> Result<Vec<ProvenanceEntry>, Error> {
+    let mut provenance = Vec::new();
+    for (i, log) in logs.iter().enumerate() {
+        let mut n_chips = 0usize;
+        let (stats, labelled) = gather(
+            log,
+            params,
+            work,
+            &mut |s| {
+                n_chips += 1;
+                sink(s)
+            },
+            stop,
+            &mut |s| progress(i, s),
+        )?;
+        report.chips_labelled += labelled;
+        provenance.push(ProvenanceEntry {
+            log: log.clone(),
+            added: format!(
+                "{:.1} s of log, {} frames used",
+                stats.log_seconds, stats.frames_processed
+            ),
+            n_chips,
+        });
+        let interrupted = stats.interrupted;
+        report.logs.push((log.clone(), stats));
+        if interrupted {
+            report.interrupted = true;
+            break;
+        }
+    }
+    Ok(provenance)
+}
+
+impl ReplayReport {
+    pub(crate) fn new(extended: bool) -> Self {
+        ReplayReport {
+            logs: Vec::new(),
+            chips_labelled: 0,
+            chips_used: 0,
+            exemplars: 0,
+            fcm_iterations: 0,
+            interrupted: false,
+            extended,
+            selection: None,
+            calibration_chips: 0,
+        }
+    }
+
+    /// With no chip labelled, a diagnosis for each drive that has none yet.
+    fn diagnose_no_labels(&mut self, params: &ReplayParams) {
+        if self.logs.iter().all(|(_, st)| st.no_labels.is_none()) {
+            for (log, st) in self.logs.iter_mut() {
+                st.no_labels = Some(format!(
+                    "no chip of {log} got a label: did the vehicle drive (≥ {} m/s) over ground the camera saw? Check with `terramem labels LOG --out labels.jsonl` and `terramem inspect LOG`",
+                    params.labels_min_speed()
+                ));
+            }
+        }
+    }
+}
+
 /// Builds a bank from `logs` into `bank_dir`, or extends the bank already there. Ctrl-C
 /// (`stop`) leaves the previous bank untouched.
 pub fn replay(
@@ -511,57 +584,26 @@ pub fn replay(
     }
     let params = &params;
     let mut reservoir = Reservoir::new(params.max_chips, params.seed);
-    let mut report = ReplayReport {
-        logs: Vec::new(),
-        chips_labelled: 0,
-        chips_used: 0,
-        exemplars: 0,
-        fcm_iterations: 0,
-        interrupted: false,
-        extended: existing.is_some(),
-        selection: None,
-        calibration_chips: 0,
+    let mut report = ReplayReport::new(existing.is_some());
+    let work = Gather {
+        area: FeatureArea::LabelledChips,
+        relight: params.select.is_some() && existing.is_none(),
     };
-    let mut provenance = Vec::new();
-    for (i, log) in logs.iter().enumerate() {
-        let before = reservoir.seen;
-        let (stats, labelled) = gather(
-            log,
-            params,
-            Gather {
-                area: FeatureArea::LabelledChips,
-                relight: params.select.is_some() && existing.is_none(),
-            },
-            &mut |s| reservoir.push(s),
-            stop,
-            &mut |s| progress(i, s),
-        )?;
-        report.chips_labelled += labelled;
-        provenance.push(ProvenanceEntry {
-            log: log.clone(),
-            added: format!(
-                "{:.1} s of log, {} frames used",
-                stats.log_seconds, stats.frames_processed
-            ),
-            n_chips: (reservoir.seen - before) as usize,
-        });
-        let interrupted = stats.interrupted;
-        report.logs.push((log.clone(), stats));
-        if interrupted {
-            report.interrupted = true;
-            return Ok((None, report));
-        }
+    let provenance = gather_logs(
+        logs,
+        params,
+        work,
+        &mut report,
+        &mut |s| reservoir.push(s),
+        stop,
+        progress,
+    )?;
+    if report.interrupted {
+        return Ok((None, report));
     }
     if reservoir.items.is_empty() {
         // nothing to build from: the drives' diagnoses say why (exit 3 in the CLI)
-        if report.logs.iter().all(|(_, st)| st.no_labels.is_none()) {
-            for (log, st) in report.logs.iter_mut() {
-                st.no_labels = Some(format!(
-                    "no chip of {log} got a label: did the vehicle drive (≥ {} m/s) over ground the camera saw? Check with `terramem labels LOG --out labels.jsonl` and `terramem inspect LOG`",
-                    params.labels_min_speed()
-                ));
-            }
-        }
+        report.diagnose_no_labels(params);
         return Ok((None, report));
     }
     let mut items = std::mem::take(&mut reservoir.items);
@@ -598,8 +640,45 @@ pub fn replay(
             labels: s.labels,
             source: s.source,
             truth: s.truth,
+            weight: 1.0,
         })
         .collect();
+    let chosen = Chosen {
+        config,
+        weights,
+        held_out,
+    };
+    let bank = build_bank(rows, chosen, existing, provenance, params, &mut report)?;
+    Ok((Some(bank), report))
+}
+
+/// The features a bank is built on, and which of its chips are held out to calibrate it.
+pub struct Chosen {
+    pub config: FeatureConfig,
+    /// The features' weights in the distances between chips.
+    pub weights: Vec<f32>,
+    /// Per row, whether it is held out ([`holdout_of`]).
+    pub held_out: Vec<bool>,
+}
+
+/// Builds a bank from labelled chips (or extends `existing` with them): the chips are
+/// normalised (as `existing` does, or by a normalisation fitted on them), clustered by FCM and
+/// snapped to exemplars; a bank built on the rows outside `chosen.held_out` calibrates the
+/// confidence on the held-out ones; the tree is fitted when the learner is the tree. The one
+/// bank builder of `replay` and `merge`.
+pub fn build_bank(
+    rows: Vec<TrainingRow>,
+    chosen: Chosen,
+    existing: Option<ExemplarBank>,
+    provenance: Vec<ProvenanceEntry>,
+    params: &ReplayParams,
+    report: &mut ReplayReport,
+) -> Result<ExemplarBank, Error> {
+    let Chosen {
+        config,
+        weights,
+        held_out,
+    } = chosen;
     let existing_norm = existing.as_ref().map(|b| b.normalization().clone());
     let (training, norm) =
         TrainingSet::from_rows(rows, config.n_features(), existing_norm, weights)?;
@@ -655,7 +734,61 @@ pub fn replay(
     report.chips_used = training.len();
     report.exemplars = bank.exemplars().len();
     report.fcm_iterations = bank.fit_report().n_iterations;
-    Ok((Some(bank), report))
+    Ok(bank)
+}
+
+/// Walks `logs` into a partial bank (see [`crate::bank::partial`]) of at most `params.max_chips`
+/// chips, for a fleet's map step: the chips' raw features under `params.features`, their
+/// labels and images, each drive's counts. `None` when stopped.
+pub fn replay_partial(
+    logs: &[String],
+    params: &ReplayParams,
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(usize, f64),
+) -> Result<(Option<PartialBank>, ReplayReport), Error> {
+    let mut partial = PartialBank::new(
+        params.features.clone(),
+        params.max_chips,
+        params.seed,
+        params.labels.max_range_m,
+    );
+    let mut report = ReplayReport::new(false);
+    let provenance = gather_logs(
+        logs,
+        params,
+        Gather::default(),
+        &mut report,
+        &mut |s| {
+            let row = TrainingRow {
+                features: s.features,
+                chip: s.chip,
+                labels: s.labels,
+                source: s.source,
+                truth: s.truth,
+                weight: 1.0,
+            };
+            partial.offer(row, 1.0)
+        },
+        stop,
+        progress,
+    )?;
+    if report.interrupted {
+        return Ok((None, report));
+    }
+    for ((log, st), p) in report.logs.iter().zip(&provenance) {
+        partial.add_drive(PartialDrive {
+            log: log.clone(),
+            seconds: st.log_seconds,
+            frames: st.frames_processed,
+            chips_labelled: p.n_chips as u64,
+        });
+    }
+    partial.finish();
+    report.chips_used = partial.rows().len();
+    if partial.rows().is_empty() {
+        report.diagnose_no_labels(params);
+    }
+    Ok((Some(partial), report))
 }
 
 /// At most this many chips build the bank whose held-out errors calibrate the confidence.
@@ -675,23 +808,32 @@ fn raw_matrix(items: &[Sample], nf: usize) -> Array2<f32> {
 /// Per sample, whether it lies in the last `share` of its drive's time (among the samples
 /// of that drive): the held-out part.
 pub fn holdout_mask(items: &[Sample], share: f64) -> Vec<bool> {
+    holdout_of(&items.iter().map(|s| &s.source).collect::<Vec<_>>(), share)
+}
+
+/// Per chip, whether it was seen in the last `share` of its drive's time (among the chips of
+/// that drive): the held-out part.
+pub fn holdout_of(sources: &[&ChipSource], share: f64) -> Vec<bool> {
     if share <= 0.0 {
-        return vec![false; items.len()];
+        return vec![false; sources.len()];
     }
     let mut span: std::collections::HashMap<&str, (i64, i64)> = std::collections::HashMap::new();
-    for s in items {
+    for s in sources {
         let e = span
-            .entry(s.source.log.as_str())
-            .or_insert((s.source.stamp_ns, s.source.stamp_ns));
-        e.0 = e.0.min(s.source.stamp_ns);
-        e.1 = e.1.max(s.source.stamp_ns);
+            .entry(s.log.as_str())
+            .or_insert((s.stamp_ns, s.stamp_ns));
+        e.0 = e.0.min(s.stamp_ns);
+        e.1 = e.1.max(s.stamp_ns);
     }
-    items
+    sources
         .iter()
         .map(|s| {
-            let (t0, t1) = span[s.source.log.as_str()];
+            let (t0, t1) = span
+                .get(s.log.as_str())
+                .copied()
+                .unwrap_or((s.stamp_ns, s.stamp_ns));
             let cut = t1 as f64 - share.min(1.0) * (t1 - t0) as f64;
-            (s.source.stamp_ns as f64) > cut
+            (s.stamp_ns as f64) > cut
         })
         .collect()
 }

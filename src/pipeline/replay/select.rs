@@ -123,6 +123,7 @@ impl Split<'_> {
             labels: self.fit.iter().map(|&i| self.labels[i]).collect(),
             sources: vec![ChipSource::default(); n],
             truth: Vec::new(),
+            weights: Vec::new(),
         };
         let bank = ExemplarBank::build(&training, &params.bank_params(), Default::default())
             .map_err(Error::from)?;
