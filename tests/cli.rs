@@ -23,10 +23,10 @@ fn text(o: &Output) -> String {
 }
 
 /// Every command that `--help` lists; each is exercised by a test (`run`: tests/agent.rs, `show`:
-/// tests/show.rs, `robot`: tests/robot_draft.rs).
-const WORKING: [&str; 12] = [
-    "chips", "curve", "demo", "eval", "inspect", "labels", "paper", "replay", "robot", "run",
-    "show", "simulate",
+/// tests/show.rs, `robot`: tests/robot_draft.rs, `merge`: here and tests/fleet.rs).
+const WORKING: [&str; 13] = [
+    "chips", "curve", "demo", "eval", "inspect", "labels", "merge", "paper", "replay", "robot",
+    "run", "show", "simulate",
 ];
 
 #[test]
@@ -262,4 +262,80 @@ fn chips_table_matches_labels_and_divides_by_l() {
             "{r:?}"
         );
     }
+}
+
+/// A fleet's steps from the command line: `replay --partial`, then `merge` into a partial and
+/// into a bank; a truncated part and a bank folder that is not an input are refused, by name,
+/// and nothing is written.
+#[test]
+fn partial_then_merge() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n).display().to_string();
+    let o = terramem(&[
+        "simulate",
+        "--out",
+        &d("a.mcap"),
+        "--seconds",
+        "8",
+        "--seed",
+        "5",
+        "--size",
+        "320x240",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = terramem(&["replay", &d("a.mcap"), "--partial", &d("a.tmpart")]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = terramem(&["merge", &d("a.tmpart"), "--partial", &d("m.tmpart")]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = terramem(&[
+        "merge",
+        &d("m.tmpart"),
+        "--bank",
+        &d("bank"),
+        "--clusters",
+        "10",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(dir.path().join("bank/bank.json").is_file());
+    // a part cut short (a copy interrupted mid-way)
+    let bytes = std::fs::read(dir.path().join("a.tmpart")).unwrap();
+    std::fs::write(dir.path().join("cut.tmpart"), &bytes[..bytes.len() / 2]).unwrap();
+    let o = terramem(&[
+        "merge",
+        &d("a.tmpart"),
+        &d("cut.tmpart"),
+        "--bank",
+        &d("bank2"),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("cut.tmpart is truncated"), "{}", text(&o));
+    assert!(!dir.path().join("bank2").exists());
+    // not a partial at all
+    let o = terramem(&["merge", &d("a.mcap"), "--bank", &d("bank2")]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("a.mcap is not a partial bank"),
+        "{}",
+        text(&o)
+    );
+    // the output holds a bank that is not among the inputs
+    let before = std::fs::read(dir.path().join("bank/bank.json")).unwrap();
+    let o = terramem(&["merge", &d("a.tmpart"), "--bank", &d("bank")]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("holds a bank already"), "{}", text(&o));
+    assert_eq!(
+        std::fs::read(dir.path().join("bank/bank.json")).unwrap(),
+        before
+    );
+    // named among the inputs, it is folded in and rebuilt in place
+    let o = terramem(&[
+        "merge",
+        &d("bank"),
+        &d("a.tmpart"),
+        "--bank",
+        &d("bank"),
+        "--clusters",
+        "10",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
 }

@@ -119,6 +119,7 @@ fn merged_banks_score_as_replay_does() {
     let companion = logs.pop().expect("nine drives");
     exact_while_everything_fits(dir.path(), &logs, &companion);
     near_when_sampled(dir.path(), &logs, &companion);
+    a_bank_joins_as_exemplars(dir.path(), &logs, &companion);
 }
 
 fn exact_while_everything_fits(dir: &Path, logs: &[String], companion: &str) {
@@ -164,4 +165,46 @@ fn near_when_sampled(dir: &Path, logs: &[String], companion: &str) {
         // friction)
         assert!((m[k] - r[k]).abs() <= 0.02, "VTI {k}: {m:?} vs {r:?}");
     }
+}
+
+/// A bank a robot learnt (saved as `run` saves it) folds into the fleet's: its exemplars join
+/// the partials' chips, each weighted by the chips it stands for.
+fn a_bank_joins_as_exemplars(dir: &Path, logs: &[String], companion: &str) {
+    let dir = dir.join("bank-in");
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = params(40_000);
+    let robot_bank = dir.join("robot-bank");
+    let learnt = replay_bank(&dir, &logs[4..], &p);
+    terramem::bank::save_bank(&learnt, &robot_bank).unwrap();
+    let parts = map(&dir, &logs[..4], &p);
+    let mut inputs: Vec<MergeInput> = parts.iter().map(|g| MergeInput::of(g)).collect();
+    inputs.push(MergeInput::of(&robot_bank));
+    assert!(matches!(inputs[4], MergeInput::Bank(_)));
+    let stop = AtomicBool::new(false);
+    let merged = merge_inputs(&inputs, None, p.seed, &stop, &mut |_| {}).expect("merge");
+    assert_eq!(merged.header.banks.len(), 1);
+    let bank_chips: u64 = learnt.exemplars().iter().map(|e| e.n_chips.max(1)).sum();
+    assert_eq!(merged.header.banks[0].chips, bank_chips);
+    let (with_bank, _) = bank_from_partial(merged, &p)
+        .expect("build")
+        .expect("chips");
+    let parts_only = reduce(&dir, &parts, &p);
+    let all = replay_bank(&dir.join("all"), logs, &p);
+    let (w, o, a) = (
+        score(&with_bank, companion),
+        score(&parts_only, companion),
+        score(&all, companion),
+    );
+    println!("4 drives + a bank of 4: {w:.4?}; the 4 drives alone {o:.4?}; all 8 replayed {a:.4?}");
+    let n: u64 = with_bank.exemplars().iter().map(|e| e.n_chips).sum();
+    let seen: u64 = with_bank
+        .provenance()
+        .iter()
+        .map(|p| p.n_chips as u64)
+        .sum();
+    assert!((n as f64 / seen as f64 - 1.0).abs() < 0.05, "{n} of {seen}");
+    assert!(with_bank
+        .provenance()
+        .iter()
+        .any(|p| p.log.ends_with("robot-bank")));
 }
