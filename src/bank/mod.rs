@@ -36,17 +36,6 @@ pub use params::*;
 pub use store::{save_bank, BANK_FORMAT_VERSION};
 pub use training::*;
 
-/// Which model gives the VTI values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum Learner {
-    /// Fuzzy c-means exemplars (the paper's method).
-    #[default]
-    Fcm,
-    /// A decision tree over the chip features predicting VTI levels.
-    Tree,
-}
-
 /// Label values kept per exemplar and VTI (the most recent), from which its tag's robust value
 /// is the median.
 pub const TAG_SAMPLES: usize = 64;

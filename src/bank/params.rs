@@ -2,6 +2,17 @@
 
 use super::*;
 
+/// Which model gives the VTI values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Learner {
+    /// Fuzzy c-means exemplars (the paper's method).
+    #[default]
+    Fcm,
+    /// A decision tree over the chip features predicting VTI levels.
+    Tree,
+}
+
 /// Settings of a bank build, stored in `bank.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BankParams {

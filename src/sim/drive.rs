@@ -5,7 +5,7 @@
 
 use super::render::{camera_pose, encode_jpeg, ExposureDrift, Renderer};
 use super::texture::TextureSet;
-use super::vehicle::{Ground, RouteKind, Vehicle, VehicleParams, G};
+use super::vehicle::{Ground, RouteKind, State, Vehicle, VehicleParams, Wheels, G};
 use super::world::{TerrainKind, World};
 use crate::log::msg::{
     CameraInfo, CompressedImage, Header, Imu, JointState, MsgType, Odometry, TfMessage, Time,
@@ -248,6 +248,103 @@ pub fn simulate(
         }
     };
 
+    let (mut w, joint_topic, info, b_from_c) = start_log(params, out)?;
+
+    let dt_s = 0.01;
+    let steps = (params.seconds / dt_s).round() as u64;
+    let frame_period_ns = (1e9 / params.fps).round() as i64;
+    let mut next_frame_ns = T0_NS;
+    let mut pending: Vec<(i64, Pending)> = Vec::new();
+    let mut poses = Vec::new();
+    let mut frames = 0u64;
+    let mut messages = 1u64;
+    let mut interrupted = false;
+    // The MCAP writer (zstd compression, file output) runs on its own thread, one batch of
+    // messages (1 s of driving) at a time, while the next second is simulated and rendered.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Batch>(1);
+    let writer = std::thread::spawn(move || -> Result<RosWriter, LogError> {
+        for batch in rx {
+            for (t_ns, topic, payload) in batch {
+                w.write(&topic, t_ns, &payload)?;
+            }
+        }
+        Ok(w)
+    });
+    for step in 0..steps {
+        let wheels = vehicle.step(dt_s, &ground_at);
+        let s = *vehicle.state();
+        let t_ns = T0_NS + ((step + 1) as f64 * dt_s * 1e9).round() as i64;
+        proprio_messages(
+            Proprio {
+                step,
+                t_ns,
+                state: &s,
+                wheels: &wheels,
+                wheel_angles: vehicle.wheel_angles(),
+            },
+            robot,
+            &joint_topic,
+            &mut rng,
+            &mut pending,
+            &mut poses,
+        );
+        let exp = exposure.step(dt_s);
+        if t_ns >= next_frame_ns {
+            next_frame_ns += frame_period_ns;
+            let base = nalgebra::Isometry3::from_parts(
+                nalgebra::Translation3::new(s.x, s.y, 0.0),
+                nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, s.yaw),
+            );
+            pending.push((
+                t_ns,
+                Pending::Frame {
+                    pose: base * b_from_c,
+                    exposure: exp,
+                    seed: params.seed.wrapping_mul(1_000_003).wrapping_add(frames),
+                },
+            ));
+            frames += 1;
+        }
+        let last = step + 1 == steps;
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+        }
+        if (step + 1) % 100 == 0 || last || interrupted {
+            let batch = flush(&mut pending, &renderer, &world, &textures, params, &info)?;
+            messages += batch.len() as u64;
+            if tx.send(batch).is_err() {
+                // The writer stopped on an error; it is reported by the join below.
+                break;
+            }
+            progress((step + 1) as f64 / steps as f64);
+            if interrupted {
+                break;
+            }
+        }
+    }
+    drop(tx);
+    let w = writer
+        .join()
+        .map_err(|_| SimError::Render("MCAP writer thread panicked".into()))??;
+    let log = w.finish()?;
+    let (truth_path, seconds) = save_truth(params, out, world, poses)?;
+    Ok(SimOutcome {
+        log,
+        truth: truth_path,
+        frames,
+        messages,
+        seconds,
+        interrupted,
+    })
+}
+
+/// Creates the log `out` (and its folder): the robot file attached, the topics declared, the
+/// camera's mounting on /tf_static. Returns the writer, the joint states' topic, the camera
+/// info every frame carries and the camera's pose in base_footprint.
+fn start_log(
+    params: &SimParams,
+    out: &Path,
+) -> Result<(RosWriter, String, CameraInfo, nalgebra::Isometry3<f64>), SimError> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| SimError::Io {
             what: "creating folder",
@@ -255,7 +352,9 @@ pub fn simulate(
             source: e,
         })?;
     }
+    let robot = &params.robot;
     let topics = &robot.topics;
+    let (fx, fy, cx, cy) = params.intrinsics();
     let mut w = RosWriter::create(out)?;
     w.attach(
         "robot.toml",
@@ -298,123 +397,95 @@ pub fn simulate(
         p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
         ..Default::default()
     };
+    Ok((w, joint_topic, info, b_from_c))
+}
 
-    let dt_s = 0.01;
-    let steps = (params.seconds / dt_s).round() as u64;
-    let frame_period_ns = (1e9 / params.fps).round() as i64;
-    let mut next_frame_ns = T0_NS;
-    let mut pending: Vec<(i64, Pending)> = Vec::new();
-    let mut poses = Vec::new();
-    let mut frames = 0u64;
-    let mut messages = 1u64;
-    let mut interrupted = false;
-    let normal = |rng: &mut Xoshiro256PlusPlus| -> f64 {
-        let u1: f64 = 1.0 - rng.gen::<f64>();
-        let u2: f64 = rng.gen();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    };
+/// One simulation step's vehicle state, for its sensor messages.
+struct Proprio<'a> {
+    step: u64,
+    t_ns: i64,
+    state: &'a State,
+    wheels: &'a Wheels,
+    wheel_angles: &'a [f64],
+}
+
+/// A standard normal draw (Box–Muller).
+fn normal(rng: &mut Xoshiro256PlusPlus) -> f64 {
+    let u1: f64 = 1.0 - rng.gen::<f64>();
+    let u2: f64 = rng.gen();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// The step's IMU message (100 Hz) and, every other step, JointState and Odometry (50 Hz)
+/// with the truth pose, each with its sensor noise.
+fn proprio_messages(
+    p: Proprio,
+    robot: &Robot,
+    joint_topic: &str,
+    rng: &mut Xoshiro256PlusPlus,
+    pending: &mut Vec<(i64, Pending)>,
+    poses: &mut Vec<TruthPose>,
+) {
+    let (step, t_ns, s, wheels) = (p.step, p.t_ns, p.state, p.wheels);
+    let topics = &robot.topics;
     let joints = &robot.vehicle.wheel_joints;
-    // The MCAP writer (zstd compression, file output) runs on its own thread, one batch of
-    // messages (1 s of driving) at a time, while the next second is simulated and rendered.
-    let (tx, rx) = std::sync::mpsc::sync_channel::<Batch>(1);
-    let writer = std::thread::spawn(move || -> Result<RosWriter, LogError> {
-        for batch in rx {
-            for (t_ns, topic, payload) in batch {
-                w.write(&topic, t_ns, &payload)?;
-            }
-        }
-        Ok(w)
-    });
-    for step in 0..steps {
-        let wheels = vehicle.step(dt_s, &ground_at);
-        let s = *vehicle.state();
-        let t_ns = T0_NS + ((step + 1) as f64 * dt_s * 1e9).round() as i64;
-        let rho = wheels.ground.iter().map(|g| g.roughness).sum::<f64>() / 4.0;
-        // IMU, 100 Hz: vertical disturbance D = ρ v, plus sensor noise.
-        let imu = Imu {
-            header: header(t_ns, "base_link"),
+    let rho = wheels.ground.iter().map(|g| g.roughness).sum::<f64>() / 4.0;
+    // IMU, 100 Hz: vertical disturbance D = ρ v, plus sensor noise.
+    let imu = Imu {
+        header: header(t_ns, "base_link"),
+        orientation: [0.0, 0.0, (s.yaw / 2.0).sin(), (s.yaw / 2.0).cos()],
+        angular_velocity: [0.0, 0.0, s.yaw_rate + 0.002 * normal(rng)],
+        linear_acceleration: [
+            s.accel + 0.02 * normal(rng),
+            s.speed * s.yaw_rate + 0.02 * normal(rng),
+            G + rho * s.speed * normal(rng) + 0.02 * normal(rng),
+        ],
+        ..Default::default()
+    };
+    pending.push((t_ns, Pending::Ready(topics.imu.clone(), imu.encode())));
+    if step % 2 == 1 {
+        // JointState and Odometry, 50 Hz.
+        let n = joints.len();
+        let js = JointState {
+            header: header(t_ns, ""),
+            name: joints.clone(),
+            position: (0..n).map(|i| p.wheel_angles[i % 4]).collect(),
+            velocity: (0..n)
+                .map(|i| wheels.velocity[i % 4] + 0.005 * normal(rng))
+                .collect(),
+            effort: (0..n)
+                .map(|i| wheels.effort[i % 4] + 0.005 * normal(rng))
+                .collect(),
+        };
+        pending.push((t_ns, Pending::Ready(joint_topic.to_string(), js.encode())));
+        let odom = Odometry {
+            header: header(t_ns, "odom"),
+            child_frame_id: "base_footprint".into(),
+            position: [s.x, s.y, 0.0],
             orientation: [0.0, 0.0, (s.yaw / 2.0).sin(), (s.yaw / 2.0).cos()],
-            angular_velocity: [0.0, 0.0, s.yaw_rate + 0.002 * normal(&mut rng)],
-            linear_acceleration: [
-                s.accel + 0.02 * normal(&mut rng),
-                s.speed * s.yaw_rate + 0.02 * normal(&mut rng),
-                G + rho * s.speed * normal(&mut rng) + 0.02 * normal(&mut rng),
-            ],
+            linear: [s.speed + 0.002 * normal(rng), 0.0, 0.0],
+            angular: [0.0, 0.0, s.yaw_rate],
             ..Default::default()
         };
-        pending.push((t_ns, Pending::Ready(topics.imu.clone(), imu.encode())));
-        if step % 2 == 1 {
-            // JointState and Odometry, 50 Hz.
-            let n = joints.len();
-            let js = JointState {
-                header: header(t_ns, ""),
-                name: joints.clone(),
-                position: (0..n).map(|i| vehicle.wheel_angles()[i % 4]).collect(),
-                velocity: (0..n)
-                    .map(|i| wheels.velocity[i % 4] + 0.005 * normal(&mut rng))
-                    .collect(),
-                effort: (0..n)
-                    .map(|i| wheels.effort[i % 4] + 0.005 * normal(&mut rng))
-                    .collect(),
-            };
-            pending.push((t_ns, Pending::Ready(joint_topic.clone(), js.encode())));
-            let odom = Odometry {
-                header: header(t_ns, "odom"),
-                child_frame_id: "base_footprint".into(),
-                position: [s.x, s.y, 0.0],
-                orientation: [0.0, 0.0, (s.yaw / 2.0).sin(), (s.yaw / 2.0).cos()],
-                linear: [s.speed + 0.002 * normal(&mut rng), 0.0, 0.0],
-                angular: [0.0, 0.0, s.yaw_rate],
-                ..Default::default()
-            };
-            pending.push((t_ns, Pending::Ready(topics.odom.clone(), odom.encode())));
-            poses.push(TruthPose {
-                t_ns,
-                x: s.x,
-                y: s.y,
-                yaw: s.yaw,
-                speed: s.speed,
-            });
-        }
-        let exp = exposure.step(dt_s);
-        if t_ns >= next_frame_ns {
-            next_frame_ns += frame_period_ns;
-            let base = nalgebra::Isometry3::from_parts(
-                nalgebra::Translation3::new(s.x, s.y, 0.0),
-                nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, s.yaw),
-            );
-            pending.push((
-                t_ns,
-                Pending::Frame {
-                    pose: base * b_from_c,
-                    exposure: exp,
-                    seed: params.seed.wrapping_mul(1_000_003).wrapping_add(frames),
-                },
-            ));
-            frames += 1;
-        }
-        let last = step + 1 == steps;
-        if stop.load(Ordering::Relaxed) {
-            interrupted = true;
-        }
-        if (step + 1) % 100 == 0 || last || interrupted {
-            let batch = flush(&mut pending, &renderer, &world, &textures, params, &info)?;
-            messages += batch.len() as u64;
-            if tx.send(batch).is_err() {
-                // The writer stopped on an error; it is reported by the join below.
-                break;
-            }
-            progress((step + 1) as f64 / steps as f64);
-            if interrupted {
-                break;
-            }
-        }
+        pending.push((t_ns, Pending::Ready(topics.odom.clone(), odom.encode())));
+        poses.push(TruthPose {
+            t_ns,
+            x: s.x,
+            y: s.y,
+            yaw: s.yaw,
+            speed: s.speed,
+        });
     }
-    drop(tx);
-    let w = writer
-        .join()
-        .map_err(|_| SimError::Render("MCAP writer thread panicked".into()))??;
-    let log = w.finish()?;
+}
+
+/// Writes the truth file beside `out`: the world and the poses driven. Returns its path and
+/// the seconds driven.
+fn save_truth(
+    params: &SimParams,
+    out: &Path,
+    world: World,
+    poses: Vec<TruthPose>,
+) -> Result<(std::path::PathBuf, f64), SimError> {
     let truth = Truth {
         format: 1,
         seed: params.seed,
@@ -433,14 +504,7 @@ pub fn simulate(
         path: truth_path.display().to_string(),
         source: e,
     })?;
-    Ok(SimOutcome {
-        log,
-        truth: truth_path,
-        frames,
-        messages,
-        seconds: truth.seconds,
-        interrupted,
-    })
+    Ok((truth_path, truth.seconds))
 }
 
 /// Renders and JPEG-encodes the pending frames (several frames at once, each row-parallel
