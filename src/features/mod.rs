@@ -14,9 +14,9 @@
 //! core; the project issue's 4 ms budget for the whole frame is not met yet).
 
 mod color;
-mod entropy_avx512;
 mod extract;
 pub mod filters;
+mod kernels;
 mod params;
 pub mod simd;
 

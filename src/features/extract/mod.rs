@@ -24,15 +24,13 @@
 //! rectangle, so a weak edge whose hysteresis link to a strong edge lies outside it is lost.
 //! `bright` and `grad` are computed on the whole frame (equalisation is a whole-frame step).
 
-// One of the four files where the vector kernels live: the crate denies `unsafe` elsewhere.
-#![allow(unsafe_code)]
-
 mod chip_stats;
+use crate::features::kernels::quantize::grey_levels;
 mod normalize;
 use super::color::LabLut;
 use super::filters::{
-    canny, lane_sum, lanes_total, local_entropy_band, quantize, CannyScratch, EntropyScratch,
-    Integral, MaskDilation, QuantPlane, Rect, Root,
+    canny, lane_sum, local_entropy_band, quantize, CannyScratch, EntropyScratch, Integral,
+    MaskDilation, QuantPlane, Rect, Root,
 };
 use super::params::{ChipStat, FeatureConfig, FeatureImage, FeatureSpec};
 use crate::geometry::chips::{chip_grid_into, ChipBox, Roi};
@@ -731,27 +729,11 @@ struct TileScratch {
     buf: Vec<f64>,
 }
 
-/// 8-bit grey levels `round(2.55 L*)` of an L* plane (Canny's input). Rounds half up
-/// by truncation (values are >= 0): `f64::round` is a libm call on baseline x86-64.
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
-    "x86_64+avx2+fma"
-))]
-#[allow(clippy::manual_clamp)] // `clamp` keeps NaN; `max` maps it to 0, which the cast needs
-fn grey_levels(l: &[f64], out: &mut [u8]) {
-    for (o, &v) in out.iter_mut().zip(l) {
-        // `max` maps NaN to 0 (as `clamp(..) as u8` did), so the value is in 0.5..=255.5
-        let g = (v * 2.55).max(0.0).min(255.0) + 0.5;
-        // SAFETY: `g` is finite and within 0.5..=255.5, so it fits an i32 (no saturation
-        // needed, which lets this vectorise)
-        *o = unsafe { g.to_int_unchecked::<i32>() } as u8;
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::super::params::FeatureParams;
     use super::*;
+    use crate::features::kernels::chip_sums::{fold_wide, wide_sums, WIDE};
     use image::GrayImage;
     use rand::{Rng, SeedableRng};
     use rand_xoshiro::Xoshiro256Plus;
@@ -1239,18 +1221,10 @@ mod tests {
                         let portable = wide_sums(&values, k, rows, t).map(fold_wide);
                         assert_eq!(got.map(f64::to_bits), portable.map(f64::to_bits), "{t:?}");
                         // each vector path this CPU has, where it takes the terms
-                        #[cfg(target_arch = "x86_64")]
                         {
-                            use crate::features::simd::has;
-                            let mut vector = Vec::new();
-                            if has!("avx2") {
-                                // SAFETY: the CPU has AVX2
-                                vector.extend(unsafe { wide_sums_avx2(&values, k, rows, t) });
-                            }
-                            if has!("avx512f") && has!("avx512dq") {
-                                // SAFETY: the CPU has AVX-512 F and DQ
-                                vector.extend(unsafe { wide_sums_avx512(&values, k, rows, t) });
-                            }
+                            let vector = crate::features::kernels::chip_sums::wide_sums_each_path(
+                                &values, k, rows, t,
+                            );
                             for w in vector {
                                 let w = w.map(fold_wide).map(f64::to_bits);
                                 assert_eq!(w, portable.map(f64::to_bits), "{t:?}");

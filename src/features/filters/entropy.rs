@@ -52,11 +52,11 @@ pub struct EntropyScratch {
     /// The quantised plane transposed, `(w, h)`: a column's pixels are contiguous.
     qt: Vec<u8>,
     /// Column histograms as bytes, for the AVX-512 path.
-    cols8: crate::features::entropy_avx512::ByteColumns,
+    cols8: crate::features::kernels::entropy::ByteColumns,
     /// Column histograms of the AVX-512 path for large windows.
     cols16: Vec<[u16; 32]>,
     /// The AVX-512 byte-plane paths' table (built once the table has its first 128 entries).
-    planes: Option<Box<crate::features::entropy_avx512::BytePlanes>>,
+    planes: Option<Box<crate::features::kernels::entropy::BytePlanes>>,
     /// The band the AVX-512 column histograms were left at, for [`local_entropy_band`].
     follow: Option<Follow>,
 }
@@ -130,9 +130,9 @@ impl EntropyScratch {
         rect: Rect,
         wide: bool,
     ) -> (
-        crate::features::entropy_avx512::Input<'a>,
-        &'a crate::features::entropy_avx512::BytePlanes,
-        &'a mut crate::features::entropy_avx512::ByteColumns,
+        crate::features::kernels::entropy::Input<'a>,
+        &'a crate::features::kernels::entropy::BytePlanes,
+        &'a mut crate::features::kernels::entropy::ByteColumns,
         &'a mut Vec<[u16; 32]>,
     ) {
         let key = BandKey::new(plane, r, rect, wide);
@@ -151,9 +151,9 @@ impl EntropyScratch {
             ..
         } = self;
         let planes = planes.get_or_insert_with(|| {
-            Box::new(crate::features::entropy_avx512::byte_planes(&clogc[..]))
+            Box::new(crate::features::kernels::entropy::byte_planes(&clogc[..]))
         });
-        let inp = crate::features::entropy_avx512::Input {
+        let inp = crate::features::kernels::entropy::Input {
             plane,
             r,
             rect,
@@ -256,7 +256,7 @@ pub fn local_entropy_band(
 ) {
     let r = r.min(127);
     let side = 2 * r + 1;
-    use crate::features::entropy_avx512::{self as avx512, Path};
+    use crate::features::kernels::entropy::{self as avx512, Path};
     match avx512::path(side * side, plane.levels) {
         Some(Path::BytePlanes) => {
             scratch.prepare(127, 0, plane.levels);
@@ -273,7 +273,7 @@ pub fn local_entropy_band(
 }
 
 /// The AVX-512 gather path of [`local_entropy`]; call only where
-/// `entropy_avx512::path` gives a path.
+/// `kernels::entropy::path` gives a path.
 pub(super) fn local_entropy_gather(
     plane: QuantPlane<'_>,
     r: usize,
@@ -285,7 +285,7 @@ pub(super) fn local_entropy_gather(
     let side = 2 * r + 1;
     scratch.prepare(side * side, 0, plane.levels);
     let (inp, planes, _, cols) = scratch.avx512_parts(plane, r, rect, true);
-    let held = crate::features::entropy_avx512::local_entropy_wide(inp, planes, cols, bytes, out);
+    let held = crate::features::kernels::entropy::local_entropy_wide(inp, planes, cols, bytes, out);
     scratch.left_at(plane, r, rect, true, held);
 }
 
@@ -377,77 +377,107 @@ pub fn local_entropy_portable(
                     let ca = (add < w).then(|| &col[add * levels..(add + 1) * levels]);
                     let cr = (rem >= 0)
                         .then(|| &col[rem as usize * levels..(rem as usize + 1) * levels]);
-                    // the window histogram moves by whole columns (a vectorisable loop),
-                    // then `s` is summed afresh over the bins (integer sum: exact)
-                    match (ca, cr) {
-                        (Some(ca), Some(cr)) => {
-                            for ((wc, &a), &b) in wl.iter_mut().zip(ca).zip(cr) {
-                                *wc = *wc + a - b;
-                            }
-                        }
-                        (Some(ca), None) => {
-                            for (wc, &a) in wl.iter_mut().zip(ca) {
-                                *wc += a;
-                            }
-                            ncols += 1;
-                        }
-                        (None, Some(cr)) => {
-                            for (wc, &b) in wl.iter_mut().zip(cr) {
-                                *wc -= b;
-                            }
-                            ncols -= 1;
-                        }
-                        (None, None) => {}
-                    }
-                    let mut acc = [0i64; 4];
-                    let mut quads = wl.chunks_exact(4);
-                    for c4 in &mut quads {
-                        for (a, &c) in acc.iter_mut().zip(c4) {
-                            *a += t[ix(c)];
-                        }
-                    }
-                    s = acc.iter().sum::<i64>()
-                        + quads.remainder().iter().map(|&c| t[ix(c)]).sum::<i64>();
+                    s = slide_by_columns(wl, ca, cr, &mut ncols, t);
                 } else {
                     let cr = (rem >= 0).then(|| {
                         let s0 = rem as usize * h;
                         &qt[s0 + ya..s0 + yb]
                     });
                     let ca = (add < w).then(|| &qt[add * h + ya..add * h + yb]);
-                    match (ca, cr) {
-                        (Some(ca), Some(cr)) => {
-                            // remove before add, so counts never exceed the window area
-                            for (&ba, &br) in ca.iter().zip(cr) {
-                                let c = win[br as usize];
-                                s -= up[ix(c.wrapping_sub(1))];
-                                win[br as usize] = c - 1;
-                                let c = win[ba as usize];
-                                s += up[ix(c)];
-                                win[ba as usize] = c + 1;
-                            }
-                        }
-                        (Some(ca), None) => {
-                            for &ba in ca {
-                                let c = win[ba as usize];
-                                s += up[ix(c)];
-                                win[ba as usize] = c + 1;
-                            }
-                            ncols += 1;
-                        }
-                        (None, Some(cr)) => {
-                            for &br in cr {
-                                let c = win[br as usize];
-                                s -= up[ix(c.wrapping_sub(1))];
-                                win[br as usize] = c - 1;
-                            }
-                            ncols -= 1;
-                        }
-                        (None, None) => {}
-                    }
+                    slide_by_pixels(&mut win, ca, cr, &mut ncols, &mut s, up);
                 }
             }
             let n = ix(ncols * hy);
             *o = (log2n[n] - s as f64 * inv_n[n]).max(0.0);
         }
+    }
+}
+
+/// The window histogram `win` (`levels` bins) moved one column right by whole column
+/// histograms (`ca` entering, `cr` leaving; a vectorisable loop), and `s = sum c log2 c`
+/// summed afresh over its bins from the table `t` (an integer sum: exact).
+#[inline(always)]
+fn slide_by_columns(
+    wl: &mut [u32],
+    ca: Option<&[u32]>,
+    cr: Option<&[u32]>,
+    ncols: &mut u32,
+    t: &[i64; TABLE],
+) -> i64 {
+    let ix = |c: u32| (c as usize) & (TABLE - 1);
+    // the window histogram moves by whole columns (a vectorisable loop),
+    // then `s` is summed afresh over the bins (integer sum: exact)
+    match (ca, cr) {
+        (Some(ca), Some(cr)) => {
+            for ((wc, &a), &b) in wl.iter_mut().zip(ca).zip(cr) {
+                *wc = *wc + a - b;
+            }
+        }
+        (Some(ca), None) => {
+            for (wc, &a) in wl.iter_mut().zip(ca) {
+                *wc += a;
+            }
+            *ncols += 1;
+        }
+        (None, Some(cr)) => {
+            for (wc, &b) in wl.iter_mut().zip(cr) {
+                *wc -= b;
+            }
+            *ncols -= 1;
+        }
+        (None, None) => {}
+    }
+    let mut acc = [0i64; 4];
+    let mut quads = wl.chunks_exact(4);
+    for c4 in &mut quads {
+        for (a, &c) in acc.iter_mut().zip(c4) {
+            *a += t[ix(c)];
+        }
+    }
+    acc.iter().sum::<i64>() + quads.remainder().iter().map(|&c| t[ix(c)]).sum::<i64>()
+}
+
+/// The window histogram `win` moved one column right pixel by pixel (`ca` the entering
+/// column's values, `cr` the leaving one's, from the transposed plane), `s` updated by the
+/// increments `up` as each count changes.
+#[inline(always)]
+fn slide_by_pixels(
+    win: &mut [u32; 256],
+    ca: Option<&[u8]>,
+    cr: Option<&[u8]>,
+    ncols: &mut u32,
+    s: &mut i64,
+    up: &[i64; TABLE],
+) {
+    let ix = |c: u32| (c as usize) & (TABLE - 1);
+    match (ca, cr) {
+        (Some(ca), Some(cr)) => {
+            // remove before add, so counts never exceed the window area
+            for (&ba, &br) in ca.iter().zip(cr) {
+                let c = win[br as usize];
+                *s -= up[ix(c.wrapping_sub(1))];
+                win[br as usize] = c - 1;
+                let c = win[ba as usize];
+                *s += up[ix(c)];
+                win[ba as usize] = c + 1;
+            }
+        }
+        (Some(ca), None) => {
+            for &ba in ca {
+                let c = win[ba as usize];
+                *s += up[ix(c)];
+                win[ba as usize] = c + 1;
+            }
+            *ncols += 1;
+        }
+        (None, Some(cr)) => {
+            for &br in cr {
+                let c = win[br as usize];
+                *s -= up[ix(c.wrapping_sub(1))];
+                win[br as usize] = c - 1;
+            }
+            *ncols -= 1;
+        }
+        (None, None) => {}
     }
 }

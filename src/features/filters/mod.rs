@@ -8,11 +8,10 @@
 //! the rectangle's width as stride; the input plane may extend beyond it, and pixels outside
 //! the rectangle but inside the plane are used by windows that reach them.
 
-// One of the four files where the vector kernels live: the crate denies `unsafe` elsewhere.
-#![allow(unsafe_code)]
-
 mod canny;
 mod entropy;
+use crate::features::kernels::integral::integral_row;
+pub use crate::features::kernels::quantize::quantize;
 pub use canny::*;
 pub use entropy::*;
 use rayon::prelude::*;
@@ -52,133 +51,6 @@ fn zero_border<T: Copy + Default>(s: &mut [T], stride: usize) {
     s[..first].fill(T::default());
     for row in s.chunks_exact_mut(stride.max(1)) {
         row[0] = T::default();
-    }
-}
-
-/// Values summed a block at a time along an integral row.
-const SCAN: usize = 8;
-
-/// Integral row `y + 1` (`below1`, `below2`: `w + 1` entries, the first a zero) of the
-/// plane row `row` (`w` values, centred by `c`) from integral row `y` (`above1`, `above2`):
-/// entry `x + 1` is the sum of `row[..=x] - c` (and of its squares) plus the entry above.
-///
-/// The row sums are taken in blocks of [`SCAN`] values, each block's sums in three steps
-/// (every value plus the one 1, then 2, then 4 before it) and then the running sum of the
-/// blocks before it: a fixed order of additions, so every path gives the same bits. The
-/// AVX-512 path runs a block in one register (the additions of one value after another
-/// waited on each other); this one the same operations, lane by lane.
-fn integral_row(
-    (above1, above2): (&[f64], &[f64]),
-    (below1, below2): (&mut [f64], &mut [f64]),
-    row: &[f64],
-    c: f64,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if crate::features::simd::has!("avx512f") {
-        // SAFETY: the CPU has AVX-512 F (detected just above)
-        return unsafe { integral_row_avx512((above1, above2), (below1, below2), row, c) };
-    }
-    integral_row_portable((above1, above2), (below1, below2), row, c)
-}
-
-/// [`integral_row`] without vector intrinsics.
-fn integral_row_portable(
-    (above1, above2): (&[f64], &[f64]),
-    (below1, below2): (&mut [f64], &mut [f64]),
-    row: &[f64],
-    c: f64,
-) {
-    let w = row.len();
-    let (mut carry1, mut carry2) = (0.0f64, 0.0f64);
-    for x0 in (0..w).step_by(SCAN) {
-        let n = (w - x0).min(SCAN);
-        // values past the row's end are 0 (they add exactly nothing to the lanes before)
-        let mut d1 = [0.0f64; SCAN];
-        let mut d2 = [0.0f64; SCAN];
-        for i in 0..n {
-            let d = row[x0 + i] - c;
-            d1[i] = d;
-            d2[i] = d * d;
-        }
-        for d in [&mut d1, &mut d2] {
-            for shift in [1, 2, 4] {
-                let before = *d;
-                for i in 0..SCAN {
-                    d[i] += if i >= shift { before[i - shift] } else { 0.0 };
-                }
-            }
-        }
-        for i in 0..SCAN {
-            d1[i] += carry1;
-            d2[i] += carry2;
-        }
-        (carry1, carry2) = (d1[SCAN - 1], d2[SCAN - 1]);
-        for i in 0..n {
-            let x = x0 + i + 1;
-            below1[x] = d1[i] + above1[x];
-            below2[x] = d2[i] + above2[x];
-        }
-    }
-}
-
-/// [`integral_row`] in AVX-512 registers, a block of [`SCAN`] values in each.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn integral_row_avx512(
-    (above1, above2): (&[f64], &[f64]),
-    (below1, below2): (&mut [f64], &mut [f64]),
-    row: &[f64],
-    c: f64,
-) {
-    use std::arch::x86_64::*;
-    let w = row.len();
-    assert!(above1.len() > w && above2.len() > w && below1.len() > w && below2.len() > w);
-    let zero = _mm512_setzero_pd();
-    let cv = _mm512_set1_pd(c);
-    // each lane plus the lane 1, 2 and 4 before it (zero before lane 0)
-    let scan = |d: __m512d| {
-        let d = _mm512_add_pd(
-            d,
-            _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(
-                _mm512_castpd_si512(d),
-                _mm512_castpd_si512(zero),
-            )),
-        );
-        let d = _mm512_add_pd(
-            d,
-            _mm512_castsi512_pd(_mm512_alignr_epi64::<6>(
-                _mm512_castpd_si512(d),
-                _mm512_castpd_si512(zero),
-            )),
-        );
-        _mm512_add_pd(
-            d,
-            _mm512_castsi512_pd(_mm512_alignr_epi64::<4>(
-                _mm512_castpd_si512(d),
-                _mm512_castpd_si512(zero),
-            )),
-        )
-    };
-    let last = _mm512_set1_epi64(SCAN as i64 - 1);
-    let (mut carry1, mut carry2) = (zero, zero);
-    for x0 in (0..w).step_by(SCAN) {
-        let n = (w - x0).min(SCAN);
-        let m: __mmask8 = if n == SCAN { 0xff } else { (1u8 << n) - 1 };
-        // SAFETY: the mask reads and writes only the block's `n` values, all in bounds
-        // (asserted above: the integral rows hold `w + 1`)
-        unsafe {
-            let v = _mm512_maskz_loadu_pd(m, row.as_ptr().add(x0));
-            let d1 = _mm512_maskz_sub_pd(m, v, cv);
-            let d2 = _mm512_mul_pd(d1, d1);
-            let s1 = _mm512_add_pd(scan(d1), carry1);
-            let s2 = _mm512_add_pd(scan(d2), carry2);
-            carry1 = _mm512_permutexvar_pd(last, s1);
-            carry2 = _mm512_permutexvar_pd(last, s2);
-            let a1 = _mm512_maskz_loadu_pd(m, above1.as_ptr().add(x0 + 1));
-            let a2 = _mm512_maskz_loadu_pd(m, above2.as_ptr().add(x0 + 1));
-            _mm512_mask_storeu_pd(below1.as_mut_ptr().add(x0 + 1), m, _mm512_add_pd(s1, a1));
-            _mm512_mask_storeu_pd(below2.as_mut_ptr().add(x0 + 1), m, _mm512_add_pd(s2, a2));
-        }
     }
 }
 
@@ -518,27 +390,10 @@ fn or_shifted(v: &[u8], shift: usize, out: &mut [u8]) {
     out[n..].copy_from_slice(&v[n..]);
 }
 
-/// Quantises values in `[lo, hi]` to `levels` equal bins `0..levels` (values outside clamp to
-/// the end bins): `bin = floor((v - lo) / (hi - lo) * levels)`, capped at `levels - 1`.
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
-    "x86_64+avx2+fma"
-))]
-pub fn quantize(plane: &[f64], lo: f64, hi: f64, levels: usize, out: &mut [u8]) {
-    let scale = levels as f64 / (hi - lo);
-    let top = (levels - 1) as f64;
-    for (o, &v) in out.iter_mut().zip(plane) {
-        // `max` maps NaN to 0 (as `clamp(..) as u8` did), so the value is in 0..=top
-        let b = ((v - lo) * scale).max(0.0).min(top);
-        // SAFETY: `b` is finite and within 0..=255, so it fits an i32 (no saturation needed,
-        // which lets this vectorise)
-        *o = unsafe { b.to_int_unchecked::<i32>() } as u8;
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::features::kernels::integral::integral_row_portable;
     use rand::{Rng, SeedableRng};
     use rand_xoshiro::Xoshiro256Plus;
 
@@ -831,7 +686,7 @@ mod tests {
                 assert!(a == b, "levels {levels} r {r}");
                 // the gather path also takes small windows (on CPUs without VBMI)
                 // (with and without the byte-plane lookups for small counts)
-                if super::super::entropy_avx512::path(1, levels).is_some() && levels <= 32 {
+                if crate::features::kernels::entropy::path(1, levels).is_some() && levels <= 32 {
                     for bytes in [false, true] {
                         a.fill(-1.0);
                         local_entropy_gather(plane, r, rect, &mut sc, bytes, &mut a);
