@@ -1,9 +1,9 @@
 //! The library's modules follow the data, and no module imports one above it:
 //! `log → vti → geometry → labels → features → bank → predict → pipeline → agent / eval / viz
-//! → study`, with `robot` (the robot file) under `log`, `sim` (which only writes drives) just
-//! above `log`, and `robot_draft` beside `labels`. Checked from the source: every
-//! `crate::MODULE` path in a module's files must name a module of a lower rank (or the crate
-//! root's `atomic_write` and `Error`).
+//! → study`, with `robot` (the robot file) under `log`, `sim` (which only writes drives, with
+//! the VTI triple of its truth) beside `geometry`, and `robot_draft` beside `labels`. Checked
+//! from the source: every `crate::MODULE` path in a module's files must name a module of a
+//! lower rank (or the crate root's `atomic_write` and `Error`).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -12,8 +12,8 @@ use std::path::Path;
 const RANKS: &[(&str, u32)] = &[
     ("robot", 0),
     ("log", 1),
-    ("sim", 2),
     ("vti", 2),
+    ("sim", 3),
     ("geometry", 3),
     ("labels", 4),
     ("robot_draft", 4),

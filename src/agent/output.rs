@@ -8,76 +8,39 @@ use super::{AgentError, FrameOutcome};
 use crate::log::msg::{Header, Image, MapMetaData, MsgType, OccupancyGrid, StringMsg, Time};
 use crate::log::write::RosWriter;
 use crate::predict::{ChipOut, FramePrediction};
+use crate::vti::VtiKind;
 use image::RgbImage;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// The three VTI values, in the contract's order (`as usize` is the index).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Vti {
-    Resistance,
-    Roughness,
-    Friction,
-}
-
-impl Vti {
-    pub const ALL: [Vti; 3] = [Vti::Resistance, Vti::Roughness, Vti::Friction];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Vti::Resistance => "resistance",
-            Vti::Roughness => "roughness",
-            Vti::Friction => "friction",
-        }
-    }
-
-    /// The documented display range: (most desirable, least desirable).
-    pub fn range(self) -> (f64, f64) {
-        match self {
-            Vti::Resistance => (0.01, 0.25),
-            Vti::Roughness => (0.2, 2.5),
-            Vti::Friction => (0.9, 0.1),
-        }
-    }
-
-    pub fn value(self, c: &ChipOut) -> Option<f64> {
-        match self {
-            Vti::Resistance => c.resistance,
-            Vti::Roughness => c.roughness,
-            Vti::Friction => c.friction,
-        }
+/// This value of a predicted chip.
+fn value(kind: VtiKind, c: &ChipOut) -> Option<f64> {
+    match kind {
+        VtiKind::Resistance => c.resistance,
+        VtiKind::Roughness => c.roughness,
+        VtiKind::Friction => c.friction,
     }
 }
 
-/// How undesirable a value is, in [0, 1] (0 at the desirable end of [`Vti::range`]).
-pub fn badness(kind: Vti, value: f64) -> f64 {
+/// How undesirable a value is, in [0, 1] (0 at the desirable end of [`VtiKind::range`]).
+pub fn badness(kind: VtiKind, value: f64) -> f64 {
     let (good, bad) = kind.range();
     ((value - good) / (bad - good)).clamp(0.0, 1.0)
-}
-
-impl From<Vti> for crate::predict::colour::VtiKind {
-    fn from(v: Vti) -> Self {
-        match v {
-            Vti::Resistance => crate::predict::colour::VtiKind::Resistance,
-            Vti::Roughness => crate::predict::colour::VtiKind::Roughness,
-            Vti::Friction => crate::predict::colour::VtiKind::Friction,
-        }
-    }
 }
 
 /// The colour of a value, as every picture of terramem draws it ([`crate::predict::colour::colour`]):
 /// known chips go green (desirable) → yellow → red (least desirable); unknown chips go cyan
 /// (desirable) → magenta.
-pub fn colour(kind: Vti, value: f64, known: bool) -> [u8; 3] {
-    crate::predict::colour::colour(kind.into(), Some(value), known).0
+pub fn colour(kind: VtiKind, value: f64, known: bool) -> [u8; 3] {
+    crate::predict::colour::colour(kind, Some(value), known).0
 }
 
 /// The frame with each predicted chip blended (50 %) with its colour; chips without a value
 /// are left as they are.
-pub fn overlay(frame: &RgbImage, prediction: &FramePrediction, kind: Vti) -> RgbImage {
+pub fn overlay(frame: &RgbImage, prediction: &FramePrediction, kind: VtiKind) -> RgbImage {
     let mut out = frame.clone();
     for c in &prediction.chips {
-        let Some(v) = kind.value(c) else { continue };
+        let Some(v) = value(kind, c) else { continue };
         let col = colour(kind, v, c.known);
         for y in c.y..c.y.saturating_add(c.h).min(out.height()) {
             for x in c.x..c.x.saturating_add(c.w).min(out.width()) {
@@ -114,7 +77,7 @@ impl Default for GridParams {
 /// there is none. `None` without a pose.
 pub fn grid(
     outcome: &FrameOutcome,
-    kind: Vti,
+    kind: VtiKind,
     params: GridParams,
     stamp_ns: i64,
 ) -> Option<OccupancyGrid> {
@@ -124,7 +87,7 @@ pub fn grid(
     let mut sum = vec![0.0f64; n * n];
     let mut cnt = vec![0u32; n * n];
     for (c, g) in outcome.prediction.chips.iter().zip(&outcome.ground) {
-        let (Some(g), Some(v)) = (g, kind.value(c)) else {
+        let (Some(g), Some(v)) = (g, value(kind, c)) else {
             continue;
         };
         if !c.known {
@@ -172,7 +135,7 @@ pub fn grid(
 /// desirable … 100 least) of its fused value, −1 where no known chip was seen.
 pub fn map_grid(
     layer: &crate::predict::fusion::MapLayer,
-    kind: Vti,
+    kind: VtiKind,
     stamp_ns: i64,
 ) -> OccupancyGrid {
     let data = layer
@@ -202,11 +165,11 @@ pub fn map_grid(
 }
 
 /// Topic of the overlay of one VTI.
-pub fn overlay_topic(kind: Vti) -> String {
+pub fn overlay_topic(kind: VtiKind) -> String {
     format!("/terramem/overlay/{}", kind.name())
 }
 /// Topic of the ground grid of one VTI.
-pub fn grid_topic(kind: Vti) -> String {
+pub fn grid_topic(kind: VtiKind) -> String {
     format!("/terramem/grid/{}", kind.name())
 }
 /// Topic of the JSON predictions.
@@ -241,7 +204,7 @@ impl Outputs {
         let mcap = match mcap {
             Some(p) => {
                 let mut w = RosWriter::create(p)?;
-                for k in Vti::ALL {
+                for k in VtiKind::ALL {
                     w.add_topic(&overlay_topic(k), MsgType::Image)?;
                     w.add_topic(&grid_topic(k), MsgType::OccupancyGrid)?;
                 }
@@ -286,7 +249,7 @@ impl Outputs {
             stamp: Time::from_nanos(t),
             frame_id: "camera_optical_frame".into(),
         };
-        for k in Vti::ALL {
+        for k in VtiKind::ALL {
             let img = overlay(&outcome.image, pred, k);
             let msg = Image {
                 header: header.clone(),
@@ -332,18 +295,18 @@ mod tests {
     #[test]
     fn colours_follow_desirability() {
         // Desirable ends are green, undesirable ends red, for every VTI (friction reversed).
-        assert_eq!(colour(Vti::Resistance, 0.01, true), [0, 255, 0]);
-        assert_eq!(colour(Vti::Resistance, 0.25, true), [255, 0, 0]);
-        assert_eq!(colour(Vti::Roughness, 0.2, true), [0, 255, 0]);
-        assert_eq!(colour(Vti::Roughness, 9.0, true), [255, 0, 0]);
-        assert_eq!(colour(Vti::Friction, 0.9, true), [0, 255, 0]);
-        assert_eq!(colour(Vti::Friction, 0.1, true), [255, 0, 0]);
-        assert_eq!(colour(Vti::Friction, 0.5, true), [255, 255, 0]);
+        assert_eq!(colour(VtiKind::Resistance, 0.01, true), [0, 255, 0]);
+        assert_eq!(colour(VtiKind::Resistance, 0.25, true), [255, 0, 0]);
+        assert_eq!(colour(VtiKind::Roughness, 0.2, true), [0, 255, 0]);
+        assert_eq!(colour(VtiKind::Roughness, 9.0, true), [255, 0, 0]);
+        assert_eq!(colour(VtiKind::Friction, 0.9, true), [0, 255, 0]);
+        assert_eq!(colour(VtiKind::Friction, 0.1, true), [255, 0, 0]);
+        assert_eq!(colour(VtiKind::Friction, 0.5, true), [255, 255, 0]);
         // Unknown: cyan (desirable) .. magenta (least desirable), always blue-heavy.
-        assert_eq!(colour(Vti::Resistance, 0.01, false), [0, 255, 255]);
-        assert_eq!(colour(Vti::Resistance, 0.25, false), [255, 0, 255]);
-        assert!((badness(Vti::Friction, 0.7) - 0.25).abs() < 1e-12);
-        assert!((badness(Vti::Resistance, 0.13) - 0.5).abs() < 1e-12);
+        assert_eq!(colour(VtiKind::Resistance, 0.01, false), [0, 255, 255]);
+        assert_eq!(colour(VtiKind::Resistance, 0.25, false), [255, 0, 255]);
+        assert!((badness(VtiKind::Friction, 0.7) - 0.25).abs() < 1e-12);
+        assert!((badness(VtiKind::Resistance, 0.13) - 0.5).abs() < 1e-12);
     }
 
     #[test]
@@ -385,7 +348,7 @@ mod tests {
         };
         let g = grid(
             &outcome,
-            Vti::Resistance,
+            VtiKind::Resistance,
             GridParams {
                 size_m: 4.0,
                 cell_m: 0.5,

@@ -4,15 +4,7 @@
 use super::*;
 
 /// The VTI labels of one chip; `None` where nothing was measured.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct ChipLabels {
-    /// Rolling-resistance coefficient C_rr (no unit).
-    pub resistance: Option<f64>,
-    /// Vertical disturbance per unit speed ρ (1/s).
-    pub roughness: Option<f64>,
-    /// Peak friction coefficient μ (no unit).
-    pub friction: Option<f64>,
-}
+pub type ChipLabels = crate::vti::Vti<Option<f64>>;
 
 /// Where a chip came from.
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]

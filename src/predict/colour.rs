@@ -4,20 +4,8 @@
 
 use crate::bank::{ChipPrediction, Exemplar, Tag};
 use crate::labels::ChipLabel;
+pub use crate::vti::VtiKind;
 use image::Rgb;
-use serde::{Deserialize, Serialize};
-
-/// One of the three VTI values.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum VtiKind {
-    /// Rolling-resistance coefficient C_rr; low is desirable.
-    Resistance,
-    /// Vertical disturbance per unit speed ρ (1/s); low is desirable.
-    Roughness,
-    /// Peak friction coefficient μ; high (grip) is desirable.
-    Friction,
-}
 
 /// Colour of a chip without a value.
 pub const NO_VALUE: Rgb<u8> = Rgb([64, 64, 64]);
@@ -27,18 +15,6 @@ pub const UNKNOWN_BAD: Rgb<u8> = Rgb([255, 0, 255]);
 pub const UNKNOWN_GOOD: Rgb<u8> = Rgb([0, 255, 255]);
 
 impl VtiKind {
-    /// All three, in the order resistance, roughness, friction.
-    pub const ALL: [VtiKind; 3] = [VtiKind::Resistance, VtiKind::Roughness, VtiKind::Friction];
-
-    /// Lower-case display name ("resistance", "roughness", "friction").
-    pub fn name(self) -> &'static str {
-        match self {
-            VtiKind::Resistance => "resistance",
-            VtiKind::Roughness => "roughness",
-            VtiKind::Friction => "friction",
-        }
-    }
-
     /// Unit: "–" for the dimensionless resistance and friction, "1/s" for roughness.
     pub fn unit(self) -> &'static str {
         match self {

@@ -5,7 +5,7 @@
 
 use super::render::{camera_pose, encode_jpeg, ExposureDrift, Renderer};
 use super::texture::TextureSet;
-use super::vehicle::{Ground, RouteKind, State, Vehicle, VehicleParams, Wheels, G};
+use super::vehicle::{RouteKind, State, Vehicle, VehicleParams, Wheels, G};
 use super::world::{TerrainKind, World};
 use crate::log::msg::{
     CameraInfo, CompressedImage, Header, Imu, JointState, MsgType, Odometry, TfMessage, Time,
@@ -239,14 +239,7 @@ pub fn simulate(
     let mut exposure = ExposureDrift::new(params.seed ^ 0xe7905);
     let vparams = VehicleParams::from_robot(robot);
     let mut vehicle = Vehicle::new(vparams, params.route, params.seed, 150.0);
-    let ground_at = |x: f64, y: f64| {
-        let v = world.vti_at(x, y);
-        Ground {
-            resistance: v.resistance,
-            roughness: v.roughness,
-            friction: v.friction,
-        }
-    };
+    let ground_at = |x: f64, y: f64| world.vti_at(x, y);
 
     let (mut w, joint_topic, info, b_from_c) = start_log(params, out)?;
 

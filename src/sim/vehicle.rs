@@ -10,12 +10,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 pub const G: f64 = 9.81;
 
 /// True terrain values under a point.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Ground {
-    pub resistance: f64,
-    pub roughness: f64,
-    pub friction: f64,
-}
+pub type Ground = crate::vti::Vti<f64>;
 
 /// The vehicle's parameters (from the robot file).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -148,7 +148,7 @@ struct Held {
     pred: FramePrediction,
     bank_preds: Vec<ChipPrediction>,
     labels: Vec<Option<ChipLabel>>,
-    truth: Vec<Option<crate::sim::world::Vti>>,
+    truth: Vec<Option<crate::vti::Vti<f64>>>,
 }
 
 /// Predicted `(value, known)` of `kind` for each chip of a frame's predictions (so that the
@@ -165,14 +165,6 @@ fn predicted(kind: VtiKind, pred: &FramePrediction) -> Vec<(Option<f64>, bool)> 
             (v, c.known)
         })
         .collect()
-}
-
-fn truth_value(kind: VtiKind, v: &crate::sim::world::Vti) -> f64 {
-    match kind {
-        VtiKind::Resistance => v.resistance,
-        VtiKind::Roughness => v.roughness,
-        VtiKind::Friction => v.friction,
-    }
 }
 
 fn viz_err(e: VizError) -> Error {
@@ -201,7 +193,7 @@ fn draw(bank: &ExemplarBank, h: &Held, with_truth: bool) -> Result<ShownFrame, V
         Some(maps(&|k| {
             h.truth
                 .iter()
-                .map(|t| (t.as_ref().map(|v| truth_value(k, v)), true))
+                .map(|t| (t.as_ref().map(|v| v.get(k)), true))
                 .collect()
         })?)
     } else {

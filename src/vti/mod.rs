@@ -29,12 +29,14 @@ pub mod processor;
 pub mod stats;
 #[cfg(test)]
 mod synthetic_tests;
+mod triple;
 
 pub use filters::{
     derivative, hamming_smooth, hamming_std, hamming_window, remove_spikes, resample,
     resample_nearest, Clock,
 };
 pub use params::{Side, VtiConfig, VtiParams, VtiParamsError};
+pub use triple::{Vti, VtiKind};
 
 /// The contract's error of a prediction `p` against a measurement or truth `q` (section 5):
 /// `|p − q| / ((|p| + |q|) / 2)`, 0 when both are 0.

@@ -24,6 +24,7 @@
 //! outside the generated square are clamped onto its border.
 
 mod index;
+use crate::vti::Vti;
 use index::*;
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -85,7 +86,7 @@ impl TerrainKind {
     }
 
     /// Nominal true VTI of this kind in its default (first) state, before region variation.
-    pub fn nominal_vti(self) -> Vti {
+    pub fn nominal_vti(self) -> Vti<f64> {
         let (resistance, roughness, friction) = match self {
             TerrainKind::Asphalt => (0.012, 0.3, 0.9),
             TerrainKind::BrickPavers => (0.02, 1.0, 0.75),
@@ -242,16 +243,6 @@ impl TerrainState {
     }
 }
 
-/// True vehicle-terrain interaction of a region (CONTRACT.md §3): rolling-resistance
-/// coefficient (no unit), roughness (vertical disturbance per unit speed, 1/s) and peak
-/// friction coefficient μ (no unit).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Vti {
-    pub resistance: f64,
-    pub roughness: f64,
-    pub friction: f64,
-}
-
 /// One terrain region with its true values.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Region {
@@ -260,7 +251,7 @@ pub struct Region {
     pub kind: TerrainKind,
     /// State name, one of `kind.states()` ("dry", "wet", "packed", "loose", "mud", ...).
     pub state: String,
-    pub vti: Vti,
+    pub vti: Vti<f64>,
     /// Which texture (photo) of the kind; the texture set takes it modulo its count.
     pub texture_variant: u32,
     /// RGB brightness/colour multiplier (state and region variation).
@@ -642,7 +633,7 @@ impl World {
     }
 
     /// The true VTI at ground point (x, y) in odom.
-    pub fn vti_at(&self, x_m: f64, y_m: f64) -> Vti {
+    pub fn vti_at(&self, x_m: f64, y_m: f64) -> Vti<f64> {
         self.region_at(x_m, y_m).vti
     }
 

@@ -1,0 +1,100 @@
+//! The VTI triple in the contract's order (resistance, roughness, friction), one type for
+//! every use: `Vti<f64>` for true values, `Vti<Option<f64>>` for measured or predicted ones
+//! that may be missing; and [`VtiKind`], which of the three.
+
+use serde::{Deserialize, Serialize};
+
+/// Resistance, roughness and friction (contract section 3): rolling-resistance coefficient
+/// C_rr (no unit), vertical disturbance per unit speed ρ (1/s), peak friction coefficient μ
+/// (no unit).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Vti<T> {
+    pub resistance: T,
+    pub roughness: T,
+    pub friction: T,
+}
+
+impl<T: Copy> Vti<T> {
+    /// The value of `kind`.
+    pub fn get(&self, kind: VtiKind) -> T {
+        match kind {
+            VtiKind::Resistance => self.resistance,
+            VtiKind::Roughness => self.roughness,
+            VtiKind::Friction => self.friction,
+        }
+    }
+
+    /// The three values in the contract's order.
+    pub fn to_array(self) -> [T; 3] {
+        [self.resistance, self.roughness, self.friction]
+    }
+
+    /// The triple of three values in the contract's order.
+    pub fn from_array([resistance, roughness, friction]: [T; 3]) -> Self {
+        Vti {
+            resistance,
+            roughness,
+            friction,
+        }
+    }
+
+    /// Each value through `f`.
+    pub fn map<U>(self, mut f: impl FnMut(T) -> U) -> Vti<U> {
+        Vti {
+            resistance: f(self.resistance),
+            roughness: f(self.roughness),
+            friction: f(self.friction),
+        }
+    }
+}
+
+/// One of the three VTI values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VtiKind {
+    /// Rolling-resistance coefficient C_rr; low is desirable.
+    Resistance,
+    /// Vertical disturbance per unit speed ρ (1/s); low is desirable.
+    Roughness,
+    /// Peak friction coefficient μ; high (grip) is desirable.
+    Friction,
+}
+
+impl VtiKind {
+    /// All three, in the order resistance, roughness, friction.
+    pub const ALL: [VtiKind; 3] = [VtiKind::Resistance, VtiKind::Roughness, VtiKind::Friction];
+
+    /// Lower-case display name ("resistance", "roughness", "friction").
+    pub fn name(self) -> &'static str {
+        match self {
+            VtiKind::Resistance => "resistance",
+            VtiKind::Roughness => "roughness",
+            VtiKind::Friction => "friction",
+        }
+    }
+
+    /// The index in the contract's order (0, 1, 2).
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kinds_index_the_triple_in_the_contracts_order() {
+        let v = Vti::from_array([0.1, 0.7, 0.5]);
+        for (i, k) in VtiKind::ALL.into_iter().enumerate() {
+            assert_eq!(k.index(), i);
+            assert_eq!(v.get(k), v.to_array()[i]);
+        }
+        assert_eq!(v.map(|x| x > 0.3).to_array(), [false, true, true]);
+        let json = serde_json::to_string(&Vti::<Option<f64>>::default()).unwrap();
+        assert_eq!(
+            json,
+            r#"{"resistance":null,"roughness":null,"friction":null}"#
+        );
+    }
+}
