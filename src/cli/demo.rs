@@ -137,10 +137,77 @@ fn demo(
     let train_s = train.display().to_string();
     let test_s = test.display().to_string();
 
-    // 1. Drives: two over the same site, on other routes, the second in dimmer light (the
-    // paper's companion runs).
+    simulate_drives(&train, &test, seconds, &textures)?;
+
+    offline_bank(&train_s, bank, out)?;
+
+    // 3. Online on the test drive, learning, from a copy of the bank.
+    let online = out.join("bank-online");
+    copy_dir(bank, &online)?;
+    let predictions = out.join("predictions.jsonl");
+    eprintln!(
+        "[3/5] running the agent on {test_s} (learning on, from {})",
+        online.display()
+    );
+    // No --out MCAP here: the agent writes three raw 640×480 overlays per frame (over a GB
+    // for a 40 s drive). The panels of step 5 go to an MCAP instead.
+    let run_params = terramem::agent::run::RunParams {
+        log: test_s.clone(),
+        robot: None,
+        follow: false,
+        bank: online.clone(),
+        out_bank: None,
+        checkpoint_every_s: 30.0,
+        predictions: Some(predictions.clone()),
+        out_mcap: None,
+        agent: terramem::agent::AgentParams::default(),
+    };
+    let curve = out.join("learning_curve.png");
+    let (_, online_run) = run_cmd::cmd_run(&run_params, false, Some(&curve))?;
+    if stop_flag().load(std::sync::atomic::Ordering::Relaxed) {
+        anyhow::bail!("stopped during the online run");
+    }
+
+    let (scores, error_plot) = score_offline(bank, &test_s, out, seconds)?;
+
+    // 5. Pictures.
+    eprintln!("[5/5] drawing {SHOW_FRAMES} frames of {test_s} and the bank's contact sheet");
+    let show_mcap = out.join("show.mcap");
+    let show = ShowParams {
+        frames: FrameChoice::Spread(SHOW_FRAMES),
+        ..ShowParams::default()
+    };
+    show_cmd::cmd_show(
+        bank,
+        Some(&test_s),
+        out,
+        &show,
+        Some(&show_mcap),
+        SheetSort::Appearance,
+    )?;
+    show_cmd::cmd_show(bank, None, out, &show, None, SheetSort::Appearance)?;
+
+    println!(
+        "\nerror of the offline bank {} on {test_s}:",
+        bank.display()
+    );
+    print!("{}", render_table(&scores));
+    print!("{}", against_the_mean(&scores[0], &online_run.agent));
+    print_where(out, &error_plot, &curve, &show_mcap, &predictions, &online);
+    eprintln!("demo finished in {:.0} s", started.elapsed().as_secs_f64());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Step 1: the two drives over the same site, on other routes, the second in dimmer light
+/// (the paper's companion runs); a drive already in `logs/` is used as it is.
+fn simulate_drives(
+    train: &Path,
+    test: &Path,
+    seconds: f64,
+    textures: &Option<PathBuf>,
+) -> Result<()> {
     let world = terramem::sim::world::World::generate(DEMO_WORLD_SEED, &DEMO_KINDS, 150.0);
-    for (i, (path, seed, lighting)) in [(&train, 1u64, 1.0f32), (&test, 2u64, 0.9)]
+    for (i, (path, seed, lighting)) in [(train, 1u64, 1.0f32), (test, 2u64, 0.9)]
         .into_iter()
         .enumerate()
     {
@@ -172,17 +239,17 @@ fn demo(
             anyhow::bail!("simulation was stopped");
         }
     }
+    Ok(())
+}
 
-    // 2. The offline bank.
+/// Step 2: the offline bank, built beside the old one, which is replaced only once the new
+/// one is saved.
+fn offline_bank(train_s: &str, bank: &Path, out: &Path) -> Result<()> {
     eprintln!("[2/5] building the bank {} from {train_s}", bank.display());
-    // Built fresh beside the old bank, which is replaced only once the new one is saved.
     let fresh = out.join("bank-build");
     let _ = std::fs::remove_dir_all(&fresh);
-    if replay_cmd::cmd_replay(
-        std::slice::from_ref(&train_s),
-        &fresh,
-        &ReplayParams::default(),
-    )? != ExitCode::SUCCESS
+    if replay_cmd::cmd_replay(&[train_s.to_string()], &fresh, &ReplayParams::default())?
+        != ExitCode::SUCCESS
     {
         anyhow::bail!("replay was stopped; {} was left as it was", bank.display());
     }
@@ -191,35 +258,16 @@ fn demo(
     terramem::bank::save_bank(&built, bank)
         .with_context(|| format!("saving the bank {}", bank.display()))?;
     let _ = std::fs::remove_dir_all(&fresh);
+    Ok(())
+}
 
-    // 3. Online on the test drive, learning, from a copy of the bank.
-    let online = out.join("bank-online");
-    copy_dir(bank, &online)?;
-    let predictions = out.join("predictions.jsonl");
-    eprintln!(
-        "[3/5] running the agent on {test_s} (learning on, from {})",
-        online.display()
-    );
-    // No --out MCAP here: the agent writes three raw 640×480 overlays per frame (over a GB
-    // for a 40 s drive). The panels of step 5 go to an MCAP instead.
-    let run_params = terramem::agent::run::RunParams {
-        log: test_s.clone(),
-        robot: None,
-        follow: false,
-        bank: online.clone(),
-        out_bank: None,
-        checkpoint_every_s: 30.0,
-        predictions: Some(predictions.clone()),
-        out_mcap: None,
-        agent: terramem::agent::AgentParams::default(),
-    };
-    let curve = out.join("learning_curve.png");
-    let (_, online_run) = run_cmd::cmd_run(&run_params, false, Some(&curve))?;
-    if stop_flag().load(std::sync::atomic::Ordering::Relaxed) {
-        anyhow::bail!("stopped during the online run");
-    }
-
-    // 4. The offline bank scored on the test drive.
+/// Step 4: the offline bank scored on the test drive, and the error plot.
+fn score_offline(
+    bank: &Path,
+    test_s: &str,
+    out: &Path,
+    seconds: f64,
+) -> Result<(Vec<terramem::eval::run::DriveScore>, PathBuf)> {
     eprintln!("[4/5] scoring the bank {} on {test_s}", bank.display());
     let offline = terramem::bank::ExemplarBank::load(bank)
         .with_context(|| format!("loading the bank {}", bank.display()))?;
@@ -232,7 +280,7 @@ fn demo(
     );
     let score = evaluate_drive(
         &offline,
-        &test_s,
+        test_s,
         &EvalParams::default(),
         &stop,
         &mut |_| Ok(()),
@@ -243,30 +291,18 @@ fn demo(
     let scores = vec![score];
     let error_plot = out.join("errors.png");
     eval_cmd::save_eval_plot(&error_plot, &scores)?;
+    Ok((scores, error_plot))
+}
 
-    // 5. Pictures.
-    eprintln!("[5/5] drawing {SHOW_FRAMES} frames of {test_s} and the bank's contact sheet");
-    let show_mcap = out.join("show.mcap");
-    let show = ShowParams {
-        frames: FrameChoice::Spread(SHOW_FRAMES),
-        ..ShowParams::default()
-    };
-    show_cmd::cmd_show(
-        bank,
-        Some(&test_s),
-        out,
-        &show,
-        Some(&show_mcap),
-        SheetSort::Appearance,
-    )?;
-    show_cmd::cmd_show(bank, None, out, &show, None, SheetSort::Appearance)?;
-
-    println!(
-        "\nerror of the offline bank {} on {test_s}:",
-        bank.display()
-    );
-    print!("{}", render_table(&scores));
-    print!("{}", against_the_mean(&scores[0], &online_run.agent));
+/// Where the demo's results are.
+fn print_where(
+    out: &Path,
+    error_plot: &Path,
+    curve: &Path,
+    show_mcap: &Path,
+    predictions: &Path,
+    online: &Path,
+) {
     eprintln!("\nresults in {}:", out.display());
     eprintln!("  frame panels:   {}/frame_*.png", out.display());
     eprintln!(
@@ -288,6 +324,4 @@ fn demo(
         predictions.display(),
         online.display()
     );
-    eprintln!("demo finished in {:.0} s", started.elapsed().as_secs_f64());
-    Ok(ExitCode::SUCCESS)
 }

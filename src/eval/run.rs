@@ -5,7 +5,7 @@
 
 use super::relative_error;
 use crate::bank::ExemplarBank;
-use crate::labels::{LabelParams, Labeler};
+use crate::labels::{LabelParams, Labeler, Resolved};
 use crate::log::{Drive, DriveOptions};
 use crate::pipeline::frames::{drive_frames, PassStats};
 use crate::predict::{ChipOut, FramePrediction, FramePredictor, Learner};
@@ -317,6 +317,8 @@ pub fn evaluate_drive(
         ..Default::default()
     };
     let mut map = params.fusion.map(crate::predict::fusion::TerrainMap::new);
+    // frames, chips and unknown chips predicted
+    let mut counts = (0u64, 0u64, 0u64);
     let pass = drive_frames(
         &mut drive,
         &mut labeler,
@@ -332,9 +334,9 @@ pub fn evaluate_drive(
                 crate::predict::fusion::fuse_frame(map, labeler, ctx.stamp_ns, &mut pred);
             }
             on_frame(&pred)?;
-            score.frames += 1;
-            score.chips += pred.chips.len() as u64;
-            score.chips_unknown += pred.chips.iter().filter(|c| !c.known).count() as u64;
+            counts.0 += 1;
+            counts.1 += pred.chips.len() as u64;
+            counts.2 += pred.chips.iter().filter(|c| !c.known).count() as u64;
             labeler.add_frame(
                 ctx.index,
                 ctx.stamp_ns,
@@ -342,98 +344,116 @@ pub fn evaluate_drive(
             );
             Ok(())
         },
-        |r| {
-            score.chips_in_range += 1;
-            let predicted = values(&r.payload);
-            let kind = truth.as_ref().map(|t| {
-                t.world
-                    .region_at(r.seen.centre[0], r.seen.centre[1])
-                    .kind
-                    .name()
-                    .to_string()
-            });
-            if let Some(k) = &kind {
-                let e = score
-                    .decomposition
-                    .unknown_by_kind
-                    .entry(k.clone())
-                    .or_default();
-                e.0 += u64::from(!r.payload.known);
-                e.1 += 1;
-                score
-                    .seen_by_kind
-                    .entry(k.clone())
-                    .or_default()
-                    .push((r.seen.stamp_ns, r.payload.known));
-            }
-            if let Some(label) = r.label {
-                score.chips_labelled += 1;
-                let measured =
-                    [label.resistance, label.roughness, label.friction].map(|m| m.map(|m| m.mean));
-                let fused = r
-                    .payload
-                    .fused
-                    .map_or([None; 3], |f| [f.resistance, f.roughness, f.friction]);
-                for k in 0..3 {
-                    if let Some(m) = measured[k] {
-                        if let Some(p) = predicted[k] {
-                            score.measured[k].add(p, m, baseline[k]);
-                        }
-                        if let Some(p) = fused[k] {
-                            score.fused[k].add(p, m, baseline[k]);
-                        }
-                    }
-                }
-                score.scored.push(ScoredChip {
-                    range_m: r.seen.range_m,
-                    known: r.payload.known,
-                    exemplar: r.payload.exemplar,
-                    kind: kind.clone(),
-                    exemplar_kind: bank
-                        .exemplars()
-                        .get(r.payload.exemplar)
-                        .and_then(|e| e.majority_truth())
-                        .map(str::to_string),
-                    predicted,
-                    fused,
-                    measured,
-                });
-            }
-            if let (Some(t), Some(scores)) = (&truth, score.truth.as_mut()) {
-                let region = t.world.region_at(r.seen.centre[0], r.seen.centre[1]);
-                let v = region.vti;
-                let truth_v = [v.resistance, v.roughness, v.friction];
-                let by_kind = score
-                    .truth_by_kind
-                    .entry(region.kind.name().to_string())
-                    .or_default();
-                for k in 0..3 {
-                    if let Some(p) = predicted[k] {
-                        scores[k].add(p, truth_v[k], baseline[k]);
-                        by_kind[k].add(p, truth_v[k], baseline[k]);
-                    }
-                }
-            }
-        },
+        |r| score.add_resolved(r, truth.as_ref(), bank, baseline),
         progress,
     )?;
     score.pass = pass;
-    for (kind, seen) in std::mem::take(&mut score.seen_by_kind) {
-        let Some(first) = seen.iter().map(|s| s.0).min() else {
-            continue;
-        };
-        let until = first + (FIRST_SECONDS * 1e9) as i64;
-        let early: Vec<bool> = seen.iter().filter(|s| s.0 < until).map(|s| s.1).collect();
-        score.decomposition.unknown_first_by_kind.insert(
-            kind,
-            (
-                early.iter().filter(|k| !**k).count() as u64,
-                early.len() as u64,
-            ),
-        );
-    }
+    (score.frames, score.chips, score.chips_unknown) = counts;
+    score.unknown_first_seconds();
     score.decompose();
     Ok(score)
+}
+
+impl DriveScore {
+    /// Scores one chip whose ground the wheels have resolved: against its label (measured
+    /// and fused), against the simulator's truth, and in the decomposition.
+    fn add_resolved(
+        &mut self,
+        r: Resolved<ChipOut>,
+        truth: Option<&Truth>,
+        bank: &ExemplarBank,
+        baseline: [Option<f64>; 3],
+    ) {
+        self.chips_in_range += 1;
+        let predicted = values(&r.payload);
+        let kind = truth.as_ref().map(|t| {
+            t.world
+                .region_at(r.seen.centre[0], r.seen.centre[1])
+                .kind
+                .name()
+                .to_string()
+        });
+        if let Some(k) = &kind {
+            let e = self
+                .decomposition
+                .unknown_by_kind
+                .entry(k.clone())
+                .or_default();
+            e.0 += u64::from(!r.payload.known);
+            e.1 += 1;
+            self.seen_by_kind
+                .entry(k.clone())
+                .or_default()
+                .push((r.seen.stamp_ns, r.payload.known));
+        }
+        if let Some(label) = r.label {
+            self.chips_labelled += 1;
+            let measured =
+                [label.resistance, label.roughness, label.friction].map(|m| m.map(|m| m.mean));
+            let fused = r
+                .payload
+                .fused
+                .map_or([None; 3], |f| [f.resistance, f.roughness, f.friction]);
+            for k in 0..3 {
+                if let Some(m) = measured[k] {
+                    if let Some(p) = predicted[k] {
+                        self.measured[k].add(p, m, baseline[k]);
+                    }
+                    if let Some(p) = fused[k] {
+                        self.fused[k].add(p, m, baseline[k]);
+                    }
+                }
+            }
+            self.scored.push(ScoredChip {
+                range_m: r.seen.range_m,
+                known: r.payload.known,
+                exemplar: r.payload.exemplar,
+                kind: kind.clone(),
+                exemplar_kind: bank
+                    .exemplars()
+                    .get(r.payload.exemplar)
+                    .and_then(|e| e.majority_truth())
+                    .map(str::to_string),
+                predicted,
+                fused,
+                measured,
+            });
+        }
+        if let (Some(t), Some(scores)) = (&truth, self.truth.as_mut()) {
+            let region = t.world.region_at(r.seen.centre[0], r.seen.centre[1]);
+            let v = region.vti;
+            let truth_v = [v.resistance, v.roughness, v.friction];
+            let by_kind = self
+                .truth_by_kind
+                .entry(region.kind.name().to_string())
+                .or_default();
+            for k in 0..3 {
+                if let Some(p) = predicted[k] {
+                    scores[k].add(p, truth_v[k], baseline[k]);
+                    by_kind[k].add(p, truth_v[k], baseline[k]);
+                }
+            }
+        }
+    }
+
+    /// Per true kind, the share of its chips called unknown in the first [`FIRST_SECONDS`] after
+    /// the kind was first seen.
+    fn unknown_first_seconds(&mut self) {
+        for (kind, seen) in std::mem::take(&mut self.seen_by_kind) {
+            let Some(first) = seen.iter().map(|s| s.0).min() else {
+                continue;
+            };
+            let until = first + (FIRST_SECONDS * 1e9) as i64;
+            let early: Vec<bool> = seen.iter().filter(|s| s.0 < until).map(|s| s.1).collect();
+            self.decomposition.unknown_first_by_kind.insert(
+                kind,
+                (
+                    early.iter().filter(|k| !**k).count() as u64,
+                    early.len() as u64,
+                ),
+            );
+        }
+    }
 }
 
 /// Adds up per-drive scores.

@@ -532,17 +532,12 @@ fn cellular(size: usize, cells: usize, rng: &mut Xoshiro256PlusPlus) -> (Vec<f32
 /// The procedural recipe of one kind: `(size * size)` RGB texels in [0, 1].
 fn procedural_rgb(kind: TerrainKind, size: usize, rng: &mut Xoshiro256PlusPlus) -> Vec<[f32; 3]> {
     let n = size * size;
-    let white = |amp: f32, rng: &mut Xoshiro256PlusPlus| -> Vec<f32> {
-        (0..n)
-            .map(|_| (rng.gen::<f32>() - 0.5) * 2.0 * amp)
-            .collect()
-    };
     // Brightness multiplier field m and base colour; rgb = base * m.
     let (base, m): ([f32; 3], Vec<f32>) = match kind {
         TerrainKind::Asphalt => {
             let fine = value_noise(size, 128, 128, rng);
             let mid = value_noise(size, 16, 16, rng);
-            let w = white(0.25, rng);
+            let w = white(n, 0.25, rng);
             let m = (0..n)
                 .map(|k| {
                     let speck = if rng.gen::<f32>() < 0.03 { 0.7 } else { 0.0 };
@@ -554,31 +549,16 @@ fn procedural_rgb(kind: TerrainKind, size: usize, rng: &mut Xoshiro256PlusPlus) 
         TerrainKind::Concrete => {
             let a = value_noise(size, 8, 8, rng);
             let b = value_noise(size, 64, 64, rng);
-            let w = white(0.02, rng);
+            let w = white(n, 0.02, rng);
             let m = (0..n)
                 .map(|k| 1.0 + 0.08 * (a[k] - 0.5) + 0.05 * (b[k] - 0.5) + w[k])
                 .collect();
             ([0.64, 0.63, 0.6], m)
         }
-        TerrainKind::Grass => {
-            // Blades: long along y, thin along x; two layers at different scales.
-            let blades = value_noise(size, 128, 16, rng);
-            let blades2 = value_noise(size, 64, 8, rng);
-            let clumps = value_noise(size, 8, 8, rng);
-            let w = white(0.1, rng);
-            let m = (0..n)
-                .map(|k| {
-                    1.0 + 0.9 * (blades[k] - 0.5)
-                        + 0.5 * (blades2[k] - 0.5)
-                        + 0.3 * (clumps[k] - 0.5)
-                        + w[k]
-                })
-                .collect();
-            ([0.17, 0.36, 0.1], m)
-        }
+        TerrainKind::Grass => grass(size, rng),
         TerrainKind::Gravel => {
             let (value, edge) = cellular(size, 32, rng);
-            let w = white(0.08, rng);
+            let w = white(n, 0.08, rng);
             let m = (0..n)
                 .map(|k| {
                     let gap = (edge[k] / 1.5).min(1.0);
@@ -587,38 +567,12 @@ fn procedural_rgb(kind: TerrainKind, size: usize, rng: &mut Xoshiro256PlusPlus) 
                 .collect();
             ([0.5, 0.46, 0.4], m)
         }
-        TerrainKind::Rock => {
-            let a = value_noise(size, 4, 4, rng);
-            let b = value_noise(size, 8, 8, rng);
-            let c = value_noise(size, 32, 32, rng);
-            let crack = value_noise(size, 8, 8, rng);
-            let w = white(0.04, rng);
-            let m = (0..n)
-                .map(|k| {
-                    let f = 1.0 + 0.9 * (a[k] - 0.5) + 0.5 * (b[k] - 0.5) + 0.25 * (c[k] - 0.5);
-                    let in_crack = (crack[k] - 0.5).abs() < 0.025;
-                    (if in_crack { 0.35 * f } else { f }) + w[k]
-                })
-                .collect();
-            ([0.5, 0.49, 0.47], m)
-        }
-        TerrainKind::Sand => {
-            let warp = value_noise(size, 4, 4, rng);
-            let grain = value_noise(size, 128, 128, rng);
-            let w = white(0.02, rng);
-            let m = (0..n)
-                .map(|k| {
-                    let x = (k % size) as f32 / size as f32;
-                    let ripple = (std::f32::consts::TAU * (8.0 * x + 1.5 * warp[k])).sin();
-                    1.0 + 0.05 * ripple + 0.03 * (grain[k] - 0.5) + w[k]
-                })
-                .collect();
-            ([0.78, 0.7, 0.53], m)
-        }
+        TerrainKind::Rock => rock(size, rng),
+        TerrainKind::Sand => sand(size, rng),
         TerrainKind::DirtMud => {
             let a = value_noise(size, 8, 8, rng);
             let b = value_noise(size, 32, 32, rng);
-            let w = white(0.05, rng);
+            let w = white(n, 0.05, rng);
             let m = (0..n)
                 .map(|k| 1.0 + 0.6 * (a[k] - 0.5) + 0.2 * (b[k] - 0.5) + w[k])
                 .collect();
@@ -626,37 +580,101 @@ fn procedural_rgb(kind: TerrainKind, size: usize, rng: &mut Xoshiro256PlusPlus) 
         }
         TerrainKind::SnowIce => {
             let a = value_noise(size, 4, 4, rng);
-            let w = white(0.01, rng);
+            let w = white(n, 0.01, rng);
             let m = (0..n).map(|k| 1.0 + 0.04 * (a[k] - 0.5) + w[k]).collect();
             ([0.86, 0.91, 0.97], m)
         }
-        TerrainKind::BrickPavers => {
-            let fine = value_noise(size, 64, 64, rng);
-            let w = white(0.04, rng);
-            let (bw, bh) = (size / 8, size / 16);
-            let n_bricks = 8 * 16 * 2;
-            let shade: Vec<f32> = (0..n_bricks).map(|_| rng.gen_range(0.85..1.15)).collect();
-            let mortar_m = 0.68 / 0.56;
-            let m = (0..n)
-                .map(|k| {
-                    let (i, j) = (k % size, k / size);
-                    let row = j / bh;
-                    let shifted = (i + if row % 2 == 1 { bw / 2 } else { 0 }) % size;
-                    let col = shifted / bw;
-                    let in_mortar = j % bh < 2 || shifted % bw < 2;
-                    if in_mortar {
-                        mortar_m + w[k]
-                    } else {
-                        shade[(row * 8 + col) % n_bricks] * (1.0 + 0.15 * (fine[k] - 0.5)) + w[k]
-                    }
-                })
-                .collect();
-            ([0.56, 0.28, 0.19], m)
-        }
+        TerrainKind::BrickPavers => brick_pavers(size, rng),
     };
     m.iter()
         .map(|&f| [base[0] * f, base[1] * f, base[2] * f])
         .collect()
+}
+
+/// Uniform white noise of amplitude `amp` over `n` pixels.
+fn white(n: usize, amp: f32, rng: &mut Xoshiro256PlusPlus) -> Vec<f32> {
+    (0..n)
+        .map(|_| (rng.gen::<f32>() - 0.5) * 2.0 * amp)
+        .collect()
+}
+
+/// Grass: blades long along y, thin along x, in two layers, and clumps. Base colour and brightness field.
+fn grass(size: usize, rng: &mut Xoshiro256PlusPlus) -> ([f32; 3], Vec<f32>) {
+    let n = size * size;
+    // Blades: long along y, thin along x; two layers at different scales.
+    let blades = value_noise(size, 128, 16, rng);
+    let blades2 = value_noise(size, 64, 8, rng);
+    let clumps = value_noise(size, 8, 8, rng);
+    let w = white(n, 0.1, rng);
+    let m = (0..n)
+        .map(|k| {
+            1.0 + 0.9 * (blades[k] - 0.5)
+                + 0.5 * (blades2[k] - 0.5)
+                + 0.3 * (clumps[k] - 0.5)
+                + w[k]
+        })
+        .collect();
+    ([0.17, 0.36, 0.1], m)
+}
+
+/// Rock: three scales of relief with dark cracks. Base colour and brightness field.
+fn rock(size: usize, rng: &mut Xoshiro256PlusPlus) -> ([f32; 3], Vec<f32>) {
+    let n = size * size;
+    let a = value_noise(size, 4, 4, rng);
+    let b = value_noise(size, 8, 8, rng);
+    let c = value_noise(size, 32, 32, rng);
+    let crack = value_noise(size, 8, 8, rng);
+    let w = white(n, 0.04, rng);
+    let m = (0..n)
+        .map(|k| {
+            let f = 1.0 + 0.9 * (a[k] - 0.5) + 0.5 * (b[k] - 0.5) + 0.25 * (c[k] - 0.5);
+            let in_crack = (crack[k] - 0.5).abs() < 0.025;
+            (if in_crack { 0.35 * f } else { f }) + w[k]
+        })
+        .collect();
+    ([0.5, 0.49, 0.47], m)
+}
+
+/// Sand: ripples warped by a coarse field, and grain. Base colour and brightness field.
+fn sand(size: usize, rng: &mut Xoshiro256PlusPlus) -> ([f32; 3], Vec<f32>) {
+    let n = size * size;
+    let warp = value_noise(size, 4, 4, rng);
+    let grain = value_noise(size, 128, 128, rng);
+    let w = white(n, 0.02, rng);
+    let m = (0..n)
+        .map(|k| {
+            let x = (k % size) as f32 / size as f32;
+            let ripple = (std::f32::consts::TAU * (8.0 * x + 1.5 * warp[k])).sin();
+            1.0 + 0.05 * ripple + 0.03 * (grain[k] - 0.5) + w[k]
+        })
+        .collect();
+    ([0.78, 0.7, 0.53], m)
+}
+
+/// Brick pavers: bricks in a running bond, each its own shade, in mortar. Base colour and brightness field.
+fn brick_pavers(size: usize, rng: &mut Xoshiro256PlusPlus) -> ([f32; 3], Vec<f32>) {
+    let n = size * size;
+    let fine = value_noise(size, 64, 64, rng);
+    let w = white(n, 0.04, rng);
+    let (bw, bh) = (size / 8, size / 16);
+    let n_bricks = 8 * 16 * 2;
+    let shade: Vec<f32> = (0..n_bricks).map(|_| rng.gen_range(0.85..1.15)).collect();
+    let mortar_m = 0.68 / 0.56;
+    let m = (0..n)
+        .map(|k| {
+            let (i, j) = (k % size, k / size);
+            let row = j / bh;
+            let shifted = (i + if row % 2 == 1 { bw / 2 } else { 0 }) % size;
+            let col = shifted / bw;
+            let in_mortar = j % bh < 2 || shifted % bw < 2;
+            if in_mortar {
+                mortar_m + w[k]
+            } else {
+                shade[(row * 8 + col) % n_bricks] * (1.0 + 0.15 * (fine[k] - 0.5)) + w[k]
+            }
+        })
+        .collect();
+    ([0.56, 0.28, 0.19], m)
 }
 
 #[cfg(test)]
