@@ -12,8 +12,8 @@
 //! (what joins them over whole drives), with `sim` making drives whose truth is known. No
 //! module imports one above it (`tests/layers.rs`).
 
-// `unsafe` is allowed only in the feature kernels' modules (`features::{color, entropy_avx512,
-// extract, filters}`), where the vector intrinsics are.
+// `unsafe` is allowed only behind the feature kernels' wall (`features::kernels`), where the
+// vector intrinsics are.
 #![deny(unsafe_code)]
 
 pub mod agent;
@@ -38,6 +38,16 @@ pub mod vti;
 /// threads) never share a temp file.
 pub fn atomic_write(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
     use std::io::Write;
+    atomic_write_with(path, &mut |f| f.write_all(bytes))
+}
+
+/// [`atomic_write`] with the contents written by `write` to the temp file (which is then
+/// synced and renamed over `path`): for files too large to hold in memory twice. When `write`
+/// fails, the temp file is removed and `path` is left as it was.
+pub fn atomic_write_with(
+    path: &std::path::Path,
+    write: &mut dyn FnMut(&mut std::fs::File) -> std::io::Result<()>,
+) -> std::io::Result<()> {
     use std::sync::atomic::{AtomicU64, Ordering};
     static SERIAL: AtomicU64 = AtomicU64::new(0);
     let dir = match path.parent() {
@@ -52,7 +62,7 @@ pub fn atomic_write(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()>
     let tmp = dir.join(format!(".{name}.{}-{serial}.tmp", std::process::id()));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
+        write(&mut f)?;
         f.sync_all()?;
         std::fs::rename(&tmp, path)?;
         if let Ok(d) = std::fs::File::open(&dir) {

@@ -27,6 +27,7 @@ use image::RgbImage;
 use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
 use std::collections::HashMap;
+use std::io::{Read, Write};
 use std::path::Path;
 
 /// Version of the partial bank file; readers refuse any other.
@@ -364,9 +365,20 @@ impl PartialBank {
 
     /// The file's bytes.
     pub fn to_bytes(&self) -> Result<Vec<u8>, PartialError> {
-        let mut order: Vec<&SampledRow> = self.rows.iter().collect();
-        order.sort_by(|a, b| by_priority(a, b));
-        let rows = order;
+        let mut out = Vec::new();
+        self.write_to(&mut out, "memory")?;
+        Ok(out)
+    }
+
+    /// Writes the file to `w`, the rows one at a time (no copy of the sample is held); `path`
+    /// names it in errors.
+    pub fn write_to(&self, w: &mut impl Write, path: &str) -> Result<(), PartialError> {
+        let io = |source| PartialError::Io {
+            path: path.to_string(),
+            source,
+        };
+        let mut rows: Vec<&SampledRow> = self.rows.iter().collect();
+        rows.sort_by(|a, b| by_priority(a, b));
         let mut header = self.header.clone();
         header.rows = rows.len();
         header.logs = Vec::new();
@@ -384,47 +396,59 @@ impl PartialBank {
                 }
             }
         }
-        let mut body = Vec::with_capacity(rows.len() * 2000);
+        let fixed = row_fixed_bytes(header.n_features);
+        header.body_bytes = rows
+            .iter()
+            .map(|s| (fixed + s.row.chip.as_raw().len()) as u64)
+            .sum();
+        let json = serde_json::to_vec(&header).map_err(PartialError::Header)?;
+        w.write_all(PARTIAL_MAGIC).map_err(io)?;
+        w.write_all(&PARTIAL_FORMAT_VERSION.to_le_bytes())
+            .map_err(io)?;
+        w.write_all(&(json.len() as u32).to_le_bytes())
+            .map_err(io)?;
+        w.write_all(&json).map_err(io)?;
+        let mut hash = FNV_OFFSET;
+        let mut buf = Vec::with_capacity(fixed + 24 * 24 * 3);
         for s in &rows {
             let r = &s.row;
-            body.extend_from_slice(&s.priority.to_le_bytes());
-            body.extend_from_slice(&s.weight.to_le_bytes());
+            buf.clear();
+            buf.extend_from_slice(&s.priority.to_le_bytes());
+            buf.extend_from_slice(&s.weight.to_le_bytes());
             for v in &r.features {
-                body.extend_from_slice(&v.to_le_bytes());
+                buf.extend_from_slice(&v.to_le_bytes());
             }
-            for l in [r.labels.resistance, r.labels.roughness, r.labels.friction] {
-                body.extend_from_slice(&l.unwrap_or(f64::NAN).to_le_bytes());
+            for l in r.labels.to_array() {
+                buf.extend_from_slice(&l.unwrap_or(f64::NAN).to_le_bytes());
             }
-            body.extend_from_slice(&logs.get(&r.source.log).copied().unwrap_or(0).to_le_bytes());
-            body.extend_from_slice(&r.source.stamp_ns.to_le_bytes());
-            body.extend_from_slice(&r.source.x.to_le_bytes());
-            body.extend_from_slice(&r.source.y.to_le_bytes());
+            let log = logs.get(&r.source.log).copied().unwrap_or(0);
+            buf.extend_from_slice(&log.to_le_bytes());
+            buf.extend_from_slice(&r.source.stamp_ns.to_le_bytes());
+            buf.extend_from_slice(&r.source.x.to_le_bytes());
+            buf.extend_from_slice(&r.source.y.to_le_bytes());
             let truth = r
                 .truth
                 .as_deref()
                 .map_or(u32::MAX, |t| classes.get(t).copied().unwrap_or(u32::MAX));
-            body.extend_from_slice(&truth.to_le_bytes());
-            body.extend_from_slice(&(r.chip.width() as u16).to_le_bytes());
-            body.extend_from_slice(&(r.chip.height() as u16).to_le_bytes());
-            body.extend_from_slice(r.chip.as_raw());
+            buf.extend_from_slice(&truth.to_le_bytes());
+            buf.extend_from_slice(&(r.chip.width() as u16).to_le_bytes());
+            buf.extend_from_slice(&(r.chip.height() as u16).to_le_bytes());
+            buf.extend_from_slice(r.chip.as_raw());
+            hash = fnv1a(hash, &buf);
+            w.write_all(&buf).map_err(io)?;
         }
-        header.body_bytes = body.len() as u64;
-        let json = serde_json::to_vec(&header).map_err(PartialError::Header)?;
-        let mut out = Vec::with_capacity(json.len() + 24 + body.len());
-        out.extend_from_slice(PARTIAL_MAGIC);
-        out.extend_from_slice(&PARTIAL_FORMAT_VERSION.to_le_bytes());
-        out.extend_from_slice(&(json.len() as u32).to_le_bytes());
-        out.extend_from_slice(&json);
-        out.extend_from_slice(&body);
-        out.extend_from_slice(&fnv1a(FNV_OFFSET, &body).to_le_bytes());
-        Ok(out)
+        w.write_all(&hash.to_le_bytes()).map_err(io)?;
+        Ok(())
     }
 
     /// Parses a partial bank file's bytes; `path` names it in errors.
     pub fn from_bytes(bytes: &[u8], path: &str) -> Result<PartialBank, PartialError> {
-        let header = read_header(bytes, path)?;
-        let json_len = u32::from_le_bytes([bytes[12], bytes[13], bytes[14], bytes[15]]) as usize;
-        let start = 16 + json_len;
+        Self::read_from(&mut &bytes[..], bytes.len() as u64, path)
+    }
+
+    /// Reads a partial bank file of `len` bytes from `r`, a row at a time; `path` names it in
+    /// errors. The header is checked first, the rows' checksum at the end.
+    pub fn read_from(r: &mut impl Read, len: u64, path: &str) -> Result<PartialBank, PartialError> {
         let truncated = |why: String| PartialError::Truncated {
             path: path.to_string(),
             why,
@@ -433,46 +457,110 @@ impl PartialBank {
             path: path.to_string(),
             why,
         };
-        let body_end = start as u64 + header.body_bytes;
-        if (bytes.len() as u64) < body_end + 8 {
+        let read = |r: &mut dyn Read, buf: &mut [u8], what: &str| {
+            r.read_exact(buf).map_err(|e| match e.kind() {
+                std::io::ErrorKind::UnexpectedEof => truncated(format!("the file ends in {what}")),
+                _ => PartialError::Io {
+                    path: path.to_string(),
+                    source: e,
+                },
+            })
+        };
+        let mut head = vec![0u8; 16];
+        let got = read_up_to(r, &mut head).map_err(|source| PartialError::Io {
+            path: path.to_string(),
+            source,
+        })?;
+        head.truncate(got);
+        if got == 16 {
+            let json_len = u32::from_le_bytes([head[12], head[13], head[14], head[15]]) as usize;
+            if 16 + json_len as u64 > len {
+                return Err(read_header(&head, path)
+                    .err()
+                    .unwrap_or_else(|| truncated("the file ends inside its JSON header".into())));
+            }
+            head.resize(16 + json_len, 0);
+            read(r, &mut head[16..], "its JSON header")?;
+        }
+        let header = read_header(&head, path)?;
+        let body_end = head.len() as u64 + header.body_bytes;
+        if len < body_end + 8 {
             return Err(truncated(format!(
-                "{} bytes, its header says {}",
-                bytes.len(),
+                "{len} bytes, its header says {}",
                 body_end + 8
             )));
         }
-        if bytes.len() as u64 > body_end + 8 {
+        if len > body_end + 8 {
             return Err(corrupt(format!(
                 "{} bytes after its end",
-                bytes.len() as u64 - body_end - 8
+                len - body_end - 8
             )));
         }
-        let body_end = body_end as usize;
-        let mut hash = [0u8; 8];
-        hash.copy_from_slice(&bytes[body_end..]);
-        if fnv1a(FNV_OFFSET, &bytes[start..body_end]) != u64::from_le_bytes(hash) {
-            return Err(corrupt("the rows' checksum does not match".into()));
-        }
-        let mut r = Cursor {
-            bytes: &bytes[start..body_end],
-            at: 0,
-        };
+        let fixed = row_fixed_bytes(header.n_features);
+        let mut left = header.body_bytes;
+        let mut hash = FNV_OFFSET;
+        let mut buf = Vec::with_capacity(fixed + 24 * 24 * 3);
         let mut rows = Vec::with_capacity(header.rows.min(1 << 20));
         for i in 0..header.rows {
-            let row = read_row(&mut r, &header)
-                .ok_or_else(|| corrupt(format!("row {i} of {} runs past the end", header.rows)))?
+            let past = || {
+                corrupt(format!(
+                    "row {i} of {} runs past the rows' end",
+                    header.rows
+                ))
+            };
+            if left < fixed as u64 {
+                return Err(past());
+            }
+            buf.resize(fixed, 0);
+            read(r, &mut buf, "a row")?;
+            let chip = 3
+                * usize::from(u16::from_le_bytes([buf[fixed - 4], buf[fixed - 3]]))
+                * usize::from(u16::from_le_bytes([buf[fixed - 2], buf[fixed - 1]]));
+            if left < (fixed + chip) as u64 {
+                return Err(past());
+            }
+            left -= (fixed + chip) as u64;
+            buf.resize(fixed + chip, 0);
+            read(r, &mut buf[fixed..], "a row")?;
+            hash = fnv1a(hash, &buf);
+            let mut c = Cursor { bytes: &buf, at: 0 };
+            let row = read_row(&mut c, &header)
+                .ok_or_else(past)?
                 .map_err(|why| corrupt(format!("row {i}: {why}")))?;
             rows.push(row);
         }
-        if r.at != r.bytes.len() {
+        if left != 0 {
             return Err(corrupt(format!(
-                "{} bytes after the last of its {} rows",
-                r.bytes.len() - r.at,
+                "{left} bytes after the last of its {} rows",
                 header.rows
             )));
         }
+        let mut end = [0u8; 8];
+        read(r, &mut end, "its checksum")?;
+        if hash != u64::from_le_bytes(end) {
+            return Err(corrupt("the rows' checksum does not match".into()));
+        }
         Ok(PartialBank { header, rows })
     }
+}
+
+/// Bytes of a row before its chip's pixels, for `nf` features.
+fn row_fixed_bytes(nf: usize) -> usize {
+    8 + 8 + 4 * nf + 3 * 8 + 4 + 8 + 4 + 4 + 4 + 2 + 2
+}
+
+/// Reads until `buf` is full or the input ends; the bytes read.
+fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match r.read(&mut buf[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(n)
 }
 
 /// Reads only the header of a partial bank file's bytes (the first 16 bytes and the JSON).
@@ -614,22 +702,56 @@ fn read_row(r: &mut Cursor, h: &PartialHeader) -> Option<Result<SampledRow, Stri
     })())
 }
 
-/// Reads a partial bank file.
+/// Reads a partial bank file, a row at a time.
 pub fn read_partial(path: &Path) -> Result<PartialBank, PartialError> {
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| PartialError::Io {
+    let io = |source| PartialError::Io {
+        path: name.clone(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    PartialBank::read_from(
+        &mut std::io::BufReader::with_capacity(1 << 20, file),
+        len,
+        &name,
+    )
+}
+
+/// Reads only the header of the partial bank file at `path`, not its rows.
+pub fn read_partial_header(path: &Path) -> Result<PartialHeader, PartialError> {
+    let name = path.display().to_string();
+    let io = |source| PartialError::Io {
+        path: name.clone(),
+        source,
+    };
+    let mut file = std::fs::File::open(path).map_err(io)?;
+    let mut head = vec![0u8; 16];
+    let got = read_up_to(&mut file, &mut head).map_err(io)?;
+    head.truncate(got);
+    if got == 16 {
+        let json_len = u32::from_le_bytes([head[12], head[13], head[14], head[15]]) as usize;
+        head.resize(16 + json_len, 0);
+        let got = read_up_to(&mut file, &mut head[16..]).map_err(io)?;
+        head.truncate(16 + got);
+    }
+    read_header(&head, &name)
+}
+
+/// Writes a partial bank file atomically, a row at a time.
+pub fn write_partial(partial: &PartialBank, path: &Path) -> Result<(), PartialError> {
+    let name = path.display().to_string();
+    let mut result = Ok(());
+    crate::atomic_write_with(path, &mut |f| {
+        let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
+        result = partial.write_to(&mut w, &name);
+        w.flush()
+    })
+    .map_err(|source| PartialError::Io {
         path: name.clone(),
         source,
     })?;
-    PartialBank::from_bytes(&bytes, &name)
-}
-
-/// Writes a partial bank file atomically.
-pub fn write_partial(partial: &PartialBank, path: &Path) -> Result<(), PartialError> {
-    crate::atomic_write(path, &partial.to_bytes()?).map_err(|source| PartialError::Io {
-        path: path.display().to_string(),
-        source,
-    })
+    result
 }
 
 impl From<PartialError> for BankError {

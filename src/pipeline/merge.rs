@@ -5,12 +5,11 @@
 
 use super::replay::{build_bank, holdout_of, Chosen, ReplayParams, ReplayReport};
 use crate::bank::partial::{
-    read_header, read_partial, PartialBank, PartialBankInput, PartialError, PartialHeader,
+    read_partial, read_partial_header, PartialBank, PartialBankInput, PartialError,
     DEFAULT_CAPACITY,
 };
 use crate::bank::{BankError, ChipLabels, ExemplarBank, ProvenanceEntry, TrainingRow};
 use crate::Error;
-use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -38,39 +37,6 @@ impl MergeInput {
             MergeInput::Partial(p) | MergeInput::Bank(p) => p,
         }
     }
-}
-
-/// Reads the header of the partial bank file at `path` without reading its rows.
-pub fn read_partial_header(path: &Path) -> Result<PartialHeader, PartialError> {
-    let name = path.display().to_string();
-    let io = |source| PartialError::Io {
-        path: name.clone(),
-        source,
-    };
-    let mut f = std::fs::File::open(path).map_err(io)?;
-    let mut head = [0u8; 16];
-    let got = read_up_to(&mut f, &mut head).map_err(io)?;
-    read_header(&head[..got], &name).or_else(|e| match e {
-        PartialError::Truncated { .. } if got == 16 => {
-            let len = u32::from_le_bytes([head[12], head[13], head[14], head[15]]) as usize;
-            let mut all = head.to_vec();
-            all.resize(16 + len, 0);
-            let got = read_up_to(&mut f, &mut all[16..]).map_err(io)?;
-            read_header(&all[..16 + got], &name)
-        }
-        e => Err(e),
-    })
-}
-
-fn read_up_to(f: &mut std::fs::File, buf: &mut [u8]) -> std::io::Result<usize> {
-    let mut n = 0;
-    while n < buf.len() {
-        match f.read(&mut buf[n..])? {
-            0 => break,
-            k => n += k,
-        }
-    }
-    Ok(n)
 }
 
 /// A bank's exemplars as a partial bank: each exemplar a chip of its raw features, its tags'
