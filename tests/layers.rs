@@ -3,7 +3,7 @@
 //! → study`, with `robot` (the robot file) under `log`, `sim` (which only writes drives, with
 //! the VTI triple of its truth) beside `geometry`, and `robot_draft` beside `labels`. Checked
 //! from the source: every `crate::MODULE` path in a module's files must name a module of a
-//! lower rank (or the crate root's `atomic_write` and `Error`).
+//! lower rank (or the crate root's `atomic_write`, `atomic_write_with` and `Error`).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -28,7 +28,7 @@ const RANKS: &[(&str, u32)] = &[
 ];
 
 /// Names at the crate root that any module may use.
-const ROOT_ITEMS: &[&str] = &["atomic_write", "Error"];
+const ROOT_ITEMS: &[&str] = &["atomic_write", "atomic_write_with", "Error"];
 
 fn rust_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
     for e in std::fs::read_dir(dir).unwrap().flatten() {

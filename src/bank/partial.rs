@@ -36,6 +36,9 @@ pub const PARTIAL_FORMAT_VERSION: u32 = 1;
 /// The first bytes of a partial bank file.
 pub const PARTIAL_MAGIC: &[u8; 8] = b"TMPART\0\0";
 
+/// A header longer than this is corrupt (a thousand drives' entries take a few hundred KiB).
+const MAX_HEADER_BYTES: usize = 64 << 20;
+
 /// Chips a partial keeps unless told otherwise (as many as `replay` fits a bank on).
 pub const DEFAULT_CAPACITY: usize = 40_000;
 
@@ -466,22 +469,10 @@ impl PartialBank {
                 },
             })
         };
-        let mut head = vec![0u8; 16];
-        let got = read_up_to(r, &mut head).map_err(|source| PartialError::Io {
+        let head = read_head(r).map_err(|source| PartialError::Io {
             path: path.to_string(),
             source,
         })?;
-        head.truncate(got);
-        if got == 16 {
-            let json_len = u32::from_le_bytes([head[12], head[13], head[14], head[15]]) as usize;
-            if 16 + json_len as u64 > len {
-                return Err(read_header(&head, path)
-                    .err()
-                    .unwrap_or_else(|| truncated("the file ends inside its JSON header".into())));
-            }
-            head.resize(16 + json_len, 0);
-            read(r, &mut head[16..], "its JSON header")?;
-        }
         let header = read_header(&head, path)?;
         let body_end = head.len() as u64 + header.body_bytes;
         if len < body_end + 8 {
@@ -544,6 +535,22 @@ impl PartialBank {
     }
 }
 
+/// The file's first 16 bytes and its JSON header, as far as the input holds them (fewer when
+/// it ends first; [`read_header`] says what is missing).
+fn read_head(r: &mut impl Read) -> std::io::Result<Vec<u8>> {
+    let mut head = vec![0u8; 16];
+    let got = read_up_to(r, &mut head)?;
+    head.truncate(got);
+    let json_len = |h: &[u8]| u32::from_le_bytes([h[12], h[13], h[14], h[15]]) as usize;
+    if got == 16 && json_len(&head) <= MAX_HEADER_BYTES {
+        let json_len = json_len(&head);
+        head.resize(16 + json_len, 0);
+        let got = read_up_to(r, &mut head[16..])?;
+        head.truncate(16 + got);
+    }
+    Ok(head)
+}
+
 /// Bytes of a row before its chip's pixels, for `nf` features.
 fn row_fixed_bytes(nf: usize) -> usize {
     8 + 8 + 4 * nf + 3 * 8 + 4 + 8 + 4 + 4 + 4 + 2 + 2
@@ -586,6 +593,12 @@ pub fn read_header(bytes: &[u8], path: &str) -> Result<PartialHeader, PartialErr
         });
     }
     let json_len = u32::from_le_bytes([bytes[12], bytes[13], bytes[14], bytes[15]]) as usize;
+    if json_len > MAX_HEADER_BYTES {
+        return Err(PartialError::Corrupt {
+            path: path.to_string(),
+            why: format!("its header would be {json_len} bytes long"),
+        });
+    }
     let json = bytes
         .get(16..16 + json_len)
         .ok_or_else(|| truncated("the file ends inside its JSON header".into()))?;
@@ -726,16 +739,7 @@ pub fn read_partial_header(path: &Path) -> Result<PartialHeader, PartialError> {
         source,
     };
     let mut file = std::fs::File::open(path).map_err(io)?;
-    let mut head = vec![0u8; 16];
-    let got = read_up_to(&mut file, &mut head).map_err(io)?;
-    head.truncate(got);
-    if got == 16 {
-        let json_len = u32::from_le_bytes([head[12], head[13], head[14], head[15]]) as usize;
-        head.resize(16 + json_len, 0);
-        let got = read_up_to(&mut file, &mut head[16..]).map_err(io)?;
-        head.truncate(16 + got);
-    }
-    read_header(&head, &name)
+    read_header(&read_head(&mut file).map_err(io)?, &name)
 }
 
 /// Writes a partial bank file atomically, a row at a time.

@@ -170,6 +170,10 @@ fn truncated_and_corrupt_files_are_refused() {
         matches!(err, PartialError::FormatVersion { found: 9, .. }),
         "{err}"
     );
+    let mut huge = bytes.clone();
+    huge[12..16].copy_from_slice(&u32::MAX.to_le_bytes());
+    let err = PartialBank::from_bytes(&huge, "p.tmpart").unwrap_err();
+    assert!(matches!(err, PartialError::Corrupt { .. }), "{err}");
     let err = PartialBank::from_bytes(b"{\"not\": \"a partial\"}", "bank.json").unwrap_err();
     assert!(matches!(err, PartialError::NotAPartial { .. }), "{err}");
 }

@@ -137,6 +137,20 @@ pub struct Sample {
     pub relit: Vec<Vec<f32>>,
 }
 
+impl From<Sample> for TrainingRow {
+    /// The chip as a bank is built from it (weight 1).
+    fn from(s: Sample) -> Self {
+        TrainingRow {
+            features: s.features,
+            chip: s.chip,
+            labels: s.labels,
+            source: s.source,
+            truth: s.truth,
+            weight: 1.0,
+        }
+    }
+}
+
 /// Lighting changes a feature selection is scored under, besides the light as logged:
 /// exposure 25 % lower and 25 % higher, and a warmer white balance. Each multiplies the
 /// 8-bit channels (R, G, B), clamped.
@@ -634,17 +648,7 @@ pub fn replay(
         weights = chosen.weights.clone();
         report.selection = Some(chosen);
     }
-    let rows = items
-        .into_iter()
-        .map(|s| TrainingRow {
-            features: s.features,
-            chip: s.chip,
-            labels: s.labels,
-            source: s.source,
-            truth: s.truth,
-            weight: 1.0,
-        })
-        .collect();
+    let rows = items.into_iter().map(TrainingRow::from).collect();
     let chosen = Chosen {
         config,
         weights,
@@ -675,17 +679,7 @@ pub fn replay_partial(
         params,
         Gather::default(),
         &mut report,
-        &mut |s| {
-            let row = TrainingRow {
-                features: s.features,
-                chip: s.chip,
-                labels: s.labels,
-                source: s.source,
-                truth: s.truth,
-                weight: 1.0,
-            };
-            partial.offer(row, 1.0)
-        },
+        &mut |s| partial.offer(TrainingRow::from(s), 1.0),
         stop,
         progress,
     )?;
