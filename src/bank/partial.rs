@@ -23,6 +23,7 @@
 
 use super::{BankError, ChipLabels, ChipSource, TrainingRow};
 use crate::features::FeatureConfig;
+use crate::vti::Vti;
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
@@ -65,14 +66,6 @@ pub struct PartialBankInput {
     pub chips: u64,
 }
 
-/// Labelled items offered to a sample, per VTI value.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct LabelCounts {
-    pub resistance: u64,
-    pub roughness: u64,
-    pub friction: u64,
-}
-
 /// What a partial bank says about itself (the file's JSON header).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PartialHeader {
@@ -90,7 +83,8 @@ pub struct PartialHeader {
     pub chips_seen: u64,
     /// Their total weight (the chips they stand for).
     pub weight_seen: f64,
-    pub label_counts: LabelCounts,
+    /// Labelled items offered, per VTI value.
+    pub label_counts: Vti<u64>,
     /// The highest priority not kept (0 while everything fits).
     pub threshold: f64,
     pub drives: Vec<PartialDrive>,
@@ -218,7 +212,7 @@ impl PartialBank {
                 max_range_m,
                 chips_seen: 0,
                 weight_seen: 0.0,
-                label_counts: LabelCounts::default(),
+                label_counts: Vti::default(),
                 threshold: 0.0,
                 drives: Vec::new(),
                 banks: Vec::new(),
@@ -242,9 +236,7 @@ impl PartialBank {
         h.chips_seen += 1;
         h.weight_seen += weight;
         let l = &row.labels;
-        h.label_counts.resistance += u64::from(l.resistance.is_some());
-        h.label_counts.roughness += u64::from(l.roughness.is_some());
-        h.label_counts.friction += u64::from(l.friction.is_some());
+        h.label_counts = h.label_counts.zip(*l, |c, v| c + u64::from(v.is_some()));
         let priority = weight / sample_u(h.seed, &row.source);
         if self.rows.len() >= h.capacity && priority <= h.threshold {
             return;
@@ -327,9 +319,7 @@ impl PartialBank {
         let h = &mut self.header;
         h.chips_seen += o.chips_seen;
         h.weight_seen += o.weight_seen;
-        h.label_counts.resistance += o.label_counts.resistance;
-        h.label_counts.roughness += o.label_counts.roughness;
-        h.label_counts.friction += o.label_counts.friction;
+        h.label_counts = h.label_counts.zip(o.label_counts, |a, b| a + b);
         h.threshold = h.threshold.max(o.threshold);
         h.drives.extend(o.drives);
         h.drives.sort_by(|a, b| a.log.cmp(&b.log));

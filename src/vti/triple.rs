@@ -38,6 +38,15 @@ impl<T: Copy> Vti<T> {
         }
     }
 
+    /// Each value with its counterpart in `other`, through `f`.
+    pub fn zip<U: Copy, V>(self, other: Vti<U>, mut f: impl FnMut(T, U) -> V) -> Vti<V> {
+        Vti {
+            resistance: f(self.resistance, other.resistance),
+            roughness: f(self.roughness, other.roughness),
+            friction: f(self.friction, other.friction),
+        }
+    }
+
     /// Each value through `f`.
     pub fn map<U>(self, mut f: impl FnMut(T) -> U) -> Vti<U> {
         Vti {
@@ -91,6 +100,7 @@ mod tests {
             assert_eq!(v.get(k), v.to_array()[i]);
         }
         assert_eq!(v.map(|x| x > 0.3).to_array(), [false, true, true]);
+        assert_eq!(v.zip(v, |a, b| a + b).to_array(), [0.2, 1.4, 1.0]);
         let json = serde_json::to_string(&Vti::<Option<f64>>::default()).unwrap();
         assert_eq!(
             json,
