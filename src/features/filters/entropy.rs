@@ -322,8 +322,11 @@ pub fn local_entropy_portable(
     let cx0 = rect.x0.saturating_sub(r);
     let cx1 = (rect.x1 + r).min(w);
     if !use_columns {
+        // the plane transposed, over the rows the windows of `rect` reach only (the rest of
+        // `qt` is never read)
         qt.resize(w * h, 0);
-        for (y, qrow) in q.chunks_exact(w).enumerate().take(h) {
+        let (ry0, ry1) = (rect.y0.saturating_sub(r), (rect.y1 + r).min(h));
+        for (y, qrow) in q.chunks_exact(w).enumerate().take(ry1).skip(ry0) {
             for (x, &b) in qrow.iter().enumerate().take(cx1).skip(cx0) {
                 qt[x * h + y] = b;
             }
