@@ -10,8 +10,7 @@
 //! checked against a direct window-loop implementation in the tests.
 //!
 //! Cost: see `benches/features.rs` and the README's speed table, which keeps the current
-//! figures (the default five features over a 640x480 frame take a few milliseconds on one
-//! core; the project issue's 4 ms budget for the whole frame is not met yet).
+//! figures; on CPUs without AVX-512 the portable local entropy is most of it.
 
 mod color;
 mod extract;
