@@ -21,6 +21,7 @@ pub mod bank;
 pub mod eval;
 pub mod features;
 pub mod geometry;
+pub mod hash;
 pub mod labels;
 pub mod log;
 pub mod pipeline;

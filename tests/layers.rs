@@ -10,6 +10,7 @@ use std::path::Path;
 
 /// Rank of each top-level module: a module may import only lower ranks.
 const RANKS: &[(&str, u32)] = &[
+    ("hash", 0),
     ("robot", 0),
     ("log", 1),
     ("vti", 2),

@@ -23,6 +23,7 @@
 
 use super::{BankError, ChipLabels, ChipSource, TrainingRow};
 use crate::features::FeatureConfig;
+use crate::hash::{fnv1a, splitmix64, FNV_OFFSET};
 use crate::vti::Vti;
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
@@ -147,35 +148,17 @@ pub enum PartialError {
     },
 }
 
-/// 64-bit FNV-1a, continued from `h`.
-fn fnv1a(mut h: u64, bytes: &[u8]) -> u64 {
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
-
-const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
-
-/// splitmix64's finaliser.
-fn mix(mut z: u64) -> u64 {
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
-
 /// The item's `u` in (0, 1]: a hash of the seed and where the chip was seen (the log's file
 /// name, not its folder, the frame's stamp and the chip's place), so the same chip gets the
 /// same priority in every part and on every machine, wherever the fleet keeps its logs.
 pub fn sample_u(seed: u64, source: &ChipSource) -> f64 {
     let log = source.log.trim_end_matches(['/', '\\']);
     let name = log.rsplit(['/', '\\']).next().unwrap_or(log);
-    let mut h = fnv1a(FNV_OFFSET ^ mix(seed), name.as_bytes());
+    let mut h = fnv1a(FNV_OFFSET ^ splitmix64(seed), name.as_bytes());
     h = fnv1a(h, &source.stamp_ns.to_le_bytes());
     h = fnv1a(h, &source.x.to_le_bytes());
     h = fnv1a(h, &source.y.to_le_bytes());
-    ((mix(h) >> 11) + 1) as f64 / (1u64 << 53) as f64
+    ((splitmix64(h) >> 11) + 1) as f64 / (1u64 << 53) as f64
 }
 
 /// Highest priority first; ties (the same priority) by where the chip was seen.

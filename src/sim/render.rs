@@ -9,6 +9,7 @@
 //! odom: x, y on the ground, z up, ground at z = 0. `odom_from_camera` maps optical-frame
 //! points to odom.
 
+use crate::hash::splitmix64;
 use image::RgbImage;
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::SeedableRng;
@@ -152,14 +153,6 @@ impl Frame {
     }
 }
 
-/// Cheap stateless hash (splitmix64 finaliser).
-#[inline]
-fn mix64(mut z: u64) -> u64 {
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 /// Approximately Gaussian noise, unit standard deviation, from 32 random bits: the sum of
 /// four uniform bytes (Irwin–Hall, mean 510, σ = √(4·(256² − 1)/12) ≈ 147.8).
 /// The renderer tabulates it once (see `Renderer::noise`).
@@ -192,7 +185,9 @@ impl Renderer {
         // Irwin–Hall sums of four uniform bytes from a fixed hash stream: mean 510,
         // σ = √(4·(256² − 1)/12) ≈ 147.8.
         let mut noise: Vec<f32> = (0..NOISE_TABLE_LEN as u64)
-            .map(|k| NOISE_SIGMA_COUNTS * gauss_from_bits(mix64(k ^ 0xA5A5_5A5A_0F0F_F0F0) as u32))
+            .map(|k| {
+                NOISE_SIGMA_COUNTS * gauss_from_bits(splitmix64(k ^ 0xA5A5_5A5A_0F0F_F0F0) as u32)
+            })
             .collect();
         let mean = noise.iter().sum::<f32>() / NOISE_TABLE_LEN as f32;
         noise.iter_mut().for_each(|n| *n -= mean);
@@ -281,7 +276,7 @@ impl Renderer {
         let frame = Frame::new(self, odom_from_camera);
         let width = self.width as usize;
         let gain = (exposure * world.lighting).max(0.0) * 255.0;
-        let noise_seed = mix64(rng_seed ^ 0x5EED_CA3E_7A5E_u64);
+        let noise_seed = splitmix64(rng_seed ^ 0x5EED_CA3E_7A5E_u64);
         let mut buf = vec![0u8; width * self.height as usize * 3];
         if width == 0 {
             return RgbImage::new(self.width, self.height);
@@ -293,9 +288,10 @@ impl Renderer {
             .enumerate()
             .for_each(|(v, (row, row_ray))| {
                 // Each row reads 3·width consecutive noise values from a seeded offset.
-                let offset = (mix64(noise_seed ^ (v as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
-                    as usize)
-                    & (NOISE_TABLE_LEN - 1);
+                let offset =
+                    (splitmix64(noise_seed ^ (v as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
+                        as usize)
+                        & (NOISE_TABLE_LEN - 1);
                 let noise = self.noise.get(offset..offset + 3 * width).unwrap_or(&[]);
                 let mut last_region = usize::MAX;
                 let mut tex = None;
