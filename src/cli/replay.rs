@@ -123,6 +123,27 @@ pub(super) fn run(args: ReplayArgs) -> Result<ExitCode> {
     }
 }
 
+/// The spinner a replay shows while it walks its drives.
+fn replay_spinner() -> ProgressBar {
+    let pb = ProgressBar::new_spinner();
+    pb.set_style(
+        ProgressStyle::with_template("{spinner} replay {msg} ({elapsed})")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
+    pb
+}
+
+/// Drive `i` of `logs` at `seconds` of its log, on the spinner.
+fn show_drive(pb: &ProgressBar, logs: &[String], i: usize, seconds: f64) {
+    pb.set_message(format!(
+        "{} [{}/{}]: {seconds:.0} s of log",
+        logs[i],
+        i + 1,
+        logs.len()
+    ));
+    pb.tick();
+}
+
 /// `terramem replay --partial`: a fleet's map step.
 fn cmd_replay_partial(
     logs: &[String],
@@ -131,21 +152,10 @@ fn cmd_replay_partial(
 ) -> Result<ExitCode> {
     let stop = stop_flag();
     let started = std::time::Instant::now();
-    let pb = ProgressBar::new_spinner();
-    pb.set_style(
-        ProgressStyle::with_template("{spinner} replay {msg} ({elapsed})")
-            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
-    );
+    let pb = replay_spinner();
     let (partial, report) =
         terramem::pipeline::replay::replay_partial(logs, params, &stop, &mut |i, s| {
-            pb.set_message(format!(
-                "{} [{}/{}]: {:.0} s of log",
-                logs[i],
-                i + 1,
-                logs.len(),
-                s
-            ));
-            pb.tick();
+            show_drive(&pb, logs, i, s)
         })
         .with_context(|| format!("writing the partial bank {}", out.display()))?;
     pb.finish_and_clear();
@@ -183,20 +193,9 @@ pub(crate) fn cmd_replay(
 ) -> Result<ExitCode> {
     let stop = stop_flag();
     let started = std::time::Instant::now();
-    let pb = ProgressBar::new_spinner();
-    pb.set_style(
-        ProgressStyle::with_template("{spinner} replay {msg} ({elapsed})")
-            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
-    );
+    let pb = replay_spinner();
     let (bank, report) = replay(logs, bank_dir, params, &stop, &mut |i, s| {
-        pb.set_message(format!(
-            "{} [{}/{}]: {:.0} s of log",
-            logs[i],
-            i + 1,
-            logs.len(),
-            s
-        ));
-        pb.tick();
+        show_drive(&pb, logs, i, s)
     })
     .with_context(|| format!("building the bank {}", bank_dir.display()))?;
     pb.finish_and_clear();
