@@ -39,6 +39,7 @@ fn bank() -> ExemplarBank {
         sources: vec![ChipSource::default(); n],
         truth: Vec::new(),
         weights: Vec::new(),
+        friction_min: Vec::new(),
     };
     // Identity normalisation over the raw features would leave them unscaled; take the
     // frame's own statistics instead so chips land among the exemplars.

@@ -61,6 +61,7 @@ fn predict(c: &mut Criterion) {
         sources: vec![ChipSource::default(); n],
         truth: Vec::new(),
         weights: Vec::new(),
+        friction_min: Vec::new(),
     };
     // FCM with m = 2 on unstructured data merges many centres, so build 40 and add the rest
     // online to reach exactly 200 exemplars.

@@ -221,3 +221,49 @@ fn a_chip_seen_ahead_takes_the_samples_from_when_the_wheels_got_there() {
         "{m_before} vs {asphalt}"
     );
 }
+
+/// Where the wheels pulled without measurable slip, the label carries a lower bound of friction
+/// instead of a measurement, and the simulator's true friction lies above it.
+#[test]
+fn friction_lower_bounds_hold_where_the_wheels_did_not_slip() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut p = common::small(30.0, 9);
+    // grass (μ 0.55, C_rr 0.05): the slip hovers about the 1 % threshold, so a drive gives
+    // both measurements and bounds; rock (μ 0.7, C_rr 0.04) slips about 0.5 %: bounds only
+    p.world = Some(World::step(TerrainKind::Grass, TerrainKind::Rock, 15.0));
+    p.route = RouteKind::Straight { speed_mps: 1.5 };
+    let (log, truth) = common::drive(dir.path(), "grip", p);
+    let labels = labels_of(&log);
+    let (mut bounds, mut below, mut both, mut rock) = (0usize, 0usize, 0usize, 0usize);
+    let mut tightness = Vec::new();
+    for r in &labels {
+        let l = r.label.unwrap();
+        let Some(b) = l.friction_min else { continue };
+        bounds += 1;
+        both += usize::from(l.friction.is_some());
+        let t = truth
+            .world
+            .vti_at(r.seen.centre[0], r.seen.centre[1])
+            .friction;
+        // a chip's bound is the mean of its samples' bounds; each is the friction formula at
+        // the 1 % slip threshold, so none may exceed the truth beyond the sensors' noise
+        below += usize::from(b.mean <= t * 1.05);
+        tightness.push(b.mean / t);
+        let kind = truth
+            .world
+            .region_at(r.seen.centre[0], r.seen.centre[1])
+            .kind;
+        rock += usize::from(kind == TerrainKind::Rock);
+    }
+    let share = below as f64 / bounds.max(1) as f64;
+    eprintln!(
+        "grip: {} labelled chips, {bounds} with a friction bound ({rock} on rock), {:.1} % at or below the truth, median bound / truth {:.2}",
+        labels.len(),
+        100.0 * share,
+        median(&tightness).unwrap_or(f64::NAN)
+    );
+    assert!(bounds > 100, "{bounds} chips with a bound");
+    assert!(rock > 100, "rock hardly slips: it must get bounds ({rock})");
+    assert_eq!(both, 0, "a measured friction supersedes the bounds");
+    assert!(share >= 0.95, "{share}");
+}

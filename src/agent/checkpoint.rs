@@ -205,6 +205,7 @@ mod tests {
             sources: vec![ChipSource::default(); n],
             truth: Vec::new(),
             weights: Vec::new(),
+            friction_min: Vec::new(),
         };
         ExemplarBank::build(&training, &BankParams::new(2), BankMeta::default()).unwrap()
     }

@@ -54,10 +54,16 @@ impl Agent {
                 }
             }
         }
+        let friction_min = r
+            .label
+            .and_then(|l| l.friction_min)
+            .map(|s| s.mean)
+            .filter(|_| labels.friction.is_none());
         let chip = Labelled {
             features,
             chip: r.payload.chip,
             labels,
+            friction_min,
             source,
         };
         self.stats.labels_learned += 1;
@@ -92,7 +98,17 @@ impl Agent {
         self.stats.online_late = self.online[2].summary();
         self.stats.online_fused = self.online[3].summary();
         if p.known {
-            match bank.update_tags(p.exemplar, &labels) {
+            let verdict = match bank.exemplars().get(p.exemplar) {
+                Some(e) => self
+                    .disputes
+                    .observe(p.exemplar, e, &labels, chip.friction_min),
+                None => Default::default(),
+            };
+            let bounded = match chip.friction_min {
+                Some(b) => bank.update_friction_bound(p.exemplar, b),
+                None => Ok(()),
+            };
+            match bounded.and_then(|()| bank.update_tags(p.exemplar, &labels)) {
                 Ok(()) => {
                     self.stats.tags_updated += 1;
                     self.version += 1;
@@ -102,6 +118,21 @@ impl Agent {
                     self.stats.learn_errors += 1;
                 }
             }
+            // a disputed exemplar takes this drive's labels at once, not at the next refit
+            for (kind, values, bounds) in &verdict.retag {
+                match bank.retag(p.exemplar, *kind, values, bounds) {
+                    Ok(()) => self.stats.retags += 1,
+                    Err(e) => {
+                        tracing::warn!("re-tagging a disputed exemplar failed: {e}");
+                        self.stats.learn_errors += 1;
+                    }
+                }
+            }
+            if verdict.disputed_now {
+                self.stats.disputes += 1;
+                tracing::debug!(exemplar = p.exemplar, "exemplar disputed: re-tagged");
+            }
+            self.stats.disputed_exemplars = self.disputes.n_disputed();
         } else {
             self.candidate(chip.clone());
         }
@@ -235,6 +266,7 @@ impl Agent {
                     "cold start: first bank built"
                 );
                 self.bank = Some(bank);
+                self.disputes.clear();
                 self.norm = Some(norm);
                 self.predictor = Some(predictor);
                 self.cold = None;
@@ -381,6 +413,9 @@ impl Agent {
                     "bank refitted"
                 );
                 self.bank = Some(bank);
+                // the exemplars are renumbered; what was disputed was re-tagged already
+                self.disputes.clear();
+                self.stats.disputed_exemplars = 0;
                 self.version += 1;
             }
             Err(e) => {

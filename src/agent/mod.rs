@@ -21,6 +21,7 @@ pub mod checkpoint;
 pub mod output;
 pub mod run;
 
+pub mod dispute;
 mod learn;
 use crate::bank::{
     BankError, BankMeta, BankParams, ChipLabels, ChipSource, ExemplarBank, ProvenanceEntry,
@@ -252,6 +253,15 @@ pub struct AgentStats {
     /// The training-mean baseline on the same chips: the means of the bank the agent
     /// started from (or of its first bank, from a cold start).
     pub online_baseline: OnlineErrors,
+    /// Times an exemplar became disputed (its chips' labels in this drive disagreed with its
+    /// tags beyond their spread: see [`dispute`]) ...
+    pub disputes: u64,
+    /// ... tags re-learnt at once from this drive's labels ...
+    pub retags: u64,
+    /// ... and chips predicted while their exemplar was disputed (reported unknown).
+    pub chips_disputed: u64,
+    /// Exemplars disputed now.
+    pub disputed_exemplars: usize,
     /// Most chips that waited for labels at once.
     pub max_pending: usize,
     /// Exemplars now.
@@ -307,6 +317,8 @@ struct Labelled {
     features: Vec<f32>,
     chip: RgbImage,
     labels: ChipLabels,
+    /// The lower bound of friction where the wheels did not slip (friction label missing).
+    friction_min: Option<f64>,
     source: ChipSource,
 }
 
@@ -319,6 +331,7 @@ impl From<Labelled> for TrainingRow {
             source: c.source,
             truth: None,
             weight: 1.0,
+            friction_min: c.friction_min,
         }
     }
 }
@@ -356,6 +369,7 @@ pub struct Agent {
     /// The training means the baseline predicts (fixed with the first bank).
     baseline: Option<[Option<f64>; 3]>,
     first_frame_ns: Option<i64>,
+    disputes: dispute::Disputes,
 }
 
 fn labels_of(r: &Resolved<ChipPayload>) -> Option<ChipLabels> {
@@ -443,6 +457,7 @@ impl Agent {
             online: [ErrorSums::default(); 5],
             baseline,
             first_frame_ns: None,
+            disputes: dispute::Disputes::default(),
         })
     }
 
@@ -536,6 +551,9 @@ impl Agent {
         if !normalised {
             self.stats.frames_without_bank += 1;
         }
+        if normalised {
+            self.mark_disputed(&mut prediction);
+        }
         if let Some(map) = self.map.as_mut() {
             crate::predict::fusion::fuse_frame(map, &self.labeler, msg.t_ns, &mut prediction);
         }
@@ -586,6 +604,22 @@ impl Agent {
         }))
     }
 
+    /// Chips whose exemplar is disputed are reported unknown (reason `disputed`), their
+    /// confidence scaled by `0.5 / excess` (< 0.5), as a chip far from its exemplar is.
+    fn mark_disputed(&mut self, prediction: &mut FramePrediction) {
+        if self.disputes.n_disputed() == 0 {
+            return;
+        }
+        for c in prediction.chips.iter_mut() {
+            if c.known && self.disputes.is_disputed(c.exemplar) {
+                c.known = false;
+                c.reason = Some(crate::predict::UnknownReason::Disputed);
+                c.confidence *= 0.5 / self.disputes.excess(c.exemplar);
+                self.stats.chips_disputed += 1;
+            }
+        }
+    }
+
     /// A frame before the first bank: features only, values null, every chip unknown.
     #[allow(clippy::type_complexity)]
     fn cold_frame(
@@ -613,6 +647,7 @@ impl Agent {
                 confidence: 0.0,
                 exemplar: 0,
                 known: false,
+                reason: Some(crate::predict::UnknownReason::NoBank),
                 fused: None,
             })
             .collect();

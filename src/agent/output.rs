@@ -322,6 +322,7 @@ mod tests {
             confidence: 0.5,
             exemplar: 0,
             known,
+            reason: None,
             fused: None,
         };
         let outcome = FrameOutcome {

@@ -65,6 +65,7 @@ impl RunSummary {
              prediction latency: median {}, p99 {}\n\
              labels: {} received, {} learned ({} tag updates, {} candidates)\n\
              exemplars: {} now; {} added, {} merged, {} retired in {} refits\n\
+             disputed exemplars: {} disputes, {} tags re-learnt at once, {} chips reported disputed, {} disputed now\n\
              learning work dropped: {} ({} labels, {} candidates, {} refits deferred, {} skipped)\n\
              online error before learning: resistance {}, roughness {}, friction {}\n\
              \x20 first {:.0} s: {} / {} / {}; after: {} / {} / {}; fused (terrain map): {} / {} / {}\n\
@@ -85,6 +86,10 @@ impl RunSummary {
             a.exemplars_merged,
             a.exemplars_retired,
             a.refits,
+            a.disputes,
+            a.retags,
+            a.chips_disputed,
+            a.disputed_exemplars,
             a.dropped(),
             a.dropped_labels,
             a.dropped_candidates,

@@ -99,6 +99,93 @@ pub(super) fn weighted_median(vw: &mut [(f64, f64)]) -> Option<f64> {
     vw.last().map(|p| p.0)
 }
 
+/// Share of the weight below the value a censored median falls back on when the median is not
+/// reached (more than half the weight lies above every measured value).
+pub(super) const CENSORED_FALLBACK_QUANTILE: f64 = 0.9;
+
+/// The weighted median of values of which some are exact (`exact`) and some right-censored
+/// (`bounds`: the true value lies above each), by the Kaplan–Meier estimate of their
+/// distribution: the least exact value at which the estimated share above falls to one half.
+/// Where it never does (most of the weight is censored above every exact value, as on ground
+/// whose grip the wheels never tested), the median lies above all that was measured: the
+/// estimate is the larger of the [`CENSORED_FALLBACK_QUANTILE`] of all the values, exact and
+/// bounds (the tightest lower bound the data give robustly), and `above`, the prior for such
+/// ground ([`BankParams::high_grip_friction`]). Without bounds this is [`weighted_median`].
+/// `(value, weight)` pairs; sorts `exact`; `None` when both are empty.
+pub(super) fn censored_median(
+    exact: &mut [(f64, f64)],
+    bounds: &[(f64, f64)],
+    above: f64,
+) -> Option<f64> {
+    if bounds.is_empty() {
+        return weighted_median(exact);
+    }
+    // (value, weight, exact); at a tie an exact value comes first, the bound still at risk
+    let mut all: Vec<(f64, f64, bool)> = exact
+        .iter()
+        .map(|&(v, w)| (v, w, true))
+        .chain(bounds.iter().map(|&(v, w)| (v, w, false)))
+        .filter(|p| p.0.is_finite() && p.1 > 0.0)
+        .collect();
+    all.sort_by(|a, b| a.0.total_cmp(&b.0).then(b.2.cmp(&a.2)));
+    let total: f64 = all.iter().map(|p| p.1).sum();
+    if all.is_empty() || total <= 0.0 {
+        return None;
+    }
+    let (mut at_risk, mut survival) = (total, 1.0f64);
+    let mut i = 0;
+    while i < all.len() {
+        let v = all[i].0;
+        let (mut events, mut group) = (0.0, 0.0);
+        while i < all.len() && all[i].0 == v {
+            if all[i].2 {
+                events += all[i].1;
+            }
+            group += all[i].1;
+            i += 1;
+        }
+        if events > 0.0 && at_risk > 0.0 {
+            survival *= 1.0 - events / at_risk;
+            if survival <= 0.5 + 1e-12 {
+                return Some(v);
+            }
+        }
+        at_risk -= group;
+    }
+    let target = total * CENSORED_FALLBACK_QUANTILE;
+    let mut acc = 0.0;
+    let mut bound = all.last().map_or(above, |p| p.0);
+    for &(v, w, _) in &all {
+        acc += w;
+        if acc >= target * (1.0 - 1e-12) {
+            bound = v;
+            break;
+        }
+    }
+    Some(bound.max(above))
+}
+
+/// The friction tag of censored values alone (no exact friction): the censored median as its
+/// value and mean, the bounds' weighted spread, and a count of 0 (no chip measured it: the
+/// training mean, which is the mean of the measured labels, leaves it out).
+pub(super) fn bound_tag(bounds: &[(f64, f64)], above: f64) -> Option<Tag> {
+    let mut exact: [(f64, f64); 0] = [];
+    let value = censored_median(&mut exact, bounds, above)?;
+    let w: f64 = bounds.iter().map(|p| p.1).sum();
+    let mean = bounds.iter().map(|p| p.0 * p.1).sum::<f64>() / w.max(1e-300);
+    let var = bounds
+        .iter()
+        .map(|p| p.1 * (p.0 - mean).powi(2))
+        .sum::<f64>()
+        / w.max(1e-300);
+    Some(Tag {
+        value,
+        mean: value,
+        spread: var.max(0.0).sqrt(),
+        count: 0,
+    })
+}
+
 /// [`TAG_SAMPLES`] (or fewer, for fewer values) evenly spaced weighted quantiles of sorted
 /// `(value, weight)` pairs: a summary of their distribution for later online updates.
 pub(super) fn quantile_summary(sorted: &[(f64, f64)]) -> Vec<f32> {
@@ -128,8 +215,8 @@ pub(super) fn recent_median(values: &[f32]) -> Option<f64> {
 
 /// What one pool item brings to the tags of the exemplar it is assigned.
 pub(super) enum ItemLabels<'a> {
-    /// A training chip: its labels and truth class.
-    Chip(&'a ChipLabels, Option<&'a str>),
+    /// A training chip: its labels, its lower bound of friction, its truth class.
+    Chip(&'a ChipLabels, Option<f64>, Option<&'a str>),
     /// An old exemplar: its recent values and truth histogram.
     Exemplar(&'a Exemplar),
 }
@@ -173,7 +260,8 @@ impl<'a> Pool<'a> {
                 Stat::from_value(l.friction).weighted(w),
             ]);
             let truth = t.truth.get(i).and_then(|c| c.as_deref());
-            self.items.push(ItemLabels::Chip(l, truth));
+            self.items
+                .push(ItemLabels::Chip(l, t.friction_min(i), truth));
             self.spreads.push(0.0);
         }
         self
@@ -206,6 +294,8 @@ pub(super) struct Assigned {
     pub(super) stats: [Stat; 3],
     /// `(value, weight)` per VTI
     pub(super) values: [Vec<(f64, f64)>; 3],
+    /// `(bound, weight)` of the friction lower bounds (chips without a friction label)
+    pub(super) friction_min: Vec<(f64, f64)>,
     /// `(distance, weight)` of the items
     pub(super) dists: Vec<(f32, f32)>,
     /// weighted mean of the items' own spreads
@@ -231,7 +321,7 @@ impl Assigned {
             s.merge(&o.scaled(scale));
         }
         match item {
-            ItemLabels::Chip(l, truth) => {
+            ItemLabels::Chip(l, bound, truth) => {
                 for (vals, v) in self
                     .values
                     .iter_mut()
@@ -240,6 +330,9 @@ impl Assigned {
                     if let Some(v) = v.filter(|v| v.is_finite()) {
                         vals.push((v, scale * f64::from(w)));
                     }
+                }
+                if let Some(b) = bound.filter(|b| b.is_finite() && l.friction.is_none()) {
+                    self.friction_min.push((b, scale * f64::from(w)));
                 }
                 if let Some(t) = truth {
                     *self.truth.entry((*t).to_string()).or_default() += (w.round() as u64).max(1);
@@ -255,6 +348,16 @@ impl Assigned {
                     let each = scale * count / rec.len() as f64;
                     vals.extend(rec.iter().map(|&v| (f64::from(v), each)));
                 }
+                if !e.friction_min.is_empty() {
+                    // the exemplar's chips without a friction label stand behind its bounds
+                    let behind = e
+                        .n_chips
+                        .saturating_sub(e.friction.map_or(0, |t| t.count))
+                        .max(1);
+                    let each = scale * behind as f64 / e.friction_min.len() as f64;
+                    self.friction_min
+                        .extend(e.friction_min.iter().map(|&v| (f64::from(v), each)));
+                }
                 for (k, n) in &e.truth {
                     *self.truth.entry(k.clone()).or_default() += n;
                 }
@@ -266,15 +369,22 @@ impl Assigned {
     }
 
     /// The tag of VTI `k`: statistics from the merged stats, the value the weighted median.
-    pub(super) fn tag(&mut self, k: usize) -> (Option<Tag>, Vec<f32>) {
+    pub(super) fn tag(&mut self, k: usize, high_grip: f64) -> (Option<Tag>, Vec<f32>) {
+        let bounds: &[(f64, f64)] = if k == 2 { &self.friction_min } else { &[] };
         let Some(mut t) = self.stats[k].tag() else {
-            return (None, Vec::new());
+            return (bound_tag(bounds, high_grip), Vec::new());
         };
         let vals = &mut self.values[k];
-        if let Some(m) = weighted_median(vals) {
+        if let Some(m) = censored_median(vals, bounds, high_grip) {
             t.value = m;
         }
         (Some(t), quantile_summary(vals))
+    }
+
+    /// A summary of the friction bounds, as [`Self::tag`]'s of the values.
+    pub(super) fn friction_min_summary(&mut self) -> Vec<f32> {
+        self.friction_min.sort_by(|a, b| a.0.total_cmp(&b.0));
+        quantile_summary(&self.friction_min)
     }
 }
 
@@ -349,9 +459,11 @@ pub(super) fn cluster_pool(pool: &Pool, params: &BankParams) -> Result<Clustered
         .iter()
         .zip(assigned.iter_mut())
         .map(|(&i, a)| {
-            let (resistance, r0) = a.tag(0);
-            let (roughness, r1) = a.tag(1);
-            let (friction, r2) = a.tag(2);
+            let high_grip = params.high_grip_friction;
+            let (resistance, r0) = a.tag(0, high_grip);
+            let (roughness, r1) = a.tag(1, high_grip);
+            let (friction, r2) = a.tag(2, high_grip);
+            let friction_min = a.friction_min_summary();
             let own = if a.weight >= MIN_CHIPS_FOR_RADIUS {
                 params.unknown_scale * weighted_percentile(&mut a.dists, params.unknown_percentile)
             } else {
@@ -369,6 +481,7 @@ pub(super) fn cluster_pool(pool: &Pool, params: &BankParams) -> Result<Clustered
                 roughness,
                 friction,
                 recent: [r0, r1, r2],
+                friction_min,
                 source: pool.sources[i].clone(),
                 n_chips: a.weight.round() as u64,
                 radius: own.max(carried).max(threshold),

@@ -35,6 +35,8 @@ pub enum BankError {
     Blend,
     #[error("max_range_m must be finite and > 0, got {0}")]
     MaxRange(f64),
+    #[error("high_grip_friction must be within [0, 1.5] (the contract's friction range), got {0}")]
+    HighGripFriction(f64),
     #[error("level table {name}: {why}")]
     LevelTable { name: String, why: String },
     #[error("decision tree: {0}")]

@@ -53,7 +53,9 @@ pub struct Tag {
     pub mean: f64,
     /// Standard deviation (population, i.e. divided by the total weight).
     pub spread: f64,
-    /// Number of labelled chips behind it (≥ 1).
+    /// Number of chips with a measured value behind it (≥ 1), or 0 for a friction tag from
+    /// lower bounds alone (ground the wheels pulled on without slipping: see
+    /// [`Exemplar::friction_min`]).
     pub count: u64,
 }
 
@@ -83,6 +85,10 @@ pub struct Exemplar {
     /// [`TAG_SAMPLES`]: after a build, quantiles of the assigned chips' values; online, the
     /// most recent values learnt.
     pub recent: [Vec<f32>; 3],
+    /// Lower bounds of friction behind the friction tag, from its chips whose wheels pulled
+    /// without measurable slip (censored values; see `censored_median`), at most
+    /// [`TAG_SAMPLES`], kept as `recent` is.
+    pub friction_min: Vec<f32>,
     /// Where the exemplar chip itself came from.
     pub source: ChipSource,
     /// Number of chips assigned to this exemplar (by highest membership).
@@ -107,6 +113,23 @@ impl Exemplar {
             .iter()
             .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0)))
             .map(|(k, _)| k.as_str())
+    }
+
+    /// The friction tag's value from its recent measured values and its bounds (the censored
+    /// median); a tag of bounds alone where nothing was measured.
+    fn retag_friction(&mut self, high_grip: f64) {
+        let unit =
+            |v: &[f32]| -> Vec<(f64, f64)> { v.iter().map(|&x| (f64::from(x), 1.0)).collect() };
+        let bounds = unit(&self.friction_min);
+        match self.friction.as_mut() {
+            Some(t) => {
+                let mut exact = unit(&self.recent[2]);
+                if let Some(v) = censored_median(&mut exact, &bounds, high_grip) {
+                    t.value = v;
+                }
+            }
+            None => self.friction = bound_tag(&bounds, high_grip),
+        }
     }
 
     /// Spread of its tags: the mean over its tags of `spread / |mean|`.
@@ -661,18 +684,19 @@ impl ExemplarBank {
         out
     }
 
+    fn exemplar_mut(&mut self, index: usize) -> Result<&mut Exemplar, BankError> {
+        let len = self.exemplars.len();
+        self.exemplars
+            .get_mut(index)
+            .ok_or(BankError::NoSuchExemplar { index, len })
+    }
+
     /// Online: folds one chip's labels into `exemplar`'s tags (Welford's running mean and
     /// variance; the value is the median of the [`TAG_SAMPLES`] most recent values, so the tag
     /// follows the ground it meets; a missing label leaves that tag alone) and counts the chip.
     pub fn update_tags(&mut self, exemplar: usize, labels: &ChipLabels) -> Result<(), BankError> {
-        let len = self.exemplars.len();
-        let e = self
-            .exemplars
-            .get_mut(exemplar)
-            .ok_or(BankError::NoSuchExemplar {
-                index: exemplar,
-                len,
-            })?;
+        let high_grip = self.params.high_grip_friction;
+        let e = self.exemplar_mut(exemplar)?;
         let [r0, r1, r2] = &mut e.recent;
         for ((tag, recent), v) in [
             (&mut e.resistance, r0),
@@ -695,7 +719,89 @@ impl ExemplarBank {
                 });
             }
         }
+        if labels.friction.is_some_and(f64::is_finite) && !e.friction_min.is_empty() {
+            e.retag_friction(high_grip);
+        }
         e.n_chips += 1;
+        self.refresh();
+        Ok(())
+    }
+
+    /// Online: replaces `exemplar`'s tag of `kind` by one of `values` alone (the labels of
+    /// this drive that disputed the old tag), so that its chips take what the wheels measure
+    /// now without waiting for a refit; for friction, `bounds` replace its lower bounds too.
+    /// Empty `values` (and, for friction, empty `bounds`) leave the tag as it was.
+    pub fn retag(
+        &mut self,
+        exemplar: usize,
+        kind: crate::vti::VtiKind,
+        values: &[f64],
+        bounds: &[f64],
+    ) -> Result<(), BankError> {
+        let high_grip = self.params.high_grip_friction;
+        let e = self.exemplar_mut(exemplar)?;
+        let k = kind as usize;
+        let is_friction = kind == crate::vti::VtiKind::Friction;
+        let finite = |v: &[f64]| -> Vec<f64> {
+            let from = v.len().saturating_sub(TAG_SAMPLES);
+            v[from..]
+                .iter()
+                .copied()
+                .filter(|x| x.is_finite())
+                .collect()
+        };
+        let (values, bounds) = (
+            finite(values),
+            if is_friction {
+                finite(bounds)
+            } else {
+                Vec::new()
+            },
+        );
+        if values.is_empty() && bounds.is_empty() {
+            return Ok(());
+        }
+        let mut stat = Stat::default();
+        values.iter().for_each(|&v| stat.push(v));
+        e.recent[k] = values.iter().map(|&v| v as f32).collect();
+        let tag = match stat.tag() {
+            Some(mut t) => {
+                let mut unit: Vec<(f64, f64)> = values.iter().map(|&v| (v, 1.0)).collect();
+                let b: Vec<(f64, f64)> = bounds.iter().map(|&v| (v, 1.0)).collect();
+                t.value = censored_median(&mut unit, &b, high_grip).unwrap_or(t.mean);
+                Some(t)
+            }
+            None => {
+                let b: Vec<(f64, f64)> = bounds.iter().map(|&v| (v, 1.0)).collect();
+                bound_tag(&b, high_grip)
+            }
+        };
+        match kind {
+            crate::vti::VtiKind::Resistance => e.resistance = tag,
+            crate::vti::VtiKind::Roughness => e.roughness = tag,
+            crate::vti::VtiKind::Friction => {
+                e.friction = tag;
+                e.friction_min = bounds.iter().map(|&v| v as f32).collect();
+            }
+        }
+        self.refresh();
+        Ok(())
+    }
+
+    /// Online: folds one chip's lower bound of friction (its wheels pulled without measurable
+    /// slip) into `exemplar`'s friction tag, as a censored value beside the measured ones. The
+    /// chip itself is counted by [`Self::update_tags`].
+    pub fn update_friction_bound(&mut self, exemplar: usize, bound: f64) -> Result<(), BankError> {
+        let high_grip = self.params.high_grip_friction;
+        let e = self.exemplar_mut(exemplar)?;
+        if !bound.is_finite() {
+            return Ok(());
+        }
+        if e.friction_min.len() >= TAG_SAMPLES {
+            e.friction_min.remove(0);
+        }
+        e.friction_min.push(bound as f32);
+        e.retag_friction(high_grip);
         self.refresh();
         Ok(())
     }
@@ -725,6 +831,7 @@ impl ExemplarBank {
             roughness: Stat::from_value(labels.roughness).tag(),
             friction: Stat::from_value(labels.friction).tag(),
             recent,
+            friction_min: Vec::new(),
             source,
             n_chips: 1,
             radius: self.unknown_threshold,

@@ -51,6 +51,19 @@ pub struct BankParams {
     /// bank, and are not predicted (m).
     #[serde(default = "twelve")]
     pub max_range_m: f64,
+    /// The friction tag of ground whose wheels pulled without slipping more than the lower
+    /// bounds tell: where most of a cluster's chips carry only lower bounds above every
+    /// measured value, the median lies above all the data, and the tag is the larger of the
+    /// bounds' 90th percentile and this prior (0.8: the peak friction of dry paved and firm
+    /// ground, 0.8–0.9 for dry asphalt and concrete in Wong, *Theory of Ground Vehicles*).
+    /// The contract's tyre model cannot measure μ there: the slip stays under its 1 %
+    /// threshold.
+    #[serde(default = "high_grip")]
+    pub high_grip_friction: f64,
+}
+
+pub(super) fn high_grip() -> f64 {
+    0.8
 }
 
 pub(super) fn one() -> usize {
@@ -89,6 +102,7 @@ impl BankParams {
             learner: Learner::Fcm,
             blend: 1,
             max_range_m: twelve(),
+            high_grip_friction: high_grip(),
         }
     }
 
@@ -132,6 +146,10 @@ impl BankParams {
         self.max_range_m = m;
         self
     }
+    pub fn with_high_grip_friction(mut self, mu: f64) -> Self {
+        self.high_grip_friction = mu;
+        self
+    }
 
     /// The FCM hyperparameters these settings stand for.
     pub fn fcm_params(&self) -> FcmParams {
@@ -159,6 +177,9 @@ impl BankParams {
         }
         if !(self.max_range_m.is_finite() && self.max_range_m > 0.0) {
             return Err(BankError::MaxRange(self.max_range_m));
+        }
+        if !(self.high_grip_friction >= 0.0 && self.high_grip_friction <= 1.5) {
+            return Err(BankError::HighGripFriction(self.high_grip_friction));
         }
         Ok(())
     }

@@ -17,7 +17,8 @@
 //! The file: the magic `TMPART\0\0`, a little-endian `u32` format version, a `u32` header length
 //! and the header as JSON ([`PartialHeader`]), then the rows, then a `u64` FNV-1a hash of the
 //! rows. Each row: priority and weight (`f64`), the features (`f32` each), the three labels
-//! (`f64`, NaN where not measured), the source (log index `u32`, stamp `i64`, x and y `u32`),
+//! (`f64`, NaN where not measured), the lower bound of friction where the wheels did not slip
+//! (`f64`, NaN where none; since format version 2), the source (log index `u32`, stamp `i64`, x and y `u32`),
 //! the truth class index (`u32`, `u32::MAX` for none), the chip's width and height (`u16`) and
 //! its RGB bytes.
 
@@ -33,7 +34,7 @@ use std::io::{Read, Write};
 use std::path::Path;
 
 /// Version of the partial bank file; readers refuse any other.
-pub const PARTIAL_FORMAT_VERSION: u32 = 1;
+pub const PARTIAL_FORMAT_VERSION: u32 = 2;
 
 /// The first bytes of a partial bank file.
 pub const PARTIAL_MAGIC: &[u8; 8] = b"TMPART\0\0";
@@ -397,6 +398,7 @@ impl PartialBank {
             for l in r.labels.to_array() {
                 buf.extend_from_slice(&l.unwrap_or(f64::NAN).to_le_bytes());
             }
+            buf.extend_from_slice(&r.friction_min.unwrap_or(f64::NAN).to_le_bytes());
             let log = logs.get(&r.source.log).copied().unwrap_or(0);
             buf.extend_from_slice(&log.to_le_bytes());
             buf.extend_from_slice(&r.source.stamp_ns.to_le_bytes());
@@ -526,7 +528,7 @@ fn read_head(r: &mut impl Read) -> std::io::Result<Vec<u8>> {
 
 /// Bytes of a row before its chip's pixels, for `nf` features.
 fn row_fixed_bytes(nf: usize) -> usize {
-    8 + 8 + 4 * nf + 3 * 8 + 4 + 8 + 4 + 4 + 4 + 2 + 2
+    8 + 8 + 4 * nf + 4 * 8 + 4 + 8 + 4 + 4 + 4 + 2 + 2
 }
 
 /// Reads until `buf` is full or the input ends; the bytes read.
@@ -632,6 +634,7 @@ fn read_row(r: &mut Cursor, h: &PartialHeader) -> Option<Result<SampledRow, Stri
         let v = r.f64()?;
         *l = (!v.is_nan()).then_some(v);
     }
+    let friction_min = Some(r.f64()?).filter(|v| !v.is_nan());
     let log = r.u32()? as usize;
     let stamp_ns = i64::from_le_bytes(r.take()?);
     let (x, y) = (r.u32()?, r.u32()?);
@@ -646,6 +649,7 @@ fn read_row(r: &mut Cursor, h: &PartialHeader) -> Option<Result<SampledRow, Stri
         }
         if features.iter().any(|v| !v.is_finite())
             || labels.iter().flatten().any(|v| !v.is_finite())
+            || friction_min.is_some_and(|v| !v.is_finite())
         {
             return Err("a feature or label is not finite".into());
         }
@@ -683,6 +687,7 @@ fn read_row(r: &mut Cursor, h: &PartialHeader) -> Option<Result<SampledRow, Stri
                 },
                 truth,
                 weight: 1.0,
+                friction_min,
             },
         })
     })())

@@ -39,6 +39,9 @@ struct ExemplarRecord {
     friction: Option<Tag>,
     /// Recent label values of resistance, roughness, friction.
     recent: [Vec<f32>; 3],
+    /// Lower bounds of friction behind the friction tag (censored values).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    friction_min: Vec<f32>,
     source: ChipSource,
     n_chips: u64,
     radius: f32,
@@ -211,6 +214,7 @@ impl ExemplarBank {
                 roughness: e.roughness,
                 friction: e.friction,
                 recent: e.recent.clone(),
+                friction_min: e.friction_min.clone(),
                 source: e.source.clone(),
                 n_chips: e.n_chips,
                 radius: e.radius,
@@ -317,6 +321,7 @@ impl ExemplarBank {
                 roughness: r.roughness,
                 friction: r.friction,
                 recent: r.recent,
+                friction_min: r.friction_min,
                 source: r.source,
                 n_chips: r.n_chips,
                 radius: r.radius,

@@ -56,6 +56,7 @@ fn training(seed: u64) -> TrainingSet {
         sources,
         truth: Vec::new(),
         weights: Vec::new(),
+        friction_min: Vec::new(),
     }
 }
 
@@ -729,4 +730,102 @@ fn tree_fit_is_reproducible_on_near_ties() {
     for _ in 0..8 {
         assert!(tree_json() == first, "a refit gave another tree");
     }
+}
+
+/// The Kaplan–Meier median of exact and right-censored values, worked by hand.
+#[test]
+fn censored_median_by_hand() {
+    use super::cluster::censored_median;
+    let unit = |v: &[f64]| -> Vec<(f64, f64)> { v.iter().map(|&x| (x, 1.0)).collect() };
+    // exact 1, 2, 3, 4; censored (true value above) 2.5, 5, 6, 7. Survival: after 1, 7/8;
+    // after 2, 7/8 · 6/7 = 3/4; 2.5 leaves the risk set (5 left); after 3, 3/4 · 4/5 = 3/5;
+    // after 4, 3/5 · 3/4 = 9/20 ≤ 1/2: the median is 4 (the exact values alone give 2).
+    let mut exact = unit(&[4.0, 2.0, 1.0, 3.0]);
+    let bounds = unit(&[2.5, 7.0, 5.0, 6.0]);
+    assert_eq!(censored_median(&mut exact, &bounds, 0.0), Some(4.0));
+    assert_eq!(
+        censored_median(&mut unit(&[4.0, 2.0, 1.0, 3.0]), &[], 0.0),
+        Some(2.0)
+    );
+    // a bound tied with an exact value is still at risk there: exact 1, 2; bounds 2, 2.
+    // After 1: 3/4; after 2: 3/4 · (1 − 1/3) = 1/2: the median is 2.
+    assert_eq!(
+        censored_median(&mut unit(&[1.0, 2.0]), &unit(&[2.0, 2.0]), 0.0),
+        Some(2.0)
+    );
+    // the median not reached (most weight censored above every measurement): the 90th
+    // percentile of all six values, 0.9
+    let mut exact = unit(&[0.3]);
+    let bounds = unit(&[0.5, 0.6, 0.7, 0.8, 0.9]);
+    assert_eq!(censored_median(&mut exact, &bounds, 0.0), Some(0.9));
+    // bounds alone: the same fallback; of ten bounds 0.1 … 1.0, the ninth
+    let bounds = unit(&(1..=10).map(|i| f64::from(i) / 10.0).collect::<Vec<_>>());
+    assert_eq!(censored_median(&mut [], &bounds, 0.0), Some(0.9));
+    // where the median is not reached, the prior for ground that never slipped stands,
+    // unless the bounds reach above it
+    assert_eq!(censored_median(&mut [], &bounds, 0.95), Some(0.95));
+    assert_eq!(censored_median(&mut [], &bounds, 0.5), Some(0.9));
+    // a median the data reach ignores the prior
+    assert_eq!(
+        censored_median(&mut unit(&[0.5, 0.6, 0.7]), &unit(&[0.1]), 0.95),
+        Some(0.6)
+    );
+    // bounds below every exact value change nothing
+    let mut exact = unit(&[0.5, 0.6, 0.7]);
+    assert_eq!(
+        censored_median(&mut exact, &unit(&[0.1, 0.2]), 0.0),
+        Some(0.6)
+    );
+    assert_eq!(censored_median(&mut [], &[], 0.0), None);
+}
+
+/// A cluster whose chips never slipped gets a friction tag from their bounds; online, bounds
+/// above an exemplar's measured friction raise its tag.
+#[test]
+fn friction_bounds_tag_exemplars() {
+    let mut t = training(3);
+    // blob 3 has no friction label; its chips pulled without slipping: bounds of 0.8
+    t.friction_min = t
+        .features
+        .rows()
+        .into_iter()
+        .map(|r| (r[3] > 4.0).then_some(0.8))
+        .collect();
+    // a prior below the bounds: the tag is the bounds' own
+    let params = BankParams::new(4).with_seed(1).with_high_grip_friction(0.5);
+    let bank = ExemplarBank::build(&t, &params, BankMeta::default()).unwrap();
+    let of_blob = |bank: &ExemplarBank, b: usize| {
+        bank.exemplars()
+            .iter()
+            .position(|e| e.features[b] > 4.0)
+            .unwrap()
+    };
+    let e3 = &bank.exemplars()[of_blob(&bank, 3)];
+    let tag = e3.friction.expect("a friction tag from bounds alone");
+    assert!((tag.value - 0.8).abs() < 1e-6, "{tag:?}");
+    assert!(!e3.friction_min.is_empty());
+    // the blobs with measured friction keep their measured tags
+    let e2 = of_blob(&bank, 2);
+    assert!(bank.exemplars()[e2].friction_min.is_empty());
+    let before = bank.exemplars()[e2].friction.unwrap().value;
+    assert!((before - 0.35).abs() < 0.05, "{before}");
+
+    // online: the exemplar measured at 0.35 meets chips that pulled without slipping, bounds
+    // 0.7: once they outnumber the measurements, the tag rises to the bounds
+    let mut bank = bank;
+    for _ in 0..TAG_SAMPLES {
+        bank.update_friction_bound(e2, 0.7).unwrap();
+        bank.update_tags(e2, &ChipLabels::default()).unwrap();
+    }
+    let after = bank.exemplars()[e2].friction.unwrap().value;
+    assert!((after - 0.7).abs() < 1e-6, "{before} -> {after}");
+    assert!(bank.update_friction_bound(999, 0.5).is_err());
+    // saved and loaded, the bounds stay
+    let dir = tempfile::tempdir().unwrap();
+    save_bank(&bank, dir.path()).unwrap();
+    let back = ExemplarBank::load(dir.path()).unwrap();
+    assert_eq!(
+        back.exemplars()[e2].friction_min,
+        bank.exemplars()[e2].friction_min
+    );
 }

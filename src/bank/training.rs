@@ -35,6 +35,10 @@ pub struct TrainingSet {
     /// `(n_chips,)` or empty for all 1: how many chips each one stands for (a chip sampled
     /// from a larger set, or an exemplar folded in from another bank).
     pub weights: Vec<f32>,
+    /// `(n_chips,)` or empty for none: each chip's lower bound of friction where its wheels
+    /// pulled without measurable slip and its friction label is missing (a censored
+    /// observation; see [`TrainingRow::friction_min`]).
+    pub friction_min: Vec<Option<f64>>,
 }
 
 /// One labelled chip as gathered, its features raw (not normalised).
@@ -49,6 +53,10 @@ pub struct TrainingRow {
     pub truth: Option<String>,
     /// How many chips it stands for (1 for a chip as gathered).
     pub weight: f32,
+    /// A lower bound of its friction where the wheels pulled without measurable slip and the
+    /// friction label is missing: the true value lies above it. The friction tags treat it as
+    /// a censored observation (see `censored_median`).
+    pub friction_min: Option<f64>,
 }
 
 impl TrainingSet {
@@ -91,6 +99,7 @@ impl TrainingSet {
         }
         let any_truth = rows.iter().any(|r| r.truth.is_some());
         let any_weight = rows.iter().any(|r| r.weight != 1.0);
+        let any_bound = rows.iter().any(|r| r.friction_min.is_some());
         let mut set = TrainingSet {
             features,
             chips: Vec::with_capacity(rows.len()),
@@ -98,6 +107,7 @@ impl TrainingSet {
             sources: Vec::with_capacity(rows.len()),
             truth: Vec::new(),
             weights: Vec::new(),
+            friction_min: Vec::new(),
         };
         for r in rows {
             if !(r.weight.is_finite() && r.weight > 0.0) {
@@ -112,6 +122,10 @@ impl TrainingSet {
             if any_truth {
                 set.truth.push(r.truth);
             }
+            if any_bound {
+                set.friction_min
+                    .push(r.friction_min.filter(|_| r.labels.friction.is_none()));
+            }
         }
         Ok(set)
     }
@@ -124,6 +138,11 @@ impl TrainingSet {
     /// How many chips chip `i` stands for (1 without weights).
     pub fn weight(&self, i: usize) -> f32 {
         self.weights.get(i).copied().unwrap_or(1.0)
+    }
+
+    /// Chip `i`'s lower bound of friction, where it has one.
+    pub fn friction_min(&self, i: usize) -> Option<f64> {
+        self.friction_min.get(i).copied().flatten()
     }
 
     /// Whether there are no chips.
@@ -148,6 +167,11 @@ impl TrainingSet {
             } else {
                 idx.iter().map(|&i| self.weights[i]).collect()
             },
+            friction_min: if self.friction_min.is_empty() {
+                Vec::new()
+            } else {
+                idx.iter().map(|&i| self.friction_min[i]).collect()
+            },
         }
     }
 
@@ -157,6 +181,13 @@ impl TrainingSet {
             return Err(BankError::TrainingSetShape {
                 what: "truth classes",
                 got: self.truth.len(),
+                expected: n,
+            });
+        }
+        if !self.friction_min.is_empty() && self.friction_min.len() != n {
+            return Err(BankError::TrainingSetShape {
+                what: "friction bounds",
+                got: self.friction_min.len(),
                 expected: n,
             });
         }

@@ -49,7 +49,7 @@ pub(super) fn run(args: ChipsArgs) -> Result<ExitCode> {
 }
 
 /// `chips`: the labelled chips of `logs` as CSV.
-fn cmd_chips(
+pub(super) fn cmd_chips(
     logs: &[String],
     params: &ReplayParams,
     out: &std::path::Path,

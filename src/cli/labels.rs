@@ -41,6 +41,7 @@ fn cmd_labels(
         std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     let mut w = std::io::BufWriter::new(file);
     let (mut n, mut n_res, mut n_rough, mut n_fric) = (0u64, 0u64, 0u64, 0u64);
+    let mut n_fric_min = 0u64;
     let mut delays = Vec::new();
     let mut write_err = None;
     let stop = stop_flag();
@@ -52,6 +53,7 @@ fn cmd_labels(
         n_res += u64::from(label.resistance.is_some());
         n_rough += u64::from(label.roughness.is_some());
         n_fric += u64::from(label.friction.is_some());
+        n_fric_min += u64::from(label.friction_min.is_some());
         delays.push(label.delay_s);
         if n % 5000 == 0 {
             spinner.set_message(format!("{n} chips labelled"));
@@ -63,6 +65,7 @@ fn cmd_labels(
             "resistance": label.resistance.map(|s| s.mean),
             "roughness": label.roughness.map(|s| s.mean),
             "friction": label.friction.map(|s| s.mean),
+            "friction_min": label.friction_min.map(|s| s.mean),
             "samples": label.contacts, "delay_s": label.delay_s,
         });
         if write_err.is_none() {
@@ -83,9 +86,10 @@ fn cmd_labels(
     let share = |k: u64| 100.0 * k as f64 / stats.chips_resolved.max(1) as f64;
     eprintln!("camera mounting: {}", camera_source_text(&summary.camera));
     eprintln!(
-        "frames: {} ({} before the camera model, {} without a pose)\nchips: {} in range of {} seen\nlabelled: {} chips ({:.1} %): resistance {:.1} %, roughness {:.1} %, friction {:.1} %",
+        "frames: {} ({} before the camera model, {} without a pose)\nchips: {} in range of {} seen\nlabelled: {} chips ({:.1} %): resistance {:.1} %, roughness {:.1} %, friction {:.1} % (a lower bound where the wheels did not slip: {:.1} %)",
         stats.frames, stats.frames_without_camera, stats.frames_without_pose,
-        stats.chips_resolved, stats.chips_seen, n, share(n), share(n_res), share(n_rough), share(n_fric)
+        stats.chips_resolved, stats.chips_seen, n, share(n), share(n_res), share(n_rough), share(n_fric),
+        share(n_fric_min)
     );
     let q = |p| terramem::eval::quantile(&delays, p).unwrap_or(f64::NAN);
     eprintln!(

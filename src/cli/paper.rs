@@ -33,6 +33,15 @@ pub(super) struct PaperArgs {
     /// companion runs), or over a new world of the same terrain kinds.
     #[arg(long, value_enum, default_value = "same-site")]
     companion: terramem::study::protocol::Companion,
+    /// Also score a peer model on the same chips: scikit-learn's
+    /// HistGradientBoostingRegressor, run by this Python (one with scikit-learn, e.g. from
+    /// `pip install -r tests/interop/requirements.txt`) on `terramem chips` tables of the
+    /// training and companion drives.
+    #[arg(long)]
+    peer: Option<PathBuf>,
+    /// The peer's script.
+    #[arg(long, default_value = "tests/interop/peer_hgb.py")]
+    peer_script: PathBuf,
 }
 
 /// `terramem paper`.
@@ -48,6 +57,8 @@ pub(super) fn run(args: PaperArgs) -> Result<ExitCode> {
         check,
         plot,
         companion,
+        peer,
+        peer_script,
     } = args;
     let features = match features {
         Some(names) => Some(
@@ -68,7 +79,97 @@ pub(super) fn run(args: PaperArgs) -> Result<ExitCode> {
         companion,
         ..Default::default()
     };
-    cmd_paper(&dir, &p, json, check, plot)
+    let peer = peer.map(|python| (python, peer_script));
+    cmd_paper(&dir, &p, json, check, plot, peer)
+}
+
+/// The peer model on the protocol's drives: the chips of the training drives (every 5th
+/// frame, as replay reads them) and of the companions (every frame, as eval scores them)
+/// as CSV, then the script's figures.
+fn run_peer(
+    dir: &std::path::Path,
+    p: &terramem::study::protocol::ProtocolParams,
+    python: &std::path::Path,
+    script: &std::path::Path,
+) -> Result<terramem::study::protocol::PeerScore> {
+    use terramem::study::protocol;
+    let stop = stop_flag();
+    let (train, test) = protocol::make_drives(dir, p, &stop).context("the protocol's drives")?;
+    let out = dir.join("peer");
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let (train_csv, test_csv, json) = (
+        out.join("train-chips.csv"),
+        out.join("test-chips.csv"),
+        out.join("peer.json"),
+    );
+    let every = |every| ReplayParams {
+        every,
+        ..ReplayParams::default()
+    };
+    let mut features = ReplayParams::default().features;
+    if let Some(f) = &p.features {
+        features = f.clone();
+    }
+    for (logs, csv, step) in [(&train, &train_csv, 5), (&test, &test_csv, 1)] {
+        let params = ReplayParams {
+            features: features.clone(),
+            ..every(step)
+        };
+        let code = super::chips::cmd_chips(logs, &params, csv, false)?;
+        if code != ExitCode::SUCCESS {
+            anyhow::bail!("the peer's chips were not all written (stopped)");
+        }
+    }
+    eprintln!(
+        "peer: {} {} (scikit-learn's HistGradientBoostingRegressor)",
+        python.display(),
+        script.display()
+    );
+    let status = std::process::Command::new(python)
+        .arg(script)
+        .arg("--train-chips")
+        .arg(&train_csv)
+        .arg("--test-chips")
+        .arg(&test_csv)
+        .arg("--json")
+        .arg(&json)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .with_context(|| {
+            format!(
+                "starting the peer {} {} (--peer names a Python with scikit-learn: pip install -r tests/interop/requirements.txt)",
+                python.display(),
+                script.display()
+            )
+        })?;
+    if !status.success() {
+        anyhow::bail!(
+            "the peer {} failed ({status}); run it by hand to see why: {} {} --train-chips {} --test-chips {}",
+            script.display(),
+            python.display(),
+            script.display(),
+            train_csv.display(),
+            test_csv.display()
+        );
+    }
+    let text =
+        std::fs::read_to_string(&json).with_context(|| format!("reading {}", json.display()))?;
+    let doc: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", json.display()))?;
+    let get = |v: &str, against: &str| {
+        doc.pointer(&format!("/values/{v}/{against}/peer"))
+            .and_then(serde_json::Value::as_f64)
+    };
+    let names = ["resistance", "roughness", "friction"];
+    Ok(protocol::PeerScore {
+        model: doc
+            .get("model")
+            .and_then(|m| m.as_str())
+            .unwrap_or("peer")
+            .to_string(),
+        labels: names.map(|v| get(v, "labels")),
+        truth: names.map(|v| get(v, "truth")),
+    })
 }
 
 fn cmd_paper(
@@ -77,6 +178,7 @@ fn cmd_paper(
     json: bool,
     check: bool,
     plot: Option<PathBuf>,
+    peer: Option<(PathBuf, PathBuf)>,
 ) -> Result<ExitCode> {
     use terramem::study::protocol;
     let stop = stop_flag();
@@ -85,7 +187,10 @@ fn cmd_paper(
         "paper protocol in {} (drives are made once and reused)",
         dir.display()
     );
-    let report = protocol::run(dir, p, &stop).context("running the paper's protocol")?;
+    let mut report = protocol::run(dir, p, &stop).context("running the paper's protocol")?;
+    if let Some((python, script)) = &peer {
+        report.peer = Some(run_peer(dir, p, python, script)?);
+    }
     let checks = protocol::check(&report);
     if json {
         println!(

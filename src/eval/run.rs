@@ -93,6 +93,7 @@ pub fn range_band(range_m: f64) -> &'static str {
 struct ScoredChip {
     range_m: f64,
     known: bool,
+    confidence: f64,
     exemplar: usize,
     /// The true kind of the ground under the chip's centre (drives with truth).
     kind: Option<String>,
@@ -124,6 +125,9 @@ pub struct Decomposition {
     pub by_kind: std::collections::BTreeMap<String, [Score; 3]>,
     pub known: [Score; 3],
     pub unknown: [Score; 3],
+    /// The most confident half of the labelled chips (by the prediction's `confidence`):
+    /// where a confidence that ranks error puts the smaller error.
+    pub confident_half: [Score; 3],
     pub kind_oracle: Option<[Score; 3]>,
     pub tag_oracle: [Score; 3],
     /// `(true kind, exemplar's kind) → chips`, as `"true -> exemplar"` keys.
@@ -247,6 +251,27 @@ impl DriveScore {
             }
         }
         d.kind_oracle = any_kind.then_some(kind_oracle);
+        // the most confident half: by confidence, highest first (ties in drive order)
+        let mut order: Vec<usize> = (0..self.scored.len()).collect();
+        order.sort_by(|&a, &b| {
+            self.scored[b]
+                .confidence
+                .total_cmp(&self.scored[a].confidence)
+        });
+        for &i in order.iter().take(self.scored.len().div_ceil(2)) {
+            let c = &self.scored[i];
+            for (((slot, p), m), b) in d
+                .confident_half
+                .iter_mut()
+                .zip(c.predicted)
+                .zip(c.measured)
+                .zip(base)
+            {
+                if let (Some(p), Some(m)) = (p, m) {
+                    slot.add(p, m, b);
+                }
+            }
+        }
         d.unknown_by_kind = std::mem::take(&mut self.decomposition.unknown_by_kind);
         d.unknown_first_by_kind = std::mem::take(&mut self.decomposition.unknown_first_by_kind);
         self.decomposition = d;
@@ -407,6 +432,7 @@ impl DriveScore {
             self.scored.push(ScoredChip {
                 range_m: r.seen.range_m,
                 known: r.payload.known,
+                confidence: r.payload.confidence,
                 exemplar: r.payload.exemplar,
                 kind: kind.clone(),
                 exemplar_kind: bank
@@ -569,6 +595,9 @@ pub fn render_table(scores: &[DriveScore]) -> String {
             let dc = &d.decomposition;
             s.push_str(&scores_row("  known chips", &dc.known));
             s.push_str(&scores_row("  unknown chips", &dc.unknown));
+            if dc.confident_half.iter().any(|t| t.n > 0) {
+                s.push_str(&scores_row("  most confident half", &dc.confident_half));
+            }
             if !dc.by_range.is_empty() {
                 s.push_str("  by range (per frame, then fused), against the measured labels:\n");
             }

@@ -111,6 +111,12 @@ pub struct ChipLabel {
     pub resistance: Option<Stat>,
     pub roughness: Option<Stat>,
     pub friction: Option<Stat>,
+    /// Lower bounds of μ from the samples where the wheels pulled without measurable slip
+    /// (`vti::physics::friction_lower_bound`): censored observations, the true friction lies
+    /// above them. Kept apart from `friction`, which is the contract's measured label; present
+    /// only where `friction` is not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction_min: Option<Stat>,
     /// Contacts between a wheel patch and the footprint.
     pub contacts: u32,
     /// Mean time from the frame to the contacts (s; negative when crossed before it was seen).
@@ -674,6 +680,7 @@ impl<T> Labeler<T> {
             return None;
         }
         let (mut res, mut rough, mut fric) = (Vec::new(), Vec::new(), Vec::new());
+        let mut fric_min = Vec::new();
         let (mut left, mut right) = (0u32, 0u32);
         let mut delay = 0.0;
         let mut last_rough_t = i64::MIN;
@@ -686,18 +693,21 @@ impl<T> Labeler<T> {
             let Some(s) = self.sample_at(c.t_ns) else {
                 continue;
             };
-            let (r, f) = match c.side {
+            let (r, f, f_min) = match c.side {
                 Side::Left => (
                     s.resistance_left.or(s.resistance),
                     s.friction_left.or(s.friction),
+                    s.friction_min_left.or(s.friction_min),
                 ),
                 Side::Right => (
                     s.resistance_right.or(s.resistance),
                     s.friction_right.or(s.friction),
+                    s.friction_min_right.or(s.friction_min),
                 ),
             };
             res.extend(r);
             fric.extend(f);
+            fric_min.extend(f_min);
             // Roughness belongs to the whole vehicle: count each sample time once.
             if s.t_ns != last_rough_t {
                 rough.extend(s.roughness);
@@ -713,6 +723,12 @@ impl<T> Labeler<T> {
             resistance: stat(&res),
             roughness: stat(&rough),
             friction: stat(&fric),
+            // a measured friction supersedes the bounds
+            friction_min: if fric.is_empty() {
+                stat(&fric_min)
+            } else {
+                None
+            },
             contacts: contacts.len() as u32,
             delay_s: delay / contacts.len() as f64,
         };

@@ -69,6 +69,7 @@ pub fn partial_from_bank(
             source: e.source.clone(),
             truth: e.majority_truth().map(str::to_string),
             weight: 1.0,
+            friction_min: None,
         };
         partial.offer(row, weight as f64);
     }
@@ -265,6 +266,7 @@ mod tests {
                     },
                     truth: None,
                     weight: 1.0,
+                    friction_min: None,
                 },
                 1.0,
             );

@@ -298,6 +298,7 @@ mod tests {
             confidence: conf,
             exemplar: 0,
             known: true,
+            reason: None,
             fused: None,
         }
     }

@@ -36,10 +36,28 @@ pub struct ChipOut {
     pub confidence: f64,
     pub exemplar: usize,
     pub known: bool,
+    /// Why a chip is not known (absent for a known chip).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<UnknownReason>,
     /// The values of the terrain map over the chip's ground once this frame is fused in
     /// ([`crate::predict::fusion`]); absent where there is no map or the chip has no footprint.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fused: Option<Fused>,
+}
+
+/// Why a chip is reported `known: false`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UnknownReason {
+    /// It lies farther from its exemplar than that exemplar's own chips lie: its appearance is
+    /// new to the bank.
+    Far,
+    /// Its exemplar is *disputed*: the labels its chips got in this drive disagree with its
+    /// tags beyond their spread. The appearance is familiar; the behaviour is not (the online
+    /// agent, until the tags are re-learnt and confirmed).
+    Disputed,
+    /// There is no bank yet (the online agent's cold start, before its first bank).
+    NoBank,
 }
 
 /// The fused values of a chip (`null` where no view gave that value).
@@ -173,6 +191,7 @@ impl FramePredictor {
                     confidence: p.map_or(0.0, |p| p.confidence),
                     exemplar: p.map_or(0, |p| p.exemplar),
                     known: p.is_some_and(|p| p.known),
+                    reason: (!p.is_some_and(|p| p.known)).then_some(UnknownReason::Far),
                     fused: None,
                 }
             })

@@ -119,6 +119,21 @@ pub struct ProtocolReport {
     pub online: Option<OnlineResult>,
     /// The first bank on the unseen drive.
     pub unseen: Option<DriveScore>,
+    /// A peer model on the same companions' labelled chips, when one was run (`paper
+    /// --peer`).
+    pub peer: Option<PeerScore>,
+}
+
+/// A peer model's held-out errors on the companions' labelled chips: scikit-learn's
+/// HistGradientBoostingRegressor trained on the training drives' `terramem chips` table
+/// (`tests/interop/peer_hgb.py`), scored with the contract's error.
+#[derive(Debug, Clone, Serialize)]
+pub struct PeerScore {
+    pub model: String,
+    /// Against the measured labels: resistance, roughness, friction.
+    pub labels: [Option<f64>; 3],
+    /// Against the simulator's truth on the same chips.
+    pub truth: [Option<f64>; 3],
 }
 
 /// Makes the ten drives (if missing) under `dir`: `train-K.mcap`, and `test-K.mcap` (same
@@ -300,6 +315,7 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Protocol
         rows: Vec::new(),
         online: None,
         unseen: None,
+        peer: None,
     };
     // the online agent and the unseen drive use the bank of the default cluster count, or of
     // the first one asked for
@@ -459,6 +475,15 @@ pub fn render_markdown(report: &ProtocolReport) -> String {
             three(&o.fused),
         ));
     }
+    if let Some(peer) = &report.peer {
+        let three = |v: &[Option<f64>; 3]| v.map(pct).join(" / ");
+        s.push_str(&format!(
+            "\npeer model on the same companions' labelled chips ({}, trained on the training drives' chips, the same features):\n\n| | res / rough / fric |\n|---|---|\n| against the labels | {} |\n| against the truth | {} |\n",
+            peer.model,
+            three(&peer.labels),
+            three(&peer.truth),
+        ));
+    }
     if let Some(u) = &report.unseen {
         s.push_str("\nunseen drive (kinds the training drives lack, beside grass):\n\n| kind | unknown | unknown in its first 10 s |\n|---|---|---|\n");
         let d = &u.decomposition;
@@ -587,7 +612,36 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
     check_rows(report, main, comp, &mut c);
     check_online(report, &mut c);
     check_unseen(report, comp, &mut c);
+    check_peer(report, main, comp, &mut c);
     c.out
+}
+
+/// Against the peer model: the bank (FCM or tree, whichever is better) beats it on every
+/// value, offline, on the same chips.
+fn check_peer(report: &ProtocolReport, main: usize, comp: &str, c: &mut Checks) {
+    let Some(peer) = &report.peer else { return };
+    for (k, name) in NAMES.iter().enumerate() {
+        let best = report
+            .rows
+            .iter()
+            .filter(|r| r.clusters == main)
+            .filter_map(|r| r.test.measured[k].error)
+            .fold(None, |a: Option<f64>, e| Some(a.map_or(e, |a| a.min(e))));
+        let ratio = match (best, peer.labels[k]) {
+            (Some(b), Some(p)) if b > 0.0 => Some(p / b),
+            _ => None,
+        };
+        c.push(
+            format!("{comp}/peer/{name}"),
+            format!(
+                "{comp} {name}: the bank's error against the gradient-boosted peer's, times better"
+            ),
+            "> 1×".into(),
+            ratio,
+            ratio.is_some_and(|r| r > 1.0),
+            false,
+        );
+    }
 }
 
 const NAMES: [&str; 3] = ["resistance", "roughness", "friction"];

@@ -53,6 +53,7 @@ fn training() -> TrainingSet {
         sources,
         truth: Vec::new(),
         weights: Vec::new(),
+        friction_min: Vec::new(),
     }
 }
 

@@ -48,6 +48,21 @@ pub fn friction_coefficient(traction: f64, slip: f64, slip_constant: f64) -> Opt
     (mobilised > 0.0).then(|| (traction / mobilised).clamp(0.0, MAX_FRICTION))
 }
 
+/// Lower bound of the peak friction coefficient where the wheels transmitted traction without
+/// measurable slip (`s < 0.01`, `ψ >= 0.02`): the tyre model's mobilised share
+/// `1 − exp(−s / s0)` grows with the slip, so a slip under the threshold means
+/// `μ ≥ ψ / (1 − exp(−0.01 / s0))`, the friction formula at the threshold. A censored
+/// observation (the true value lies above it), not a measurement: the contract's friction
+/// label stays missing there. Clamped to `[0, 1.5]`; `None` where the slip is measurable
+/// (then [`friction_coefficient`] applies), the traction too small, or `s0` not positive.
+pub fn friction_lower_bound(traction: f64, slip: f64, slip_constant: f64) -> Option<f64> {
+    if !(slip < MIN_SLIP && traction >= MIN_TRACTION && slip_constant > 0.0) {
+        return None;
+    }
+    let mobilised = 1.0 - (-MIN_SLIP / slip_constant).exp();
+    (mobilised > 0.0).then(|| (traction / mobilised).clamp(0.0, MAX_FRICTION))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -72,5 +87,27 @@ mod tests {
         assert!(friction_coefficient(psi, 0.005, 0.08).is_none());
         assert!(friction_coefficient(0.01, 0.05, 0.08).is_none());
         assert_eq!(friction_coefficient(5.0, 0.05, 0.08), Some(1.5));
+    }
+
+    #[test]
+    fn friction_bound_is_the_formula_at_the_slip_threshold() {
+        // μ = 0.9 on asphalt-like ground, ψ = 0.05: the tyre model's slip is
+        // s = −s0 ln(1 − ψ/μ) = 0.08 · 0.0572 = 0.0046, under the threshold
+        let (mu, psi, s0) = (0.9f64, 0.05f64, 0.08f64);
+        let s = -s0 * (1.0 - psi / mu).ln();
+        assert!(s < MIN_SLIP);
+        assert!(friction_coefficient(psi, s, s0).is_none(), "not measured");
+        let b = friction_lower_bound(psi, s, s0).unwrap();
+        // 0.05 / (1 − e^(−0.125)) = 0.05 / 0.117503 = 0.42552
+        assert!((b - 0.05 / (1.0 - (-0.125f64).exp())).abs() < 1e-12);
+        assert!((b - 0.42552).abs() < 1e-4);
+        assert!(b <= mu, "a lower bound");
+        // slip measurable: a measurement, not a bound; traction too small: nothing
+        assert!(friction_lower_bound(psi, 0.02, s0).is_none());
+        assert!(friction_lower_bound(0.01, 0.001, s0).is_none());
+        assert!(friction_lower_bound(psi, 0.001, 0.0).is_none());
+        // a wheel turning slower than the ground (s < 0) while pulling still bounds μ
+        assert!(friction_lower_bound(psi, -0.002, s0).is_some());
+        assert_eq!(friction_lower_bound(1.0, 0.0, s0), Some(MAX_FRICTION));
     }
 }

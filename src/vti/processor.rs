@@ -27,7 +27,8 @@ use super::filters::{
 };
 use super::params::{Side, VtiConfig};
 use super::physics::{
-    friction_coefficient, resistance_coefficient, slip_ratio, traction_coefficient,
+    friction_coefficient, friction_lower_bound, resistance_coefficient, slip_ratio,
+    traction_coefficient,
 };
 
 /// VTI on the common clock at one instant. `None` = not measured (gated out, missing data, or
@@ -52,6 +53,16 @@ pub struct VtiSample {
     pub friction_left: Option<f64>,
     /// μ under the right wheels.
     pub friction_right: Option<f64>,
+    /// Lower bound of μ where the wheels pulled without measurable slip, whole vehicle
+    /// ([`friction_lower_bound`]); `None` wherever `friction` is measured.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction_min: Option<f64>,
+    /// Lower bound of μ under the left wheels.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction_min_left: Option<f64>,
+    /// Lower bound of μ under the right wheels.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction_min_right: Option<f64>,
 }
 
 impl VtiSample {
@@ -66,6 +77,9 @@ impl VtiSample {
             resistance_right: None,
             friction_left: None,
             friction_right: None,
+            friction_min: None,
+            friction_min_left: None,
+            friction_min_right: None,
         }
     }
 
@@ -572,13 +586,15 @@ impl AtSample {
         };
         let measure = |mass: f64, ground: f64, (rim, force): (Option<f64>, Option<f64>)| {
             let resistance = force.and_then(|f| resistance_coefficient(f, mass, a, theta, g));
-            let friction = force
+            let pulled = force
                 .and_then(|f| traction_coefficient(f, mass, theta, g))
-                .zip(rim.and_then(|w| slip_ratio(w, ground)))
-                .and_then(|(psi, slip)| friction_coefficient(psi, slip, s0));
-            (resistance, friction)
+                .zip(rim.and_then(|w| slip_ratio(w, ground)));
+            let friction = pulled.and_then(|(psi, slip)| friction_coefficient(psi, slip, s0));
+            let bound = pulled.and_then(|(psi, slip)| friction_lower_bound(psi, slip, s0));
+            (resistance, friction, bound)
         };
-        (s.resistance, s.friction) = measure(m, v_g, group_rim_and_force(wheels.iter(), r));
+        (s.resistance, s.friction, s.friction_min) =
+            measure(m, v_g, group_rim_and_force(wheels.iter(), r));
 
         // per side: half the weight, side ground speed v_g ∓ ω · track / 2
         let Some(omega) = self.yaw_rate_rad_s else {
@@ -594,10 +610,14 @@ impl AtSample {
                 continue;
             }
             let group = group_rim_and_force(wheels.iter().filter(|w| w.0 == side), r);
-            let (res, fric) = measure(0.5 * m, v_side, group);
+            let m_side = measure(0.5 * m, v_side, group);
             match side {
-                Side::Left => (s.resistance_left, s.friction_left) = (res, fric),
-                Side::Right => (s.resistance_right, s.friction_right) = (res, fric),
+                Side::Left => {
+                    (s.resistance_left, s.friction_left, s.friction_min_left) = m_side;
+                }
+                Side::Right => {
+                    (s.resistance_right, s.friction_right, s.friction_min_right) = m_side;
+                }
             }
         }
     }

@@ -19,6 +19,8 @@ fn row(log: &str, i: u32, rng: &mut Xoshiro256Plus, nf: usize) -> TrainingRow {
         },
         truth: i.is_multiple_of(3).then(|| "sand".to_string()),
         weight: 1.0,
+        // a censored friction on some chips, so that the files carry it
+        friction_min: (i % 4 == 1).then_some(0.4 + f64::from(i % 7) * 0.05),
     }
 }
 
@@ -72,8 +74,10 @@ fn bytes_round_trip() {
         assert_eq!(a.row.labels, b.row.labels);
         assert_eq!(a.row.chip, b.row.chip);
         assert_eq!(a.row.truth, b.row.truth);
+        assert_eq!(a.row.friction_min, b.row.friction_min);
         assert_eq!(a.weight, b.weight);
     }
+    assert!(q.rows().iter().any(|r| r.row.friction_min.is_some()));
     // the same partial always gives the same bytes
     assert_eq!(bytes, q.to_bytes().unwrap());
 }

@@ -119,6 +119,9 @@ pub struct Sample {
     pub features: Vec<f32>,
     pub chip: RgbImage,
     pub labels: ChipLabels,
+    /// The lower bound of friction where the wheels pulled without measurable slip and the
+    /// friction label is missing ([`crate::labels::ChipLabel::friction_min`]).
+    pub friction_min: Option<f64>,
     pub source: ChipSource,
     /// Frame index in the drive.
     pub frame: u64,
@@ -147,6 +150,7 @@ impl From<Sample> for TrainingRow {
             source: s.source,
             truth: s.truth,
             weight: 1.0,
+            friction_min: s.friction_min,
         }
     }
 }
@@ -226,6 +230,7 @@ pub struct ReplayReport {
 struct LabelledChip {
     chip: ChipBox,
     labels: ChipLabels,
+    friction_min: Option<f64>,
     source: ChipSource,
     range_m: f64,
     centre: [f64; 2],
@@ -299,6 +304,7 @@ fn frame_samples(
             features: grid.features().row(i).to_vec(),
             chip: chip_image(&image, l.chip),
             labels: l.labels,
+            friction_min: l.friction_min,
             source: l.source,
             frame: index,
             range_m: l.range_m,
@@ -480,6 +486,7 @@ pub fn gather(
                     roughness: label.roughness.map(|s| s.mean),
                     friction: label.friction.map(|s| s.mean),
                 },
+                friction_min: label.friction_min.map(|s| s.mean),
                 source: ChipSource {
                     log: log.to_string(),
                     stamp_ns: r.seen.stamp_ns,
@@ -762,6 +769,7 @@ mod tests {
                 vec![LabelledChip {
                     chip: b,
                     labels,
+                    friction_min: None,
                     source: ChipSource::default(),
                     range_m: 1.0,
                     centre: [0.0, 0.0],
@@ -838,6 +846,7 @@ mod tests {
                     .map(|&i| LabelledChip {
                         chip: grid.boxes()[i],
                         labels,
+                        friction_min: None,
                         source: meta.clone(),
                         range_m: 1.0,
                         centre: [0.0, 0.0],

@@ -124,6 +124,7 @@ impl Split<'_> {
             sources: vec![ChipSource::default(); n],
             truth: Vec::new(),
             weights: Vec::new(),
+            friction_min: Vec::new(),
         };
         let bank = ExemplarBank::build(&training, &params.bank_params(), Default::default())
             .map_err(Error::from)?;
