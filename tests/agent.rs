@@ -439,3 +439,84 @@ fn eval_breaks_the_truth_score_down_by_true_kind() {
         );
     }
 }
+
+/// Runs the agent (learning, refits in step) from `bank` over `log`, with disputes on or
+/// off: its statistics and the chips it reported disputed.
+fn run_agent(bank: ExemplarBank, log: &str, disputes: bool) -> (terramem::agent::AgentStats, u64) {
+    let mut drive = Drive::open(log, &DriveOptions::default()).expect("open");
+    let params = AgentParams {
+        background_refit: false,
+        log_name: log.to_string(),
+        disputes,
+        ..AgentParams::default()
+    };
+    let mut agent = Agent::new(Some(bank), drive.robot(), params).expect("agent");
+    let mut disputed = 0u64;
+    while let Some(event) = drive.next_event().expect("event") {
+        if let StepOutcome::Frame(f) = agent.step(event) {
+            for c in &f.prediction.chips {
+                if c.reason == Some(terramem::predict::UnknownReason::Disputed) {
+                    assert!(!c.known, "a disputed chip is reported unknown");
+                    disputed += 1;
+                }
+            }
+        }
+    }
+    agent.finish();
+    (agent.stats().clone(), disputed)
+}
+
+/// Exemplars whose tags the ground contradicts are disputed, re-tagged from the drive's
+/// labels at once, and their chips reported unknown meanwhile: the drive's online error falls
+/// below that of the same agent without disputes, which waits for the labels to outvote the
+/// old tags. A bank whose tags fit the ground is seldom disputed.
+#[test]
+fn wrong_tags_are_disputed_and_relearnt_within_the_drive() {
+    use terramem::vti::VtiKind;
+    let f = fixture();
+    // a bank of the drive itself: tags that fit the ground
+    let clean =
+        ExemplarBank::load(common::bank(&f.dir, "bank-a", &[Path::new(&f.a)], 40)).expect("bank");
+    // the same bank with every resistance value behind every tag four times too high:
+    // ground that looks as it did, and resists otherwise
+    let mut wrong = clean.clone();
+    for j in 0..wrong.exemplars().len() {
+        let values: Vec<f64> = wrong.exemplars()[j].recent[0]
+            .iter()
+            .map(|&v| 4.0 * f64::from(v))
+            .collect();
+        wrong
+            .retag(j, VtiKind::Resistance, &values, &[])
+            .expect("retag");
+    }
+    let (st_clean, disputed_clean) = run_agent(clean, &f.a, true);
+    let (st_on, disputed_on) = run_agent(wrong.clone(), &f.a, true);
+    let (st_off, _) = run_agent(wrong, &f.a, false);
+    let res = |s: &terramem::agent::AgentStats| s.online_error[0].expect("online resistance");
+    eprintln!(
+        "clean bank: {} disputes, {disputed_clean} chips disputed of {}, online resistance {:.3}; tags 4x too high: disputes on {} disputes, {} re-tags, {disputed_on} chips disputed, online resistance {:.3}; disputes off {:.3}",
+        st_clean.disputes,
+        st_clean.chips_predicted,
+        res(&st_clean),
+        st_on.disputes,
+        st_on.retags,
+        res(&st_on),
+        res(&st_off),
+    );
+    assert_eq!(st_on.chips_disputed, disputed_on);
+    assert!(st_on.disputes >= 10, "{}", st_on.disputes);
+    assert!(st_on.retags >= st_on.disputes);
+    assert!(disputed_on > 0);
+    assert_eq!(st_off.disputes, 0);
+    assert!(
+        res(&st_on) < res(&st_off),
+        "disputes on {:.3}, off {:.3}",
+        res(&st_on),
+        res(&st_off)
+    );
+    assert!(
+        (disputed_clean as f64) <= 0.05 * st_clean.chips_predicted as f64,
+        "{disputed_clean} of {}",
+        st_clean.chips_predicted
+    );
+}

@@ -14,13 +14,16 @@ use std::collections::VecDeque;
 /// Errors kept per exemplar and value: the dispute is decided on their median.
 pub const DISPUTE_WINDOW: usize = 8;
 /// Labels an exemplar's value needs (in the window) before it can be disputed or confirmed.
-pub const DISPUTE_MIN_LABELS: usize = 5;
+pub const DISPUTE_MIN_LABELS: usize = 3;
 /// The least recent error that disputes a tag (the contract's relative error), however narrow
 /// its spread: labels scatter about their ground's value by about this much.
 pub const DISPUTE_FLOOR: f64 = 0.3;
 /// A tag is disputed when the recent median error exceeds this many times the error its own
-/// spread implies for a chip of its ground.
+/// spread implies for a chip of its ground ...
 pub const DISPUTE_SPREAD_FACTOR: f64 = 2.0;
+/// ... and always past this error, however wide its spread (a median error of 0.6 is a
+/// value off by a factor of 1.9: a tag of mixed ground is no reason to trust it that far).
+pub const DISPUTE_CEILING: f64 = 0.6;
 /// Labels of this drive kept per exemplar and value for a re-tag.
 pub const RETAG_LABELS: usize = 64;
 
@@ -32,7 +35,7 @@ pub fn expected_error(t: &Tag) -> f64 {
 
 /// The recent error that disputes tag `t`.
 pub fn allowed_error(t: &Tag) -> f64 {
-    (DISPUTE_SPREAD_FACTOR * expected_error(t)).max(DISPUTE_FLOOR)
+    (DISPUTE_SPREAD_FACTOR * expected_error(t)).clamp(DISPUTE_FLOOR, DISPUTE_CEILING)
 }
 
 /// The error of a tag's value against a lower bound: none when the value is above the bound.
@@ -236,8 +239,10 @@ mod tests {
 
     #[test]
     fn allowed_error_from_the_spread_by_hand() {
-        // spread 0.1 of 0.05: 0.8 · 0.1 / 0.05 = 1.6 expected; twice that
-        assert!((allowed_error(&tag(0.05, 0.1)) - 3.2).abs() < 1e-12);
+        // spread 0.01 of 0.05: 0.8 · 0.01 / 0.05 = 0.16 expected; twice that
+        assert!((allowed_error(&tag(0.05, 0.01)) - 0.32).abs() < 1e-12);
+        // a wide spread is held to the ceiling
+        assert_eq!(allowed_error(&tag(0.05, 0.1)), DISPUTE_CEILING);
         // a narrow tag is held to the floor
         assert_eq!(allowed_error(&tag(0.05, 0.001)), DISPUTE_FLOOR);
         assert_eq!(bound_error(0.8, 0.6), 0.0);

@@ -89,6 +89,12 @@ impl Agent {
         self.online[0].add(predicted, measured);
         self.online[if since_s < ONLINE_SPLIT_S { 1 } else { 2 }].add(predicted, measured);
         self.online[3].add(fused, measured);
+        for (sums, span) in self.online_first.iter_mut().zip(ONLINE_FIRST_S) {
+            if since_s < span {
+                sums.add(predicted, measured);
+            }
+        }
+        self.stats.online_first = self.online_first.map(|s| s.summary());
         let baseline = *self.baseline.get_or_insert_with(|| bank.training_means());
         self.online[4].add(baseline, measured);
         self.stats.online_baseline = self.online[4].summary();
@@ -99,10 +105,11 @@ impl Agent {
         self.stats.online_fused = self.online[3].summary();
         if p.known {
             let verdict = match bank.exemplars().get(p.exemplar) {
-                Some(e) => self
-                    .disputes
-                    .observe(p.exemplar, e, &labels, chip.friction_min),
-                None => Default::default(),
+                Some(e) if self.params.disputes => {
+                    self.disputes
+                        .observe(p.exemplar, e, &labels, chip.friction_min)
+                }
+                _ => Default::default(),
             };
             let bounded = match chip.friction_min {
                 Some(b) => bank.update_friction_bound(p.exemplar, b),

@@ -114,6 +114,9 @@ pub struct AgentParams {
     pub log_name: String,
     /// The terrain map predictions are fused into ([`crate::predict::fusion`]); `None`: no fusion.
     pub fusion: Option<crate::predict::fusion::MapParams>,
+    /// Dispute exemplars whose tags this drive's labels contradict, re-tag them at once and
+    /// report their chips unknown until the new tags are confirmed ([`dispute`]; true).
+    pub disputes: bool,
 }
 
 impl Default for AgentParams {
@@ -143,6 +146,7 @@ impl Default for AgentParams {
             seed: 1,
             log_name: String::new(),
             fusion: Some(crate::predict::fusion::MapParams::default()),
+            disputes: true,
         }
     }
 }
@@ -173,6 +177,10 @@ impl AgentParams {
 /// The online error is also reported for the chips seen before and after this much of the
 /// run (s): learning takes time, and what a robot feels after the first minute matters most.
 pub const ONLINE_SPLIT_S: f64 = 60.0;
+
+/// The first spans of a run over which the online error is also reported (s): how fast the
+/// agent adapts to ground its bank lacks.
+pub const ONLINE_FIRST_S: [f64; 3] = [10.0, 30.0, 60.0];
 
 /// Mean contract errors per VTI (resistance, roughness, friction) and their chip counts.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -248,6 +256,8 @@ pub struct AgentStats {
     /// The same over the chips seen in the first [`ONLINE_SPLIT_S`] of the run, and after.
     pub online_early: OnlineErrors,
     pub online_late: OnlineErrors,
+    /// The same over the chips seen in the first 10, 30 and 60 s ([`ONLINE_FIRST_S`]).
+    pub online_first: [OnlineErrors; 3],
     /// The fused values (the terrain map, contract section 4 `fused`) scored the same way.
     pub online_fused: OnlineErrors,
     /// The training-mean baseline on the same chips: the means of the bank the agent
@@ -366,6 +376,8 @@ pub struct Agent {
     version: u64,
     /// Online errors: all, early, late, fused, baseline.
     online: [ErrorSums; 5],
+    /// Online errors over the first [`ONLINE_FIRST_S`] of the run.
+    online_first: [ErrorSums; 3],
     /// The training means the baseline predicts (fixed with the first bank).
     baseline: Option<[Option<f64>; 3]>,
     first_frame_ns: Option<i64>,
@@ -455,6 +467,7 @@ impl Agent {
             now_ns: i64::MIN,
             version: 0,
             online: [ErrorSums::default(); 5],
+            online_first: [ErrorSums::default(); 3],
             baseline,
             first_frame_ns: None,
             disputes: dispute::Disputes::default(),

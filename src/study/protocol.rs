@@ -119,6 +119,8 @@ pub struct ProtocolReport {
     pub online: Option<OnlineResult>,
     /// The first bank on the unseen drive.
     pub unseen: Option<DriveScore>,
+    /// The online agent on the unseen drive, from the same bank.
+    pub online_unseen: Option<OnlineUnseen>,
     /// A peer model on the same companions' labelled chips, when one was run (`paper
     /// --peer`).
     pub peer: Option<PeerScore>,
@@ -229,17 +231,51 @@ pub struct OnlineResult {
     pub early: [Score; 3],
     pub late: [Score; 3],
     pub fused: [Score; 3],
+    /// Over the first 10, 30 and 60 s of each drive ([`crate::agent::ONLINE_FIRST_S`]).
+    pub first: [[Score; 3]; 3],
+    /// Exemplars disputed, and chips reported disputed.
+    pub disputes: u64,
+    pub chips_disputed: u64,
     pub drives: usize,
 }
 
+impl OnlineResult {
+    /// Adds one drive's agent statistics, weighted by their chip counts.
+    fn add(&mut self, st: &crate::agent::AgentStats) {
+        let all = crate::agent::OnlineErrors {
+            error: st.online_error,
+            n: st.online_n,
+        };
+        let [f10, f30, f60] = &mut self.first;
+        for (slot, part) in [
+            (&mut self.all, all),
+            (&mut self.early, st.online_early),
+            (&mut self.late, st.online_late),
+            (&mut self.fused, st.online_fused),
+            (f10, st.online_first[0]),
+            (f30, st.online_first[1]),
+            (f60, st.online_first[2]),
+        ] {
+            for ((sc, e), &n) in slot.iter_mut().zip(part.error).zip(&part.n) {
+                if let Some(e) = e {
+                    sc.add_mean(e, n);
+                }
+            }
+        }
+        self.disputes += st.disputes;
+        self.chips_disputed += st.chips_disputed;
+        self.drives += 1;
+    }
+}
+
 /// Runs the agent on `log` from a copy of `bank` (learning on, refits in step, so the run
-/// is reproducible) and adds its online errors to `acc`, weighted by their chip counts.
+/// is reproducible), handing every predicted frame to `on_frame`; its statistics.
 fn online_drive(
     bank: &crate::bank::ExemplarBank,
     log: &str,
-    acc: &mut OnlineResult,
     stop: &AtomicBool,
-) -> Result<(), Error> {
+    on_frame: &mut dyn FnMut(&crate::agent::FrameOutcome),
+) -> Result<crate::agent::AgentStats, Error> {
     let mut drive = Drive::open(log, &DriveOptions::default())?;
     let params = AgentParams {
         background_refit: false,
@@ -251,28 +287,81 @@ fn online_drive(
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
             return Err(Error::Stopped("during the protocol"));
         }
-        agent.step(event);
-    }
-    agent.finish();
-    let st = agent.stats();
-    let all = crate::agent::OnlineErrors {
-        error: st.online_error,
-        n: st.online_n,
-    };
-    for (slot, part) in [
-        (&mut acc.all, all),
-        (&mut acc.early, st.online_early),
-        (&mut acc.late, st.online_late),
-        (&mut acc.fused, st.online_fused),
-    ] {
-        for ((sc, e), &n) in slot.iter_mut().zip(part.error).zip(&part.n) {
-            if let Some(e) = e {
-                sc.add_mean(e, n);
-            }
+        if let crate::agent::StepOutcome::Frame(f) = agent.step(event) {
+            on_frame(&f);
         }
     }
-    acc.drives += 1;
-    Ok(())
+    agent.finish();
+    Ok(agent.stats().clone())
+}
+
+/// The online agent on the unseen drive, from the training bank: per kind, the chips in
+/// range predicted in the first [`FIRST_CROSSED_S`] after the wheels first crossed that
+/// kind, and how many of them were reported unknown (far from every exemplar, or disputed).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct OnlineUnseen {
+    /// kind → (unknown or disputed, chips)
+    pub unknown_after_crossing: std::collections::BTreeMap<String, (u64, u64)>,
+    /// kind → (disputed, chips), over the same chips
+    pub disputed_after_crossing: std::collections::BTreeMap<String, (u64, u64)>,
+    pub online: OnlineResult,
+}
+
+/// The span after the wheels first cross a kind over which its chips' unknown share is
+/// reported online (s).
+pub const FIRST_CROSSED_S: f64 = 10.0;
+
+fn online_unseen(
+    bank: &crate::bank::ExemplarBank,
+    log: &str,
+    stop: &AtomicBool,
+) -> Result<OnlineUnseen, Error> {
+    let truth = crate::sim::drive::Truth::beside(log)?;
+    let mut out = OnlineUnseen::default();
+    // when the vehicle's centre first stood on each kind
+    let mut crossed: std::collections::BTreeMap<&'static str, i64> = Default::default();
+    if let Some(t) = &truth {
+        for p in &t.poses {
+            crossed
+                .entry(t.world.region_at(p.x, p.y).kind.name())
+                .or_insert(p.t_ns);
+        }
+    }
+    let window = (FIRST_CROSSED_S * 1e9) as i64;
+    let range = bank.params().max_range_m;
+    let st = online_drive(bank, log, stop, &mut |f| {
+        let (Some(t), Some(pose)) = (&truth, f.pose) else {
+            return;
+        };
+        let stamp = f.prediction.stamp_ns;
+        for (c, g) in f.prediction.chips.iter().zip(&f.ground) {
+            let Some([x, y]) = *g else { continue };
+            if (x - pose.x).hypot(y - pose.y) > range {
+                continue;
+            }
+            let kind = t.world.region_at(x, y).kind.name();
+            let Some(&t0) = crossed.get(kind) else {
+                continue;
+            };
+            if stamp < t0 || stamp >= t0 + window {
+                continue;
+            }
+            let u = out
+                .unknown_after_crossing
+                .entry(kind.to_string())
+                .or_default();
+            u.0 += u64::from(!c.known);
+            u.1 += 1;
+            let d = out
+                .disputed_after_crossing
+                .entry(kind.to_string())
+                .or_default();
+            d.0 += u64::from(c.reason == Some(crate::predict::UnknownReason::Disputed));
+            d.1 += 1;
+        }
+    })?;
+    out.online.add(&st);
+    Ok(out)
 }
 
 /// The cluster count whose bank the targets are checked on: the default when asked for,
@@ -315,6 +404,7 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Protocol
         rows: Vec::new(),
         online: None,
         unseen: None,
+        online_unseen: None,
         peer: None,
     };
     // the online agent and the unseen drive use the bank of the default cluster count, or of
@@ -381,9 +471,12 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Protocol
             if p.online {
                 let mut acc = OnlineResult::default();
                 for log in &test {
-                    online_drive(&bank, log, &mut acc, stop)?;
+                    acc.add(&online_drive(&bank, log, stop, &mut |_| {})?);
                 }
                 report.online = Some(acc);
+                if let Some(log) = &unseen_log {
+                    report.online_unseen = Some(online_unseen(&bank, log, stop)?);
+                }
             }
             if let Some(log) = &unseen_log {
                 let eval = EvalParams {
@@ -440,8 +533,10 @@ pub fn render_markdown(report: &ProtocolReport) -> String {
             pct(s[2].baseline)
         )
     };
+    let truth_three = |s: &Option<[Score; 3]>| s.as_ref().map_or("–".into(), &three);
+    let truth_base = |s: &Option<[Score; 3]>| s.as_ref().map_or("–".into(), &base);
     let mut s = format!(
-        "companion drives: {}, {:.0} s each\n\n| learner | clusters | train res / rough / fric | test res / rough / fric | test, fused | test, known chips | unknown | baseline (test) |\n|---|---|---|---|---|---|---|---|\n",
+        "companion drives: {}, {:.0} s each\n\n| learner | clusters | train res / rough / fric | test res / rough / fric | test, fused | test, known chips | test, unknown chips | test, most confident half | unknown | baseline (test) | test vs truth | baseline vs truth |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
         match report.companion {
             Companion::SameSite => "same site",
             Companion::NewWorld => "new world",
@@ -451,29 +546,54 @@ pub fn render_markdown(report: &ProtocolReport) -> String {
     for r in &report.rows {
         let t = &r.test;
         s.push_str(&format!(
-            "| {:?} | {} | {} | {} | {} | {} | {:.1} % | {} |\n",
+            "| {:?} | {} | {} | {} | {} | {} | {} | {} | {:.1} % | {} | {} | {} |\n",
             r.learner,
             r.clusters,
             three(&r.train.measured),
             three(&t.measured),
             three(&t.fused),
             three(&t.decomposition.known),
+            three(&t.decomposition.unknown),
+            three(&t.decomposition.confident_half),
             100.0 * t.unknown_share(),
             base(&t.measured),
+            truth_three(&t.truth),
+            truth_base(&t.truth),
         ));
     }
-    s.push_str("| paper, FCM | 40 | 6.2 % / 34.2 % / – | 9.7 % / 47.0 % / – | – | – | – | – |\n");
-    s.push_str("| paper, tree | – | 5.9 % / 30.9 % / – | 9.3 % / 50.3 % / – | – | – | – | – |\n");
+    s.push_str("| paper, FCM | 40 | 6.2 % / 34.2 % / – | 9.7 % / 47.0 % / – | – | – | – | – | – | – | – | – |\n");
+    s.push_str("| paper, tree | – | 5.9 % / 30.9 % / – | 9.3 % / 50.3 % / – | – | – | – | – | – | – | – | – |\n");
     if let Some(o) = &report.online {
         s.push_str(&format!(
-            "\nonline (FCM, from the training bank, learning, scored as it predicts), {} drives:\n\n| | res / rough / fric |\n|---|---|\n| all | {} |\n| first {:.0} s | {} |\n| after | {} |\n| fused | {} |\n",
+            "\nonline (FCM, from the training bank, learning, scored as it predicts), {} drives ({} exemplars disputed, {} chips reported disputed):\n\n| | res / rough / fric |\n|---|---|\n| all | {} |\n| first 10 s | {} |\n| first 30 s | {} |\n| first {:.0} s | {} |\n| after | {} |\n| fused | {} |\n",
             o.drives,
+            o.disputes,
+            o.chips_disputed,
             three(&o.all),
+            three(&o.first[0]),
+            three(&o.first[1]),
             crate::agent::ONLINE_SPLIT_S,
             three(&o.early),
             three(&o.late),
             three(&o.fused),
         ));
+    }
+    if let Some(u) = &report.online_unseen {
+        s.push_str(&format!(
+            "\nonline on the unseen drive, from the same bank ({} exemplars disputed): res / rough / fric over the first 10 s {}, 30 s {}, all {}\n\n| kind | unknown or disputed, first {FIRST_CROSSED_S:.0} s after the wheels first crossed it | of which disputed |\n|---|---|---|\n",
+            u.online.disputes,
+            three(&u.online.first[0]),
+            three(&u.online.first[1]),
+            three(&u.online.all),
+        ));
+        for (kind, (unk, n)) in &u.unknown_after_crossing {
+            let d = u.disputed_after_crossing.get(kind).map_or(0, |x| x.0);
+            s.push_str(&format!(
+                "| {kind} | {:.1} % (n={n}) | {:.1} % |\n",
+                100.0 * *unk as f64 / (*n).max(1) as f64,
+                100.0 * d as f64 / (*n).max(1) as f64,
+            ));
+        }
     }
     if let Some(peer) = &report.peer {
         let three = |v: &[Option<f64>; 3]| v.map(pct).join(" / ");
@@ -532,16 +652,23 @@ const FLOORS: &[(&str, f64)] = &[
     // regression floor: measured 5.20x / 3.12x
     ("same-site/fcm/resistance/vs-baseline", 4.0),
     ("same-site/fcm/roughness/vs-baseline", 2.5),
-    // regression floor: measured 37.2 / 32.0 / 10.6 %
+    // regression floor: measured 37.2 / 32.0 / 17.2 % (friction against the labels, which
+    // exist only where the wheels slipped: since friction is also predicted where they never
+    // did, from lower bounds, new-world chips that slipped but look like ground that never
+    // did are scored too, at the high-grip prior)
     ("new-world/fcm/resistance", 0.45),
     ("new-world/fcm/roughness", 0.40),
-    ("new-world/fcm/friction", 0.13),
+    ("new-world/fcm/friction", 0.20),
+    // regression floor: measured 2.24x (same site) and 1.34x (new world) on every chip in
+    // range against the simulator's truth
+    ("same-site/fcm/friction/truth-vs-baseline", 1.9),
+    ("new-world/fcm/friction/truth-vs-baseline", 1.15),
     // regression floor: measured 2.15x
     ("new-world/fcm/resistance/vs-baseline", 1.7),
-    // regression floor: measured 28.3 / 25.2 / 9.6 %
-    ("online/resistance", 0.35),
-    ("online/roughness", 0.32),
-    ("online/friction", 0.12),
+    // regression floor: measured 24.7 / 23.9 / 16.8 % (friction: as offline, above)
+    ("online/resistance", 0.30),
+    ("online/roughness", 0.29),
+    ("online/friction", 0.20),
     // regression floor: measured 8.2 % of the companions' chips unknown
     ("same-site/unknown", 0.12),
     ("new-world/unknown", 0.12),
@@ -651,7 +778,7 @@ fn check_rows(report: &ProtocolReport, main: usize, comp: &str, c: &mut Checks) 
     let names = NAMES;
     let limits: [f64; 3] = match report.companion {
         Companion::SameSite => [0.097, 0.30, 0.10],
-        Companion::NewWorld => [0.20, 0.35, 0.15],
+        Companion::NewWorld => [0.20, 0.25, 0.15],
     };
     for r in report.rows.iter().filter(|r| r.clusters == main) {
         let l = format!("{:?}", r.learner).to_lowercase();
@@ -693,6 +820,8 @@ fn check_rows(report: &ProtocolReport, main: usize, comp: &str, c: &mut Checks) 
                 unk <= 0.05,
                 true,
             );
+            check_confidence(r, comp, c);
+            check_truth(r, comp, c);
             let d = &r.test.decomposition;
             for (k, name) in names.iter().enumerate() {
                 let (kn, un, b) = (
@@ -723,11 +852,79 @@ fn check_rows(report: &ProtocolReport, main: usize, comp: &str, c: &mut Checks) 
     }
 }
 
-/// The online agent's targets on new-world companions.
+/// Confidence that ranks error: on each value, the known chips at most half the error of the
+/// unknown ones and of the training mean; the most confident half ≥ 1.5× better than all.
+fn check_confidence(r: &ProtocolRow, comp: &str, c: &mut Checks) {
+    let d = &r.test.decomposition;
+    for (k, name) in NAMES.iter().enumerate() {
+        let known = d.known[k].error;
+        let ratio = |other: Option<f64>| match (known, other) {
+            (Some(a), Some(b)) if a > 0.0 => Some(b / a),
+            _ => None,
+        };
+        for (key, what, other) in [
+            (
+                "known-vs-unknown-2x",
+                "unknown chips' error over the known chips'",
+                d.unknown[k].error,
+            ),
+            (
+                "known-vs-mean-2x",
+                "the training mean's error over the known chips'",
+                r.test.measured[k].baseline,
+            ),
+        ] {
+            let x = ratio(other);
+            c.push(
+                format!("{comp}/confidence/{key}/{name}"),
+                format!("{comp} {name}: {what}"),
+                "≥ 2×".into(),
+                x,
+                x.is_some_and(|x| x >= 2.0),
+                false,
+            );
+        }
+        let half = match (r.test.measured[k].error, d.confident_half[k].error) {
+            (Some(all), Some(h)) if h > 0.0 => Some(all / h),
+            _ => None,
+        };
+        c.push(
+            format!("{comp}/confidence/confident-half/{name}"),
+            format!("{comp} {name}: all chips' error over the most confident half's"),
+            "≥ 1.5×".into(),
+            half,
+            half.is_some_and(|x| x >= 1.5),
+            false,
+        );
+    }
+}
+
+/// Against the simulator's truth on every chip in range: friction at least twice better
+/// than the training mean (labels exist only where the wheels slipped; the truth covers the
+/// ground that did not).
+fn check_truth(r: &ProtocolRow, comp: &str, c: &mut Checks) {
+    let Some(t) = &r.test.truth else { return };
+    let f = &t[2];
+    let ratio = match (f.error, f.baseline) {
+        (Some(e), Some(b)) if e > 0.0 => Some(b / e),
+        _ => None,
+    };
+    c.push(
+        format!("{comp}/fcm/friction/truth-vs-baseline"),
+        format!("{comp} friction against the truth, fcm: times better than the training mean"),
+        "≥ 2×".into(),
+        ratio,
+        ratio.is_some_and(|r| r >= 2.0),
+        false,
+    );
+}
+
+/// The online agent's targets on new-world companions: over the whole drive, and resistance
+/// over its first 30 s.
 fn check_online(report: &ProtocolReport, c: &mut Checks) {
     let names = NAMES;
     if let (Some(o), Companion::NewWorld) = (&report.online, report.companion) {
-        let limits = [0.15, 0.25, 0.15];
+        let limits = [0.12, 0.15, 0.10];
         for k in 0..3 {
             c.push(
                 format!("online/{}", names[k]),
@@ -738,11 +935,40 @@ fn check_online(report: &ProtocolReport, c: &mut Checks) {
                 true,
             );
         }
+        let first = o.first[1][0].error;
+        c.push(
+            "online/resistance/first-30s".into(),
+            "online on new-world companions, resistance over the first 30 s".into(),
+            "≤ 20 %".into(),
+            first,
+            first.is_some_and(|e| e <= 0.20),
+            true,
+        );
     }
 }
 
-/// Kinds absent from training: unknown in their first 10 s.
+/// Kinds absent from training: unknown in their first 10 s (offline), and unknown or
+/// disputed in the first 10 s after the wheels first crossed them (online).
 fn check_unseen(report: &ProtocolReport, comp: &str, c: &mut Checks) {
+    if let Some(u) = &report.online_unseen {
+        for kind in unseen_kinds().iter().filter(|k| **k != TerrainKind::Grass) {
+            let share = u
+                .unknown_after_crossing
+                .get(kind.name())
+                .map(|(a, b)| *a as f64 / (*b).max(1) as f64);
+            c.push(
+                format!("{comp}/unseen-online/{}", kind.name()),
+                format!(
+                    "{} (absent from training), online: unknown or disputed in the first 10 s after the wheels first crossed it",
+                    kind.name()
+                ),
+                "≥ 90 %".into(),
+                share,
+                share.is_some_and(|s| s >= 0.9),
+                false,
+            );
+        }
+    }
     if let Some(u) = &report.unseen {
         for kind in unseen_kinds().iter().filter(|k| **k != TerrainKind::Grass) {
             let share = u
