@@ -202,31 +202,105 @@ pub struct ChipPrediction {
 
 /// The confidence of a prediction, calibrated to the error it makes: a table of the mean
 /// contract error (over the values predicted) measured on held-out chips, by the chip's
-/// membership in its exemplar and by that exemplar's tag dispersion; `confidence =
-/// 1 − error` (clamped to [0, 1]). Fitted by [`ExemplarBank::calibrate`].
+/// membership in its exemplar, by that exemplar's tag dispersion and by the chip's
+/// *novelty* (its distance to the exemplar over the exemplar's radius: how far its
+/// appearance lies from what the exemplar's own chips looked like); `confidence =
+/// 1 − error` (clamped to [0, 1]). Fitted by [`Calibration::fit`] on the rows of
+/// [`ExemplarBank::calibration_rows`]: `replay` holds out whole drives when it has several,
+/// so that the table measures the error on ground the bank has not seen.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Calibration {
     /// Upper edges of the membership bins (the last is +inf, not stored).
     pub membership_edges: Vec<f32>,
     /// Upper edges of the dispersion bins (the last is +inf, not stored).
     pub dispersion_edges: Vec<f32>,
-    /// `(membership bins, dispersion bins)` row-major: mean contract error measured there.
+    /// Upper edges of the novelty bins (the last is +inf, not stored); empty in banks made
+    /// before novelty was measured (one bin).
+    #[serde(default)]
+    pub novelty_edges: Vec<f32>,
+    /// `(membership bins, dispersion bins, novelty bins)` row-major: mean contract error
+    /// measured there.
     pub error: Vec<f32>,
     /// Held-out chips the table was measured on.
     pub n_chips: usize,
 }
+
+/// One held-out chip for the calibration: where it falls in the table, and its error.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CalibrationRow {
+    pub membership: f32,
+    pub dispersion: f32,
+    pub novelty: f32,
+    /// Mean contract error over the values predicted and measured.
+    pub error: f32,
+}
+
+/// Held-out chips a calibration needs at least.
+pub const MIN_CALIBRATION_CHIPS: usize = 20;
 
 impl Calibration {
     fn bin(edges: &[f32], v: f32) -> usize {
         edges.iter().position(|&e| v <= e).unwrap_or(edges.len())
     }
 
-    /// The error measured for a chip of membership `u` in an exemplar of dispersion `disp`.
-    pub fn expected_error(&self, u: f32, disp: f32) -> f32 {
+    fn cell(&self, u: f32, disp: f32, novelty: f32) -> usize {
         let i = Self::bin(&self.membership_edges, u);
         let j = Self::bin(&self.dispersion_edges, disp);
-        let cols = self.dispersion_edges.len() + 1;
-        self.error.get(i * cols + j).copied().unwrap_or(1.0)
+        let k = Self::bin(&self.novelty_edges, novelty);
+        let (nd, nn) = (
+            self.dispersion_edges.len() + 1,
+            self.novelty_edges.len() + 1,
+        );
+        (i * nd + j) * nn + k
+    }
+
+    /// The error measured for a chip of membership `u` and novelty `novelty` in an exemplar
+    /// of dispersion `disp`.
+    pub fn expected_error(&self, u: f32, disp: f32, novelty: f32) -> f32 {
+        self.error
+            .get(self.cell(u, disp, novelty))
+            .copied()
+            .unwrap_or(1.0)
+    }
+
+    /// The table of `rows`: quantile bins (5 of membership, 3 of dispersion, 3 of novelty),
+    /// each cell's mean error shrunk towards the overall mean by 10 chips' worth of prior.
+    /// `None` for fewer than [`MIN_CALIBRATION_CHIPS`] rows.
+    pub fn fit(rows: &[CalibrationRow]) -> Option<Calibration> {
+        if rows.len() < MIN_CALIBRATION_CHIPS {
+            return None;
+        }
+        let edges = |vals: Vec<f32>, bins: usize| -> Vec<f32> {
+            let mut v = vals;
+            v.sort_by(f32::total_cmp);
+            let mut e: Vec<f32> = (1..bins).map(|q| v[q * (v.len() - 1) / bins]).collect();
+            e.dedup();
+            e
+        };
+        let mut c = Calibration {
+            membership_edges: edges(rows.iter().map(|r| r.membership).collect(), 5),
+            dispersion_edges: edges(rows.iter().map(|r| r.dispersion).collect(), 3),
+            novelty_edges: edges(rows.iter().map(|r| r.novelty).collect(), 3),
+            error: Vec::new(),
+            n_chips: rows.len(),
+        };
+        let cells = (c.membership_edges.len() + 1)
+            * (c.dispersion_edges.len() + 1)
+            * (c.novelty_edges.len() + 1);
+        let mut sum = vec![0.0f64; cells];
+        let mut cnt = vec![0u64; cells];
+        for r in rows {
+            let i = c.cell(r.membership, r.dispersion, r.novelty);
+            sum[i] += f64::from(r.error);
+            cnt[i] += 1;
+        }
+        let all = rows.iter().map(|r| f64::from(r.error)).sum::<f64>() / rows.len() as f64;
+        c.error = sum
+            .iter()
+            .zip(&cnt)
+            .map(|(&s, &n)| ((s + 10.0 * all) / (n as f64 + 10.0)) as f32)
+            .collect();
+        Some(c)
     }
 }
 
@@ -413,16 +487,14 @@ impl ExemplarBank {
         self.params.learner = learner;
     }
 
-    /// Fits the confidence calibration on held-out chips `features` (`(n_chips, n_features)`,
-    /// normalised) with their measured `labels`: the mean contract error of this bank's
-    /// predictions, over the values predicted and measured, by membership and tag dispersion
-    /// (quantile bins, 5 × 3; a bin with few chips takes the error of all). Chips without any
-    /// label are left out. Returns the number of chips used.
-    pub fn calibrate(
-        &mut self,
+    /// The calibration rows of held-out chips `features` (normalised) with their `labels`:
+    /// each chip predicted by this bank, its membership, its exemplar's dispersion, its
+    /// novelty and its mean error over the values predicted and measured.
+    pub fn calibration_rows(
+        &self,
         features: ArrayView2<f32>,
         labels: &[ChipLabels],
-    ) -> Result<usize, BankError> {
+    ) -> Result<Vec<CalibrationRow>, BankError> {
         self.check_len(features.ncols())?;
         if features.nrows() != labels.len() {
             return Err(BankError::TrainingSetShape {
@@ -431,10 +503,9 @@ impl ExemplarBank {
                 expected: features.nrows(),
             });
         }
-        let saved = self.calibration.take();
         let mut preds = Vec::new();
         self.predict_batch(features, &mut preds);
-        let mut rows: Vec<(f32, f32, f32)> = Vec::new();
+        let mut rows = Vec::new();
         for (p, l) in preds.iter().zip(labels) {
             let mut e = Vec::new();
             for (pv, lv) in [
@@ -446,52 +517,36 @@ impl ExemplarBank {
                     e.push(relative_error(a, b));
                 }
             }
-            if !e.is_empty() && p.membership.is_finite() {
-                let disp = self.dispersion.get(p.exemplar).copied().unwrap_or(1.0);
-                rows.push((
-                    p.membership,
-                    disp,
-                    (e.iter().sum::<f64>() / e.len() as f64) as f32,
-                ));
+            if !e.is_empty() && p.membership.is_finite() && p.distance.is_finite() {
+                let radius = self.exemplars.get(p.exemplar).map_or(1.0, |x| x.radius);
+                rows.push(CalibrationRow {
+                    membership: p.membership,
+                    dispersion: self.dispersion.get(p.exemplar).copied().unwrap_or(1.0),
+                    novelty: p.distance / radius.max(1e-6),
+                    error: (e.iter().sum::<f64>() / e.len() as f64) as f32,
+                });
             }
         }
-        if rows.len() < 20 {
-            self.calibration = saved;
-            return Ok(0);
+        Ok(rows)
+    }
+
+    /// Calibrates the confidence on held-out chips `features` (normalised) with their
+    /// `labels` ([`Self::calibration_rows`], [`Calibration::fit`]). Returns the chips the
+    /// table was measured on; 0 (and the calibration as it was) for fewer than
+    /// [`MIN_CALIBRATION_CHIPS`].
+    pub fn calibrate(
+        &mut self,
+        features: ArrayView2<f32>,
+        labels: &[ChipLabels],
+    ) -> Result<usize, BankError> {
+        let rows = self.calibration_rows(features, labels)?;
+        match Calibration::fit(&rows) {
+            Some(c) => {
+                self.calibration = Some(c);
+                Ok(rows.len())
+            }
+            None => Ok(0),
         }
-        let edges = |vals: Vec<f32>, bins: usize| -> Vec<f32> {
-            let mut v = vals;
-            v.sort_by(f32::total_cmp);
-            let mut e: Vec<f32> = (1..bins).map(|q| v[q * (v.len() - 1) / bins]).collect();
-            e.dedup();
-            e
-        };
-        let membership_edges = edges(rows.iter().map(|r| r.0).collect(), 5);
-        let dispersion_edges = edges(rows.iter().map(|r| r.1).collect(), 3);
-        let cols = dispersion_edges.len() + 1;
-        let cells = (membership_edges.len() + 1) * cols;
-        let mut sum = vec![0.0f64; cells];
-        let mut cnt = vec![0u64; cells];
-        for &(u, d, e) in &rows {
-            let i = Calibration::bin(&membership_edges, u) * cols
-                + Calibration::bin(&dispersion_edges, d);
-            sum[i] += f64::from(e);
-            cnt[i] += 1;
-        }
-        let all = rows.iter().map(|r| f64::from(r.2)).sum::<f64>() / rows.len() as f64;
-        // a few chips' mean is shrunk towards the overall mean (10 chips' worth of prior)
-        let error = sum
-            .iter()
-            .zip(&cnt)
-            .map(|(&s, &c)| ((s + 10.0 * all) / (c as f64 + 10.0)) as f32)
-            .collect();
-        self.calibration = Some(Calibration {
-            membership_edges,
-            dispersion_edges,
-            error,
-            n_chips: rows.len(),
-        });
-        Ok(rows.len())
     }
 
     /// Records a log that went into the bank (`added` supplied by the caller).
@@ -638,7 +693,10 @@ impl ExemplarBank {
             0.5 * f64::from(e.radius) / f64::from(distance)
         };
         let base = match &self.calibration {
-            Some(c) => 1.0 - f64::from(c.expected_error(u, self.dispersion[j])),
+            Some(c) => {
+                let novelty = distance / e.radius.max(1e-6);
+                1.0 - f64::from(c.expected_error(u, self.dispersion[j], novelty))
+            }
             None => f64::from(u) * self.label_factor[j],
         };
         let confidence = (base * scale).clamp(0.0, 1.0);

@@ -511,10 +511,13 @@ fn calibrated_confidence_is_one_minus_the_measured_error() {
     for p in &out {
         assert!((0.0..=1.0).contains(&p.confidence));
         if p.known {
+            let e = &bank.exemplars()[p.exemplar];
             let want = 1.0
-                - f64::from(c.expected_error(p.membership, {
-                    bank.exemplars()[p.exemplar].dispersion() as f32
-                }));
+                - f64::from(c.expected_error(
+                    p.membership,
+                    e.dispersion() as f32,
+                    p.distance / e.radius,
+                ));
             assert!((p.confidence - want.clamp(0.0, 1.0)).abs() < 1e-6);
         }
     }

@@ -46,6 +46,10 @@ pub(super) struct ReplayArgs {
     /// to score a feature selection.
     #[arg(long, default_value_t = 0.2)]
     holdout: f64,
+    /// What calibrates the confidence: the held-out end of each drive, or each drive held
+    /// out whole in turn (leave one drive out).
+    #[arg(long, value_enum, default_value = "tail")]
+    calibrate_on: terramem::pipeline::replay::CalibrateOn,
     /// Exemplars each prediction blends (1: the nearest).
     #[arg(long, default_value_t = 1)]
     blend: usize,
@@ -71,6 +75,7 @@ pub(super) fn run(args: ReplayArgs) -> Result<ExitCode> {
         unknown_percentile,
         select_features,
         holdout,
+        calibrate_on,
         blend,
         max_range,
     } = args;
@@ -86,6 +91,7 @@ pub(super) fn run(args: ReplayArgs) -> Result<ExitCode> {
         max_chips,
         robot,
         holdout,
+        calibrate_on,
         blend,
         ..ReplayParams::default()
     };

@@ -121,6 +121,8 @@ pub struct ProtocolReport {
     pub unseen: Option<DriveScore>,
     /// The online agent on the unseen drive, from the same bank.
     pub online_unseen: Option<OnlineUnseen>,
+    /// The bank the online agent learns over the training drives from an empty bank.
+    pub online_from_empty: Option<OnlineFromEmpty>,
     /// A peer model on the same companions' labelled chips, when one was run (`paper
     /// --peer`).
     pub peer: Option<PeerScore>,
@@ -295,6 +297,79 @@ fn online_drive(
     Ok(agent.stats().clone())
 }
 
+/// The bank the online agent learns from an empty bank over the training drives in turn
+/// (a cold start on the first, each next drive from the bank the last one left), scored on
+/// the companions as the replayed bank is.
+#[derive(Debug, Clone, Serialize)]
+pub struct OnlineFromEmpty {
+    pub test: DriveScore,
+    pub exemplars: usize,
+    pub added: u64,
+    pub merged: u64,
+    pub retired: u64,
+    pub refits: u64,
+}
+
+fn online_from_empty(
+    train: &[String],
+    test: &[String],
+    stop: &AtomicBool,
+) -> Result<Option<OnlineFromEmpty>, Error> {
+    let mut bank: Option<crate::bank::ExemplarBank> = None;
+    let (mut added, mut merged, mut retired, mut refits) = (0, 0, 0, 0);
+    for log in train {
+        let mut drive = Drive::open(log, &DriveOptions::default())?;
+        let params = AgentParams {
+            background_refit: false,
+            log_name: log.to_string(),
+            ..AgentParams::default()
+        };
+        let mut agent = Agent::new(bank.take(), drive.robot(), params).map_err(Error::from)?;
+        while let Some(event) = drive.next_event()? {
+            if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                return Err(Error::Stopped("during the protocol"));
+            }
+            agent.step(event);
+        }
+        agent.finish();
+        let st = agent.stats();
+        (added, merged, retired, refits) = (
+            added + st.exemplars_added,
+            merged + st.exemplars_merged,
+            retired + st.exemplars_retired,
+            refits + st.refits,
+        );
+        bank = agent.into_bank();
+    }
+    let Some(mut bank) = bank else {
+        return Ok(None);
+    };
+    bank.set_learner(Learner::Fcm);
+    let eval = EvalParams {
+        learner: Some(Learner::Fcm),
+        ..EvalParams::default()
+    };
+    let mut all = Vec::new();
+    for log in test {
+        all.push(evaluate_drive(
+            &bank,
+            log,
+            &eval,
+            stop,
+            &mut |_| Ok(()),
+            &mut |_| {},
+        )?);
+    }
+    Ok(Some(OnlineFromEmpty {
+        test: total(&all),
+        exemplars: bank.exemplars().len(),
+        added,
+        merged,
+        retired,
+        refits,
+    }))
+}
+
 /// The online agent on the unseen drive, from the training bank: per kind, the chips in
 /// range predicted in the first [`FIRST_CROSSED_S`] after the wheels first crossed that
 /// kind, and how many of them were reported unknown (far from every exemplar, or disputed).
@@ -405,6 +480,7 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Protocol
         online: None,
         unseen: None,
         online_unseen: None,
+        online_from_empty: None,
         peer: None,
     };
     // the online agent and the unseen drive use the bank of the default cluster count, or of
@@ -474,6 +550,7 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Protocol
                     acc.add(&online_drive(&bank, log, stop, &mut |_| {})?);
                 }
                 report.online = Some(acc);
+                report.online_from_empty = online_from_empty(&train, &test, stop)?;
                 if let Some(log) = &unseen_log {
                     report.online_unseen = Some(online_unseen(&bank, log, stop)?);
                 }
@@ -577,6 +654,29 @@ pub fn render_markdown(report: &ProtocolReport) -> String {
             three(&o.late),
             three(&o.fused),
         ));
+    }
+    if let Some(o) = &report.online_from_empty {
+        s.push_str(&format!(
+            "\nonline from an empty bank over the training drives in turn ({} exemplars; {} added, {} merged, {} retired in {} refits), scored offline on the companions:\n\n| | res / rough / fric |\n|---|---|\n| all | {} |\n",
+            o.exemplars, o.added, o.merged, o.retired, o.refits,
+            three(&o.test.measured),
+        ));
+        for (_, band) in crate::eval::run::RANGE_BANDS {
+            if let Some(t) = o.test.decomposition.by_range.get(band) {
+                s.push_str(&format!("| {band} | {} |\n", three(t)));
+            }
+        }
+        if let Some(r) = report.rows.iter().find(|r| r.learner == Learner::Fcm) {
+            s.push_str(&format!(
+                "| replay's bank, all | {} |\n",
+                three(&r.test.measured)
+            ));
+            for (_, band) in crate::eval::run::RANGE_BANDS {
+                if let Some(t) = r.test.decomposition.by_range.get(band) {
+                    s.push_str(&format!("| replay's bank, {band} | {} |\n", three(t)));
+                }
+            }
+        }
     }
     if let Some(u) = &report.online_unseen {
         s.push_str(&format!(
@@ -740,7 +840,48 @@ pub fn check(report: &ProtocolReport) -> Vec<TargetCheck> {
     check_online(report, &mut c);
     check_unseen(report, comp, &mut c);
     check_peer(report, main, comp, &mut c);
+    check_online_from_empty(report, main, comp, &mut c);
     c.out
+}
+
+/// Online learning as good as replay over the same drives: the bank learnt online from an
+/// empty bank within 1.5× of replay's on every value, overall and in each range band.
+fn check_online_from_empty(report: &ProtocolReport, main: usize, comp: &str, c: &mut Checks) {
+    let Some(o) = &report.online_from_empty else {
+        return;
+    };
+    let Some(r) = report
+        .rows
+        .iter()
+        .find(|r| r.learner == Learner::Fcm && r.clusters == main)
+    else {
+        return;
+    };
+    let mut pairs = vec![("all".to_string(), &o.test.measured, &r.test.measured)];
+    for (_, band) in crate::eval::run::RANGE_BANDS {
+        if let (Some(a), Some(b)) = (
+            o.test.decomposition.by_range.get(band),
+            r.test.decomposition.by_range.get(band),
+        ) {
+            pairs.push((band.to_string(), a, b));
+        }
+    }
+    for (part, online, replayed) in pairs {
+        for (k, name) in NAMES.iter().enumerate() {
+            let ratio = match (online[k].error, replayed[k].error) {
+                (Some(a), Some(b)) if b > 0.0 => Some(a / b),
+                _ => None,
+            };
+            c.push(
+                format!("{comp}/online-from-empty/{part}/{name}"),
+                format!("{comp} {name}, {part}: the bank learnt online from empty, its error over replay's"),
+                "≤ 1.5×".into(),
+                ratio,
+                ratio.is_some_and(|x| x <= 1.5),
+                true,
+            );
+        }
+    }
 }
 
 /// Against the peer model: the bank (FCM or tree, whichever is better) beats it on every

@@ -53,22 +53,18 @@ pub fn build_bank(
             let bank_params = params.bank_params();
             let mut bank =
                 ExemplarBank::build(&training, &bank_params, meta.clone()).map_err(bank_err)?;
-            let (fit, check) = split(&held_out);
-            // the calibration bank from at most CALIBRATION_CHIPS of the first part, evenly
-            // spread: its errors calibrate the confidence, at a fraction of the final fit
-            let fit: Vec<usize> = fit
-                .iter()
-                .copied()
-                .step_by(fit.len().div_ceil(CALIBRATION_CHIPS).max(1))
-                .collect();
-            if !fit.is_empty() && check.len() >= 20 {
-                let mut part = ExemplarBank::build(&training.subset(&fit), &bank_params, meta)
-                    .map_err(bank_err)?;
-                let held = training.subset(&check);
-                report.calibration_chips = part
-                    .calibrate(held.features.view(), &held.labels)
-                    .map_err(bank_err)?;
-                bank.set_calibration(part.calibration().cloned());
+            if params.holdout > 0.0 {
+                let rows = calibration_rows(
+                    &training,
+                    &held_out,
+                    params.calibrate_on,
+                    &bank_params,
+                    &meta,
+                )?;
+                report.calibration_chips = rows.len();
+                if let Some(c) = crate::bank::Calibration::fit(&rows) {
+                    bank.set_calibration(Some(c));
+                }
             }
             bank
         }
@@ -88,8 +84,57 @@ pub fn build_bank(
     Ok(bank)
 }
 
-/// At most this many chips build the bank whose held-out errors calibrate the confidence.
+/// At most this many chips build each bank whose held-out errors calibrate the confidence.
 pub(super) const CALIBRATION_CHIPS: usize = 8000;
+
+/// At most `n` of `idx`, evenly spread.
+fn spread(idx: Vec<usize>, n: usize) -> Vec<usize> {
+    let step = idx.len().div_ceil(n).max(1);
+    idx.into_iter().step_by(step).collect()
+}
+
+/// The held-out errors that calibrate the confidence ([`CalibrateOn`]): the last part of
+/// each drive (`held_out`) predicted by a bank of the rest, or, with chips from two drives or
+/// more and [`CalibrateOn::Drives`], each drive held out whole in turn and predicted by a
+/// bank of the others. Each of those banks is built from at most [`CALIBRATION_CHIPS`]
+/// chips, evenly spread, with the final bank's settings.
+fn calibration_rows(
+    training: &TrainingSet,
+    held_out: &[bool],
+    on: CalibrateOn,
+    bank_params: &crate::bank::BankParams,
+    meta: &BankMeta,
+) -> Result<Vec<crate::bank::CalibrationRow>, Error> {
+    let mut logs: Vec<&str> = training.sources.iter().map(|s| s.log.as_str()).collect();
+    logs.sort_unstable();
+    logs.dedup();
+    let folds: Vec<(Vec<usize>, Vec<usize>)> = if logs.len() >= 2 && on == CalibrateOn::Drives {
+        logs.iter()
+            .map(|log| {
+                let (check, fit): (Vec<usize>, Vec<usize>) =
+                    (0..training.len()).partition(|&i| training.sources[i].log == *log);
+                (fit, check)
+            })
+            .collect()
+    } else {
+        vec![split(held_out)]
+    };
+    let mut rows = Vec::new();
+    for (fit, check) in folds {
+        let fit = spread(fit, CALIBRATION_CHIPS);
+        if fit.is_empty() || check.is_empty() {
+            continue;
+        }
+        let part = ExemplarBank::build(&training.subset(&fit), bank_params, meta.clone())
+            .map_err(Error::Bank)?;
+        let held = training.subset(&check);
+        rows.extend(
+            part.calibration_rows(held.features.view(), &held.labels)
+                .map_err(Error::Bank)?,
+        );
+    }
+    Ok(rows)
+}
 
 /// Per chip, whether it was seen in the last `share` of its drive's time (among the chips of
 /// that drive): the held-out part.

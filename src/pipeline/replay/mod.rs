@@ -65,6 +65,9 @@ pub struct ReplayParams {
     /// The share of each drive's time, at its end, held out to calibrate the confidence
     /// (and to score a feature selection): 0.2. 0 turns calibration off.
     pub holdout: f64,
+    /// What the confidence is calibrated on ([`CalibrateOn`]): the held-out end of each
+    /// drive (the default), or each drive held out whole in turn.
+    pub calibrate_on: CalibrateOn,
     /// Exemplars a prediction blends ([`BankParams::blend`]; 1: the nearest).
     pub blend: usize,
     /// Choose the features by forward selection among these candidates.
@@ -88,6 +91,7 @@ impl Default for ReplayParams {
             threads: rayon::current_num_threads().max(1),
             unknown_percentile: 95.0,
             holdout: 0.2,
+            calibrate_on: CalibrateOn::Tail,
             blend: 1,
             select: None,
         }
@@ -110,6 +114,22 @@ impl ReplayParams {
             .with_blend(self.blend)
             .with_max_range(self.labels.max_range_m)
     }
+}
+
+/// The held-out chips whose errors calibrate the confidence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum CalibrateOn {
+    /// The last [`ReplayParams::holdout`] of each drive, predicted by a bank of the rest.
+    /// Chosen on the paper's protocol, whose drives each cover other kinds: on its new-world
+    /// companions the most confident half scores 1.45 / 1.54 / 2.19× better than all chips
+    /// (resistance / roughness / friction), against 1.08 / 1.17 / 0.90× with `drives`.
+    #[default]
+    Tail,
+    /// With two drives or more, each drive held out whole in turn and predicted by a bank of
+    /// the others (leave one drive out: the error on ground the bank has not seen); with
+    /// one, as `tail`. For drives that go over the same kinds at other places.
+    Drives,
 }
 
 /// A labelled chip: its features, image, labels and where it was seen.
