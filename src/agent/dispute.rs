@@ -16,14 +16,18 @@ pub const DISPUTE_WINDOW: usize = 8;
 /// Labels an exemplar's value needs (in the window) before it can be disputed or confirmed.
 pub const DISPUTE_MIN_LABELS: usize = 3;
 /// The least recent error that disputes a tag (the contract's relative error), however narrow
-/// its spread: labels scatter about their ground's value by about this much.
-pub const DISPUTE_FLOOR: f64 = 0.3;
+/// its spread, per value (resistance, roughness, friction): labels scatter about their
+/// ground's value by about half this much. Roughness comes from the one IMU, whose chips mix
+/// the ground under both sides (median label error 25 % against the simulator's truth on
+/// mixed drives, against 1 % for resistance and friction), so it needs more to be disputed.
+pub const DISPUTE_FLOOR: [f64; 3] = [0.3, 0.5, 0.3];
 /// A tag is disputed when the recent median error exceeds this many times the error its own
 /// spread implies for a chip of its ground ...
 pub const DISPUTE_SPREAD_FACTOR: f64 = 2.0;
 /// ... and always past this error, however wide its spread (a median error of 0.6 is a
-/// value off by a factor of 1.9: a tag of mixed ground is no reason to trust it that far).
-pub const DISPUTE_CEILING: f64 = 0.6;
+/// value off by a factor of 1.9: a tag of mixed ground is no reason to trust it that far),
+/// per value as [`DISPUTE_FLOOR`].
+pub const DISPUTE_CEILING: [f64; 3] = [0.6, 0.8, 0.6];
 /// Labels of this drive kept per exemplar and value for a re-tag.
 pub const RETAG_LABELS: usize = 64;
 
@@ -33,9 +37,10 @@ pub fn expected_error(t: &Tag) -> f64 {
     0.8 * t.spread / t.value.abs().max(1e-9)
 }
 
-/// The recent error that disputes tag `t`.
-pub fn allowed_error(t: &Tag) -> f64 {
-    (DISPUTE_SPREAD_FACTOR * expected_error(t)).clamp(DISPUTE_FLOOR, DISPUTE_CEILING)
+/// The recent error that disputes tag `t` of value `kind`.
+pub fn allowed_error(t: &Tag, kind: VtiKind) -> f64 {
+    let k = kind as usize;
+    (DISPUTE_SPREAD_FACTOR * expected_error(t)).clamp(DISPUTE_FLOOR[k], DISPUTE_CEILING[k])
 }
 
 /// The error of a tag's value against a lower bound: none when the value is above the bound.
@@ -139,7 +144,7 @@ impl Disputes {
         let ratio: [Option<f64>; 3] = std::array::from_fn(|k| {
             let t = tags[k]?;
             (r.errors[k].len() >= DISPUTE_MIN_LABELS)
-                .then(|| median(&r.errors[k]) / allowed_error(&t))
+                .then(|| median(&r.errors[k]) / allowed_error(&t, VtiKind::ALL[k]))
         });
         let worst = ratio.iter().flatten().fold(0.0f64, |a, &b| a.max(b));
         let mut v = Verdict::default();
@@ -239,12 +244,14 @@ mod tests {
 
     #[test]
     fn allowed_error_from_the_spread_by_hand() {
+        let r = VtiKind::Resistance;
         // spread 0.01 of 0.05: 0.8 · 0.01 / 0.05 = 0.16 expected; twice that
-        assert!((allowed_error(&tag(0.05, 0.01)) - 0.32).abs() < 1e-12);
+        assert!((allowed_error(&tag(0.05, 0.01), r) - 0.32).abs() < 1e-12);
         // a wide spread is held to the ceiling
-        assert_eq!(allowed_error(&tag(0.05, 0.1)), DISPUTE_CEILING);
-        // a narrow tag is held to the floor
-        assert_eq!(allowed_error(&tag(0.05, 0.001)), DISPUTE_FLOOR);
+        assert_eq!(allowed_error(&tag(0.05, 0.1), r), DISPUTE_CEILING[0]);
+        // a narrow tag is held to the floor, higher for roughness
+        assert_eq!(allowed_error(&tag(0.05, 0.001), r), DISPUTE_FLOOR[0]);
+        assert_eq!(allowed_error(&tag(1.0, 0.001), VtiKind::Roughness), 0.5);
         assert_eq!(bound_error(0.8, 0.6), 0.0);
         assert!((bound_error(0.3, 0.6) - relative_error(0.3, 0.6)).abs() < 1e-12);
     }

@@ -84,9 +84,11 @@ pub struct AgentParams {
     pub learn_queue: usize,
     /// Labelled chips learnt per step at most (64).
     pub learn_per_step: usize,
-    /// Recent labelled chips kept for the next refit (4000: every chip learnt since the last
-    /// refit, at the default refit cadence; with 400, a refit of 60 s drives lost 1.2 to 1.4×
-    /// against `replay` of the same drives, measured by `terramem paper --seconds 60`).
+    /// Recent labelled chips kept for the next refit (400). More brings an agent learning
+    /// from an empty bank closer to `replay` of the same drives (4000: within 1.16 / 1.39 /
+    /// 1.27× of replay over 60 s drives, against 1.43 / 1.53 / 1.37× with 400, by `terramem
+    /// paper --seconds 60`) but costs an agent that starts from a trained bank (the demo's
+    /// online run: 16.7 / 17.3 / 18.1 % against 13.5 / 15.9 / 14.7 %).
     pub recent_chips: usize,
     /// Refit after this much log time (60 s) ...
     pub refit_every_s: f64,
@@ -133,7 +135,7 @@ impl Default for AgentParams {
             max_candidates: 400,
             learn_queue: 2000,
             learn_per_step: 64,
-            recent_chips: 4000,
+            recent_chips: 400,
             refit_every_s: 60.0,
             refit_every_labels: 1000,
             min_refit_interval_s: 10.0,

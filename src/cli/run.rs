@@ -17,6 +17,10 @@ pub(super) struct RunArgs {
     /// `off` freezes the bank: prediction only.
     #[arg(long, value_enum, default_value_t = OnOff::On)]
     learn: OnOff,
+    /// `off`: exemplars whose tags this drive's labels contradict are not disputed (nor
+    /// re-tagged at once, nor reported unknown); their tags follow the labels as any do.
+    #[arg(long, value_enum, default_value_t = OnOff::On)]
+    disputes: OnOff,
     /// Where the learnt bank goes (default: --bank, updated in place atomically).
     #[arg(long)]
     out_bank: Option<PathBuf>,
@@ -51,6 +55,7 @@ pub(super) fn run(args: RunArgs) -> Result<ExitCode> {
         robot,
         follow,
         learn,
+        disputes,
         out_bank,
         max_exemplars,
         checkpoint_every,
@@ -72,6 +77,7 @@ pub(super) fn run(args: RunArgs) -> Result<ExitCode> {
         out_mcap: out,
         agent: terramem::agent::AgentParams {
             learn: learn == OnOff::On,
+            disputes: disputes == OnOff::On,
             max_exemplars,
             labels: terramem::labels::LabelParams {
                 history_s: label_history,

@@ -345,23 +345,8 @@ fn online_from_empty(
         return Ok(None);
     };
     bank.set_learner(Learner::Fcm);
-    let eval = EvalParams {
-        learner: Some(Learner::Fcm),
-        ..EvalParams::default()
-    };
-    let mut all = Vec::new();
-    for log in test {
-        all.push(evaluate_drive(
-            &bank,
-            log,
-            &eval,
-            stop,
-            &mut |_| Ok(()),
-            &mut |_| {},
-        )?);
-    }
     Ok(Some(OnlineFromEmpty {
-        test: total(&all),
+        test: score_drives(&bank, test, Learner::Fcm, stop)?,
         exemplars: bank.exemplars().len(),
         added,
         merged,
@@ -439,6 +424,36 @@ fn online_unseen(
     Ok(out)
 }
 
+/// `bank`'s scores with `learner` over `logs`, added up.
+fn score_drives(
+    bank: &crate::bank::ExemplarBank,
+    logs: &[String],
+    learner: Learner,
+    stop: &AtomicBool,
+) -> Result<DriveScore, Error> {
+    let eval = EvalParams {
+        learner: Some(learner),
+        ..EvalParams::default()
+    };
+    let mut all = Vec::new();
+    for log in logs {
+        all.push(evaluate_drive(
+            bank,
+            log,
+            &eval,
+            stop,
+            &mut |_| Ok(()),
+            &mut |_| {},
+        )?);
+    }
+    if stop.load(std::sync::atomic::Ordering::Relaxed) {
+        return Err(Error::Stopped(
+            "during scoring: the scores would be partial",
+        ));
+    }
+    Ok(total(&all))
+}
+
 /// The cluster count whose bank the targets are checked on: the default when asked for,
 /// else the first.
 fn main_clusters(clusters: &[usize]) -> usize {
@@ -511,29 +526,7 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Protocol
             return Err(Error::Stopped("during the protocol"));
         }
         for &learner in &p.learners {
-            let eval = EvalParams {
-                learner: Some(learner),
-                ..EvalParams::default()
-            };
-            let score = |logs: &[String]| -> Result<DriveScore, Error> {
-                let mut all = Vec::new();
-                for log in logs {
-                    all.push(evaluate_drive(
-                        &bank,
-                        log,
-                        &eval,
-                        stop,
-                        &mut |_| Ok(()),
-                        &mut |_| {},
-                    )?);
-                }
-                if stopped() {
-                    return Err(Error::Stopped(
-                        "during scoring: the scores would be partial",
-                    ));
-                }
-                Ok(total(&all))
-            };
+            let score = |logs: &[String]| score_drives(&bank, logs, learner, stop);
             rows_push(
                 &mut report.rows,
                 learner,
