@@ -659,7 +659,13 @@ pub fn render_markdown(report: &ProtocolReport) -> String {
                 s.push_str(&format!("| {band} | {} |\n", three(t)));
             }
         }
-        if let Some(r) = report.rows.iter().find(|r| r.learner == Learner::Fcm) {
+        let counts: Vec<usize> = report.rows.iter().map(|r| r.clusters).collect();
+        let main = main_clusters(&counts);
+        if let Some(r) = report
+            .rows
+            .iter()
+            .find(|r| r.learner == Learner::Fcm && r.clusters == main)
+        {
             s.push_str(&format!(
                 "| replay's bank, all | {} |\n",
                 three(&r.test.measured)
@@ -738,11 +744,11 @@ pub struct TargetCheck {
 const FLOORS_SECONDS: f64 = 20.0;
 /// The floors themselves, by check key.
 const FLOORS: &[(&str, f64)] = &[
-    // regression floor: measured 14.8 / 19.6 / 5.5 %
+    // regression floor: measured 14.8 / 19.6 / 6.5 %
     ("same-site/fcm/resistance", 0.19),
     ("same-site/fcm/roughness", 0.25),
     ("same-site/fcm/friction", 0.07),
-    // regression floor: measured 5.20x / 3.12x
+    // regression floor: measured 5.19x / 3.12x
     ("same-site/fcm/resistance/vs-baseline", 4.0),
     ("same-site/fcm/roughness/vs-baseline", 2.5),
     // regression floor: measured 37.2 / 32.0 / 17.2 % (friction against the labels, which
@@ -752,13 +758,13 @@ const FLOORS: &[(&str, f64)] = &[
     ("new-world/fcm/resistance", 0.45),
     ("new-world/fcm/roughness", 0.40),
     ("new-world/fcm/friction", 0.20),
-    // regression floor: measured 2.24x (same site) and 1.34x (new world) on every chip in
+    // regression floor: measured 2.23x (same site) and 1.34x (new world) on every chip in
     // range against the simulator's truth
     ("same-site/fcm/friction/truth-vs-baseline", 1.9),
     ("new-world/fcm/friction/truth-vs-baseline", 1.15),
     // regression floor: measured 2.15x
     ("new-world/fcm/resistance/vs-baseline", 1.7),
-    // regression floor: measured 24.7 / 23.9 / 16.8 % (friction: as offline, above)
+    // regression floor: measured 24.6 / 23.8 / 16.9 % (friction: as offline, above)
     ("online/resistance", 0.30),
     ("online/roughness", 0.29),
     ("online/friction", 0.20),

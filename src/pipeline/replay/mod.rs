@@ -40,8 +40,11 @@ use std::sync::atomic::AtomicBool;
 /// grounds and the error rises steeply (the README's error by range).
 pub const DEFAULT_MAX_RANGE_M: f64 = 6.0;
 
-/// FCM clusters of a bank unless told otherwise: held-out error falls with the cluster count
-/// up to about 200 and is flat beyond (the README's sensitivity table); the paper used 40.
+/// FCM clusters of a bank unless told otherwise; the paper used 40. Measured on ground held
+/// out whole (the paper's protocol, new worlds, 30 s drives), 100 clusters score 26.8 / 24.9
+/// / 18.0 % against 29.2 / 27.0 / 19.3 % for 200 (the README's sensitivity table), but on
+/// 20 s drives the two are even, and 100 calls far fewer chips of kinds absent from training
+/// unknown (dirt and mud 0.4 % in its first 10 s, against 20.2 %): 200 stays.
 pub const DEFAULT_CLUSTERS: usize = 200;
 
 /// Settings of a replay.
