@@ -270,21 +270,22 @@ impl OnlineResult {
     }
 }
 
-/// Runs the agent on `log` from a copy of `bank` (learning on, refits in step, so the run
-/// is reproducible), handing every predicted frame to `on_frame`; its statistics.
-fn online_drive(
-    bank: &crate::bank::ExemplarBank,
+/// Runs the agent over `log` from `bank` (a cold start without one; learning on, refits in
+/// step, so the run is reproducible), handing every predicted frame to `on_frame`; the agent
+/// as it ended.
+fn run_agent(
+    bank: Option<crate::bank::ExemplarBank>,
     log: &str,
     stop: &AtomicBool,
     on_frame: &mut dyn FnMut(&crate::agent::FrameOutcome),
-) -> Result<crate::agent::AgentStats, Error> {
+) -> Result<Agent, Error> {
     let mut drive = Drive::open(log, &DriveOptions::default())?;
     let params = AgentParams {
         background_refit: false,
         log_name: log.to_string(),
         ..AgentParams::default()
     };
-    let mut agent = Agent::new(Some(bank.clone()), drive.robot(), params).map_err(Error::from)?;
+    let mut agent = Agent::new(bank, drive.robot(), params).map_err(Error::from)?;
     while let Some(event) = drive.next_event()? {
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
             return Err(Error::Stopped("during the protocol"));
@@ -294,7 +295,19 @@ fn online_drive(
         }
     }
     agent.finish();
-    Ok(agent.stats().clone())
+    Ok(agent)
+}
+
+/// The agent's statistics over `log`, from a copy of `bank`.
+fn online_drive(
+    bank: &crate::bank::ExemplarBank,
+    log: &str,
+    stop: &AtomicBool,
+    on_frame: &mut dyn FnMut(&crate::agent::FrameOutcome),
+) -> Result<crate::agent::AgentStats, Error> {
+    Ok(run_agent(Some(bank.clone()), log, stop, on_frame)?
+        .stats()
+        .clone())
 }
 
 /// The bank the online agent learns from an empty bank over the training drives in turn
@@ -318,20 +331,7 @@ fn online_from_empty(
     let mut bank: Option<crate::bank::ExemplarBank> = None;
     let (mut added, mut merged, mut retired, mut refits) = (0, 0, 0, 0);
     for log in train {
-        let mut drive = Drive::open(log, &DriveOptions::default())?;
-        let params = AgentParams {
-            background_refit: false,
-            log_name: log.to_string(),
-            ..AgentParams::default()
-        };
-        let mut agent = Agent::new(bank.take(), drive.robot(), params).map_err(Error::from)?;
-        while let Some(event) = drive.next_event()? {
-            if stop.load(std::sync::atomic::Ordering::Relaxed) {
-                return Err(Error::Stopped("during the protocol"));
-            }
-            agent.step(event);
-        }
-        agent.finish();
+        let agent = run_agent(bank.take(), log, stop, &mut |_| {})?;
         let st = agent.stats();
         (added, merged, retired, refits) = (
             added + st.exemplars_added,
@@ -1091,43 +1091,43 @@ fn check_online(report: &ProtocolReport, c: &mut Checks) {
 /// disputed in the first 10 s after the wheels first crossed them (online).
 fn check_unseen(report: &ProtocolReport, comp: &str, c: &mut Checks) {
     if let Some(u) = &report.online_unseen {
-        for kind in unseen_kinds().iter().filter(|k| **k != TerrainKind::Grass) {
-            let share = u
-                .unknown_after_crossing
-                .get(kind.name())
-                .map(|(a, b)| *a as f64 / (*b).max(1) as f64);
-            c.push(
-                format!("{comp}/unseen-online/{}", kind.name()),
-                format!(
-                    "{} (absent from training), online: unknown or disputed in the first 10 s after the wheels first crossed it",
-                    kind.name()
-                ),
-                "≥ 90 %".into(),
-                share,
-                share.is_some_and(|s| s >= 0.9),
-                false,
-            );
-        }
+        push_unseen(
+            c,
+            &format!("{comp}/unseen-online"),
+            "online: unknown or disputed in the first 10 s after the wheels first crossed it",
+            &u.unknown_after_crossing,
+        );
     }
     if let Some(u) = &report.unseen {
-        for kind in unseen_kinds().iter().filter(|k| **k != TerrainKind::Grass) {
-            let share = u
-                .decomposition
-                .unknown_first_by_kind
-                .get(kind.name())
-                .map(|(a, b)| *a as f64 / (*b).max(1) as f64);
-            c.push(
-                format!("{comp}/unseen/{}", kind.name()),
-                format!(
-                    "{} (absent from training): unknown in its first 10 s",
-                    kind.name()
-                ),
-                "≥ 90 %".into(),
-                share,
-                share.is_some_and(|s| s >= 0.9),
-                false,
-            );
-        }
+        push_unseen(
+            c,
+            &format!("{comp}/unseen"),
+            "unknown in its first 10 s",
+            &u.decomposition.unknown_first_by_kind,
+        );
+    }
+}
+
+/// One check per kind absent from training: its share of chips called unknown (≥ 90 %), from
+/// `(unknown, chips)` by kind.
+fn push_unseen(
+    c: &mut Checks,
+    key: &str,
+    what: &str,
+    by_kind: &std::collections::BTreeMap<String, (u64, u64)>,
+) {
+    for kind in unseen_kinds().iter().filter(|k| **k != TerrainKind::Grass) {
+        let share = by_kind
+            .get(kind.name())
+            .map(|(a, b)| *a as f64 / (*b).max(1) as f64);
+        c.push(
+            format!("{key}/{}", kind.name()),
+            format!("{} (absent from training), {what}", kind.name()),
+            "≥ 90 %".into(),
+            share,
+            share.is_some_and(|s| s >= 0.9),
+            false,
+        );
     }
 }
 
