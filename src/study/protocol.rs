@@ -424,10 +424,10 @@ fn online_unseen(
     Ok(out)
 }
 
-/// `bank`'s scores with `learner` over `logs`, added up.
-fn score_drives(
+/// `bank`'s scores with `learner` on one drive.
+fn score_drive(
     bank: &crate::bank::ExemplarBank,
-    logs: &[String],
+    log: &str,
     learner: Learner,
     stop: &AtomicBool,
 ) -> Result<DriveScore, Error> {
@@ -435,16 +435,19 @@ fn score_drives(
         learner: Some(learner),
         ..EvalParams::default()
     };
+    evaluate_drive(bank, log, &eval, stop, &mut |_| Ok(()), &mut |_| {})
+}
+
+/// `bank`'s scores with `learner` over `logs`, added up.
+fn score_drives(
+    bank: &crate::bank::ExemplarBank,
+    logs: &[String],
+    learner: Learner,
+    stop: &AtomicBool,
+) -> Result<DriveScore, Error> {
     let mut all = Vec::new();
     for log in logs {
-        all.push(evaluate_drive(
-            bank,
-            log,
-            &eval,
-            stop,
-            &mut |_| Ok(()),
-            &mut |_| {},
-        )?);
+        all.push(score_drive(bank, log, learner, stop)?);
     }
     if stop.load(std::sync::atomic::Ordering::Relaxed) {
         return Err(Error::Stopped(
@@ -549,18 +552,7 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Protocol
                 }
             }
             if let Some(log) = &unseen_log {
-                let eval = EvalParams {
-                    learner: Some(Learner::Fcm),
-                    ..EvalParams::default()
-                };
-                report.unseen = Some(evaluate_drive(
-                    &bank,
-                    log,
-                    &eval,
-                    stop,
-                    &mut |_| Ok(()),
-                    &mut |_| {},
-                )?);
+                report.unseen = Some(score_drive(&bank, log, Learner::Fcm, stop)?);
             }
         }
     }
