@@ -14,8 +14,9 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::sync::OnceLock;
 use terramem::agent::checkpoint::load_checkpoint;
+use terramem::agent::drive::{drive_agent, Observer};
 use terramem::agent::run::{run, RunParams};
-use terramem::agent::{Agent, AgentParams, StepOutcome};
+use terramem::agent::{Agent, AgentError, AgentParams, FrameOutcome};
 use terramem::bank::ExemplarBank;
 use terramem::eval::run::{evaluate_drive, DriveScore, EvalParams};
 use terramem::log::{Drive, DriveOptions};
@@ -294,16 +295,24 @@ fn bank_and_pending_chips_stay_bounded() {
     };
     params.labels.max_pending = 300;
     let mut agent = Agent::new(Some(bank), drive.robot(), params).expect("agent");
-    let mut frames = 0u64;
-    while let Some(ev) = drive.next_event().expect("event") {
-        if let StepOutcome::Frame(_) = agent.step(ev) {
-            frames += 1;
+    /// Counts frames and checks the bounds after every step.
+    struct Bounds(u64);
+    impl Observer for Bounds {
+        fn frame(&mut self, _: &Agent, _: &FrameOutcome, _: f64) -> Result<(), AgentError> {
+            self.0 += 1;
+            Ok(())
         }
-        assert!(agent.pending() <= 300, "pending {}", agent.pending());
-        let n = agent.bank().map_or(0, |b| b.exemplars().len());
-        assert!(n <= 12, "{n} exemplars");
+        fn stepped(&mut self, agent: &Agent) -> Result<(), AgentError> {
+            assert!(agent.pending() <= 300, "pending {}", agent.pending());
+            let n = agent.bank().map_or(0, |b| b.exemplars().len());
+            assert!(n <= 12, "{n} exemplars");
+            Ok(())
+        }
     }
+    let mut bounds = Bounds(0);
+    drive_agent(&mut agent, &mut drive, &mut bounds, &AtomicBool::new(false)).expect("drive");
     agent.finish();
+    let frames = bounds.0;
     let s = agent.stats();
     assert_eq!(s.frames, frames);
     assert!(s.max_pending <= 300 && s.max_pending > 0);
@@ -323,14 +332,19 @@ fn a_starved_learner_drops_learning_not_frames() {
         ..AgentParams::default()
     };
     let mut agent = Agent::new(Some(bank), drive.robot(), params).expect("agent");
-    let (mut images, mut frames) = (0u64, 0u64);
-    while let Some(ev) = drive.next_event().expect("event") {
-        images += u64::from(matches!(ev, terramem::log::LogEvent::Image(_)));
-        if let StepOutcome::Frame(_) = agent.step(ev) {
-            frames += 1;
+    /// Counts frames and checks the learning queue's bound after every step.
+    struct Queue(u64);
+    impl Observer for Queue {
+        fn frame(&mut self, agent: &Agent, _: &FrameOutcome, _: f64) -> Result<(), AgentError> {
+            self.0 += 1;
+            assert!(agent.queued() <= 8);
+            Ok(())
         }
-        assert!(agent.queued() <= 8);
     }
+    let mut queue = Queue(0);
+    let stop = AtomicBool::new(false);
+    let pass = drive_agent(&mut agent, &mut drive, &mut queue, &stop).expect("drive");
+    let (frames, images) = (queue.0, pass.frames_seen);
     let s = agent.stats();
     assert_eq!(frames, images, "every frame is predicted");
     assert!(s.dropped_labels > 0, "{s:?}");
@@ -451,19 +465,29 @@ fn run_agent(bank: ExemplarBank, log: &str, disputes: bool) -> (terramem::agent:
         ..AgentParams::default()
     };
     let mut agent = Agent::new(Some(bank), drive.robot(), params).expect("agent");
-    let mut disputed = 0u64;
-    while let Some(event) = drive.next_event().expect("event") {
-        if let StepOutcome::Frame(f) = agent.step(event) {
+    /// Counts the chips reported disputed.
+    struct Disputed(u64);
+    impl Observer for Disputed {
+        fn frame(&mut self, _: &Agent, f: &FrameOutcome, _: f64) -> Result<(), AgentError> {
             for c in &f.prediction.chips {
                 if c.reason == Some(terramem::predict::UnknownReason::Disputed) {
                     assert!(!c.known, "a disputed chip is reported unknown");
-                    disputed += 1;
+                    self.0 += 1;
                 }
             }
+            Ok(())
         }
     }
+    let mut disputed = Disputed(0);
+    drive_agent(
+        &mut agent,
+        &mut drive,
+        &mut disputed,
+        &AtomicBool::new(false),
+    )
+    .expect("drive");
     agent.finish();
-    (agent.stats().clone(), disputed)
+    (agent.stats().clone(), disputed.0)
 }
 
 /// Exemplars whose tags the ground contradicts are disputed, re-tagged from the drive's

@@ -36,10 +36,11 @@
 mod common;
 
 use std::sync::atomic::AtomicBool;
-use terramem::agent::{Agent, AgentParams, StepOutcome};
+use terramem::agent::drive::{drive_agent, Observer};
+use terramem::agent::{Agent, AgentError, AgentParams, FrameOutcome};
 use terramem::bank::ExemplarBank;
 use terramem::eval::relative_error;
-use terramem::labels::{LabelParams, Labeler};
+use terramem::labels::{LabelParams, Labeler, Resolved};
 use terramem::log::{Drive, DriveOptions, LogEvent};
 use terramem::predict::ChipOut;
 use terramem::sim::drive::{SimParams, Truth};
@@ -152,7 +153,7 @@ fn drive_onto(
         ..AgentParams::default()
     };
     let mut agent = Agent::new(Some(bank), drive.robot(), params).expect("agent");
-    let mut scorer: Labeler<ChipOut> =
+    let scorer: Labeler<ChipOut> =
         Labeler::new(drive.robot(), LabelParams::default()).expect("labeler");
     let t0 = terramem::sim::drive::T0_NS;
     let secs = |t_ns: i64| (t_ns - t0) as f64 * 1e-9;
@@ -177,25 +178,51 @@ fn drive_onto(
             });
         }
     };
-    while let Some(event) = drive.next_event().expect("event") {
-        if !matches!(event, LogEvent::Image(_)) {
-            scorer.push(&event);
+    /// Ties the agent's predictions to the labels of a labeler of its own.
+    struct Scorer<'a, F: FnMut(Vec<Resolved<ChipOut>>)> {
+        labeler: Labeler<ChipOut>,
+        score: F,
+        first_x_seen_s: &'a mut f64,
+        on_x: &'a dyn Fn([f64; 2]) -> bool,
+        secs: &'a dyn Fn(i64) -> f64,
+    }
+    impl<F: FnMut(Vec<Resolved<ChipOut>>)> Observer for Scorer<'_, F> {
+        fn before(&mut self, _: &Agent, event: &LogEvent) -> Result<(), AgentError> {
+            self.labeler.push(event);
+            Ok(())
         }
-        if let StepOutcome::Frame(f) = agent.step(event) {
+        fn frame(&mut self, _: &Agent, f: &FrameOutcome, _: f64) -> Result<(), AgentError> {
             let pred = &f.prediction;
-            if f.ground.iter().flatten().any(|&g| kind_at(g) == x) {
-                first_x_seen_s = first_x_seen_s.min(secs(pred.stamp_ns));
+            if f.ground.iter().flatten().any(|&g| (self.on_x)(g)) {
+                *self.first_x_seen_s = self.first_x_seen_s.min((self.secs)(pred.stamp_ns));
             }
-            scorer.set_frame_size(pred.width, pred.height);
-            scorer.add_frame(
+            self.labeler.set_frame_size(pred.width, pred.height);
+            self.labeler.add_frame(
                 pred.frame,
                 pred.stamp_ns,
                 pred.chips.iter().map(|c| (c.chip(), *c)),
             );
-            score(scorer.pop_resolved(), &mut chips);
+            (self.score)(self.labeler.pop_resolved());
+            Ok(())
         }
     }
-    score(scorer.finish(), &mut chips);
+    let on_x = |g: [f64; 2]| kind_at(g) == x;
+    let mut observer = Scorer {
+        labeler: scorer,
+        score: |r| score(r, &mut chips),
+        first_x_seen_s: &mut first_x_seen_s,
+        on_x: &on_x,
+        secs: &secs,
+    };
+    drive_agent(
+        &mut agent,
+        &mut drive,
+        &mut observer,
+        &AtomicBool::new(false),
+    )
+    .expect("drive");
+    let Scorer { mut labeler, .. } = observer;
+    score(labeler.finish(), &mut chips);
     agent.finish();
     let mut on_x = Vec::new();
     let mut acc = 0.0;

@@ -4,8 +4,9 @@ mod common;
 
 use std::sync::atomic::AtomicBool;
 use terramem::eval::{median, relative_error};
-use terramem::labels::{label_drive, Crossed, LabelParams, Resolved};
+use terramem::labels::{Crossed, LabelParams, Resolved};
 use terramem::log::{Drive, DriveOptions};
+use terramem::pipeline::labels::label_drive;
 use terramem::sim::vehicle::RouteKind;
 use terramem::sim::world::{TerrainKind, World};
 

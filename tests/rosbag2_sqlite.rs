@@ -137,16 +137,21 @@ fn sqlite3_bags_read_as_the_mcap_does() {
         let mut d =
             Drive::open(path, &DriveOptions::with_robot(Some(robot.clone()))).expect("open");
         let mut out = Vec::new();
-        terramem::labels::label_drive(&mut d, Default::default(), &AtomicBool::new(false), |r| {
-            if let Some(l) = r.label {
-                out.push((
-                    r.seen.frame,
-                    r.seen.chip.x,
-                    r.seen.chip.y,
-                    l.resistance.map(|s| s.mean),
-                ));
-            }
-        })
+        terramem::pipeline::labels::label_drive(
+            &mut d,
+            Default::default(),
+            &AtomicBool::new(false),
+            |r| {
+                if let Some(l) = r.label {
+                    out.push((
+                        r.seen.frame,
+                        r.seen.chip.x,
+                        r.seen.chip.y,
+                        l.resistance.map(|s| s.mean),
+                    ));
+                }
+            },
+        )
         .expect("labels");
         out
     };

@@ -18,6 +18,7 @@
 //!   `cold_start_chips` labelled chips exist, then the first bank is built from them.
 
 pub mod checkpoint;
+pub mod drive;
 pub mod output;
 pub mod run;
 
@@ -30,7 +31,7 @@ use crate::bank::{
 use crate::features::{chip_image, FeatureConfig, FeatureExtractor, Normalization, Roi};
 use crate::geometry::Pose2;
 use crate::labels::{LabelError, LabelParams, Labeler, Resolved};
-use crate::log::{ImageMsg, LogEvent};
+use crate::pipeline::drive::FrameCtx;
 use crate::predict::{bank_features, ChipOut, FramePrediction, FramePredictor, Learner};
 use image::RgbImage;
 use ndarray::{Array2, ArrayView1};
@@ -55,6 +56,9 @@ pub enum AgentError {
     Checkpoint(#[from] checkpoint::CheckpointError),
     #[error("{what}: {why}")]
     Output { what: String, why: String },
+    /// What the caller's [`drive::Observer`] did around the agent failed.
+    #[error(transparent)]
+    Observer(Box<dyn std::error::Error + Send + Sync>),
     #[error("bad agent setting: {0}")]
     Setting(&'static str),
     #[error("no bank at {0} and learning is off: nothing to predict with (build one with `terramem replay`, or run with `--learn on`)")]
@@ -303,14 +307,12 @@ pub struct FrameOutcome {
     pub pose: Option<Pose2>,
 }
 
-/// What one step did.
+/// What the agent made of a frame.
 #[derive(Debug)]
 pub enum StepOutcome {
-    /// A proprioceptive (or camera-info, tf) message was taken in.
-    Consumed,
     /// A camera frame was predicted.
     Frame(Box<FrameOutcome>),
-    /// A camera frame could not be decoded or predicted; counted and skipped.
+    /// A camera frame could not be predicted; counted and skipped.
     Skipped { why: String },
 }
 
@@ -525,38 +527,32 @@ impl Agent {
         self.map.as_ref()
     }
 
-    /// Takes one log event.
-    pub fn step(&mut self, event: LogEvent) -> StepOutcome {
-        self.now_ns = self.now_ns.max(event.t_ns());
-        match event {
-            LogEvent::Image(msg) => self.frame(&msg),
-            other => {
-                self.labeler.push(&other);
-                StepOutcome::Consumed
-            }
-        }
+    /// Log time went on to `t_ns` (every event, before the labeler takes it).
+    fn see(&mut self, t_ns: i64) {
+        self.now_ns = self.now_ns.max(t_ns);
     }
 
-    fn frame(&mut self, msg: &ImageMsg) -> StepOutcome {
-        self.first_frame_ns.get_or_insert(msg.t_ns);
-        let index = self.stats.frames;
+    /// A camera frame that did not decode: counted and skipped.
+    fn skip_frame(&mut self) {
+        self.first_frame_ns.get_or_insert(self.now_ns);
         self.stats.frames += 1;
-        let image = match msg.decode() {
-            Ok(img) => img,
-            Err(e) => {
-                self.stats.frames_undecodable += 1;
-                return StepOutcome::Skipped { why: e.to_string() };
-            }
-        };
-        let (width, height) = image.dimensions();
-        self.labeler.set_image_frame(&msg.frame_id);
-        let roi = self.labeler.roi(width, height);
+        self.stats.frames_undecodable += 1;
+    }
+
+    /// Predicts a decoded frame (the drive loop set the labeler's image frame and size) and,
+    /// on every `learn_every`-th frame, hands its chips to the labeler to wait for the wheels.
+    fn frame(&mut self, image: RgbImage, ctx: FrameCtx) -> StepOutcome {
+        self.first_frame_ns.get_or_insert(ctx.stamp_ns);
+        let index = ctx.index;
+        self.stats.frames += 1;
+        let (width, height) = (ctx.width, ctx.height);
+        let (roi, stamp_ns) = (ctx.roi, ctx.stamp_ns);
         let predicted = match (&self.bank, self.predictor.as_mut()) {
             (Some(bank), Some(p)) => p
-                .predict(bank, &image, roi, msg.t_ns, index)
+                .predict(bank, &image, roi, stamp_ns, index)
                 .map(|pred| (pred, p.features().clone(), true))
                 .map_err(|e| e.to_string()),
-            _ => self.cold_frame(&image, roi, msg.t_ns, index),
+            _ => self.cold_frame(&image, roi, stamp_ns, index),
         };
         let (mut prediction, features, normalised) = match predicted {
             Ok(x) => x,
@@ -572,11 +568,11 @@ impl Agent {
             self.mark_disputed(&mut prediction);
         }
         if let Some(map) = self.map.as_mut() {
-            crate::predict::fusion::fuse_frame(map, &self.labeler, msg.t_ns, &mut prediction);
+            crate::predict::fusion::fuse_frame(map, &self.labeler, stamp_ns, &mut prediction);
         }
         self.stats.chips_predicted += prediction.chips.len() as u64;
         self.stats.chips_unknown += prediction.chips.iter().filter(|c| !c.known).count() as u64;
-        let pose = self.labeler.pose_at(msg.t_ns);
+        let pose = self.labeler.pose_at(stamp_ns);
         let camera = self
             .labeler
             .camera()
@@ -592,26 +588,21 @@ impl Agent {
                 Some([p.x, p.y])
             })
             .collect();
-        if self.params.learn {
-            if index.is_multiple_of(self.params.learn_every) {
-                let chips = prediction.chips.iter().enumerate().map(|(i, c)| {
-                    let f = features.row(i).to_vec();
-                    (
-                        c.chip(),
-                        ChipPayload {
-                            features: f,
-                            normalised,
-                            chip: chip_image(&image, c.chip()),
-                            prediction: *c,
-                        },
-                    )
-                });
-                self.labeler.add_frame(index, msg.t_ns, chips);
-                self.stats.max_pending = self.stats.max_pending.max(self.labeler.pending());
-                let resolved = self.labeler.pop_resolved();
-                self.enqueue(resolved);
-            }
-            self.learn(self.params.learn_per_step);
+        if self.params.learn && index.is_multiple_of(self.params.learn_every) {
+            let chips = prediction.chips.iter().enumerate().map(|(i, c)| {
+                let f = features.row(i).to_vec();
+                (
+                    c.chip(),
+                    ChipPayload {
+                        features: f,
+                        normalised,
+                        chip: chip_image(&image, c.chip()),
+                        prediction: *c,
+                    },
+                )
+            });
+            self.labeler.add_frame(index, stamp_ns, chips);
+            self.stats.max_pending = self.stats.max_pending.max(self.labeler.pending());
         }
         StepOutcome::Frame(Box::new(FrameOutcome {
             prediction,
@@ -619,6 +610,15 @@ impl Agent {
             ground,
             pose,
         }))
+    }
+
+    /// Chips the wheels resolved, after each frame: queued, and a step's worth learnt.
+    fn take_resolved(&mut self, chips: Vec<Resolved<ChipPayload>>) {
+        if !self.params.learn {
+            return;
+        }
+        self.enqueue(chips);
+        self.learn(self.params.learn_per_step);
     }
 
     /// Chips whose exemplar is disputed are reported unknown (reason `disputed`), their

@@ -3,13 +3,14 @@
 //! outputs, checkpoints the bank, and stops cleanly on Ctrl-C (`stop`).
 
 use super::checkpoint::{load_checkpoint, Checkpointer};
+use super::drive::{drive_agent, Observer};
 use super::output::Outputs;
-use super::{Agent, AgentError, AgentParams, AgentStats, StepOutcome};
+use super::{Agent, AgentError, AgentParams, AgentStats, FrameOutcome};
 use crate::log::reader::ReadOptions;
 use crate::log::{Drive, DriveOptions};
 use serde::Serialize;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 /// Settings of `terramem run`.
@@ -41,6 +42,8 @@ pub struct RunSummary {
     pub log_seconds: f64,
     pub wall_seconds: f64,
     pub started_cold: bool,
+    /// Whether the agent learnt (`--learn on`); a frozen run leaves the bank as it was.
+    pub learned: bool,
     pub checkpoints: u64,
     pub interrupted: bool,
     /// The input ended with an error (e.g. a truncated stream); what came before was used,
@@ -50,7 +53,7 @@ pub struct RunSummary {
     pub problems: u64,
     pub out_bank: PathBuf,
     pub agent: AgentStats,
-    /// Why no chip got a label although the vehicle drove.
+    /// Why no chip got a label although the vehicle drove (only when learning).
     pub no_labels: Option<String>,
 }
 
@@ -69,7 +72,7 @@ impl RunSummary {
              learning work dropped: {} ({} labels, {} candidates, {} refits deferred, {} skipped)\n\
              online error before learning: resistance {}, roughness {}, friction {}\n\
              \x20 first {:.0} s: {} / {} / {}; after: {} / {} / {}; fused (terrain map): {} / {} / {}\n\
-             checkpoints: {} to {}{}{}",
+             {}{}{}",
             self.frames,
             a.frames_undecodable,
             a.frames_without_bank,
@@ -108,8 +111,11 @@ impl RunSummary {
             pct(a.online_fused.error[0]),
             pct(a.online_fused.error[1]),
             pct(a.online_fused.error[2]),
-            self.checkpoints,
-            self.out_bank.display(),
+            if self.learned {
+                format!("checkpoints: {} to {}", self.checkpoints, self.out_bank.display())
+            } else {
+                "learning off: nothing was learnt and the bank was left as it was".into()
+            },
             if self.interrupted {
                 " (interrupted)"
             } else {
@@ -199,59 +205,22 @@ pub fn run(
         .out_bank
         .clone()
         .unwrap_or_else(|| params.bank.clone());
-    let mut checkpoints = Checkpointer::new(&out_bank, params.checkpoint_every_s, 0);
-    let mut outputs = Outputs::create(params.predictions.as_deref(), params.out_mcap.as_deref())?;
-    let mut latencies = LatencyHistogram::new();
-    let (mut first_ns, mut last_ns) = (None::<i64>, 0i64);
-    let mut interrupted = false;
-    let mut last_progress = Instant::now();
-    let mut input_error = None;
-    loop {
-        let event = match drive.next_event() {
-            Ok(Some(event)) => event,
-            Ok(None) => break,
-            Err(e) => {
-                // Keep what was learnt: checkpoint and close the outputs first.
-                tracing::error!("reading {}: {e}", params.log);
-                input_error = Some(e.to_string());
-                break;
-            }
-        };
-        let t = event.t_ns();
-        first_ns.get_or_insert(t);
-        last_ns = last_ns.max(t);
-        let is_image = matches!(event, crate::log::LogEvent::Image(_));
-        let t0 = Instant::now();
-        let outcome = agent.step(event);
-        if is_image {
-            latencies.add(t0.elapsed().as_secs_f64() * 1e3);
-        }
-        match outcome {
-            StepOutcome::Frame(f) => outputs.write(&f, agent.map())?,
-            StepOutcome::Skipped { why } => tracing::warn!("{why}: frame skipped"),
-            StepOutcome::Consumed => {}
-        }
-        if agent.params().learn {
-            checkpoints.maybe_save(agent.bank(), agent.bank_version(), agent.now_ns())?;
-        }
-        if last_progress.elapsed().as_millis() >= 200 {
-            last_progress = Instant::now();
-            progress(
-                agent.stats(),
-                (last_ns - first_ns.unwrap_or(last_ns)) as f64 * 1e-9,
-            );
-        }
-        if stop.load(Ordering::Relaxed) {
-            interrupted = true;
-            break;
-        }
-    }
-    if !interrupted && input_error.is_none() {
-        if let Err(e) = drive.check_roles() {
-            input_error = Some(e.to_string());
-        }
+    let mut observer = RunObserver {
+        checkpoints: Checkpointer::new(&out_bank, params.checkpoint_every_s, 0),
+        outputs: Outputs::create(params.predictions.as_deref(), params.out_mcap.as_deref())?,
+        latencies: LatencyHistogram::new(),
+        progress,
+    };
+    let pass = drive_agent(&mut agent, &mut drive, &mut observer, stop)?;
+    if !pass.interrupted && pass.input_error.is_none() {
         agent.finish();
     }
+    let RunObserver {
+        mut checkpoints,
+        outputs,
+        latencies,
+        ..
+    } = observer;
     let saved = if agent.params().learn {
         checkpoints.finish(agent.bank(), agent.bank_version(), agent.now_ns())?
     } else {
@@ -265,17 +234,50 @@ pub fn run(
         frames: agent.stats().frames,
         latency_median_ms: latencies.quantile_ms(0.5),
         latency_p99_ms: latencies.quantile_ms(0.99),
-        log_seconds: (last_ns - first_ns.unwrap_or(last_ns)) as f64 * 1e-9,
+        log_seconds: pass.log_seconds,
         wall_seconds: started.elapsed().as_secs_f64(),
         started_cold,
+        learned: agent.params().learn,
         checkpoints: checkpoints.saves(),
-        interrupted,
-        input_error,
-        problems: drive.problems(),
+        interrupted: pass.interrupted,
+        input_error: pass.input_error,
+        problems: pass.problems,
         out_bank,
         agent: agent.stats().clone(),
-        no_labels: agent.no_labels(),
+        no_labels: pass.no_labels,
     })
+}
+
+/// `run`'s work around the agent: outputs, checkpoints, latencies, progress.
+struct RunObserver<'a> {
+    checkpoints: Checkpointer,
+    outputs: Outputs,
+    latencies: LatencyHistogram,
+    progress: &'a mut dyn FnMut(&AgentStats, f64),
+}
+
+impl Observer for RunObserver<'_> {
+    fn frame(&mut self, agent: &Agent, f: &FrameOutcome, latency_s: f64) -> Result<(), AgentError> {
+        self.latencies.add(latency_s * 1e3);
+        self.outputs.write(f, agent.map())
+    }
+    fn skipped(&mut self, why: &str) {
+        tracing::warn!("{why}: frame skipped");
+    }
+    fn stepped(&mut self, agent: &Agent) -> Result<(), AgentError> {
+        if agent.params().learn {
+            self.checkpoints
+                .maybe_save(agent.bank(), agent.bank_version(), agent.now_ns())?;
+        }
+        Ok(())
+    }
+    fn progress(&mut self, agent: &Agent, log_s: f64) {
+        (self.progress)(agent.stats(), log_s)
+    }
+    /// Keep what was learnt: a broken input is checkpointed and its outputs closed first.
+    fn keeps_input_errors(&self) -> bool {
+        true
+    }
 }
 
 #[cfg(test)]

@@ -39,7 +39,7 @@ pub(crate) fn cmd_inspect(
     json: bool,
     check_range: Option<f64>,
 ) -> Result<ExitCode> {
-    use terramem::labels::label_drive;
+    use terramem::pipeline::labels::label_drive;
     let report =
         log_inspect::inspect(log, robot.as_deref()).with_context(|| format!("inspecting {log}"))?;
     let bad: Vec<String> = report

@@ -34,7 +34,7 @@ fn cmd_labels(
     max_range: f64,
 ) -> Result<ExitCode> {
     use std::io::Write;
-    use terramem::labels::label_drive;
+    use terramem::pipeline::labels::label_drive;
     let (mut drive, params) = drive_for_labels(log, robot, max_range)?;
     let tmp = out.with_extension("jsonl.part");
     let file =

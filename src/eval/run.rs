@@ -7,7 +7,7 @@ use super::relative_error;
 use crate::bank::ExemplarBank;
 use crate::labels::{LabelParams, Labeler, Resolved};
 use crate::log::{Drive, DriveOptions};
-use crate::pipeline::frames::{drive_frames, PassStats};
+use crate::pipeline::drive::{self, Flow, FrameCtx, PassStats, Sink};
 use crate::predict::{ChipOut, FramePrediction, FramePredictor, Learner};
 use crate::sim::drive::Truth;
 use crate::Error;
@@ -326,14 +326,14 @@ pub fn evaluate_drive(
     on_frame: &mut dyn FnMut(&FramePrediction) -> Result<(), Error>,
     progress: &mut dyn FnMut(f64),
 ) -> Result<DriveScore, Error> {
-    let mut drive = Drive::open(log, &DriveOptions::with_robot(params.robot.clone()))?;
+    let mut source = Drive::open(log, &DriveOptions::with_robot(params.robot.clone()))?;
     let truth = Truth::beside(log)?;
     let baseline = training_means(bank);
     let (learner, labels) =
         crate::predict::bank_settings(bank, params.learner, params.labels, params.max_range_m);
-    let mut labeler: Labeler<ChipOut> = Labeler::new(drive.robot(), labels)?;
+    let labeler: Labeler<ChipOut> = Labeler::new(source.robot(), labels)?;
     let mut workers = (0..params.threads.max(1))
-        .map(|_| FramePredictor::new(bank, learner))
+        .map(|_| FramePredictor::new(bank, learner).map(|p| (p, bank)))
         .collect::<Result<Vec<_>, _>>()
         .map_err(Error::from)?;
     let mut score = DriveScore {
@@ -341,42 +341,94 @@ pub fn evaluate_drive(
         truth: truth.as_ref().map(|_| [Score::default(); 3]),
         ..Default::default()
     };
-    let mut map = params.fusion.map(crate::predict::fusion::TerrainMap::new);
-    // frames, chips and unknown chips predicted
-    let mut counts = (0u64, 0u64, 0u64);
-    let pass = drive_frames(
-        &mut drive,
-        &mut labeler,
-        params.every,
-        stop,
-        &mut workers,
-        |p: &mut FramePredictor, img, ctx| {
-            p.predict(bank, img, ctx.roi, ctx.stamp_ns, ctx.index)
-                .map_err(Error::from)
-        },
-        |labeler, ctx, mut pred| {
-            if let Some(map) = map.as_mut() {
-                crate::predict::fusion::fuse_frame(map, labeler, ctx.stamp_ns, &mut pred);
-            }
-            on_frame(&pred)?;
-            counts.0 += 1;
-            counts.1 += pred.chips.len() as u64;
-            counts.2 += pred.chips.iter().filter(|c| !c.known).count() as u64;
-            labeler.add_frame(
-                ctx.index,
-                ctx.stamp_ns,
-                pred.chips.into_iter().map(|c| (c.chip(), c)),
-            );
-            Ok(())
-        },
-        |r| score.add_resolved(r, truth.as_ref(), bank, baseline),
+    let mut sink = EvalSink {
+        labeler,
+        every: params.every.max(1),
+        map: params.fusion.map(crate::predict::fusion::TerrainMap::new),
+        on_frame,
         progress,
-    )?;
+        counts: (0, 0, 0),
+        score: &mut score,
+        truth: truth.as_ref(),
+        bank,
+        baseline,
+    };
+    let pass = drive::run(&mut source, &mut sink, &mut workers, stop)?;
+    let counts = sink.counts;
     score.pass = pass;
     (score.frames, score.chips, score.chips_unknown) = counts;
     score.unknown_first_seconds();
     score.decompose();
     Ok(score)
+}
+
+/// `eval`'s pass: every `every`-th frame predicted in parallel, fused in log order, its chips
+/// scored once the wheels resolve them.
+struct EvalSink<'a, 'b> {
+    labeler: Labeler<ChipOut>,
+    every: u64,
+    map: Option<crate::predict::fusion::TerrainMap>,
+    on_frame: &'b mut dyn FnMut(&FramePrediction) -> Result<(), Error>,
+    progress: &'b mut dyn FnMut(f64),
+    /// Frames, chips and unknown chips predicted.
+    counts: (u64, u64, u64),
+    score: &'b mut DriveScore,
+    truth: Option<&'b Truth>,
+    bank: &'a ExemplarBank,
+    baseline: [Option<f64>; 3],
+}
+
+impl<'a> Sink for EvalSink<'a, '_> {
+    type Payload = ChipOut;
+    type Worker = (FramePredictor, &'a ExemplarBank);
+    type Out = FramePrediction;
+    type Error = Error;
+
+    fn flow(&self) -> Flow {
+        Flow::Batched
+    }
+    fn labeler(&mut self) -> Option<&mut Labeler<ChipOut>> {
+        Some(&mut self.labeler)
+    }
+    fn wants_labels(&self) -> bool {
+        true
+    }
+    fn wants_frame(&mut self, index: u64, _stamp_ns: i64) -> bool {
+        index.is_multiple_of(self.every)
+    }
+    fn work(
+        (p, bank): &mut Self::Worker,
+        image: image::RgbImage,
+        ctx: FrameCtx,
+    ) -> Result<FramePrediction, Error> {
+        p.predict(bank, &image, ctx.roi, ctx.stamp_ns, ctx.index)
+            .map_err(Error::from)
+    }
+    fn frame(&mut self, ctx: FrameCtx, mut pred: FramePrediction) -> Result<(), Error> {
+        if let Some(map) = self.map.as_mut() {
+            crate::predict::fusion::fuse_frame(map, &self.labeler, ctx.stamp_ns, &mut pred);
+        }
+        (self.on_frame)(&pred)?;
+        self.counts.0 += 1;
+        self.counts.1 += pred.chips.len() as u64;
+        self.counts.2 += pred.chips.iter().filter(|c| !c.known).count() as u64;
+        self.labeler.add_frame(
+            ctx.index,
+            ctx.stamp_ns,
+            pred.chips.into_iter().map(|c| (c.chip(), c)),
+        );
+        Ok(())
+    }
+    fn resolved(&mut self, chips: Vec<Resolved<ChipOut>>) -> Result<(), Error> {
+        for r in chips {
+            self.score
+                .add_resolved(r, self.truth, self.bank, self.baseline);
+        }
+        Ok(())
+    }
+    fn progress(&mut self, log_s: f64) {
+        (self.progress)(log_s)
+    }
 }
 
 impl DriveScore {

@@ -1,5 +1,5 @@
 //! What to tell the user about a drive's labelling: the no-label diagnosis, notes on what
-//! cannot be measured, the geometry check, and labelling a whole drive (`terramem labels`).
+//! cannot be measured, the geometry check, and the summary of labelling a whole drive.
 
 use super::*;
 
@@ -134,7 +134,7 @@ impl GeometryCheck {
     }
 }
 
-/// What [`label_drive`] did.
+/// What labelling a whole drive did (`pipeline::labels::label_drive`).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct LabelSummary {
     pub stats: LabelStats,
@@ -146,45 +146,4 @@ pub struct LabelSummary {
     pub notes: Vec<String>,
     /// Where the chips see the ground (`None` when no camera model was found).
     pub geometry: Option<GeometryCheck>,
-}
-
-/// Labels a whole drive in one pass, without decoding images (chips need only the frame
-/// size, which the camera model knows). `sink` gets every resolved chip, labelled or not.
-pub fn label_drive(
-    drive: &mut crate::log::Drive,
-    params: LabelParams,
-    stop: &std::sync::atomic::AtomicBool,
-    mut sink: impl FnMut(Resolved<()>),
-) -> Result<LabelSummary, crate::Error> {
-    let mut labeler: Labeler<()> = Labeler::new(drive.robot(), params)?;
-    let mut frame = 0u64;
-    while let Some(event) = drive.next_event()? {
-        if stop.load(std::sync::atomic::Ordering::Relaxed) {
-            break;
-        }
-        match &event {
-            LogEvent::Image(img) => {
-                labeler.set_image_frame(&img.frame_id);
-                let Some((w, h)) = labeler.camera().map(|c| (c.width(), c.height())) else {
-                    labeler.add_frame(frame, img.t_ns, std::iter::empty());
-                    frame += 1;
-                    continue;
-                };
-                let chips = crate::geometry::chip_grid(labeler.roi(w, h), params.chip_size);
-                labeler.add_frame(frame, img.t_ns, chips.into_iter().map(|c| (c, ())));
-                frame += 1;
-                labeler.pop_resolved().into_iter().for_each(&mut sink);
-            }
-            other => labeler.push(other),
-        }
-    }
-    drive.check_roles()?;
-    labeler.finish().into_iter().for_each(&mut sink);
-    Ok(LabelSummary {
-        stats: labeler.stats(),
-        camera: labeler.camera_source().clone(),
-        no_labels: labeler.diagnosis(),
-        notes: labeler.notes(),
-        geometry: labeler.camera().map(|c| GeometryCheck::of(c, &params)),
-    })
 }

@@ -3,6 +3,7 @@
 //! top of it; `merge` reduces a fleet's partial banks to one bank through the same builder.
 //! `eval`, the agent's first build and the studies use them.
 
-pub mod frames;
+pub mod drive;
+pub mod labels;
 pub mod merge;
 pub mod replay;

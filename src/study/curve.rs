@@ -2,13 +2,14 @@
 //! seconds of drive time a copy of its bank is scored on a companion drive, next to the bank
 //! that offline `replay` builds from the whole drive.
 
-use crate::agent::{Agent, AgentParams};
+use crate::agent::drive::{drive_agent, Observer};
+use crate::agent::{Agent, AgentError, AgentParams};
 use crate::eval::run::{evaluate_drive, DriveScore, EvalParams};
-use crate::log::{Drive, DriveOptions};
+use crate::log::{Drive, DriveOptions, LogEvent};
 use crate::pipeline::replay::{replay, ReplayParams};
 use crate::Error;
 use serde::Serialize;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 
 /// The held-out score of the online bank after some drive time.
 #[derive(Debug, Clone, Serialize)]
@@ -48,49 +49,27 @@ pub fn learning_curve(
         ..AgentParams::default()
     };
     let mut agent = Agent::new(None, drive.robot(), params).map_err(agent_err)?;
-    let every_ns = (every_s.max(1.0) * 1e9) as i64;
-    let mut points = Vec::new();
-    let mut start: Option<i64> = None;
-    let mut next_mark = i64::MAX;
-    let mut score_now = |agent: &Agent, drive_s: f64| -> Result<CurvePoint, Error> {
-        progress(drive_s);
-        let score = match agent.bank() {
-            Some(bank) => Some(evaluate_drive(
-                bank,
-                test,
-                eval,
-                stop,
-                &mut |_| Ok(()),
-                &mut |_| {},
-            )?),
-            None => None,
-        };
-        Ok(CurvePoint {
-            drive_s,
-            exemplars: agent.bank().map_or(0, |b| b.exemplars().len()),
-            labels_learned: agent.stats().labels_learned,
-            score,
-        })
+    let mut score =
+        |agent: &Agent, drive_s: f64| score_now(agent, drive_s, test, eval, stop, progress);
+    let mut marks = Marks {
+        every_ns: (every_s.max(1.0) * 1e9) as i64,
+        start: None,
+        next_mark: i64::MAX,
+        points: Vec::new(),
+        score: &mut score,
+        failed: None,
     };
-    let mut last_t = 0i64;
-    while let Some(event) = drive.next_event()? {
-        let t = event.t_ns();
-        last_t = last_t.max(t);
-        let t0 = *start.get_or_insert_with(|| {
-            next_mark = t + every_ns;
-            t
-        });
-        if t >= next_mark {
-            next_mark += every_ns;
-            points.push(score_now(&agent, (t - t0) as f64 * 1e-9)?);
-        }
-        agent.step(event);
-        if stop.load(Ordering::Relaxed) {
-            return Err(Error::Stopped("during the learning curve"));
-        }
+    let pass = drive_agent(&mut agent, &mut drive, &mut marks, stop);
+    if let Some(e) = marks.failed.take() {
+        return Err(e);
+    }
+    let pass = pass.map_err(agent_err)?;
+    if pass.interrupted {
+        return Err(Error::Stopped("during the learning curve"));
     }
     agent.finish();
-    let end_s = (last_t - start.unwrap_or(last_t)) as f64 * 1e-9;
+    let end_s = pass.log_seconds;
+    let mut points = std::mem::take(&mut marks.points);
     // A mark within a second of the end is replaced by the finished bank.
     if points
         .last()
@@ -98,7 +77,7 @@ pub fn learning_curve(
     {
         points.pop();
     }
-    points.push(score_now(&agent, end_s)?);
+    points.push((marks.score)(&agent, end_s)?);
 
     let dir = std::env::temp_dir().join(format!("terramem-curve-{}", std::process::id()));
     let (bank, _) = replay(
@@ -116,6 +95,70 @@ pub fn learning_curve(
         offline,
         offline_exemplars: bank.exemplars().len(),
     })
+}
+
+/// The online bank scored on the test drive after `drive_s` of drive.
+fn score_now(
+    agent: &Agent,
+    drive_s: f64,
+    test: &str,
+    eval: &EvalParams,
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(f64),
+) -> Result<CurvePoint, Error> {
+    progress(drive_s);
+    let score = match agent.bank() {
+        Some(bank) => Some(evaluate_drive(
+            bank,
+            test,
+            eval,
+            stop,
+            &mut |_| Ok(()),
+            &mut |_| {},
+        )?),
+        None => None,
+    };
+    Ok(CurvePoint {
+        drive_s,
+        exemplars: agent.bank().map_or(0, |b| b.exemplars().len()),
+        labels_learned: agent.stats().labels_learned,
+        score,
+    })
+}
+
+/// Scores the agent's bank every `every_ns` of log time, before the event that crosses it.
+struct Marks<'a> {
+    every_ns: i64,
+    start: Option<i64>,
+    next_mark: i64,
+    points: Vec<CurvePoint>,
+    score: &'a mut dyn FnMut(&Agent, f64) -> Result<CurvePoint, Error>,
+    /// The scoring error that ended the drive.
+    failed: Option<Error>,
+}
+
+impl Observer for Marks<'_> {
+    fn before(&mut self, agent: &Agent, event: &LogEvent) -> Result<(), AgentError> {
+        let t = event.t_ns();
+        let every_ns = self.every_ns;
+        let next_mark = &mut self.next_mark;
+        let t0 = *self.start.get_or_insert_with(|| {
+            *next_mark = t + every_ns;
+            t
+        });
+        if t >= self.next_mark {
+            self.next_mark += every_ns;
+            match (self.score)(agent, (t - t0) as f64 * 1e-9) {
+                Ok(p) => self.points.push(p),
+                Err(e) => {
+                    let why = e.to_string();
+                    self.failed = Some(e);
+                    return Err(AgentError::Observer(why.into()));
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
 /// The curve as a Markdown table (mean contract error on the test drive's labelled chips).

@@ -15,6 +15,7 @@
 //! everything with the project's targets and with the regression floors measured on CI's
 //! run.
 
+use crate::agent::drive::{drive_agent, Observer};
 use crate::agent::{Agent, AgentParams};
 use crate::eval::run::{evaluate_drive, total, DriveScore, EvalParams, Score};
 use crate::log::{Drive, DriveOptions};
@@ -286,16 +287,27 @@ fn run_agent(
         ..AgentParams::default()
     };
     let mut agent = Agent::new(bank, drive.robot(), params).map_err(Error::from)?;
-    while let Some(event) = drive.next_event()? {
-        if stop.load(std::sync::atomic::Ordering::Relaxed) {
-            return Err(Error::Stopped("during the protocol"));
-        }
-        if let crate::agent::StepOutcome::Frame(f) = agent.step(event) {
-            on_frame(&f);
-        }
+    let pass = drive_agent(&mut agent, &mut drive, &mut Frames(on_frame), stop)?;
+    if pass.interrupted {
+        return Err(Error::Stopped("during the protocol"));
     }
     agent.finish();
     Ok(agent)
+}
+
+/// Hands each predicted frame on.
+struct Frames<'a>(&'a mut dyn FnMut(&crate::agent::FrameOutcome));
+
+impl Observer for Frames<'_> {
+    fn frame(
+        &mut self,
+        _agent: &Agent,
+        f: &crate::agent::FrameOutcome,
+        _latency_s: f64,
+    ) -> Result<(), crate::agent::AgentError> {
+        (self.0)(f);
+        Ok(())
+    }
 }
 
 /// The agent's statistics over `log`, from a copy of `bank`.

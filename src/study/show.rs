@@ -2,8 +2,8 @@
 //! reconstruction, the predicted VTI maps, and — once the wheels crossed the chips — the
 //! measured labels and the simulator's truth), and the MCAP of those panels for Foxglove.
 //!
-//! The whole drive is walked with [`drive_frames`] so that the labeler sees every
-//! proprioceptive message; only the chosen frames are predicted and their chips handed to the
+//! The whole drive is walked by the drive loop ([`drive::run`]) so that the labeler sees every
+//! proprioceptive message; only the chosen frames are decoded and predicted and their chips handed to the
 //! [`Labeler`] (payload: the chip's slot), and each panel is drawn at the end, when all its
 //! chips have resolved.
 
@@ -13,7 +13,7 @@ use crate::labels::{ChipLabel, LabelParams, Labeler};
 use crate::log::msg::{Header, Image, MsgType, Time};
 use crate::log::write::RosWriter;
 use crate::log::{Drive, DriveOptions, LogEvent};
-use crate::pipeline::frames::drive_frames;
+use crate::pipeline::drive::{self, Flow, FrameCtx, Sink};
 use crate::predict::colour::{measured_values, VtiKind};
 use crate::predict::{FramePrediction, FramePredictor, Learner};
 use crate::sim::drive::Truth;
@@ -121,20 +121,126 @@ pub fn choose_frames(choice: &FrameChoice, stamps_ns: &[i64]) -> Vec<u64> {
 
 /// The stamps (ns) of every camera frame of a drive, in log order (nothing is decoded).
 pub fn frame_stamps(log: &str, robot: Option<PathBuf>) -> Result<Vec<i64>, Error> {
-    let mut drive = Drive::open(
+    let mut source = Drive::open(
         log,
         &DriveOptions {
             robot,
             ..Default::default()
         },
     )?;
-    let mut out = Vec::new();
-    while let Some(e) = drive.next_event()? {
-        if let LogEvent::Image(m) = e {
-            out.push(m.t_ns);
-        }
+    let mut sink = StampSink(Vec::new());
+    drive::run(&mut source, &mut sink, &mut [()], &AtomicBool::new(false))?;
+    Ok(sink.0)
+}
+
+/// Collects the stamps of the camera frames, decoding none.
+struct StampSink(Vec<i64>);
+
+impl Sink for StampSink {
+    type Payload = ();
+    type Worker = ();
+    type Out = ();
+    type Error = Error;
+
+    fn flow(&self) -> Flow {
+        Flow::Sequential
     }
-    Ok(out)
+    fn labeler(&mut self) -> Option<&mut Labeler<()>> {
+        None
+    }
+    fn wants_labels(&self) -> bool {
+        false
+    }
+    fn wants_frame(&mut self, _index: u64, _stamp_ns: i64) -> bool {
+        false
+    }
+    fn work(_: &mut (), _image: RgbImage, _ctx: FrameCtx) -> Result<(), Error> {
+        Ok(())
+    }
+    fn frame(&mut self, _ctx: FrameCtx, _out: ()) -> Result<(), Error> {
+        Ok(())
+    }
+    fn event(&mut self, index: Option<u64>, event: &LogEvent) -> Result<(), Error> {
+        if let (Some(_), LogEvent::Image(m)) = (index, event) {
+            self.0.push(m.t_ns);
+        }
+        Ok(())
+    }
+}
+
+/// `show`'s pass: the chosen frames predicted and held until their chips resolve.
+struct ShowSink<'a> {
+    labeler: Labeler<(usize, usize)>,
+    chosen: &'a [u64],
+    held: Vec<Held>,
+    done: Vec<Done>,
+    progress: &'a mut dyn FnMut(f64),
+}
+
+impl<'a> Sink for ShowSink<'a> {
+    type Payload = (usize, usize);
+    type Worker = (FramePredictor, &'a ExemplarBank);
+    type Out = (FramePrediction, Vec<ChipPrediction>, RgbImage);
+    type Error = Error;
+
+    fn flow(&self) -> Flow {
+        Flow::Batched
+    }
+    fn labeler(&mut self) -> Option<&mut Labeler<(usize, usize)>> {
+        Some(&mut self.labeler)
+    }
+    fn wants_labels(&self) -> bool {
+        true
+    }
+    fn wants_frame(&mut self, index: u64, _stamp_ns: i64) -> bool {
+        self.chosen.binary_search(&index).is_ok()
+    }
+    fn work(
+        (p, bank): &mut Self::Worker,
+        image: RgbImage,
+        ctx: FrameCtx,
+    ) -> Result<Self::Out, Error> {
+        let pred = p
+            .predict(bank, &image, ctx.roi, ctx.stamp_ns, ctx.index)
+            .map_err(Error::from)?;
+        Ok((pred, p.bank_predictions().to_vec(), image))
+    }
+    fn frame(&mut self, ctx: FrameCtx, (pred, bank_preds, image): Self::Out) -> Result<(), Error> {
+        let slot = self.held.len();
+        let n = pred.chips.len();
+        self.labeler.add_frame(
+            ctx.index,
+            ctx.stamp_ns,
+            pred.chips
+                .iter()
+                .enumerate()
+                .map(|(i, c)| (c.chip(), (slot, i))),
+        );
+        self.held.push(Held {
+            index: ctx.index,
+            stamp_ns: ctx.stamp_ns,
+            image,
+            pred,
+            bank_preds,
+            labels: vec![None; n],
+            truth: vec![None; n],
+        });
+        Ok(())
+    }
+    fn resolved(
+        &mut self,
+        chips: Vec<crate::labels::Resolved<(usize, usize)>>,
+    ) -> Result<(), Error> {
+        self.done.extend(
+            chips
+                .into_iter()
+                .map(|r| (r.payload, r.label, r.seen.centre)),
+        );
+        Ok(())
+    }
+    fn progress(&mut self, log_s: f64) {
+        (self.progress)(log_s)
+    }
 }
 
 /// A resolved chip of a held frame: (slot, chip), its label, its footprint centre in `odom`.
@@ -238,61 +344,23 @@ pub fn show_drive(
         other => choose_frames(other, &frame_stamps(log, params.robot.clone())?),
     };
     let truth = Truth::beside(log)?;
-    let mut drive = Drive::open(log, &DriveOptions::with_robot(params.robot.clone()))?;
+    let mut source = Drive::open(log, &DriveOptions::with_robot(params.robot.clone()))?;
     let (learner, labels) =
         crate::predict::bank_settings(bank, params.learner, params.labels, None);
-    let mut labeler: Labeler<(usize, usize)> = Labeler::new(drive.robot(), labels)?;
+    let labeler: Labeler<(usize, usize)> = Labeler::new(source.robot(), labels)?;
     let mut workers = (0..params.threads.max(1))
-        .map(|_| FramePredictor::new(bank, learner))
+        .map(|_| FramePredictor::new(bank, learner).map(|p| (p, bank)))
         .collect::<Result<Vec<_>, _>>()
         .map_err(Error::from)?;
-    let mut held: Vec<Held> = Vec::new();
-    // (slot, chip), label, footprint centre of every resolved chip.
-    let mut done: Vec<Done> = Vec::new();
-    let chosen_ref = &chosen;
-    drive_frames(
-        &mut drive,
-        &mut labeler,
-        1,
-        stop,
-        &mut workers,
-        |p: &mut FramePredictor, img, ctx| {
-            if chosen_ref.binary_search(&ctx.index).is_err() {
-                return Ok(None);
-            }
-            let pred = p
-                .predict(bank, img, ctx.roi, ctx.stamp_ns, ctx.index)
-                .map_err(Error::from)?;
-            Ok(Some((pred, p.bank_predictions().to_vec(), img.clone())))
-        },
-        |labeler, ctx, r| {
-            let Some((pred, bank_preds, image)) = r else {
-                return Ok(());
-            };
-            let slot = held.len();
-            let n = pred.chips.len();
-            labeler.add_frame(
-                ctx.index,
-                ctx.stamp_ns,
-                pred.chips
-                    .iter()
-                    .enumerate()
-                    .map(|(i, c)| (c.chip(), (slot, i))),
-            );
-            held.push(Held {
-                index: ctx.index,
-                stamp_ns: ctx.stamp_ns,
-                image,
-                pred,
-                bank_preds,
-                labels: vec![None; n],
-                truth: vec![None; n],
-            });
-            Ok(())
-        },
-        |r| done.push((r.payload, r.label, r.seen.centre)),
+    let mut sink = ShowSink {
+        labeler,
+        chosen: &chosen,
+        held: Vec::new(),
+        done: Vec::new(),
         progress,
-    )?;
+    };
+    drive::run(&mut source, &mut sink, &mut workers, stop)?;
+    let ShowSink { mut held, done, .. } = sink;
     for ((slot, i), label, centre) in done {
         if let Some(h) = held.get_mut(slot) {
             if let Some(l) = h.labels.get_mut(i) {

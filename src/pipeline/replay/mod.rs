@@ -23,7 +23,7 @@ use crate::bank::{
 use crate::features::{chip_image, ChipBox, FeatureConfig, FeatureExtractor};
 use crate::labels::{LabelParams, Labeler};
 use crate::log::{Drive, DriveOptions};
-use crate::pipeline::frames::{drive_frames, PassStats};
+use crate::pipeline::drive::{self, Flow, FrameCtx, PassStats, Sink};
 use crate::predict::Learner;
 use crate::Error;
 pub use build::*;
@@ -456,51 +456,100 @@ pub fn gather(
     stop: &AtomicBool,
     progress: &mut dyn FnMut(f64),
 ) -> Result<(PassStats, u64), Error> {
-    let mut drive = Drive::open(log, &DriveOptions::with_robot(params.robot.clone()))?;
+    let mut source = Drive::open(log, &DriveOptions::with_robot(params.robot.clone()))?;
     let truth = crate::sim::drive::Truth::beside(log)?;
-    let mut labeler: Labeler<()> = Labeler::new(drive.robot(), params.labels)?;
+    let labeler: Labeler<()> = Labeler::new(source.robot(), params.labels)?;
     let threads = params.threads.max(1);
     let mut decoders = vec![(); threads];
-    let mut extractors: Vec<FeatureExtractor> = (0..threads)
+    let extractors: Vec<FeatureExtractor> = (0..threads)
         .map(|_| FeatureExtractor::new(params.features.clone()))
         .collect();
-    let chip_size = params.features.chip_size();
-    let waiting = std::cell::RefCell::new(Waiting::new(MAX_WAITING_BYTES));
-    let mut labelled = 0u64;
-    let stats = drive_frames(
-        &mut drive,
-        &mut labeler,
-        params.every,
-        stop,
-        &mut decoders,
-        |_: &mut (), img, _ctx| Ok(img.clone()),
-        |labeler, ctx, image| {
-            let mut w = waiting.borrow_mut();
-            w.complete_up_to(labeler.oldest_pending_frame());
-            if w.done.len() >= 2 * threads {
-                flush_done(&mut w.done, &mut extractors, work, sink)?;
-            }
-            let boxes = crate::features::chip_grid(ctx.roi, chip_size);
-            let kept =
-                labeler.add_frame(ctx.index, ctx.stamp_ns, boxes.into_iter().map(|b| (b, ())));
-            if !kept.is_empty() {
-                w.push(WaitingFrame {
-                    index: ctx.index,
-                    image,
-                    roi: ctx.roi,
-                    labelled: Vec::new(),
-                });
-            }
-            Ok(())
-        },
-        |r| {
-            let Some(label) = r.label else { return };
-            labelled += 1;
-            let mut w = waiting.borrow_mut();
+    let mut sink = GatherSink {
+        labeler,
+        every: params.every.max(1),
+        chip_size: params.features.chip_size(),
+        waiting: Waiting::new(MAX_WAITING_BYTES),
+        extractors,
+        work,
+        sink,
+        labelled: 0,
+        log,
+        truth: truth.as_ref(),
+        progress,
+    };
+    let stats = drive::run(&mut source, &mut sink, &mut decoders, stop)?;
+    let mut w = sink.waiting;
+    w.complete_up_to(None);
+    flush_done(&mut w.done, &mut sink.extractors, work, sink.sink)?;
+    Ok((stats, sink.labelled))
+}
+
+/// `replay`'s pass: every `every`-th frame decoded in parallel and held until its chips'
+/// labels are known, then the labelled chips' features computed in parallel.
+struct GatherSink<'a> {
+    labeler: Labeler<()>,
+    every: u64,
+    chip_size: u32,
+    waiting: Waiting,
+    extractors: Vec<FeatureExtractor>,
+    work: Gather,
+    sink: &'a mut dyn FnMut(Sample),
+    labelled: u64,
+    log: &'a str,
+    truth: Option<&'a crate::sim::drive::Truth>,
+    progress: &'a mut dyn FnMut(f64),
+}
+
+impl Sink for GatherSink<'_> {
+    type Payload = ();
+    type Worker = ();
+    type Out = RgbImage;
+    type Error = Error;
+
+    fn flow(&self) -> Flow {
+        Flow::Batched
+    }
+    fn labeler(&mut self) -> Option<&mut Labeler<()>> {
+        Some(&mut self.labeler)
+    }
+    fn wants_labels(&self) -> bool {
+        true
+    }
+    fn wants_frame(&mut self, index: u64, _stamp_ns: i64) -> bool {
+        index.is_multiple_of(self.every)
+    }
+    fn work(_: &mut (), image: RgbImage, _ctx: FrameCtx) -> Result<RgbImage, Error> {
+        Ok(image)
+    }
+    fn frame(&mut self, ctx: FrameCtx, image: RgbImage) -> Result<(), Error> {
+        let w = &mut self.waiting;
+        w.complete_up_to(self.labeler.oldest_pending_frame());
+        if w.done.len() >= 2 * self.extractors.len() {
+            flush_done(&mut w.done, &mut self.extractors, self.work, self.sink)?;
+        }
+        let boxes = crate::features::chip_grid(ctx.roi, self.chip_size);
+        let kept =
+            self.labeler
+                .add_frame(ctx.index, ctx.stamp_ns, boxes.into_iter().map(|b| (b, ())));
+        if !kept.is_empty() {
+            w.push(WaitingFrame {
+                index: ctx.index,
+                image,
+                roi: ctx.roi,
+                labelled: Vec::new(),
+            });
+        }
+        Ok(())
+    }
+    fn resolved(&mut self, chips: Vec<crate::labels::Resolved<()>>) -> Result<(), Error> {
+        for r in chips {
+            let Some(label) = r.label else { continue };
+            self.labelled += 1;
+            let w = &mut self.waiting;
             // Frames wait in index order; a chip's frame is still waiting (it had a chip
             // pending until now), unless it was moved on by `MAX_WAITING_BYTES`.
             let Ok(k) = w.frames.binary_search_by_key(&r.seen.frame, |f| f.index) else {
-                return;
+                continue;
             };
             w.frames[k].labelled.push(LabelledChip {
                 chip: r.seen.chip,
@@ -511,14 +560,14 @@ pub fn gather(
                 },
                 friction_min: label.friction_min.map(|s| s.mean),
                 source: ChipSource {
-                    log: log.to_string(),
+                    log: self.log.to_string(),
                     stamp_ns: r.seen.stamp_ns,
                     x: r.seen.chip.x,
                     y: r.seen.chip.y,
                 },
                 range_m: r.seen.range_m,
                 centre: r.seen.centre,
-                truth: truth.as_ref().map(|t| {
+                truth: self.truth.map(|t| {
                     t.world
                         .region_at(r.seen.centre[0], r.seen.centre[1])
                         .kind
@@ -526,14 +575,12 @@ pub fn gather(
                         .to_string()
                 }),
             });
-        },
-        progress,
-    );
-    let stats = stats?;
-    let mut w = waiting.into_inner();
-    w.complete_up_to(None);
-    flush_done(&mut w.done, &mut extractors, work, sink)?;
-    Ok((stats, labelled))
+        }
+        Ok(())
+    }
+    fn progress(&mut self, log_s: f64) {
+        (self.progress)(log_s)
+    }
 }
 
 /// Walks `logs` in turn, handing every labelled chip to `sink`, and reports each drive in
