@@ -8,7 +8,7 @@ use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use nalgebra::Point3;
 use terramem::sim::render::{camera_pose, encode_jpeg, Renderer};
 use terramem::sim::texture::TextureSet;
-use terramem::sim::world::World;
+use terramem::truth::world::World;
 
 fn bench_render(c: &mut Criterion) {
     let world = World::generate(1, &[], 150.0);

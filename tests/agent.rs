@@ -424,7 +424,7 @@ fn eval_breaks_the_truth_score_down_by_true_kind() {
     let s = eval(&bank, &f.b);
     let truth = s.truth.expect("the simulated drive carries truth");
     assert!(s.truth_by_kind.len() >= 2, "{:?}", s.truth_by_kind.keys());
-    let truth_file = terramem::sim::drive::Truth::beside(&f.b)
+    let truth_file = terramem::truth::Truth::beside(&f.b)
         .expect("truth")
         .expect("truth file");
     let world_kinds: Vec<&str> = truth_file

@@ -43,8 +43,9 @@ use terramem::eval::relative_error;
 use terramem::labels::{LabelParams, Labeler, Resolved};
 use terramem::log::{Drive, DriveOptions, LogEvent};
 use terramem::predict::ChipOut;
-use terramem::sim::drive::{SimParams, Truth};
-use terramem::sim::world::{TerrainKind, World};
+use terramem::sim::drive::SimParams;
+use terramem::truth::world::{TerrainKind, World};
+use terramem::truth::Truth;
 
 /// Procedural textures unless `TERRAMEM_ADAPT_TEXTURES` names a folder of photos.
 fn textures() -> Option<std::path::PathBuf> {

@@ -71,7 +71,11 @@ fn simulate_then_inspect() {
     assert!(o.status.success(), "{}", text(&o));
     assert!(out.is_file());
     assert!(dir.path().join("x.truth.json").is_file());
-    assert!(!dir.path().join("x.mcap.part").exists());
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        2,
+        "a temporary file was left"
+    );
 
     let o = terramem(&["inspect", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", text(&o));

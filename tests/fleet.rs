@@ -11,7 +11,7 @@ use terramem::bank::ExemplarBank;
 use terramem::eval::run::{evaluate_drive, EvalParams};
 use terramem::pipeline::merge::{bank_from_partial, merge_inputs, MergeInput};
 use terramem::pipeline::replay::{replay, replay_partial, ReplayParams};
-use terramem::sim::world::{TerrainKind, World};
+use terramem::truth::world::{TerrainKind, World};
 
 const SITE: u64 = 4100;
 

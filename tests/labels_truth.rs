@@ -8,7 +8,7 @@ use terramem::labels::{Crossed, LabelParams, Resolved};
 use terramem::log::{Drive, DriveOptions};
 use terramem::pipeline::labels::label_drive;
 use terramem::sim::vehicle::RouteKind;
-use terramem::sim::world::{TerrainKind, World};
+use terramem::truth::world::{TerrainKind, World};
 
 fn labels_of(log: &std::path::Path) -> Vec<Resolved<()>> {
     let mut drive = Drive::open(log.to_str().unwrap(), &DriveOptions::default()).unwrap();

@@ -13,7 +13,8 @@ use terramem::log::msg::{
 };
 use terramem::log::{Drive, DriveOptions, ImageKind, LogEvent};
 use terramem::robot::{Robot, RobotSource};
-use terramem::sim::drive::{simulate, SimParams, Truth};
+use terramem::sim::drive::{simulate, SimParams};
+use terramem::truth::Truth;
 
 // ---------------------------------------------------------------------------------------
 // An allocator that records the largest request made by a thread that asked to be watched,

@@ -7,7 +7,7 @@ use terramem::bank::{BankMeta, BankParams, ChipLabels, ChipSource, ExemplarBank,
 use terramem::features::{FeatureConfig, FeatureExtractor, Roi};
 use terramem::sim::render::{camera_pose, Renderer};
 use terramem::sim::texture::TextureSet;
-use terramem::sim::world::{TerrainKind, World};
+use terramem::truth::world::{TerrainKind, World};
 use terramem::viz::{self, SheetSort, VtiKind};
 
 /// Non-background pixels in the rectangle.

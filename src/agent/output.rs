@@ -11,7 +11,7 @@ use crate::predict::{ChipOut, FramePrediction};
 use crate::vti::VtiKind;
 use image::RgbImage;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// This value of a predicted chip.
 fn value(kind: VtiKind, c: &ChipOut) -> Option<f64> {
@@ -178,7 +178,8 @@ pub const PREDICTIONS_TOPIC: &str = "/terramem/predictions";
 /// The optional outputs of a run. Each file is written under a temporary name and moved into
 /// place by [`Outputs::finish`].
 pub struct Outputs {
-    jsonl: Option<(std::io::BufWriter<std::fs::File>, PathBuf, PathBuf)>,
+    /// The predictions' JSON lines, written atomically.
+    jsonl: Option<crate::fsio::AtomicFile>,
     mcap: Option<RosWriter>,
     grid: GridParams,
     frames: u64,
@@ -194,11 +195,7 @@ fn out_err(what: &Path, e: impl std::fmt::Display) -> AgentError {
 impl Outputs {
     pub fn create(predictions: Option<&Path>, mcap: Option<&Path>) -> Result<Self, AgentError> {
         let jsonl = match predictions {
-            Some(p) => {
-                let tmp = p.with_extension("jsonl.part");
-                let f = std::fs::File::create(&tmp).map_err(|e| out_err(&tmp, e))?;
-                Some((std::io::BufWriter::new(f), tmp, p.to_path_buf()))
-            }
+            Some(p) => Some(crate::fsio::AtomicFile::create(p).map_err(|e| out_err(p, e))?),
             None => None,
         };
         let mcap = match mcap {
@@ -237,9 +234,10 @@ impl Outputs {
     ) -> Result<(), AgentError> {
         self.frames += 1;
         let pred = &outcome.prediction;
-        if let Some((w, tmp, _)) = self.jsonl.as_mut() {
-            serde_json::to_writer(&mut *w, pred).map_err(|e| out_err(tmp, e))?;
-            writeln!(w).map_err(|e| out_err(tmp, e))?;
+        if let Some(w) = self.jsonl.as_mut() {
+            let path = w.path().to_path_buf();
+            serde_json::to_writer(&mut *w, pred).map_err(|e| out_err(&path, e))?;
+            writeln!(w).map_err(|e| out_err(&path, e))?;
         }
         let Some(w) = self.mcap.as_mut() else {
             return Ok(());
@@ -276,10 +274,9 @@ impl Outputs {
 
     /// Flushes and moves every file into place.
     pub fn finish(self) -> Result<(), AgentError> {
-        if let Some((w, tmp, path)) = self.jsonl {
-            let f = w.into_inner().map_err(|e| out_err(&tmp, e.error()))?;
-            f.sync_all().map_err(|e| out_err(&tmp, e))?;
-            std::fs::rename(&tmp, &path).map_err(|e| out_err(&path, e))?;
+        if let Some(w) = self.jsonl {
+            let path = w.path().to_path_buf();
+            w.commit().map_err(|e| out_err(&path, e))?;
         }
         if let Some(w) = self.mcap {
             w.finish()?;

@@ -724,10 +724,9 @@ pub fn read_partial_header(path: &Path) -> Result<PartialHeader, PartialError> {
 pub fn write_partial(partial: &PartialBank, path: &Path) -> Result<(), PartialError> {
     let name = path.display().to_string();
     let mut result = Ok(());
-    crate::atomic_write_with(path, &mut |f| {
-        let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
-        result = partial.write_to(&mut w, &name);
-        w.flush()
+    crate::fsio::write_with(path, &mut |f| {
+        result = partial.write_to(f, &name);
+        Ok(())
     })
     .map_err(|source| PartialError::Io {
         path: name.clone(),

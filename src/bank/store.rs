@@ -5,7 +5,6 @@
 //! clock, so the same bank always gives the same bytes.
 
 use std::fs;
-use std::io::Write;
 use std::path::Path;
 
 use image::{ImageEncoder, Rgb, RgbImage};
@@ -121,36 +120,9 @@ fn read_chip(png: &Path) -> Result<RgbImage, BankError> {
     }
 }
 
-/// Writes `bytes` to `path` atomically (temp file beside it, fsync, rename, fsync dir).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), BankError> {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp"));
-    {
-        let mut f = fs::File::create(&tmp).map_err(io_err(&tmp))?;
-        f.write_all(bytes).map_err(io_err(&tmp))?;
-        f.sync_all().map_err(io_err(&tmp))?;
-    }
-    fs::rename(&tmp, path).map_err(io_err(path))?;
-    sync_dir(dir)
-}
-
-fn sync_dir(dir: &Path) -> Result<(), BankError> {
-    #[cfg(unix)]
-    {
-        fs::File::open(dir)
-            .and_then(|d| d.sync_all())
-            .map_err(io_err(dir))?;
-    }
-    #[cfg(not(unix))]
-    let _ = dir;
-    Ok(())
+/// Writes `bytes` to `path` atomically ([`crate::fsio::write`]).
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), BankError> {
+    crate::fsio::write(path, bytes).map_err(io_err(path))
 }
 
 fn png_bytes(img: &RgbImage, path: &Path) -> Result<Vec<u8>, BankError> {

@@ -75,7 +75,7 @@ pub(super) fn cmd_chips(
     let pb = progress_bar(logs.len() as u64, "chips");
     let mut rows = 0u64;
     for log in logs {
-        let truth = terramem::sim::drive::Truth::beside(log)
+        let truth = terramem::truth::Truth::beside(log)
             .with_context(|| format!("reading the truth beside {log}"))?;
         let work = Gather {
             area: if whole_roi {
@@ -148,7 +148,7 @@ pub(super) fn cmd_chips(
         }
     }
     pb.finish_and_clear();
-    terramem::atomic_write(out, text.as_bytes())
+    terramem::fsio::write(out, text.as_bytes())
         .with_context(|| format!("writing {}", out.display()))?;
     eprintln!("{rows} labelled chips -> {}", out.display());
     Ok(if stop.load(Ordering::Relaxed) {

@@ -55,8 +55,8 @@ const SHOW_FRAMES: usize = 4;
 /// The demo's site: a yard of five kinds whose grip and resistance differ (asphalt, grass,
 /// sand, dirt and mud, snow and ice), 300 m across, from this world seed.
 pub const DEMO_WORLD_SEED: u64 = 1;
-pub const DEMO_KINDS: [terramem::sim::world::TerrainKind; 5] = {
-    use terramem::sim::world::TerrainKind::*;
+pub const DEMO_KINDS: [terramem::truth::world::TerrainKind; 5] = {
+    use terramem::truth::world::TerrainKind::*;
     [Asphalt, Grass, Sand, DirtMud, SnowIce]
 };
 
@@ -206,7 +206,7 @@ fn simulate_drives(
     seconds: f64,
     textures: &Option<PathBuf>,
 ) -> Result<()> {
-    let world = terramem::sim::world::World::generate(DEMO_WORLD_SEED, &DEMO_KINDS, 150.0);
+    let world = terramem::truth::world::World::generate(DEMO_WORLD_SEED, &DEMO_KINDS, 150.0);
     for (i, (path, seed, lighting)) in [(train, 1u64, 1.0f32), (test, 2u64, 0.9)]
         .into_iter()
         .enumerate()
@@ -235,7 +235,7 @@ fn simulate_drives(
         if simulate_cmd::cmd_simulate(&params, path)? != ExitCode::SUCCESS {
             // A shorter drive must not be reused by the next demo.
             let _ = std::fs::remove_file(path);
-            let _ = std::fs::remove_file(terramem::sim::drive::Truth::path_for(path));
+            let _ = std::fs::remove_file(terramem::truth::Truth::path_for(path));
             anyhow::bail!("simulation was stopped");
         }
     }

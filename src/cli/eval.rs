@@ -79,9 +79,10 @@ pub(crate) fn cmd_eval(
         .with_context(|| format!("loading the bank {}", bank_dir.display()))?;
     let stop = stop_flag();
     let mut out = match predictions {
-        Some(p) => Some(std::io::BufWriter::new(
-            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
-        )),
+        Some(p) => Some(
+            terramem::fsio::AtomicFile::create(p)
+                .with_context(|| format!("creating {}", p.display()))?,
+        ),
         None => None,
     };
     let mut scores = Vec::new();
@@ -95,7 +96,7 @@ pub(crate) fn cmd_eval(
             &stop,
             &mut |frame| {
                 if let Some(w) = out.as_mut() {
-                    let io = |source| terramem::Error::Io {
+                    let io = |source| terramem::eval::EvalError::Io {
                         what: "writing",
                         path: predictions
                             .unwrap_or(std::path::Path::new("-"))
@@ -117,7 +118,8 @@ pub(crate) fn cmd_eval(
     }
     pb.finish_and_clear();
     if let Some(w) = out {
-        w.into_inner().map_err(|e| e.into_error())?.sync_all()?;
+        let path = w.path().display().to_string();
+        w.commit().with_context(|| format!("writing {path}"))?;
     }
     if json {
         let total = terramem::eval::run::total(&scores);

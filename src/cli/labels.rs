@@ -36,10 +36,8 @@ fn cmd_labels(
     use std::io::Write;
     use terramem::pipeline::labels::label_drive;
     let (mut drive, params) = drive_for_labels(log, robot, max_range)?;
-    let tmp = out.with_extension("jsonl.part");
-    let file =
-        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    let mut w = std::io::BufWriter::new(file);
+    let mut w = terramem::fsio::AtomicFile::create(out)
+        .with_context(|| format!("creating {}", out.display()))?;
     let (mut n, mut n_res, mut n_rough, mut n_fric) = (0u64, 0u64, 0u64, 0u64);
     let mut n_fric_min = 0u64;
     let mut delays = Vec::new();
@@ -77,11 +75,10 @@ fn cmd_labels(
     .with_context(|| format!("labelling {log}"))?;
     spinner.finish_and_clear();
     if let Some(e) = write_err {
-        return Err(e).with_context(|| format!("writing {}", tmp.display()));
+        return Err(e).with_context(|| format!("writing {}", out.display()));
     }
-    let file = w.into_inner().map_err(|e| e.into_error())?;
-    file.sync_all()?;
-    std::fs::rename(&tmp, out).with_context(|| format!("moving into place {}", out.display()))?;
+    w.commit()
+        .with_context(|| format!("moving into place {}", out.display()))?;
     let stats = summary.stats;
     let share = |k: u64| 100.0 * k as f64 / stats.chips_resolved.max(1) as f64;
     eprintln!("camera mounting: {}", camera_source_text(&summary.camera));

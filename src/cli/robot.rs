@@ -38,7 +38,7 @@ fn cmd_robot(log: &str, out: &std::path::Path, force: bool) -> Result<ExitCode> 
             .robot()
             .with_context(|| format!("the robot file drafted from {log} does not load"))?;
     }
-    terramem::bank::store::write_atomic(out, draft.text.as_bytes())
+    terramem::fsio::write(out, draft.text.as_bytes())
         .with_context(|| format!("writing {}", out.display()))?;
     eprintln!("wrote {}", out.display());
     if draft.fill_in.is_empty() {

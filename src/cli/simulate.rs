@@ -48,7 +48,7 @@ pub(super) fn run(args: SimulateArgs) -> Result<ExitCode> {
         kinds,
         texture_seed,
     } = args;
-    use terramem::sim::world::{TerrainKind, World};
+    use terramem::truth::world::{TerrainKind, World};
     let kinds = match kinds {
         Some(names) => names
             .iter()

@@ -2,6 +2,27 @@
 
 pub mod run;
 
+/// Errors of scoring drives.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Log(#[from] crate::log::LogError),
+    #[error(transparent)]
+    Labels(#[from] crate::labels::LabelError),
+    #[error(transparent)]
+    Truth(#[from] crate::truth::TruthError),
+    #[error(transparent)]
+    Predict(#[from] crate::predict::PredictError),
+    #[error("{what} {}: {source}", path.display())]
+    Io {
+        what: &'static str,
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    #[error("writing JSON: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
 pub use crate::vti::relative_error;
 pub use crate::vti::stats::{mean, median, quantile};
 

@@ -4,13 +4,13 @@
 //! the simulator's truth when the drive carries it.
 
 use super::relative_error;
+use super::EvalError;
 use crate::bank::ExemplarBank;
 use crate::labels::{LabelParams, Labeler, Resolved};
 use crate::log::{Drive, DriveOptions};
 use crate::pipeline::drive::{self, Flow, FrameCtx, PassStats, Sink};
 use crate::predict::{ChipOut, FramePrediction, FramePredictor, Learner};
-use crate::sim::drive::Truth;
-use crate::Error;
+use crate::truth::Truth;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -323,9 +323,9 @@ pub fn evaluate_drive(
     log: &str,
     params: &EvalParams,
     stop: &AtomicBool,
-    on_frame: &mut dyn FnMut(&FramePrediction) -> Result<(), Error>,
+    on_frame: &mut dyn FnMut(&FramePrediction) -> Result<(), EvalError>,
     progress: &mut dyn FnMut(f64),
-) -> Result<DriveScore, Error> {
+) -> Result<DriveScore, EvalError> {
     let mut source = Drive::open(log, &DriveOptions::with_robot(params.robot.clone()))?;
     let truth = Truth::beside(log)?;
     let baseline = training_means(bank);
@@ -335,7 +335,7 @@ pub fn evaluate_drive(
     let mut workers = (0..params.threads.max(1))
         .map(|_| FramePredictor::new(bank, learner).map(|p| (p, bank)))
         .collect::<Result<Vec<_>, _>>()
-        .map_err(Error::from)?;
+        .map_err(EvalError::from)?;
     let mut score = DriveScore {
         log: log.to_string(),
         truth: truth.as_ref().map(|_| [Score::default(); 3]),
@@ -368,7 +368,7 @@ struct EvalSink<'a, 'b> {
     labeler: Labeler<ChipOut>,
     every: u64,
     map: Option<crate::predict::fusion::TerrainMap>,
-    on_frame: &'b mut dyn FnMut(&FramePrediction) -> Result<(), Error>,
+    on_frame: &'b mut dyn FnMut(&FramePrediction) -> Result<(), EvalError>,
     progress: &'b mut dyn FnMut(f64),
     /// Frames, chips and unknown chips predicted.
     counts: (u64, u64, u64),
@@ -382,7 +382,7 @@ impl<'a> Sink for EvalSink<'a, '_> {
     type Payload = ChipOut;
     type Worker = (FramePredictor, &'a ExemplarBank);
     type Out = FramePrediction;
-    type Error = Error;
+    type Error = EvalError;
 
     fn flow(&self) -> Flow {
         Flow::Batched
@@ -400,11 +400,11 @@ impl<'a> Sink for EvalSink<'a, '_> {
         (p, bank): &mut Self::Worker,
         image: image::RgbImage,
         ctx: FrameCtx,
-    ) -> Result<FramePrediction, Error> {
+    ) -> Result<FramePrediction, EvalError> {
         p.predict(bank, &image, ctx.roi, ctx.stamp_ns, ctx.index)
-            .map_err(Error::from)
+            .map_err(EvalError::from)
     }
-    fn frame(&mut self, ctx: FrameCtx, mut pred: FramePrediction) -> Result<(), Error> {
+    fn frame(&mut self, ctx: FrameCtx, mut pred: FramePrediction) -> Result<(), EvalError> {
         if let Some(map) = self.map.as_mut() {
             crate::predict::fusion::fuse_frame(map, &self.labeler, ctx.stamp_ns, &mut pred);
         }
@@ -419,7 +419,7 @@ impl<'a> Sink for EvalSink<'a, '_> {
         );
         Ok(())
     }
-    fn resolved(&mut self, chips: Vec<Resolved<ChipOut>>) -> Result<(), Error> {
+    fn resolved(&mut self, chips: Vec<Resolved<ChipOut>>) -> Result<(), EvalError> {
         for r in chips {
             self.score
                 .add_resolved(r, self.truth, self.bank, self.baseline);

@@ -4,19 +4,17 @@
 
 use super::msg::MsgType;
 use super::LogError;
+use crate::fsio::AtomicFile;
 use mcap::records::MessageHeader;
 use std::collections::{BTreeMap, HashMap};
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-/// A ROS 2 MCAP writer. The file is written to `PATH.part` and renamed into place by
-/// [`RosWriter::finish`], so a reader never sees a half-written file under the final name.
+/// A ROS 2 MCAP writer. The file is written atomically ([`AtomicFile`]) and appears under its
+/// name only on [`RosWriter::finish`]; dropped unfinished, it leaves nothing behind.
 pub struct RosWriter {
-    writer: mcap::Writer<BufWriter<File>>,
+    writer: mcap::Writer<AtomicFile>,
     channels: HashMap<String, (u16, u32)>,
     schemas: HashMap<String, u16>,
-    tmp: PathBuf,
     path: PathBuf,
 }
 
@@ -31,9 +29,8 @@ fn mcap_err(path: &Path, e: mcap::McapError) -> LogError {
 
 impl RosWriter {
     pub fn create(path: &Path) -> Result<Self, LogError> {
-        let tmp = path.with_extension("mcap.part");
-        let file = File::create(&tmp).map_err(|e| LogError::Io {
-            path: tmp.display().to_string(),
+        let file = AtomicFile::create(path).map_err(|e| LogError::Io {
+            path: path.display().to_string(),
             source: e,
         })?;
         let writer = mcap::WriteOptions::new()
@@ -42,13 +39,12 @@ impl RosWriter {
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(1)
             .chunk_size(Some(1 << 20))
-            .create(BufWriter::with_capacity(1 << 20, file))
+            .create(file)
             .map_err(|e| mcap_err(path, e))?;
         Ok(Self {
             writer,
             channels: HashMap::new(),
             schemas: HashMap::new(),
-            tmp,
             path: path.to_path_buf(),
         })
     }
@@ -149,12 +145,9 @@ impl RosWriter {
             path: p.display().to_string(),
             source: e,
         };
-        let buf = self.writer.into_inner();
-        let file = buf
+        self.writer
             .into_inner()
-            .map_err(|e| io(&self.tmp, e.into_error()))?;
-        file.sync_all().map_err(|e| io(&self.tmp, e))?;
-        std::fs::rename(&self.tmp, &self.path).map_err(|e| io(&self.path, e))?;
-        Ok(self.path)
+            .commit()
+            .map_err(|e| io(&self.path, e))
     }
 }

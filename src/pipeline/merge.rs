@@ -9,7 +9,7 @@ use crate::bank::partial::{
     DEFAULT_CAPACITY,
 };
 use crate::bank::{BankError, ChipLabels, ExemplarBank, ProvenanceEntry, TrainingRow};
-use crate::Error;
+use crate::pipeline::PipelineError;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -93,7 +93,7 @@ pub fn merge_inputs(
     seed: u64,
     stop: &AtomicBool,
     progress: &mut dyn FnMut(usize),
-) -> Result<PartialBank, Error> {
+) -> Result<PartialBank, PipelineError> {
     let mut headers = Vec::new();
     for input in inputs {
         if let MergeInput::Partial(p) = input {
@@ -124,7 +124,7 @@ pub fn merge_inputs(
     }
     for (i, input) in inputs.iter().enumerate() {
         if stop.load(Ordering::Relaxed) {
-            return Err(Error::Stopped("merging: nothing was written"));
+            return Err(PipelineError::Stopped("merging: nothing was written"));
         }
         let name = input.path().display().to_string();
         let part = match input {
@@ -157,7 +157,7 @@ pub fn merge_inputs(
         }
         progress(i + 1);
     }
-    acc.ok_or(Error::Bank(BankError::EmptyTrainingSet))
+    acc.ok_or(PipelineError::Bank(BankError::EmptyTrainingSet))
 }
 
 /// What a merge into a bank did.
@@ -183,7 +183,7 @@ pub struct MergeReport {
 pub fn bank_from_partial(
     partial: PartialBank,
     params: &ReplayParams,
-) -> Result<Option<(ExemplarBank, MergeReport)>, Error> {
+) -> Result<Option<(ExemplarBank, MergeReport)>, PipelineError> {
     let h = partial.header.clone();
     let rows = partial.into_training_rows();
     if rows.is_empty() {

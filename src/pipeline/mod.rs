@@ -4,6 +4,9 @@
 //! `eval`, the agent's first build and the studies use them.
 
 pub mod drive;
+mod error;
 pub mod labels;
 pub mod merge;
 pub mod replay;
+
+pub use error::PipelineError;

@@ -6,7 +6,6 @@
 use super::render::{camera_pose, encode_jpeg, ExposureDrift, Renderer};
 use super::texture::TextureSet;
 use super::vehicle::{RouteKind, State, Vehicle, VehicleParams, Wheels, G};
-use super::world::{TerrainKind, World};
 use crate::log::msg::{
     CameraInfo, CompressedImage, Header, Imu, JointState, MsgType, Odometry, TfMessage, Time,
     TransformStamped,
@@ -14,10 +13,12 @@ use crate::log::msg::{
 use crate::log::write::RosWriter;
 use crate::log::LogError;
 use crate::robot::Robot;
+use crate::truth::world::{TerrainKind, World};
+use crate::truth::{Truth, TruthPose};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
+
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use thiserror::Error;
@@ -41,7 +42,7 @@ pub enum SimError {
         path: String,
         source: std::io::Error,
     },
-    #[error("truth file {path} is not valid: {message}")]
+    #[error("writing the truth file {path}: {message}")]
     Truth { path: String, message: String },
     #[error("bad simulation setting: {0}")]
     Setting(String),
@@ -101,61 +102,6 @@ impl SimParams {
             f64::from(self.width) / 2.0,
             f64::from(self.height) / 2.0,
         )
-    }
-}
-
-/// One true pose of the vehicle (base_footprint in odom).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct TruthPose {
-    pub t_ns: i64,
-    pub x: f64,
-    pub y: f64,
-    pub yaw: f64,
-    pub speed: f64,
-}
-
-/// What the simulator knows and the log does not: written as `NAME.truth.json`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Truth {
-    pub format: u32,
-    pub seed: u64,
-    pub seconds: f64,
-    pub textures: Option<String>,
-    pub world: World,
-    pub poses: Vec<TruthPose>,
-}
-
-impl Truth {
-    /// The truth file beside a drive: `logs/a.mcap` → `logs/a.truth.json`.
-    pub fn path_for(log: &Path) -> PathBuf {
-        log.with_extension("truth.json")
-    }
-
-    /// The truth beside a drive, when there is one (never for stdin, `-`).
-    pub fn beside(log: &str) -> Result<Option<Self>, SimError> {
-        if log == "-" {
-            return Ok(None);
-        }
-        let p = Self::path_for(Path::new(log));
-        if p.exists() {
-            Self::load(&p).map(Some)
-        } else {
-            Ok(None)
-        }
-    }
-
-    pub fn load(path: &Path) -> Result<Self, SimError> {
-        let text = std::fs::read_to_string(path).map_err(|e| SimError::Io {
-            what: "reading truth file",
-            path: path.display().to_string(),
-            source: e,
-        })?;
-        let mut t: Truth = serde_json::from_str(&text).map_err(|e| SimError::Truth {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })?;
-        t.world.rebuild();
-        Ok(t)
     }
 }
 
@@ -492,7 +438,7 @@ fn save_truth(
         path: truth_path.display().to_string(),
         message: e.to_string(),
     })?;
-    crate::atomic_write(&truth_path, &json).map_err(|e| SimError::Io {
+    crate::fsio::write(&truth_path, &json).map_err(|e| SimError::Io {
         what: "writing truth file",
         path: truth_path.display().to_string(),
         source: e,

@@ -18,7 +18,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use rayon::prelude::*;
 
 use super::texture::TextureSet;
-use super::world::World;
+use crate::truth::world::World;
 
 /// Sensor noise standard deviation, in 8-bit counts.
 pub const NOISE_SIGMA_COUNTS: f32 = 2.0;
@@ -449,7 +449,7 @@ pub fn camera_pose(position: Point3<f64>, yaw_rad: f64, pitch_down_rad: f64) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::world::TerrainKind;
+    use crate::truth::world::TerrainKind;
 
     const W: u32 = 640;
     const H: u32 = 480;

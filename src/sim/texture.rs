@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
-use super::world::TerrainKind;
+use crate::truth::world::TerrainKind;
 
 /// Edge of the ground tile one texture covers, in metres, per kind. Chosen so that the
 /// structure in the procedural textures and typical photos has a realistic size (bricks

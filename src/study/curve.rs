@@ -2,12 +2,12 @@
 //! seconds of drive time a copy of its bank is scored on a companion drive, next to the bank
 //! that offline `replay` builds from the whole drive.
 
+use super::StudyError;
 use crate::agent::drive::{drive_agent, Observer};
 use crate::agent::{Agent, AgentError, AgentParams};
 use crate::eval::run::{evaluate_drive, DriveScore, EvalParams};
 use crate::log::{Drive, DriveOptions, LogEvent};
 use crate::pipeline::replay::{replay, ReplayParams};
-use crate::Error;
 use serde::Serialize;
 use std::sync::atomic::AtomicBool;
 
@@ -39,8 +39,8 @@ pub fn learning_curve(
     eval: &EvalParams,
     stop: &AtomicBool,
     progress: &mut dyn FnMut(f64),
-) -> Result<Curve, Error> {
-    let agent_err = Error::Agent;
+) -> Result<Curve, StudyError> {
+    let agent_err = StudyError::Agent;
     let mut drive = Drive::open(train, &DriveOptions::with_robot(eval.robot.clone()))?;
     let params = AgentParams {
         log_name: train.to_string(),
@@ -65,7 +65,7 @@ pub fn learning_curve(
     }
     let pass = pass.map_err(agent_err)?;
     if pass.interrupted {
-        return Err(Error::Stopped("during the learning curve"));
+        return Err(StudyError::Stopped("during the learning curve"));
     }
     agent.finish();
     let end_s = pass.log_seconds;
@@ -88,7 +88,7 @@ pub fn learning_curve(
         &mut |_, _| {},
     )?;
     let _ = std::fs::remove_dir_all(&dir);
-    let bank = bank.ok_or(Error::Stopped("during the learning curve"))?;
+    let bank = bank.ok_or(StudyError::Stopped("during the learning curve"))?;
     let offline = evaluate_drive(&bank, test, eval, stop, &mut |_| Ok(()), &mut |_| {})?;
     Ok(Curve {
         points,
@@ -105,7 +105,7 @@ fn score_now(
     eval: &EvalParams,
     stop: &AtomicBool,
     progress: &mut dyn FnMut(f64),
-) -> Result<CurvePoint, Error> {
+) -> Result<CurvePoint, StudyError> {
     progress(drive_s);
     let score = match agent.bank() {
         Some(bank) => Some(evaluate_drive(
@@ -132,9 +132,9 @@ struct Marks<'a> {
     start: Option<i64>,
     next_mark: i64,
     points: Vec<CurvePoint>,
-    score: &'a mut dyn FnMut(&Agent, f64) -> Result<CurvePoint, Error>,
+    score: &'a mut dyn FnMut(&Agent, f64) -> Result<CurvePoint, StudyError>,
     /// The scoring error that ended the drive.
-    failed: Option<Error>,
+    failed: Option<StudyError>,
 }
 
 impl Observer for Marks<'_> {

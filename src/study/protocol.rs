@@ -15,6 +15,7 @@
 //! everything with the project's targets and with the regression floors measured on CI's
 //! run.
 
+use super::StudyError;
 use crate::agent::drive::{drive_agent, Observer};
 use crate::agent::{Agent, AgentParams};
 use crate::eval::run::{evaluate_drive, total, DriveScore, EvalParams, Score};
@@ -22,8 +23,7 @@ use crate::log::{Drive, DriveOptions};
 use crate::pipeline::replay::{replay, ReplayParams};
 use crate::predict::Learner;
 use crate::sim::drive::{simulate, SimParams};
-use crate::sim::world::{TerrainKind, World};
-use crate::Error;
+use crate::truth::world::{TerrainKind, World};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -147,7 +147,7 @@ pub fn make_drives(
     dir: &Path,
     p: &ProtocolParams,
     stop: &AtomicBool,
-) -> Result<(Vec<String>, Vec<String>), Error> {
+) -> Result<(Vec<String>, Vec<String>), StudyError> {
     let mut train = Vec::new();
     let mut test = Vec::new();
     for (k, kinds) in paper_terrains().iter().enumerate() {
@@ -178,7 +178,7 @@ pub fn make_drives(
                     // A shorter drive must not be reused by the next run.
                     let _ = std::fs::remove_file(&outcome.log);
                     let _ = std::fs::remove_file(&outcome.truth);
-                    return Err(Error::Stopped("while simulating"));
+                    return Err(StudyError::Stopped("while simulating"));
                 }
             }
             list.push(out.display().to_string());
@@ -199,7 +199,7 @@ pub fn make_unseen_drive(
     dir: &Path,
     p: &ProtocolParams,
     stop: &AtomicBool,
-) -> Result<String, Error> {
+) -> Result<String, StudyError> {
     let out = dir.join("unseen-1.mcap");
     if !out.exists() {
         let seed = p.seed * 1000 + 200;
@@ -218,7 +218,7 @@ pub fn make_unseen_drive(
         if outcome.interrupted {
             let _ = std::fs::remove_file(&outcome.log);
             let _ = std::fs::remove_file(&outcome.truth);
-            return Err(Error::Stopped("while simulating"));
+            return Err(StudyError::Stopped("while simulating"));
         }
     }
     Ok(out.display().to_string())
@@ -279,17 +279,17 @@ fn run_agent(
     log: &str,
     stop: &AtomicBool,
     on_frame: &mut dyn FnMut(&crate::agent::FrameOutcome),
-) -> Result<Agent, Error> {
+) -> Result<Agent, StudyError> {
     let mut drive = Drive::open(log, &DriveOptions::default())?;
     let params = AgentParams {
         background_refit: false,
         log_name: log.to_string(),
         ..AgentParams::default()
     };
-    let mut agent = Agent::new(bank, drive.robot(), params).map_err(Error::from)?;
+    let mut agent = Agent::new(bank, drive.robot(), params).map_err(StudyError::from)?;
     let pass = drive_agent(&mut agent, &mut drive, &mut Frames(on_frame), stop)?;
     if pass.interrupted {
-        return Err(Error::Stopped("during the protocol"));
+        return Err(StudyError::Stopped("during the protocol"));
     }
     agent.finish();
     Ok(agent)
@@ -316,7 +316,7 @@ fn online_drive(
     log: &str,
     stop: &AtomicBool,
     on_frame: &mut dyn FnMut(&crate::agent::FrameOutcome),
-) -> Result<crate::agent::AgentStats, Error> {
+) -> Result<crate::agent::AgentStats, StudyError> {
     Ok(run_agent(Some(bank.clone()), log, stop, on_frame)?
         .stats()
         .clone())
@@ -339,7 +339,7 @@ fn online_from_empty(
     train: &[String],
     test: &[String],
     stop: &AtomicBool,
-) -> Result<Option<OnlineFromEmpty>, Error> {
+) -> Result<Option<OnlineFromEmpty>, StudyError> {
     let mut bank: Option<crate::bank::ExemplarBank> = None;
     let (mut added, mut merged, mut retired, mut refits) = (0, 0, 0, 0);
     for log in train {
@@ -387,8 +387,8 @@ fn online_unseen(
     bank: &crate::bank::ExemplarBank,
     log: &str,
     stop: &AtomicBool,
-) -> Result<OnlineUnseen, Error> {
-    let truth = crate::sim::drive::Truth::beside(log)?;
+) -> Result<OnlineUnseen, StudyError> {
+    let truth = crate::truth::Truth::beside(log)?;
     let mut out = OnlineUnseen::default();
     // when the vehicle's centre first stood on each kind
     let mut crossed: std::collections::BTreeMap<&'static str, i64> = Default::default();
@@ -442,12 +442,19 @@ fn score_drive(
     log: &str,
     learner: Learner,
     stop: &AtomicBool,
-) -> Result<DriveScore, Error> {
+) -> Result<DriveScore, StudyError> {
     let eval = EvalParams {
         learner: Some(learner),
         ..EvalParams::default()
     };
-    evaluate_drive(bank, log, &eval, stop, &mut |_| Ok(()), &mut |_| {})
+    Ok(evaluate_drive(
+        bank,
+        log,
+        &eval,
+        stop,
+        &mut |_| Ok(()),
+        &mut |_| {},
+    )?)
 }
 
 /// `bank`'s scores with `learner` over `logs`, added up.
@@ -456,13 +463,13 @@ fn score_drives(
     logs: &[String],
     learner: Learner,
     stop: &AtomicBool,
-) -> Result<DriveScore, Error> {
+) -> Result<DriveScore, StudyError> {
     let mut all = Vec::new();
     for log in logs {
         all.push(score_drive(bank, log, learner, stop)?);
     }
     if stop.load(std::sync::atomic::Ordering::Relaxed) {
-        return Err(Error::Stopped(
+        return Err(StudyError::Stopped(
             "during scoring: the scores would be partial",
         ));
     }
@@ -483,8 +490,12 @@ fn main_clusters(clusters: &[usize]) -> usize {
 }
 
 /// Runs the protocol for every learner and cluster count.
-pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<ProtocolReport, Error> {
-    std::fs::create_dir_all(dir).map_err(|source| Error::Io {
+pub fn run(
+    dir: &Path,
+    p: &ProtocolParams,
+    stop: &AtomicBool,
+) -> Result<ProtocolReport, StudyError> {
+    std::fs::create_dir_all(dir).map_err(|source| StudyError::Io {
         what: "creating",
         path: dir.to_path_buf(),
         source,
@@ -535,10 +546,10 @@ pub fn run(dir: &Path, p: &ProtocolParams, stop: &AtomicBool) -> Result<Protocol
         let _ = std::fs::remove_dir_all(&bank_dir);
         let (bank, _) = replay(&train, &bank_dir, &params, stop, &mut |_, _| {})?;
         let Some(mut bank) = bank else {
-            return Err(Error::Stopped("during the protocol"));
+            return Err(StudyError::Stopped("during the protocol"));
         };
         if stopped() {
-            return Err(Error::Stopped("during the protocol"));
+            return Err(StudyError::Stopped("during the protocol"));
         }
         for &learner in &p.learners {
             let score = |logs: &[String]| score_drives(&bank, logs, learner, stop);

@@ -7,6 +7,7 @@
 //! [`Labeler`] (payload: the chip's slot), and each panel is drawn at the end, when all its
 //! chips have resolved.
 
+use super::StudyError;
 use crate::bank::{ChipPrediction, ExemplarBank};
 use crate::features::ChipBox;
 use crate::labels::{ChipLabel, LabelParams, Labeler};
@@ -16,11 +17,10 @@ use crate::log::{Drive, DriveOptions, LogEvent};
 use crate::pipeline::drive::{self, Flow, FrameCtx, Sink};
 use crate::predict::colour::{measured_values, VtiKind};
 use crate::predict::{FramePrediction, FramePredictor, Learner};
-use crate::sim::drive::Truth;
+use crate::truth::Truth;
 use crate::viz::panel;
 use crate::viz::VizError;
 use crate::viz::{reconstruction, vti_map};
-use crate::Error;
 use image::RgbImage;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -120,7 +120,7 @@ pub fn choose_frames(choice: &FrameChoice, stamps_ns: &[i64]) -> Vec<u64> {
 }
 
 /// The stamps (ns) of every camera frame of a drive, in log order (nothing is decoded).
-pub fn frame_stamps(log: &str, robot: Option<PathBuf>) -> Result<Vec<i64>, Error> {
+pub fn frame_stamps(log: &str, robot: Option<PathBuf>) -> Result<Vec<i64>, StudyError> {
     let mut source = Drive::open(
         log,
         &DriveOptions {
@@ -140,7 +140,7 @@ impl Sink for StampSink {
     type Payload = ();
     type Worker = ();
     type Out = ();
-    type Error = Error;
+    type Error = StudyError;
 
     fn flow(&self) -> Flow {
         Flow::Sequential
@@ -154,13 +154,13 @@ impl Sink for StampSink {
     fn wants_frame(&mut self, _index: u64, _stamp_ns: i64) -> bool {
         false
     }
-    fn work(_: &mut (), _image: RgbImage, _ctx: FrameCtx) -> Result<(), Error> {
+    fn work(_: &mut (), _image: RgbImage, _ctx: FrameCtx) -> Result<(), StudyError> {
         Ok(())
     }
-    fn frame(&mut self, _ctx: FrameCtx, _out: ()) -> Result<(), Error> {
+    fn frame(&mut self, _ctx: FrameCtx, _out: ()) -> Result<(), StudyError> {
         Ok(())
     }
-    fn event(&mut self, index: Option<u64>, event: &LogEvent) -> Result<(), Error> {
+    fn event(&mut self, index: Option<u64>, event: &LogEvent) -> Result<(), StudyError> {
         if let (Some(_), LogEvent::Image(m)) = (index, event) {
             self.0.push(m.t_ns);
         }
@@ -181,7 +181,7 @@ impl<'a> Sink for ShowSink<'a> {
     type Payload = (usize, usize);
     type Worker = (FramePredictor, &'a ExemplarBank);
     type Out = (FramePrediction, Vec<ChipPrediction>, RgbImage);
-    type Error = Error;
+    type Error = StudyError;
 
     fn flow(&self) -> Flow {
         Flow::Batched
@@ -199,13 +199,17 @@ impl<'a> Sink for ShowSink<'a> {
         (p, bank): &mut Self::Worker,
         image: RgbImage,
         ctx: FrameCtx,
-    ) -> Result<Self::Out, Error> {
+    ) -> Result<Self::Out, StudyError> {
         let pred = p
             .predict(bank, &image, ctx.roi, ctx.stamp_ns, ctx.index)
-            .map_err(Error::from)?;
+            .map_err(StudyError::from)?;
         Ok((pred, p.bank_predictions().to_vec(), image))
     }
-    fn frame(&mut self, ctx: FrameCtx, (pred, bank_preds, image): Self::Out) -> Result<(), Error> {
+    fn frame(
+        &mut self,
+        ctx: FrameCtx,
+        (pred, bank_preds, image): Self::Out,
+    ) -> Result<(), StudyError> {
         let slot = self.held.len();
         let n = pred.chips.len();
         self.labeler.add_frame(
@@ -230,7 +234,7 @@ impl<'a> Sink for ShowSink<'a> {
     fn resolved(
         &mut self,
         chips: Vec<crate::labels::Resolved<(usize, usize)>>,
-    ) -> Result<(), Error> {
+    ) -> Result<(), StudyError> {
         self.done.extend(
             chips
                 .into_iter()
@@ -273,8 +277,8 @@ fn predicted(kind: VtiKind, pred: &FramePrediction) -> Vec<(Option<f64>, bool)> 
         .collect()
 }
 
-fn viz_err(e: VizError) -> Error {
-    Error::Viz(e)
+fn viz_err(e: VizError) -> StudyError {
+    StudyError::Viz(e)
 }
 
 /// Draws the panel of one held frame.
@@ -332,7 +336,7 @@ pub fn show_drive(
     params: &ShowParams,
     stop: &AtomicBool,
     progress: &mut dyn FnMut(f64),
-) -> Result<Vec<ShownFrame>, Error> {
+) -> Result<Vec<ShownFrame>, StudyError> {
     let chosen: Vec<u64> = match &params.frames {
         FrameChoice::Indices(v) => {
             let mut v = v.clone();
@@ -340,7 +344,7 @@ pub fn show_drive(
             v.dedup();
             v
         }
-        other if log == "-" => return Err(Error::ShowNeedsFrames(format!("{other:?}"))),
+        other if log == "-" => return Err(StudyError::ShowNeedsFrames(format!("{other:?}"))),
         other => choose_frames(other, &frame_stamps(log, params.robot.clone())?),
     };
     let truth = Truth::beside(log)?;
@@ -351,7 +355,7 @@ pub fn show_drive(
     let mut workers = (0..params.threads.max(1))
         .map(|_| FramePredictor::new(bank, learner).map(|p| (p, bank)))
         .collect::<Result<Vec<_>, _>>()
-        .map_err(Error::from)?;
+        .map_err(StudyError::from)?;
     let mut sink = ShowSink {
         labeler,
         chosen: &chosen,
@@ -383,7 +387,7 @@ pub fn panel_file_name(index: u64) -> String {
 
 /// Writes the panels as `sensor_msgs/msg/Image` (rgb8) on [`PANEL_TOPIC`], each at its
 /// frame's log time.
-pub fn write_panels_mcap(path: &Path, frames: &[ShownFrame]) -> Result<(), Error> {
+pub fn write_panels_mcap(path: &Path, frames: &[ShownFrame]) -> Result<(), StudyError> {
     let mut w = RosWriter::create(path)?;
     w.add_topic(PANEL_TOPIC, MsgType::Image)?;
     for f in frames {

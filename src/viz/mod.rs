@@ -81,10 +81,10 @@ pub fn encode_png(img: &RgbImage) -> Result<Vec<u8>, VizError> {
 }
 
 /// Encodes `img` as PNG in memory, then writes it atomically to `path`
-/// (see [`crate::atomic_write`]).
+/// (see [`crate::fsio::write`]).
 pub fn save_png(path: &Path, img: &RgbImage) -> Result<(), VizError> {
     let bytes = encode_png(img)?;
-    crate::atomic_write(path, &bytes).map_err(|source| VizError::Io {
+    crate::fsio::write(path, &bytes).map_err(|source| VizError::Io {
         path: path.display().to_string(),
         source,
     })

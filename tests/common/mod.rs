@@ -3,7 +3,8 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
-use terramem::sim::drive::{simulate, SimParams, Truth};
+use terramem::sim::drive::{simulate, SimParams};
+use terramem::truth::Truth;
 
 /// Simulates a drive into `dir/name.mcap` and loads its truth.
 pub fn drive(dir: &Path, name: &str, params: SimParams) -> (PathBuf, Truth) {

@@ -24,7 +24,7 @@ pub fn build_bank(
     provenance: Vec<ProvenanceEntry>,
     params: &ReplayParams,
     report: &mut ReplayReport,
-) -> Result<ExemplarBank, Error> {
+) -> Result<ExemplarBank, PipelineError> {
     let Chosen {
         config,
         weights,
@@ -33,7 +33,7 @@ pub fn build_bank(
     let existing_norm = existing.as_ref().map(|b| b.normalization().clone());
     let (training, norm) =
         TrainingSet::from_rows(rows, config.n_features(), existing_norm, weights)?;
-    let bank_err = Error::Bank;
+    let bank_err = PipelineError::Bank;
     let mut bank = match existing {
         Some(mut bank) => {
             let mut rng = Xoshiro256Plus::seed_from_u64(params.seed);
@@ -104,7 +104,7 @@ fn calibration_rows(
     on: CalibrateOn,
     bank_params: &crate::bank::BankParams,
     meta: &BankMeta,
-) -> Result<Vec<crate::bank::CalibrationRow>, Error> {
+) -> Result<Vec<crate::bank::CalibrationRow>, PipelineError> {
     let mut logs: Vec<&str> = training.sources.iter().map(|s| s.log.as_str()).collect();
     logs.sort_unstable();
     logs.dedup();
@@ -126,11 +126,11 @@ fn calibration_rows(
             continue;
         }
         let part = ExemplarBank::build(&training.subset(&fit), bank_params, meta.clone())
-            .map_err(Error::Bank)?;
+            .map_err(PipelineError::Bank)?;
         let held = training.subset(&check);
         rows.extend(
             part.calibration_rows(held.features.view(), &held.labels)
-                .map_err(Error::Bank)?,
+                .map_err(PipelineError::Bank)?,
         );
     }
     Ok(rows)

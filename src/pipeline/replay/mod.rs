@@ -24,8 +24,8 @@ use crate::features::{chip_image, ChipBox, FeatureConfig, FeatureExtractor};
 use crate::labels::{LabelParams, Labeler};
 use crate::log::{Drive, DriveOptions};
 use crate::pipeline::drive::{self, Flow, FrameCtx, PassStats, Sink};
+use crate::pipeline::PipelineError;
 use crate::predict::Learner;
-use crate::Error;
 pub use build::*;
 use image::RgbImage;
 use ndarray::Array2;
@@ -277,7 +277,7 @@ fn frame_samples(
     fx: &mut FeatureExtractor,
     frame: WaitingFrame,
     work: Gather,
-) -> Result<Vec<Sample>, Error> {
+) -> Result<Vec<Sample>, PipelineError> {
     let whole_roi = work.area == FeatureArea::WholeRoi;
     let WaitingFrame {
         index,
@@ -302,11 +302,13 @@ fn frame_samples(
     let mut relit_grids = Vec::new();
     if work.relight {
         for gain in RELIGHTS {
-            let g = fx.extract(&relit(&image, gain), roi).map_err(Error::from)?;
+            let g = fx
+                .extract(&relit(&image, gain), roi)
+                .map_err(PipelineError::from)?;
             relit_grids.push(g.features().clone());
         }
     }
-    let grid = fx.extract(&image, roi).map_err(Error::from)?;
+    let grid = fx.extract(&image, roi).map_err(PipelineError::from)?;
     let row_of = |b: &ChipBox| grid.boxes().iter().position(|g| g == b);
     let frame_median: Vec<f32> = if whole_roi {
         grid.features()
@@ -405,7 +407,7 @@ fn flush_done(
     workers: &mut [FeatureExtractor],
     work: Gather,
     sink: &mut dyn FnMut(Sample),
-) -> Result<(), Error> {
+) -> Result<(), PipelineError> {
     use rayon::prelude::*;
     if done.is_empty() {
         return Ok(());
@@ -417,7 +419,7 @@ fn flush_done(
     while it.peek().is_some() {
         chunks.push(it.by_ref().take(per_worker).collect());
     }
-    let results: Vec<Result<Vec<Sample>, Error>> = workers
+    let results: Vec<Result<Vec<Sample>, PipelineError>> = workers
         .par_iter_mut()
         .zip(chunks.into_par_iter())
         .map(|(fx, chunk)| {
@@ -455,9 +457,9 @@ pub fn gather(
     sink: &mut dyn FnMut(Sample),
     stop: &AtomicBool,
     progress: &mut dyn FnMut(f64),
-) -> Result<(PassStats, u64), Error> {
+) -> Result<(PassStats, u64), PipelineError> {
     let mut source = Drive::open(log, &DriveOptions::with_robot(params.robot.clone()))?;
-    let truth = crate::sim::drive::Truth::beside(log)?;
+    let truth = crate::truth::Truth::beside(log)?;
     let labeler: Labeler<()> = Labeler::new(source.robot(), params.labels)?;
     let threads = params.threads.max(1);
     let mut decoders = vec![(); threads];
@@ -496,7 +498,7 @@ struct GatherSink<'a> {
     sink: &'a mut dyn FnMut(Sample),
     labelled: u64,
     log: &'a str,
-    truth: Option<&'a crate::sim::drive::Truth>,
+    truth: Option<&'a crate::truth::Truth>,
     progress: &'a mut dyn FnMut(f64),
 }
 
@@ -504,7 +506,7 @@ impl Sink for GatherSink<'_> {
     type Payload = ();
     type Worker = ();
     type Out = RgbImage;
-    type Error = Error;
+    type Error = PipelineError;
 
     fn flow(&self) -> Flow {
         Flow::Batched
@@ -518,10 +520,10 @@ impl Sink for GatherSink<'_> {
     fn wants_frame(&mut self, index: u64, _stamp_ns: i64) -> bool {
         index.is_multiple_of(self.every)
     }
-    fn work(_: &mut (), image: RgbImage, _ctx: FrameCtx) -> Result<RgbImage, Error> {
+    fn work(_: &mut (), image: RgbImage, _ctx: FrameCtx) -> Result<RgbImage, PipelineError> {
         Ok(image)
     }
-    fn frame(&mut self, ctx: FrameCtx, image: RgbImage) -> Result<(), Error> {
+    fn frame(&mut self, ctx: FrameCtx, image: RgbImage) -> Result<(), PipelineError> {
         let w = &mut self.waiting;
         w.complete_up_to(self.labeler.oldest_pending_frame());
         if w.done.len() >= 2 * self.extractors.len() {
@@ -541,7 +543,7 @@ impl Sink for GatherSink<'_> {
         }
         Ok(())
     }
-    fn resolved(&mut self, chips: Vec<crate::labels::Resolved<()>>) -> Result<(), Error> {
+    fn resolved(&mut self, chips: Vec<crate::labels::Resolved<()>>) -> Result<(), PipelineError> {
         for r in chips {
             let Some(label) = r.label else { continue };
             self.labelled += 1;
@@ -593,7 +595,7 @@ fn gather_logs(
     sink: &mut dyn FnMut(Sample),
     stop: &AtomicBool,
     progress: &mut dyn FnMut(usize, f64),
-) -> Result<Vec<ProvenanceEntry>, Error> {
+) -> Result<Vec<ProvenanceEntry>, PipelineError> {
     let mut provenance = Vec::new();
     for (i, log) in logs.iter().enumerate() {
         let mut n_chips = 0usize;
@@ -663,16 +665,16 @@ pub fn replay(
     params: &ReplayParams,
     stop: &AtomicBool,
     progress: &mut dyn FnMut(usize, f64),
-) -> Result<(Option<ExemplarBank>, ReplayReport), Error> {
+) -> Result<(Option<ExemplarBank>, ReplayReport), PipelineError> {
     let existing = if bank_dir.join(crate::bank::store::BANK_FILE).exists() {
-        Some(ExemplarBank::load(bank_dir).map_err(Error::from)?)
+        Some(ExemplarBank::load(bank_dir).map_err(PipelineError::from)?)
     } else {
         None
     };
     // Extending a bank: its chips must be described as the bank describes them.
     let mut params = params.clone();
     if let Some(bank) = &existing {
-        let (config, _) = crate::predict::bank_features(bank).map_err(Error::from)?;
+        let (config, _) = crate::predict::bank_features(bank).map_err(PipelineError::from)?;
         params.features = config;
     }
     let params = &params;
@@ -743,7 +745,7 @@ pub fn replay_partial(
     params: &ReplayParams,
     stop: &AtomicBool,
     progress: &mut dyn FnMut(usize, f64),
-) -> Result<(Option<PartialBank>, ReplayReport), Error> {
+) -> Result<(Option<PartialBank>, ReplayReport), PipelineError> {
     let mut partial = PartialBank::new(
         params.features.clone(),
         params.max_chips,

@@ -16,8 +16,8 @@
 use super::ReplayParams;
 use crate::bank::{ChipLabels, ChipSource, ExemplarBank, TrainingSet};
 use crate::features::{FeatureConfig, FeatureParams, Normalization};
+use crate::pipeline::PipelineError;
 use crate::vti::relative_error;
-use crate::Error;
 use image::RgbImage;
 use ndarray::{Array2, Axis};
 use rayon::prelude::*;
@@ -111,11 +111,16 @@ struct Split<'a> {
 
 impl Split<'_> {
     /// Held-out errors of the columns `cols` with weights `w`.
-    fn score(&self, cols: &[usize], w: &[f32], params: &ReplayParams) -> Result<Step, Error> {
+    fn score(
+        &self,
+        cols: &[usize],
+        w: &[f32],
+        params: &ReplayParams,
+    ) -> Result<Step, PipelineError> {
         let fit = self.raw.select(Axis(0), &self.fit).select(Axis(1), cols);
         let norm = Normalization::fit(fit.view()).with_weights(w.to_vec());
         let mut x = fit;
-        norm.apply(x.view_mut()).map_err(Error::from)?;
+        norm.apply(x.view_mut()).map_err(PipelineError::from)?;
         let n = x.nrows();
         let training = TrainingSet {
             features: x,
@@ -127,12 +132,12 @@ impl Split<'_> {
             friction_min: Vec::new(),
         };
         let bank = ExemplarBank::build(&training, &params.bank_params(), Default::default())
-            .map_err(Error::from)?;
+            .map_err(PipelineError::from)?;
         let mut sums = [(0.0f64, 0u64); 3];
         let mut preds = Vec::new();
         for m in std::iter::once(self.raw).chain(self.relit) {
             let mut y = m.select(Axis(0), &self.check).select(Axis(1), cols);
-            norm.apply(y.view_mut()).map_err(Error::from)?;
+            norm.apply(y.view_mut()).map_err(PipelineError::from)?;
             bank.predict_batch(y.view(), &mut preds);
             self.add_errors(&preds, &mut sums);
         }
@@ -191,7 +196,7 @@ pub fn forward(
     sel: &SelectParams,
     params: &ReplayParams,
     stop: &AtomicBool,
-) -> Result<Selection, Error> {
+) -> Result<Selection, PipelineError> {
     let (mut fit, mut check) = (Vec::new(), Vec::new());
     for (i, &h) in held_out.iter().enumerate() {
         if h {
@@ -201,7 +206,7 @@ pub fn forward(
         }
     }
     if fit.is_empty() || check.len() < 20 {
-        return Err(Error::SelectionNeedsLabels {
+        return Err(PipelineError::SelectionNeedsLabels {
             fit: fit.len(),
             check: check.len(),
         });
@@ -220,9 +225,9 @@ pub fn forward(
     let mut best = f64::INFINITY;
     while chosen.len() < sel.max_features.min(names.len()) {
         if stop.load(Ordering::Relaxed) {
-            return Err(Error::Stopped("during the feature selection"));
+            return Err(PipelineError::Stopped("during the feature selection"));
         }
-        let trials: Vec<Result<(usize, Step), Error>> = (0..names.len())
+        let trials: Vec<Result<(usize, Step), PipelineError>> = (0..names.len())
             .into_par_iter()
             .filter(|c| !chosen.contains(c))
             .map(|c| {
@@ -249,13 +254,13 @@ pub fn forward(
         steps.push(step);
     }
     if chosen.is_empty() {
-        return Err(Error::SelectionFoundNothing);
+        return Err(PipelineError::SelectionFoundNothing);
     }
     // one pass of weights: ½ or 2 where that lowers the error
     for k in 0..chosen.len() {
         for w in [0.5f32, 2.0] {
             if stop.load(Ordering::Relaxed) {
-                return Err(Error::Stopped("during the feature selection"));
+                return Err(PipelineError::Stopped("during the feature selection"));
             }
             let mut trial = weights.clone();
             trial[k] = w;
@@ -284,7 +289,7 @@ pub fn forward(
     let config = FeatureParams::clone(candidates.params())
         .feature_names(&weighted)
         .check()
-        .map_err(Error::from)?;
+        .map_err(PipelineError::from)?;
     Ok(Selection {
         config,
         cols: chosen,
