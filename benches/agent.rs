@@ -105,7 +105,7 @@ fn predict(c: &mut Criterion) {
     .expect("camera");
     let roi_6m = terramem::labels::RoiModel {
         camera: Some(camera.clone()),
-        max_range_m: terramem::pipeline::replay::DEFAULT_MAX_RANGE_M,
+        max_range_m: terramem::labels::DEFAULT_MAX_RANGE_M,
     }
     .roi(640, 480);
     let mut g = c.benchmark_group("agent_predict_640x480_200ex");
@@ -132,7 +132,7 @@ fn predict(c: &mut Criterion) {
                         c.y,
                         c.w,
                         c.h,
-                        terramem::pipeline::replay::DEFAULT_MAX_RANGE_M,
+                        terramem::labels::DEFAULT_MAX_RANGE_M,
                     )
                 })
                 .collect();

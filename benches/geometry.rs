@@ -8,8 +8,11 @@ use std::time::{Duration, Instant};
 use criterion::{criterion_group, Criterion, Throughput};
 use terramem::geometry::{
     base_from_camera_fallback, chip_footprint, contact_patches, CameraModel, Contact, Footprint,
-    Pose2, WheelGeometry, WheelTrackIndex, DEFAULT_CELL_SIZE_M, DEFAULT_MAX_RANGE_M,
+    Pose2, WheelGeometry, WheelTrackIndex, DEFAULT_CELL_SIZE_M,
 };
+
+/// The range the footprints are cut at (m).
+const DEFAULT_MAX_RANGE_M: f64 = 12.0;
 
 const ODOM_DT_NS: i64 = 20_000_000; // 50 Hz
 const N_POSES: usize = 30_000; // 10 minutes

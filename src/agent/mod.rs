@@ -115,7 +115,7 @@ pub struct AgentParams {
     /// FCM).
     pub learner: Option<Learner>,
     /// Chips farther than this are not predicted nor learnt (m); the bank's range when
-    /// `None` ([`crate::pipeline::replay::DEFAULT_MAX_RANGE_M`] for a cold start).
+    /// `None` ([`crate::labels::DEFAULT_MAX_RANGE_M`] for a cold start).
     pub max_range_m: Option<f64>,
     pub seed: u64,
     /// Name recorded as the source of learnt chips.
@@ -148,7 +148,7 @@ impl Default for AgentParams {
                 max_pending: 20_000,
                 ..LabelParams::default()
             },
-            features: crate::pipeline::replay::ReplayParams::default().features,
+            features: FeatureConfig::default(),
             learner: None,
             max_range_m: None,
             seed: 1,
@@ -434,7 +434,7 @@ impl Agent {
                 }
                 params.labels.max_range_m = params
                     .max_range_m
-                    .unwrap_or(crate::pipeline::replay::DEFAULT_MAX_RANGE_M);
+                    .unwrap_or(crate::labels::DEFAULT_MAX_RANGE_M);
                 if params.learner == Some(Learner::Tree) {
                     return Err(AgentError::Setting(
                         "a cold start has no decision tree: use --learner fcm",

@@ -14,7 +14,7 @@ pub(super) struct InspectArgs {
     #[arg(long)]
     json: bool,
     /// The labelling range (m) the geometry check counts chips within (the bank's).
-    #[arg(long, default_value_t = terramem::pipeline::replay::DEFAULT_MAX_RANGE_M)]
+    #[arg(long, default_value_t = terramem::labels::DEFAULT_MAX_RANGE_M)]
     max_range: f64,
     /// Only the topics and roles: skip the geometry and labelling check.
     #[arg(long)]

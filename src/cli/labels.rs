@@ -12,7 +12,7 @@ pub(super) struct LabelsArgs {
     #[arg(long)]
     out: PathBuf,
     /// Chips whose ground lies farther than this are not labelled (m).
-    #[arg(long, default_value_t = 12.0)]
+    #[arg(long, default_value_t = terramem::labels::DEFAULT_MAX_RANGE_M)]
     max_range: f64,
 }
 

@@ -5,9 +5,6 @@ use nalgebra::{Point2, Vector2};
 
 use super::{CameraModel, Pose2};
 
-/// The range beyond which chips are not given a footprint, when not told: 12 m.
-pub const DEFAULT_MAX_RANGE_M: f64 = 12.0;
-
 /// An axis-aligned box in odom.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Aabb {
@@ -88,7 +85,7 @@ pub(crate) fn cross(a: Vector2<f64>, b: Vector2<f64>) -> f64 {
 /// (pixel centres at integers); its corners are projected to the ground, and its centre is the
 /// projection of `(x + w/2 − ½, y + h/2 − ½)`. `None` if `w` or `h` is 0, if any corner is at
 /// or above the horizon, or if the **centre** lies farther than `max_range_m` (horizontal
-/// range from the base origin; [`DEFAULT_MAX_RANGE_M`] is the usual value). Far corners of a
+/// range from the base origin; `crate::labels::DEFAULT_MAX_RANGE_M` is the usual value). Far corners of a
 /// chip whose centre is in range are kept.
 pub fn chip_footprint(
     camera: &CameraModel,
@@ -124,6 +121,9 @@ pub fn chip_footprint(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The range of these tests (m).
+    const DEFAULT_MAX_RANGE_M: f64 = 12.0;
     use crate::geometry::base_from_camera_fallback;
     use proptest::prelude::*;
 

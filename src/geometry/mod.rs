@@ -28,7 +28,7 @@ pub mod wheels;
 
 pub use camera::{base_from_camera_fallback, CameraModel};
 pub use chips::{chip_grid, chip_image, ChipBox, Roi};
-pub use footprint::{chip_footprint, Aabb, Footprint, DEFAULT_MAX_RANGE_M};
+pub use footprint::{chip_footprint, Aabb, Footprint};
 pub use index::{Contact, WheelTrackIndex, DEFAULT_CELL_SIZE_M};
 pub use pose::{wrap_angle, Pose2, Trajectory, DEFAULT_EXTRAPOLATION_NS};
 pub use wheels::{

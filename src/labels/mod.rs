@@ -37,6 +37,12 @@ pub enum LabelError {
     Setting(&'static str),
 }
 
+/// How far ahead chips are labelled and predicted unless told otherwise (m): chips whose
+/// ground lies farther are neither. Beyond it a 24-pixel chip of a 640×480 frame covers more
+/// than 2 m of ground in depth (at 320×240, 6 m already covers 4.7 m), so it mixes grounds and
+/// the error rises steeply (the README's error by range). Every default range reads this.
+pub const DEFAULT_MAX_RANGE_M: f64 = 6.0;
+
 /// Settings of the association.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LabelParams {
@@ -63,7 +69,7 @@ fn default_history_s() -> f64 {
 impl Default for LabelParams {
     fn default() -> Self {
         Self {
-            max_range_m: 12.0,
+            max_range_m: DEFAULT_MAX_RANGE_M,
             chip_size: 24,
             cell_size_m: 0.25,
             max_pending: 60_000,

@@ -34,12 +34,6 @@ use rand_xoshiro::Xoshiro256Plus;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
-/// How far ahead a bank predicts unless told otherwise (m): chips whose ground lies farther
-/// are neither labelled nor predicted. Beyond it a 24-pixel chip of a 640×480 frame covers
-/// more than 2 m of ground in depth (at 320×240, 6 m already covers 4.7 m), so it mixes
-/// grounds and the error rises steeply (the README's error by range).
-pub const DEFAULT_MAX_RANGE_M: f64 = 6.0;
-
 /// FCM clusters of a bank unless told otherwise; the paper used 40. Measured on ground held
 /// out whole (the paper's protocol, new worlds, 30 s drives), 100 clusters score 26.8 / 24.9
 /// / 18.0 % against 29.2 / 27.0 / 19.3 % for 200 (the README's sensitivity table), but on
@@ -86,10 +80,7 @@ impl Default for ReplayParams {
             every: 5,
             max_chips: 40_000,
             features: FeatureConfig::default(),
-            labels: LabelParams {
-                max_range_m: DEFAULT_MAX_RANGE_M,
-                ..LabelParams::default()
-            },
+            labels: LabelParams::default(),
             robot: None,
             threads: rayon::current_num_threads().max(1),
             unknown_percentile: 95.0,
