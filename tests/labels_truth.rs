@@ -13,9 +13,14 @@ use terramem::truth::world::{TerrainKind, World};
 fn labels_of(log: &std::path::Path) -> Vec<Resolved<()>> {
     let mut drive = Drive::open(log.to_str().unwrap(), &DriveOptions::default()).unwrap();
     let mut out = Vec::new();
+    // 12 m, twice the default range: these tests follow chips seen far ahead.
+    let params = LabelParams {
+        max_range_m: 12.0,
+        ..LabelParams::default()
+    };
     label_drive(
         &mut drive,
-        LabelParams::default(),
+        params,
         &AtomicBool::new(false),
         |r| {
             if r.label.is_some() {
