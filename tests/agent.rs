@@ -16,7 +16,7 @@ use std::sync::OnceLock;
 use terramem::agent::checkpoint::load_checkpoint;
 use terramem::agent::drive::{drive_agent, Observer};
 use terramem::agent::run::{run, RunParams};
-use terramem::agent::{Agent, AgentError, AgentParams, FrameOutcome};
+use terramem::agent::{Agent, AgentError, AgentParams, FrameOutcome, Refit};
 use terramem::bank::ExemplarBank;
 use terramem::eval::run::{evaluate_drive, DriveScore, EvalParams};
 use terramem::log::{Drive, DriveOptions};
@@ -120,7 +120,10 @@ fn learning_off_predicts_exactly_as_eval() {
     for (i, (a, b)) in run_lines.iter().zip(&eval_lines).enumerate() {
         assert_eq!(a, b, "frame {i} differs");
     }
-    // Frozen: no learning, no checkpoint, the bank on disk untouched.
+    // Frozen: no learning, no checkpoint, the bank on disk untouched, and no diagnosis of
+    // labels that were never asked for.
+    assert!(!summary.learned);
+    assert_eq!(summary.no_labels, None);
     assert_eq!(summary.agent.labels_learned, 0);
     assert_eq!(summary.checkpoints, 0);
     assert_eq!(ExemplarBank::load(&f.bank).expect("load"), bank);
@@ -159,6 +162,45 @@ fn learning_off_predicts_exactly_as_eval() {
         grids > eval_lines.len() / 2,
         "{grids} grids with a known cell"
     );
+}
+
+/// `terramem run --learn off` predicts, says that it did not learn, warns of nothing and
+/// exits 0.
+#[test]
+fn a_frozen_run_exits_0_without_a_label_warning() {
+    let f = fixture();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_terramem"))
+        .args(["run", &f.a, "--learn", "off", "--bank"])
+        .arg(&f.bank)
+        .output()
+        .expect("run");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{:?}: {err}", out.status);
+    assert!(err.contains("learning off"), "{err}");
+    assert!(
+        !err.contains("warning") && !err.contains("no chip"),
+        "{err}"
+    );
+}
+
+/// With `--refit sync` a run is the same every time: statistics, online errors and the bank.
+#[test]
+fn sync_refits_repeat_exactly() {
+    let f = fixture();
+    let runs: Vec<_> = (0..2)
+        .map(|i| {
+            let mut p = run_params(&f.a, &f.bank);
+            p.agent.refit = Refit::Sync;
+            p.agent.refit_every_s = 5.0;
+            let out = f.dir.join(format!("sync-{i}"));
+            p.out_bank = Some(out.clone());
+            let s = run(&p, &AtomicBool::new(false), &mut |_, _| {}).expect("run");
+            (s.agent, ExemplarBank::load(&out).expect("load"))
+        })
+        .collect();
+    assert!(runs[0].0.refits >= 2, "{:?}", runs[0].0);
+    assert_eq!(runs[0].0, runs[1].0, "statistics differ");
+    assert_eq!(runs[0].1, runs[1].1, "banks differ");
 }
 
 /// The real binary running `terramem run -` on the fixture's bank, checkpointing every second
@@ -264,7 +306,7 @@ fn learning_over_the_whole_drive_beats_its_first_part() {
     let learn = |log: &str, name: &str| {
         let dir = f.dir.join(name);
         let mut p = run_params(log, &dir);
-        p.agent.background_refit = false;
+        p.agent.refit = Refit::Sync;
         run(&p, &stop, &mut |_, _| {}).expect("run");
         ExemplarBank::load(&dir).expect("bank")
     };
@@ -287,7 +329,7 @@ fn bank_and_pending_chips_stay_bounded() {
     let bank = ExemplarBank::load(&f.bank).expect("load");
     let mut drive = Drive::open(&f.a, &DriveOptions::default()).expect("open");
     let mut params = AgentParams {
-        background_refit: false,
+        refit: Refit::Sync,
         max_exemplars: 12,
         refit_every_s: 5.0,
         promote_count: 2,
@@ -459,7 +501,7 @@ fn eval_breaks_the_truth_score_down_by_true_kind() {
 fn run_agent(bank: ExemplarBank, log: &str, disputes: bool) -> (terramem::agent::AgentStats, u64) {
     let mut drive = Drive::open(log, &DriveOptions::default()).expect("open");
     let params = AgentParams {
-        background_refit: false,
+        refit: Refit::Sync,
         log_name: log.to_string(),
         disputes,
         ..AgentParams::default()

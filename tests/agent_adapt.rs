@@ -37,7 +37,7 @@ mod common;
 
 use std::sync::atomic::AtomicBool;
 use terramem::agent::drive::{drive_agent, Observer};
-use terramem::agent::{Agent, AgentError, AgentParams, FrameOutcome};
+use terramem::agent::{Agent, AgentError, AgentParams, FrameOutcome, Refit};
 use terramem::bank::ExemplarBank;
 use terramem::eval::relative_error;
 use terramem::labels::{LabelParams, Labeler, Resolved};
@@ -150,7 +150,7 @@ fn drive_onto(
     let log = log.display().to_string();
     let mut drive = Drive::open(&log, &DriveOptions::default()).expect("open");
     let params = AgentParams {
-        background_refit: false,
+        refit: Refit::Sync,
         ..AgentParams::default()
     };
     let mut agent = Agent::new(Some(bank), drive.robot(), params).expect("agent");

@@ -18,16 +18,11 @@ fn labels_of(log: &std::path::Path) -> Vec<Resolved<()>> {
         max_range_m: 12.0,
         ..LabelParams::default()
     };
-    label_drive(
-        &mut drive,
-        params,
-        &AtomicBool::new(false),
-        |r| {
-            if r.label.is_some() {
-                out.push(r)
-            }
-        },
-    )
+    label_drive(&mut drive, params, &AtomicBool::new(false), |r| {
+        if r.label.is_some() {
+            out.push(r)
+        }
+    })
     .unwrap();
     out
 }

@@ -315,7 +315,7 @@ impl Agent {
     }
 
     /// Re-clusters the exemplars and the recent chips: in a worker thread with
-    /// `background_refit` (swapped in by a later step once done), else right now.
+    /// [`super::Refit::Background`] (swapped in by a later step once done), else right now.
     pub(super) fn start_refit(&mut self) {
         let Some(bank) = self.bank.as_ref() else {
             return;
@@ -343,7 +343,7 @@ impl Agent {
         self.last_refit_ns = Some(self.now_ns);
         self.labels_since_refit = 0;
         self.refit_forced = false;
-        if self.params.background_refit {
+        if self.params.refit == super::Refit::Background {
             match std::thread::Builder::new()
                 .name("terramem-refit".into())
                 .spawn(work)

@@ -65,6 +65,19 @@ pub enum AgentError {
     NoBank(String),
 }
 
+/// Where the agent's refits run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Refit {
+    /// In a worker thread: prediction goes on with the old bank and the learning queue waits
+    /// until the new one is swapped in, which is when the thread happens to finish (so the
+    /// online figures move a little from run to run).
+    #[default]
+    Background,
+    /// Inside the step that asks for it: the run is the same every time (tests, `paper`,
+    /// the learning curve).
+    Sync,
+}
+
 /// Settings of the agent. [`AgentParams::default`] lists every default.
 #[derive(Debug, Clone)]
 pub struct AgentParams {
@@ -100,10 +113,9 @@ pub struct AgentParams {
     pub refit_every_labels: u64,
     /// A full bank with candidates to promote asks for a refit, at most this often (10 s).
     pub min_refit_interval_s: f64,
-    /// Refit in a worker thread (true): prediction goes on with the old bank and the
-    /// learning queue waits until the new one is swapped in. Off: refits run inside `step`
-    /// (deterministic, for tests).
-    pub background_refit: bool,
+    /// Where refits run ([`Refit::Background`] on a robot; [`Refit::Sync`] for figures that
+    /// repeat).
+    pub refit: Refit,
     /// Association settings; `max_pending` bounds the chips waiting for labels (20 000) and
     /// `history_s` the wheel tracks and VTI samples kept (300 s: memory stays flat however
     /// long the drive; a chip gets no label from a crossing more than 5 minutes before it was
@@ -143,7 +155,7 @@ impl Default for AgentParams {
             refit_every_s: 60.0,
             refit_every_labels: 1000,
             min_refit_interval_s: 10.0,
-            background_refit: true,
+            refit: Refit::Background,
             labels: LabelParams {
                 max_pending: 20_000,
                 ..LabelParams::default()

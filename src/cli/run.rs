@@ -21,6 +21,10 @@ pub(super) struct RunArgs {
     /// re-tagged at once, nor reported unknown); their tags follow the labels as any do.
     #[arg(long, value_enum, default_value_t = OnOff::On)]
     disputes: OnOff,
+    /// Where refits run: `background` (a worker thread, the default on a robot: prediction
+    /// goes on meanwhile) or `sync` (inside the step: the run's figures repeat exactly).
+    #[arg(long, value_enum, default_value_t = RefitMode::Background)]
+    refit: RefitMode,
     /// Where the learnt bank goes (default: --bank, updated in place atomically).
     #[arg(long)]
     out_bank: Option<PathBuf>,
@@ -47,6 +51,12 @@ pub(super) struct RunArgs {
     plot: Option<PathBuf>,
 }
 
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum RefitMode {
+    Background,
+    Sync,
+}
+
 /// `terramem run`.
 pub(super) fn run(args: RunArgs) -> Result<ExitCode> {
     let RunArgs {
@@ -56,6 +66,7 @@ pub(super) fn run(args: RunArgs) -> Result<ExitCode> {
         follow,
         learn,
         disputes,
+        refit,
         out_bank,
         max_exemplars,
         checkpoint_every,
@@ -78,6 +89,10 @@ pub(super) fn run(args: RunArgs) -> Result<ExitCode> {
         agent: terramem::agent::AgentParams {
             learn: learn == OnOff::On,
             disputes: disputes == OnOff::On,
+            refit: match refit {
+                RefitMode::Background => terramem::agent::Refit::Background,
+                RefitMode::Sync => terramem::agent::Refit::Sync,
+            },
             max_exemplars,
             labels: terramem::labels::LabelParams {
                 history_s: label_history,

@@ -4,7 +4,7 @@
 
 use super::StudyError;
 use crate::agent::drive::{drive_agent, Observer};
-use crate::agent::{Agent, AgentError, AgentParams};
+use crate::agent::{Agent, AgentError, AgentParams, Refit};
 use crate::eval::run::{evaluate_drive, DriveScore, EvalParams};
 use crate::log::{Drive, DriveOptions, LogEvent};
 use crate::pipeline::replay::{replay, ReplayParams};
@@ -45,7 +45,7 @@ pub fn learning_curve(
     let params = AgentParams {
         log_name: train.to_string(),
         // Refits in step, so that a snapshot is the bank as learned up to that time.
-        background_refit: false,
+        refit: Refit::Sync,
         ..AgentParams::default()
     };
     let mut agent = Agent::new(None, drive.robot(), params).map_err(agent_err)?;

@@ -17,7 +17,7 @@
 
 use super::StudyError;
 use crate::agent::drive::{drive_agent, Observer};
-use crate::agent::{Agent, AgentParams};
+use crate::agent::{Agent, AgentParams, Refit};
 use crate::eval::run::{evaluate_drive, total, DriveScore, EvalParams, Score};
 use crate::log::{Drive, DriveOptions};
 use crate::pipeline::replay::{replay, ReplayParams};
@@ -282,7 +282,7 @@ fn run_agent(
 ) -> Result<Agent, StudyError> {
     let mut drive = Drive::open(log, &DriveOptions::default())?;
     let params = AgentParams {
-        background_refit: false,
+        refit: Refit::Sync,
         log_name: log.to_string(),
         ..AgentParams::default()
     };
