@@ -22,8 +22,9 @@ pub(super) struct PaperArgs {
     features: Option<Vec<String>>,
     #[arg(long)]
     json: bool,
-    /// Fail unless every held-out resistance and roughness error beats the training-mean
-    /// baseline (the check CI runs).
+    /// Fail when a figure falls below its regression floor (the check CI runs); refused at
+    /// settings the floors were not measured at (--seconds 20, 320x240, real photos, the
+    /// default features and clusters). The targets' table (MET or MISSED) is printed always.
     #[arg(long)]
     check: bool,
     /// Plot the held-out FCM error against the cluster count to this PNG.
@@ -79,6 +80,11 @@ pub(super) fn run(args: PaperArgs) -> Result<ExitCode> {
         companion,
         ..Default::default()
     };
+    if check {
+        if let Err(why) = terramem::study::protocol::floors_for(&p) {
+            anyhow::bail!("{why}");
+        }
+    }
     let peer = peer.map(|python| (python, peer_script));
     cmd_paper(&dir, &p, json, check, plot, peer)
 }
@@ -216,8 +222,11 @@ fn cmd_paper(
             .with_context(|| format!("writing {}", path.display()))?;
         eprintln!("plot: {}", path.display());
     }
-    if check {
+    if !json {
+        // the targets, MET or MISSED, at any settings
         println!("\n{}", protocol::render_checks(&checks));
+    }
+    if check {
         let regressed: Vec<&str> = checks
             .iter()
             .filter(|c| c.regressed)

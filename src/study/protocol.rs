@@ -788,6 +788,34 @@ const FLOORS: &[(&str, f64)] = &[
     ("new-world/unknown", 0.12),
 ];
 
+/// Whether the regression floors hold for a run of these settings: `Err` says which
+/// settings they were measured at (for `paper --check`, which refuses other settings rather
+/// than pass whatever the figures).
+pub fn floors_for(p: &ProtocolParams) -> Result<(), String> {
+    let main = main_clusters(&p.clusters);
+    let features = p
+        .features
+        .as_ref()
+        .map(|f| f.weighted_names())
+        .unwrap_or_else(|| crate::features::FeatureConfig::default().weighted_names());
+    let wanted = format!(
+        "--seconds {FLOORS_SECONDS} --size 320x240 --textures DIR (real photos), the default features and {} clusters",
+        crate::pipeline::replay::DEFAULT_CLUSTERS
+    );
+    let same = p.seconds == FLOORS_SECONDS
+        && (p.width, p.height) == (320, 240)
+        && p.textures.is_some()
+        && main == crate::pipeline::replay::DEFAULT_CLUSTERS
+        && features == crate::features::FeatureConfig::default().weighted_names();
+    if same {
+        Ok(())
+    } else {
+        Err(format!(
+            "--check has regression floors only for runs of {wanted} (the settings CI measured them at); other settings land on either side of them. Run with those settings, or without --check to see the targets"
+        ))
+    }
+}
+
 fn floor_of(key: &str) -> Option<f64> {
     FLOORS.iter().find(|(k, _)| *k == key).map(|(_, v)| *v)
 }
