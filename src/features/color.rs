@@ -87,7 +87,7 @@ impl LabLut {
 
     /// L* of a row of packed RGB pixels (`rgb.len() == 3 * out.len()`), as f64; the same
     /// values as [`LabLut::l`], sixteen or eight pixels at a time on CPUs with AVX-512 or
-    /// AVX2 (chosen at run time), else in portable blocks of eight.
+    /// AVX2 (chosen by `TERRAMEM_SIMD` and the CPU), else in portable blocks of eight.
     pub fn l_row(&self, rgb: &[u8], out: &mut [f64]) {
         l_row(&self.tab[1], rgb, out);
     }
@@ -104,34 +104,35 @@ impl LabLut {
     }
 }
 
-/// [`LabLut::lab_row`] over whole blocks of eight pixels (`rgb.len()` a multiple of 24):
-/// the table reads one by one, then the cube roots and the rest of the formula on the
-/// block, which the compiler vectorises (compiled for AVX2 too, chosen at run time; the same
-/// IEEE operations, so the same values).
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
-fn lab_blocks(t: &[[[f32; 256]; 3]; 3], rgb: &[u8], l: &mut [f64], a: &mut [f64], b: &mut [f64]) {
-    for (i, p8) in rgb.chunks_exact(24).enumerate() {
-        let mut v = [[0.0f32; 8]; 3];
-        for (k, p) in p8.chunks_exact(3).enumerate() {
-            let (r, g, bl) = (p[0] as usize, p[1] as usize, p[2] as usize);
-            for (row, vr) in v.iter_mut().enumerate() {
-                vr[k] = t[row][0][r] + t[row][1][g] + t[row][2][bl];
+crate::features::kernels::vectorised! {
+    /// [`LabLut::lab_row`] over whole blocks of eight pixels (`rgb.len()` a multiple of 24):
+    /// the table reads one by one, then the cube roots and the rest of the formula on the
+    /// block, which the compiler vectorises (compiled for AVX2 too, chosen by `TERRAMEM_SIMD` and the CPU; the same
+    /// IEEE operations, so the same values).
+    fn lab_blocks(t: &[[[f32; 256]; 3]; 3], rgb: &[u8], l: &mut [f64], a: &mut [f64], b: &mut [f64]) {
+        for (i, p8) in rgb.chunks_exact(24).enumerate() {
+            let mut v = [[0.0f32; 8]; 3];
+            for (k, p) in p8.chunks_exact(3).enumerate() {
+                let (r, g, bl) = (p[0] as usize, p[1] as usize, p[2] as usize);
+                for (row, vr) in v.iter_mut().enumerate() {
+                    vr[k] = t[row][0][r] + t[row][1][g] + t[row][2][bl];
+                }
             }
-        }
-        let mut f = [[0.0f32; 8]; 3];
-        for (fr, vr) in f.iter_mut().zip(&v) {
-            for (fk, &vk) in fr.iter_mut().zip(vr) {
-                let c = fast_cbrt(vk.max(EPSILON));
-                let lin = KAPPA * vk + DELTA;
-                *fk = if vk > EPSILON { c } else { lin };
+            let mut f = [[0.0f32; 8]; 3];
+            for (fr, vr) in f.iter_mut().zip(&v) {
+                for (fk, &vk) in fr.iter_mut().zip(vr) {
+                    let c = fast_cbrt(vk.max(EPSILON));
+                    let lin = KAPPA * vk + DELTA;
+                    *fk = if vk > EPSILON { c } else { lin };
+                }
             }
-        }
-        let o = 8 * i;
-        let (lo, ao, bo) = (&mut l[o..o + 8], &mut a[o..o + 8], &mut b[o..o + 8]);
-        for k in 0..8 {
-            lo[k] = (116.0 * f[1][k] - 16.0) as f64;
-            ao[k] = (500.0 * (f[0][k] - f[1][k])) as f64;
-            bo[k] = (200.0 * (f[1][k] - f[2][k])) as f64;
+            let o = 8 * i;
+            let (lo, ao, bo) = (&mut l[o..o + 8], &mut a[o..o + 8], &mut b[o..o + 8]);
+            for k in 0..8 {
+                lo[k] = (116.0 * f[1][k] - 16.0) as f64;
+                ao[k] = (500.0 * (f[0][k] - f[1][k])) as f64;
+                bo[k] = (200.0 * (f[1][k] - f[2][k])) as f64;
+            }
         }
     }
 }

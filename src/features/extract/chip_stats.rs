@@ -45,47 +45,48 @@ pub(super) fn chip_stat(
     stat(buf, s)
 }
 
-/// Mean or population std of the values of `values` in the chip's rows, weighted by `keep`
-/// (0 or 1: leaves values out); `None` if no value is left (or for median). Weighted: the
-/// count and the sum in one pass, then the squared deviations from the mean. Unweighted std:
-/// one pass over the values shifted by the chip's first value `s`, `var = E[(v-s)^2] -
-/// E[v-s]^2` (the shift keeps the cancellation small: values within a chip are close).
-/// Compiled for AVX2 too, chosen at run time (the same operations, so the same values).
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
-pub(super) fn moments(
-    values: &[f64],
-    keep: Option<&[u8]>,
-    rows: ChipRows,
-    s: ChipStat,
-) -> Option<f64> {
-    if s == ChipStat::Median || rows.bw * rows.bh == 0 {
-        return None;
-    }
-    match keep {
-        Some(_) => {
-            // the number kept is an exact integer (a sum of ones)
-            let [n, sum] = chip_sums(values, keep, rows, [Term::One, Term::Value]);
-            if n == 0.0 {
-                return None;
-            }
-            let mean = sum / n;
-            if s == ChipStat::Std {
-                let [ss, _] = chip_sums(values, keep, rows, [Term::Dev(mean), Term::One]);
-                return Some((ss / n).sqrt());
-            }
-            Some(mean)
+crate::features::kernels::vectorised! {
+    /// Mean or population std of the values of `values` in the chip's rows, weighted by `keep`
+    /// (0 or 1: leaves values out); `None` if no value is left (or for median). Weighted: the
+    /// count and the sum in one pass, then the squared deviations from the mean. Unweighted std:
+    /// one pass over the values shifted by the chip's first value `s`, `var = E[(v-s)^2] -
+    /// E[v-s]^2` (the shift keeps the cancellation small: values within a chip are close).
+    /// Compiled for AVX2 too, chosen by `TERRAMEM_SIMD` and the CPU (the same operations, so the same values).
+    pub(super) fn moments(
+        values: &[f64],
+        keep: Option<&[u8]>,
+        rows: ChipRows,
+        s: ChipStat,
+    ) -> Option<f64> {
+        if s == ChipStat::Median || rows.bw * rows.bh == 0 {
+            return None;
         }
-        None => {
-            let n = (rows.bw * rows.bh) as f64;
-            if s == ChipStat::Std {
-                let shift = values[rows.base];
-                let t = [Term::Shifted(shift), Term::Dev(shift)];
-                let [s1, s2] = chip_sums(values, None, rows, t);
-                let m = s1 / n;
-                return Some((s2 / n - m * m).max(0.0).sqrt());
+        match keep {
+            Some(_) => {
+                // the number kept is an exact integer (a sum of ones)
+                let [n, sum] = chip_sums(values, keep, rows, [Term::One, Term::Value]);
+                if n == 0.0 {
+                    return None;
+                }
+                let mean = sum / n;
+                if s == ChipStat::Std {
+                    let [ss, _] = chip_sums(values, keep, rows, [Term::Dev(mean), Term::One]);
+                    return Some((ss / n).sqrt());
+                }
+                Some(mean)
             }
-            let [sum, _] = chip_sums(values, None, rows, [Term::Value, Term::One]);
-            Some(sum / n)
+            None => {
+                let n = (rows.bw * rows.bh) as f64;
+                if s == ChipStat::Std {
+                    let shift = values[rows.base];
+                    let t = [Term::Shifted(shift), Term::Dev(shift)];
+                    let [s1, s2] = chip_sums(values, None, rows, t);
+                    let m = s1 / n;
+                    return Some((s2 / n - m * m).max(0.0).sqrt());
+                }
+                let [sum, _] = chip_sums(values, None, rows, [Term::Value, Term::One]);
+                Some(sum / n)
+            }
         }
     }
 }

@@ -12,8 +12,9 @@
 //! in reach are held, in cache) and are built whole beside Canny on more; every row is
 //! computed the same way, so the features do not depend on the number of workers (tested).
 //!
-//! The hot loops are compiled twice, for baseline x86-64 and for AVX2, and chosen at run time
-//! (`multiversion`), or written out in AVX2 beside a portable loop; both do the same IEEE
+//! The hot loops are compiled for baseline x86-64, AVX2 and AVX-512 and chosen by
+//! `TERRAMEM_SIMD` and the CPU (`kernels::vectorised!`), or written out in intrinsics beside a
+//! portable loop (`kernels`); every path does the same IEEE
 //! operations in the same order (Rust never fuses a multiply and an add by itself), so they
 //! give the same values. Because windows are clipped to the frame (not to the ROI) and the
 //! work rectangle holds every pixel a chip pixel's window reaches, the texture values equal

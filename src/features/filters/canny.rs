@@ -254,75 +254,69 @@ pub(super) fn trunc_u8(v: f32) -> f32 {
     v.clamp(0.0, 255.0).trunc()
 }
 
-/// A row of bytes as f32 (compiled for AVX-512 and AVX2 too, chosen at run time).
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
-    "x86_64+avx2+fma"
-))]
-pub(super) fn widen_row(src: &[u8], dst: &mut [f32]) {
-    for (f, &v) in dst.iter_mut().zip(src) {
-        *f = f32::from(v);
+crate::features::kernels::vectorised! {
+    /// A row of bytes as f32 (compiled for AVX-512 and AVX2 too, chosen by `TERRAMEM_SIMD` and the CPU).
+    pub(super) fn widen_row(src: &[u8], dst: &mut [f32]) {
+        for (f, &v) in dst.iter_mut().zip(src) {
+            *f = f32::from(v);
+        }
     }
 }
 
-/// Canny's horizontal blur of one row (borders clamped), each sum taken in imageproc's order,
-/// so the values are bit-identical; the interior as shifted slices (vectorises).
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
-    "x86_64+avx2+fma"
-))]
-pub(super) fn blur_h_row(row: &[f32], k: &[f32; 2 * CANNY_R + 1], o: &mut [f32]) {
-    const R: usize = CANNY_R;
-    let w = row.len();
-    let edge = |x: usize| {
-        let mut acc = 0.0f32;
-        for (j, kv) in k.iter().enumerate() {
-            acc += kv * row[(x + j).saturating_sub(R).min(w - 1)];
-        }
-        trunc_u8(acc)
-    };
-    if w > 2 * R {
-        // each output's taps summed in a register (one store per pixel, not one per tap)
-        for (ov, win) in o[R..w - R].iter_mut().zip(row.windows(2 * R + 1)) {
+crate::features::kernels::vectorised! {
+    /// Canny's horizontal blur of one row (borders clamped), each sum taken in imageproc's order,
+    /// so the values are bit-identical; the interior as shifted slices (vectorises).
+    pub(super) fn blur_h_row(row: &[f32], k: &[f32; 2 * CANNY_R + 1], o: &mut [f32]) {
+        const R: usize = CANNY_R;
+        let w = row.len();
+        let edge = |x: usize| {
             let mut acc = 0.0f32;
-            for (kv, v) in k.iter().zip(win) {
-                acc += kv * v;
+            for (j, kv) in k.iter().enumerate() {
+                acc += kv * row[(x + j).saturating_sub(R).min(w - 1)];
+            }
+            trunc_u8(acc)
+        };
+        if w > 2 * R {
+            // each output's taps summed in a register (one store per pixel, not one per tap)
+            for (ov, win) in o[R..w - R].iter_mut().zip(row.windows(2 * R + 1)) {
+                let mut acc = 0.0f32;
+                for (kv, v) in k.iter().zip(win) {
+                    acc += kv * v;
+                }
+                *ov = trunc_u8(acc);
+            }
+            for (x, ov) in o.iter_mut().enumerate().take(R) {
+                *ov = edge(x);
+            }
+            for (x, ov) in o.iter_mut().enumerate().skip(w - R) {
+                *ov = edge(x);
+            }
+        } else {
+            for (x, ov) in o.iter_mut().enumerate() {
+                *ov = edge(x);
+            }
+        }
+    }
+}
+
+crate::features::kernels::vectorised! {
+    /// Canny's vertical blur of one row from the `2R + 1` source rows (clamped at the borders by
+    /// the caller), in imageproc's order.
+    pub(super) fn blur_v_row(
+        src: [&[f32]; 2 * CANNY_R + 1],
+        k: &[f32; 2 * CANNY_R + 1],
+        o: &mut [f32],
+    ) {
+        let n = o.len();
+        let src: [&[f32]; 2 * CANNY_R + 1] = std::array::from_fn(|j| &src[j][..n]);
+        // each output's taps summed in a register (one store per pixel, not one per tap)
+        for (i, ov) in o.iter_mut().enumerate() {
+            let mut acc = 0.0f32;
+            for (s, kv) in src.iter().zip(k) {
+                acc += s[i] * kv;
             }
             *ov = trunc_u8(acc);
         }
-        for (x, ov) in o.iter_mut().enumerate().take(R) {
-            *ov = edge(x);
-        }
-        for (x, ov) in o.iter_mut().enumerate().skip(w - R) {
-            *ov = edge(x);
-        }
-    } else {
-        for (x, ov) in o.iter_mut().enumerate() {
-            *ov = edge(x);
-        }
-    }
-}
-
-/// Canny's vertical blur of one row from the `2R + 1` source rows (clamped at the borders by
-/// the caller), in imageproc's order.
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
-    "x86_64+avx2+fma"
-))]
-pub(super) fn blur_v_row(
-    src: [&[f32]; 2 * CANNY_R + 1],
-    k: &[f32; 2 * CANNY_R + 1],
-    o: &mut [f32],
-) {
-    let n = o.len();
-    let src: [&[f32]; 2 * CANNY_R + 1] = std::array::from_fn(|j| &src[j][..n]);
-    // each output's taps summed in a register (one store per pixel, not one per tap)
-    for (i, ov) in o.iter_mut().enumerate() {
-        let mut acc = 0.0f32;
-        for (s, kv) in src.iter().zip(k) {
-            acc += s[i] * kv;
-        }
-        *ov = trunc_u8(acc);
     }
 }
 
@@ -358,83 +352,79 @@ pub(super) fn sector(x: f32, y: f32) -> u32 {
     sector as u32
 }
 
-/// 3x3 Sobel gradients of one row from the rows above, at and below (`rows`, clamped at the
-/// image's top and bottom by the caller; columns clamped here): their magnitude into `mr`
-/// and their [`Sector`] into `dr`. gx, gy are integers <= 1020 in magnitude, so
-/// `sqrt(gx^2 + gy^2)` is exact to f32 rounding, as imageproc's `hypot`.
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
-    "x86_64+avx2+fma"
-))]
-pub(super) fn sobel_row(rows: [&[f32]; 3], dr: &mut [u32], mr: &mut [f32]) {
-    let [rm, rc, rp] = rows;
-    let w = rc.len();
-    // interior: no clamping, slices walked in step (vectorises)
-    for x in 1..w - 1 {
-        let gx = (rm[x + 1] - rm[x - 1]) + 2.0 * (rc[x + 1] - rc[x - 1]) + (rp[x + 1] - rp[x - 1]);
-        let gy = (rp[x - 1] - rm[x - 1]) + 2.0 * (rp[x] - rm[x]) + (rp[x + 1] - rm[x + 1]);
-        dr[x] = sector(gx, gy);
-        mr[x] = (gx * gx + gy * gy).sqrt();
-    }
-    for x in [0, w - 1] {
-        let (xm, xp) = (x.saturating_sub(1), (x + 1).min(w - 1));
-        let gx = (rm[xp] - rm[xm]) + 2.0 * (rc[xp] - rc[xm]) + (rp[xp] - rp[xm]);
-        let gy = (rp[xm] - rm[xm]) + 2.0 * (rp[x] - rm[x]) + (rp[xp] - rm[xp]);
-        dr[x] = sector(gx, gy);
-        mr[x] = (gx * gx + gy * gy).sqrt();
+crate::features::kernels::vectorised! {
+    /// 3x3 Sobel gradients of one row from the rows above, at and below (`rows`, clamped at the
+    /// image's top and bottom by the caller; columns clamped here): their magnitude into `mr`
+    /// and their [`Sector`] into `dr`. gx, gy are integers <= 1020 in magnitude, so
+    /// `sqrt(gx^2 + gy^2)` is exact to f32 rounding, as imageproc's `hypot`.
+    pub(super) fn sobel_row(rows: [&[f32]; 3], dr: &mut [u32], mr: &mut [f32]) {
+        let [rm, rc, rp] = rows;
+        let w = rc.len();
+        // interior: no clamping, slices walked in step (vectorises)
+        for x in 1..w - 1 {
+            let gx = (rm[x + 1] - rm[x - 1]) + 2.0 * (rc[x + 1] - rc[x - 1]) + (rp[x + 1] - rp[x - 1]);
+            let gy = (rp[x - 1] - rm[x - 1]) + 2.0 * (rp[x] - rm[x]) + (rp[x + 1] - rm[x + 1]);
+            dr[x] = sector(gx, gy);
+            mr[x] = (gx * gx + gy * gy).sqrt();
+        }
+        for x in [0, w - 1] {
+            let (xm, xp) = (x.saturating_sub(1), (x + 1).min(w - 1));
+            let gx = (rm[xp] - rm[xm]) + 2.0 * (rc[xp] - rc[xm]) + (rp[xp] - rp[xm]);
+            let gy = (rp[xm] - rm[xm]) + 2.0 * (rp[x] - rm[x]) + (rp[xp] - rm[xp]);
+            dr[x] = sector(gx, gy);
+            mr[x] = (gx * gx + gy * gy).sqrt();
+        }
     }
 }
 
-/// Non-maximum suppression of one row: `up`, `mid`, `down` are the magnitude rows above, at
-/// and below, each as the slices starting one left of, at and one right of the output pixels;
-/// `dir` the gradients' [`Sector`]s at the output pixels. A pixel keeps its magnitude `t` if
-/// it is at least `low` and at least both neighbours across its gradient direction, else `t`
-/// is 0; written as its class (see [`CannyScratch::class`]) for `(low, high)`. Compiled for
-/// AVX-512 and AVX2 too, chosen at run time.
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
-    "x86_64+avx2+fma"
-))]
-pub(super) fn nms_row(
-    up: [&[f32]; 3],
-    mid: [&[f32]; 3],
-    down: [&[f32]; 3],
-    dir: &[u32],
-    (low, high): (f32, f32),
-    out: &mut [u8],
-) {
-    // a suppressed pixel (t = 0) joins nothing, and is a seed only when high <= 0
-    let zero = ((0.0 >= high) as u8) << 1;
-    let n = out.len();
-    let (ul, uc, ur) = (&up[0][..n], &up[1][..n], &up[2][..n]);
-    let (ml, mc, mr) = (&mid[0][..n], &mid[1][..n], &mid[2][..n]);
-    let (dl, dc, dr) = (&down[0][..n], &down[1][..n], &down[2][..n]);
-    let dir = &dir[..n];
-    for i in 0..n {
-        let g = mc[i];
-        let d = dir[i];
-        // every neighbour loaded, then chosen (choosing the address instead does not
-        // vectorise)
-        let [ul, uc, ur, ml, mr, dl, dc, dr] =
-            [ul[i], uc[i], ur[i], ml[i], mr[i], dl[i], dc[i], dr[i]];
-        let same = d == Sector::Same as u32;
-        let (d1, d2) = (if same { dr } else { dl }, if same { ul } else { ur });
-        let vertical = d == Sector::Vertical as u32;
-        let (v1, v2) = (
-            if vertical { uc } else { d1 },
-            if vertical { dc } else { d2 },
-        );
-        let horizontal = d == Sector::Horizontal as u32;
-        let (c1, c2) = (
-            if horizontal { ml } else { v1 },
-            if horizontal { mr } else { v2 },
-        );
-        // kept, t = g >= low: it joins when g > 0
-        let kept = (((g >= high) as u8) << 1) | (g > 0.0) as u8;
-        out[i] = if g >= low && g >= c1 && g >= c2 {
-            kept
-        } else {
-            zero
-        };
+crate::features::kernels::vectorised! {
+    /// Non-maximum suppression of one row: `up`, `mid`, `down` are the magnitude rows above, at
+    /// and below, each as the slices starting one left of, at and one right of the output pixels;
+    /// `dir` the gradients' [`Sector`]s at the output pixels. A pixel keeps its magnitude `t` if
+    /// it is at least `low` and at least both neighbours across its gradient direction, else `t`
+    /// is 0; written as its class (see [`CannyScratch::class`]) for `(low, high)`. Compiled for
+    /// AVX-512 and AVX2 too, chosen by `TERRAMEM_SIMD` and the CPU.
+    pub(super) fn nms_row(
+        up: [&[f32]; 3],
+        mid: [&[f32]; 3],
+        down: [&[f32]; 3],
+        dir: &[u32],
+        (low, high): (f32, f32),
+        out: &mut [u8],
+    ) {
+        // a suppressed pixel (t = 0) joins nothing, and is a seed only when high <= 0
+        let zero = ((0.0 >= high) as u8) << 1;
+        let n = out.len();
+        let (ul, uc, ur) = (&up[0][..n], &up[1][..n], &up[2][..n]);
+        let (ml, mc, mr) = (&mid[0][..n], &mid[1][..n], &mid[2][..n]);
+        let (dl, dc, dr) = (&down[0][..n], &down[1][..n], &down[2][..n]);
+        let dir = &dir[..n];
+        for i in 0..n {
+            let g = mc[i];
+            let d = dir[i];
+            // every neighbour loaded, then chosen (choosing the address instead does not
+            // vectorise)
+            let [ul, uc, ur, ml, mr, dl, dc, dr] =
+                [ul[i], uc[i], ur[i], ml[i], mr[i], dl[i], dc[i], dr[i]];
+            let same = d == Sector::Same as u32;
+            let (d1, d2) = (if same { dr } else { dl }, if same { ul } else { ur });
+            let vertical = d == Sector::Vertical as u32;
+            let (v1, v2) = (
+                if vertical { uc } else { d1 },
+                if vertical { dc } else { d2 },
+            );
+            let horizontal = d == Sector::Horizontal as u32;
+            let (c1, c2) = (
+                if horizontal { ml } else { v1 },
+                if horizontal { mr } else { v2 },
+            );
+            // kept, t = g >= low: it joins when g > 0
+            let kept = (((g >= high) as u8) << 1) | (g > 0.0) as u8;
+            out[i] = if g >= low && g >= c1 && g >= c2 {
+                kept
+            } else {
+                zero
+            };
+        }
     }
 }

@@ -246,27 +246,25 @@ impl Root {
     }
 }
 
-/// The std of windows whose corners in the two integral images are `s1 = [top-left,
-/// top-right, bottom-left, bottom-right]` (and `s2` likewise), `inv_n` one over the window's
-/// pixel count, the square roots taken as `root` says; compiled for AVX-512 and AVX2 too,
-/// chosen at run time (the same operations, so the same values).
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
-    "x86_64+avx2+fma"
-))]
-fn std_interior(s1: [&[f64]; 4], s2: [&[f64]; 4], inv_n: f64, root: Root, out: &mut [f64]) {
-    let it = s1[3]
-        .iter()
-        .zip(s1[2])
-        .zip(s1[1].iter().zip(s1[0]))
-        .zip(s2[3].iter().zip(s2[2]))
-        .zip(s2[1].iter().zip(s2[0]));
-    for (o, ((((b1b, b1a), (a1b, a1a)), (b2b, b2a)), (a2b, a2a))) in out.iter_mut().zip(it) {
-        let t1 = b1b - b1a - a1b + a1a;
-        let t2 = b2b - b2a - a2b + a2a;
-        let var = (t2 - t1 * t1 * inv_n) * inv_n;
-        // (the choice of root is taken out of the loop by the compiler: a loop for each)
-        *o = root.of(var.max(0.0));
+crate::features::kernels::vectorised! {
+    /// The std of windows whose corners in the two integral images are `s1 = [top-left,
+    /// top-right, bottom-left, bottom-right]` (and `s2` likewise), `inv_n` one over the window's
+    /// pixel count, the square roots taken as `root` says; compiled for AVX-512 and AVX2 too,
+    /// chosen by `TERRAMEM_SIMD` and the CPU (the same operations, so the same values).
+    fn std_interior(s1: [&[f64]; 4], s2: [&[f64]; 4], inv_n: f64, root: Root, out: &mut [f64]) {
+        let it = s1[3]
+            .iter()
+            .zip(s1[2])
+            .zip(s1[1].iter().zip(s1[0]))
+            .zip(s2[3].iter().zip(s2[2]))
+            .zip(s2[1].iter().zip(s2[0]));
+        for (o, ((((b1b, b1a), (a1b, a1a)), (b2b, b2a)), (a2b, a2a))) in out.iter_mut().zip(it) {
+            let t1 = b1b - b1a - a1b + a1a;
+            let t2 = b2b - b2a - a2b + a2a;
+            let var = (t2 - t1 * t1 * inv_n) * inv_n;
+            // (the choice of root is taken out of the loop by the compiler: a loop for each)
+            *o = root.of(var.max(0.0));
+        }
     }
 }
 
@@ -376,18 +374,16 @@ impl MaskDilation {
     }
 }
 
-/// `out[i] = v[i] | v[i + shift]` (and `v[i]` where `i + shift` is past the end); compiled for
-/// AVX-512 and AVX2 too.
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
-    "x86_64+avx2+fma"
-))]
-fn or_shifted(v: &[u8], shift: usize, out: &mut [u8]) {
-    let n = v.len().saturating_sub(shift);
-    for ((o, &a), &b) in out[..n].iter_mut().zip(&v[..n]).zip(&v[shift..]) {
-        *o = a | b;
+crate::features::kernels::vectorised! {
+    /// `out[i] = v[i] | v[i + shift]` (and `v[i]` where `i + shift` is past the end); compiled for
+    /// AVX-512 and AVX2 too.
+    fn or_shifted(v: &[u8], shift: usize, out: &mut [u8]) {
+        let n = v.len().saturating_sub(shift);
+        for ((o, &a), &b) in out[..n].iter_mut().zip(&v[..n]).zip(&v[shift..]) {
+            *o = a | b;
+        }
+        out[n..].copy_from_slice(&v[n..]);
     }
-    out[n..].copy_from_slice(&v[n..]);
 }
 
 #[cfg(test)]
@@ -888,7 +884,7 @@ mod tests {
             sc.thin[y * w + w - 1] = 0.0;
         }
         // Each stage runs its rows in parallel (rows of at least 16 per job); the row functions
-        // are compiled for AVX-512 and AVX2 too and chosen at run time.
+        // are compiled for AVX-512 and AVX2 too and chosen by `TERRAMEM_SIMD` and the CPU.
         const ROWS: usize = 16;
         // horizontal blur
         sc.tmp
