@@ -658,3 +658,36 @@ fn the_tokenizer_balances_every_source_file() {
         );
     }
 }
+
+/// Every import names what it takes, so a definition can be found from its import: no glob
+/// `use` at a file's top level (test files and `mod tests` blocks may take their parent's
+/// items with `use super::*`; `std::arch` intrinsics and crates' preludes are globbed as their
+/// crates intend).
+#[test]
+fn imports_are_explicit() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    let mut wrong = Vec::new();
+    for f in &files {
+        let name = f.file_name().unwrap().to_string_lossy();
+        if name == "tests.rs" || name.ends_with("_tests.rs") {
+            continue;
+        }
+        let text = std::fs::read_to_string(f).unwrap();
+        for (i, line) in text.lines().enumerate() {
+            let glob = (line.starts_with("use ") || line.starts_with("pub use "))
+                && line.trim_end().ends_with("::*;");
+            let allowed = line.contains("std::arch::") || line.contains("::prelude::");
+            if glob && !allowed {
+                wrong.push(format!(
+                    "{}:{}: `{}`: name the items",
+                    f.strip_prefix(&src).unwrap().display(),
+                    i + 1,
+                    line.trim()
+                ));
+            }
+        }
+    }
+    assert!(wrong.is_empty(), "glob imports:\n{}", wrong.join("\n"));
+}

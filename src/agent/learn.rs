@@ -1,7 +1,19 @@
 //! Learning from labelled chips: tag updates of known exemplars, candidates promoted to
 //! exemplars, the cold start's first bank, and the refits that run in a background thread.
 
-use super::*;
+use crate::agent::{
+    labels_of, sq_dist, Agent, ChipPayload, Labelled, RefitJob, ONLINE_FIRST_S, ONLINE_SPLIT_S,
+};
+use crate::bank::Learner;
+use crate::bank::{
+    BankError, BankMeta, BankParams, ChipSource, ExemplarBank, ProvenanceEntry, TrainingRow,
+    TrainingSet,
+};
+use crate::labels::Resolved;
+use crate::predict::FramePredictor;
+use ndarray::ArrayView1;
+use rand::{RngCore, SeedableRng};
+use rand_xoshiro::Xoshiro256Plus;
 
 impl Agent {
     pub(super) fn enqueue(&mut self, resolved: Vec<Resolved<ChipPayload>>) {

@@ -24,18 +24,15 @@ pub mod run;
 
 pub mod dispute;
 mod learn;
-use crate::bank::{
-    BankError, BankMeta, BankParams, ChipLabels, ChipSource, ExemplarBank, ProvenanceEntry,
-    TrainingRow, TrainingSet,
-};
+use crate::bank::{BankError, ChipLabels, ChipSource, ExemplarBank, TrainingRow};
 use crate::features::{chip_image, FeatureConfig, FeatureExtractor, Normalization, Roi};
 use crate::geometry::Pose2;
 use crate::labels::{LabelError, LabelParams, Labeler, Resolved};
 use crate::pipeline::drive::FrameCtx;
 use crate::predict::{bank_features, ChipOut, FramePrediction, FramePredictor, Learner};
 use image::RgbImage;
-use ndarray::{Array2, ArrayView1};
-use rand::{RngCore, SeedableRng};
+use ndarray::Array2;
+use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256Plus;
 use serde::Serialize;
 use std::collections::VecDeque;

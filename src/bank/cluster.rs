@@ -1,8 +1,13 @@
 //! Clustering a pool of chips into exemplars: weighted tag statistics, the FCM fit, snapping
 //! the centres to real chips, each exemplar's unknown radius.
 
-use super::*;
-
+use crate::bank::{
+    memberships_from_d2, sq_dist, BankError, BankParams, ChipLabels, ChipSource, Exemplar,
+    FcmError, FitReport, Tag, TagWeighting, TrainingSet, TAG_SAMPLES,
+};
+use image::RgbImage;
+use ndarray::Array2;
+use std::collections::BTreeMap;
 /// Running statistics (Welford / Chan) of one VTI value, weighted.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub(super) struct Stat {

@@ -1,6 +1,7 @@
 //! Errors of building, using and storing a bank.
 
-use super::*;
+use crate::bank::{partial, FcmError};
+use thiserror::Error;
 
 /// Errors of building, using and storing a bank.
 #[derive(Error, Debug)]

@@ -25,16 +25,18 @@ use rand::RngCore;
 use rand_xoshiro::Xoshiro256Plus;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use thiserror::Error;
 
 use crate::vti::relative_error;
-use cluster::*;
-pub use error::*;
+
+use crate::bank::cluster::{
+    bound_tag, censored_median, cluster_pool, recent_median, weighted_median, Clustered, Pool, Stat,
+};
+pub use error::BankError;
 use fcm::{lane_dot, memberships_from_d2, sq_dist, FcmError, FcmParams};
 use levels::{LevelTables, TreeModel};
-pub use params::*;
+pub use params::{BankParams, Learner};
 pub use store::{save_bank, BANK_FORMAT_VERSION};
-pub use training::*;
+pub use training::{ChipLabels, ChipSource, TrainingRow, TrainingSet};
 
 /// Label values kept per exemplar and VTI (the most recent), from which its tag's robust value
 /// is the median.

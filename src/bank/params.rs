@@ -1,7 +1,7 @@
 //! The settings of a bank build (stored in `bank.json`) and their checks.
 
-use super::*;
-
+use crate::bank::{fcm, BankError, FcmParams, TagWeighting};
+use serde::{Deserialize, Serialize};
 /// Which model gives the VTI values.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]

@@ -1,8 +1,11 @@
 //! Chips to build a bank from: their labels, where each was seen, and the training set prepared
 //! from them.
 
-use super::*;
-
+use crate::bank::BankError;
+use crate::features::Normalization;
+use image::RgbImage;
+use ndarray::Array2;
+use serde::{Deserialize, Serialize};
 /// The VTI labels of one chip; `None` where nothing was measured.
 pub type ChipLabels = crate::vti::Vti<Option<f64>>;
 

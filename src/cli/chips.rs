@@ -1,6 +1,11 @@
 //! `terramem chips`: every labelled chip's features and labels, as CSV.
 
-use super::*;
+use crate::cli::{progress_bar, stop_flag};
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::Ordering;
+use terramem::pipeline::replay::ReplayParams;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct ChipsArgs {

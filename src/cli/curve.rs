@@ -1,6 +1,11 @@
 //! `terramem curve`: the online agent's learning curve against the offline bank.
 
-use super::*;
+use crate::cli::stop_flag;
+use anyhow::{Context, Result};
+use indicatif::ProgressBar;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use terramem::eval::run::EvalParams;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct CurveArgs {

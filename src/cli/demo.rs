@@ -3,11 +3,11 @@
 //! bank, run the online agent on the second (starting from a copy of that bank), evaluate the
 //! offline bank on the second, and draw a few frames and the bank's contact sheet.
 
-use super::*;
 use super::{
     eval as eval_cmd, replay as replay_cmd, run as run_cmd, show as show_cmd,
     simulate as simulate_cmd,
 };
+use crate::cli::stop_flag;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};

@@ -1,6 +1,12 @@
 //! `terramem eval`: predicts every chip of held-out drives and scores it.
 
-use super::*;
+use crate::cli::stop_flag;
+use anyhow::{Context, Result};
+use indicatif::ProgressBar;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use terramem::eval::run::{evaluate_drive, render_table, DriveScore, EvalParams};
+use terramem::predict::Learner;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct EvalArgs {

@@ -1,6 +1,11 @@
 //! `terramem inspect`: a log's storage, topics and roles, then the geometry and labelling check.
 
-use super::*;
+use crate::cli::{camera_source_text, drive_for_labels, stop_flag};
+use anyhow::{Context, Result};
+use indicatif::ProgressBar;
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
 use terramem::log::inspect as log_inspect;
 
 #[derive(clap::Args, Debug)]

@@ -1,6 +1,11 @@
 //! `terramem labels`: what the wheels measured on each chip, as JSON Lines.
 
-use super::*;
+use crate::cli::{camera_source_text, drive_for_labels, stop_flag};
+use anyhow::{Context, Result};
+use indicatif::ProgressBar;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::Ordering;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct LabelsArgs {

@@ -1,8 +1,14 @@
 //! `terramem merge`: a fleet's reduce step, partial banks (and banks saved by `run`) into one
 //! bank or one partial bank.
 
-use super::*;
+use crate::cli::{progress_bar, stop_flag};
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use terramem::bank::save_bank;
 use terramem::pipeline::merge::{bank_from_partial, merge_inputs, MergeInput};
+use terramem::pipeline::replay::ReplayParams;
+use terramem::predict::Learner;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct MergeArgs {

@@ -3,18 +3,12 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use terramem::bank::save_bank;
-use terramem::eval::run::{evaluate_drive, render_table, DriveScore, EvalParams};
-use terramem::pipeline::replay::{replay, ReplayParams};
-use terramem::predict::Learner;
-use terramem::sim::drive::{simulate, SimParams};
-use terramem::study::{FrameChoice, ShowParams};
-use terramem::viz::SheetSort;
+use terramem::pipeline::replay::replay;
+use terramem::sim::drive::simulate;
 
 mod chips;
 mod curve;

@@ -1,6 +1,11 @@
 //! `terramem paper`: the paper's protocol on simulated drives, with the project's targets.
 
-use super::*;
+use crate::cli::{parse_size, stop_flag};
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use terramem::pipeline::replay::ReplayParams;
+use terramem::predict::Learner;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct PaperArgs {

@@ -1,6 +1,13 @@
 //! `terramem replay`: builds or extends a bank from logged drives.
 
-use super::*;
+use crate::cli::stop_flag;
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use terramem::bank::save_bank;
+use terramem::pipeline::replay::{replay, ReplayParams};
+use terramem::predict::Learner;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct ReplayArgs {

@@ -1,6 +1,8 @@
 //! `terramem robot`: drafts a robot file from a log.
 
-use super::*;
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+use std::process::ExitCode;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct RobotArgs {

@@ -1,6 +1,11 @@
 //! `terramem run`: the online agent over a drive: predict every frame, learn, checkpoint.
 
-use super::*;
+use crate::cli::{stop_flag, OnOff};
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct RunArgs {

@@ -1,6 +1,13 @@
 //! `terramem show`: panels of chosen frames, or the bank sheet and plots.
 
-use super::*;
+use crate::cli::{parse_seconds, progress_bar, stop_flag};
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::Ordering;
+use terramem::predict::Learner;
+use terramem::study::{FrameChoice, ShowParams};
+use terramem::viz::SheetSort;
 
 #[derive(clap::Args, Debug)]
 pub(super) struct ShowArgs {

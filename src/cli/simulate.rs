@@ -1,6 +1,10 @@
 //! `terramem simulate`: records a simulated drive and its truth file.
 
-use super::*;
+use crate::cli::{parse_size, progress_bar, stop_flag};
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use terramem::sim::drive::{simulate, SimParams};
 
 #[derive(clap::Args, Debug)]
 pub(super) struct SimulateArgs {

@@ -3,7 +3,6 @@
 //! scores each VTI with the contract's error next to the training-mean baseline, and against
 //! the simulator's truth when the drive carries it.
 
-use super::relative_error;
 use super::EvalError;
 use crate::bank::ExemplarBank;
 use crate::labels::{LabelParams, Labeler, Resolved};
@@ -11,6 +10,7 @@ use crate::log::{Drive, DriveOptions};
 use crate::pipeline::drive::{self, Flow, FrameCtx, PassStats, Sink};
 use crate::predict::{ChipOut, FramePrediction, FramePredictor, Learner};
 use crate::truth::Truth;
+use crate::vti::relative_error;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;

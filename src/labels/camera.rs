@@ -1,7 +1,12 @@
 //! Where the camera sits: its mounting from the tf chain (or the robot file's `[camera]`), the
 //! model rebuilt from camera_info, and what `inspect` reports of them.
 
-use super::*;
+use crate::geometry::tf::TfTree;
+use crate::geometry::{base_from_camera_fallback, CameraModel};
+use crate::labels::Labeler;
+use crate::log::msg::CameraInfo;
+use nalgebra::Isometry3;
+use serde::Serialize;
 
 impl<T> Labeler<T> {
     /// The camera model, once CameraInfo has been seen.

@@ -1,7 +1,11 @@
 //! What to tell the user about a drive's labelling: the no-label diagnosis, notes on what
 //! cannot be measured, the geometry check, and the summary of labelling a whole drive.
 
-use super::*;
+use crate::geometry::{chip_footprint, CameraModel};
+use crate::geometry::{Pose2, Roi};
+use crate::labels::{CameraSource, LabelParams, LabelStats, Labeler};
+use crate::labels::{RoiModel, MIN_DRIVEN_S};
+use serde::Serialize;
 
 impl<T> Labeler<T> {
     /// Why no chip got a label, when the vehicle drove for [`MIN_DRIVEN_S`] and none did: the

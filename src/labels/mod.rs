@@ -12,16 +12,16 @@ mod camera;
 mod check;
 use crate::geometry::tf::TfTree;
 use crate::geometry::{
-    base_from_camera_fallback, chip_footprint, contact_patches, CameraModel, Contact, Footprint,
-    GeometryError, Pose2, Trajectory, WheelGeometry, WheelTrackIndex,
+    chip_footprint, contact_patches, CameraModel, Contact, Footprint, GeometryError, Pose2,
+    Trajectory, WheelGeometry, WheelTrackIndex,
 };
 use crate::geometry::{ChipBox, Roi};
 use crate::log::msg::CameraInfo;
 use crate::log::LogEvent;
 use crate::robot::Robot;
 use crate::vti::{Side, VtiConfig, VtiParams, VtiParamsError, VtiProcessor, VtiSample};
-pub use camera::*;
-pub use check::*;
+pub use camera::CameraSource;
+pub use check::{GeometryCheck, LabelSummary};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;

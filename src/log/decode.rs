@@ -1,8 +1,12 @@
 //! Decoding one raw message into a [`LogEvent`]: the CDR types by topic role, the checks on
 //! their values, and wheel readings merged across JointState messages.
 
-use super::*;
-
+use crate::log::{
+    camera, cdr, role_of, CameraInfo, CompressedImage, Image, ImageKind, ImageMsg, Imu, JointState,
+    LogEvent, MsgType, Odometry, Problem, RawMessage, TfMessage,
+};
+use crate::robot::Robot;
+use std::sync::Arc;
 pub(super) fn finite(xs: &[f64]) -> bool {
     xs.iter().all(|x| x.is_finite())
 }

@@ -16,13 +16,13 @@ pub mod reader;
 pub mod write;
 
 mod decode;
+use crate::log::decode::{decode_parts, image_event, Decoded, WheelMerge};
 use crate::robot::{Robot, RobotError, RobotSource};
-pub use decode::*;
+pub use decode::decode_event;
 use msg::{CameraInfo, CompressedImage, Image, Imu, JointState, MsgType, Odometry, TfMessage};
 use reader::{Input, MergedReader, RawMessage, ReadOptions, Source, Storage, StreamReader};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use thiserror::Error;
 
 /// Why a log could not be read.

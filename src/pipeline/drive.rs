@@ -7,7 +7,7 @@
 //! in log order), the online agent is a sequential one (each frame in turn, between the
 //! events around it). No other module walks a drive's events (`tests/layers.rs`).
 
-use crate::features::Roi;
+use crate::geometry::chips::Roi;
 use crate::labels::{LabelError, Labeler, Resolved};
 use crate::log::{Drive, ImageMsg, LogError, LogEvent};
 use crate::robot::Robot;

@@ -12,10 +12,10 @@ use crate::log::msg::{MsgType, TfMessage};
 use crate::log::reader::MergedReader;
 use crate::log::{open_sources, LogError};
 use crate::robot::{Robot, RobotSource, Topics};
+use crate::robot_draft::urdf::{parse_urdf, Urdf};
 use crate::vti::Side;
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3};
 use std::collections::BTreeMap;
-use urdf::*;
 
 /// Log time read after the first message (s): enough for every topic of a drive to show,
 /// latched ones (`/tf_static`, `/robot_description`) come first.

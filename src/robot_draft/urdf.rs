@@ -1,8 +1,8 @@
 //! The parts of a URDF (`/robot_description`) a robot file needs: each link's pose in the root
 //! link, the masses, each joint's child link and the wheels' cylinder radii.
 
-use super::*;
-
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use std::collections::BTreeMap;
 /// Pose of every URDF link in the root link's frame, the masses, and each joint's child.
 #[derive(Debug, Default)]
 pub(super) struct Urdf {

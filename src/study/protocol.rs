@@ -18,10 +18,10 @@
 use super::StudyError;
 use crate::agent::drive::{drive_agent, Observer};
 use crate::agent::{Agent, AgentParams, Refit};
+use crate::bank::Learner;
 use crate::eval::run::{evaluate_drive, total, DriveScore, EvalParams, Score};
 use crate::log::{Drive, DriveOptions};
 use crate::pipeline::replay::{replay, ReplayParams};
-use crate::predict::Learner;
 use crate::sim::drive::{simulate, SimParams};
 use crate::truth::world::{TerrainKind, World};
 use serde::Serialize;

@@ -9,7 +9,7 @@
 
 use super::StudyError;
 use crate::bank::{ChipPrediction, ExemplarBank};
-use crate::features::ChipBox;
+use crate::geometry::chips::ChipBox;
 use crate::labels::{ChipLabel, LabelParams, Labeler};
 use crate::log::msg::{Header, Image, MsgType, Time};
 use crate::log::write::RosWriter;
@@ -18,8 +18,7 @@ use crate::pipeline::drive::{self, Flow, FrameCtx, Sink};
 use crate::predict::colour::{measured_values, VtiKind};
 use crate::predict::{FramePrediction, FramePredictor, Learner};
 use crate::truth::Truth;
-use crate::viz::panel;
-use crate::viz::VizError;
+use crate::viz::{panel, VizError};
 use crate::viz::{reconstruction, vti_map};
 use image::RgbImage;
 use std::path::{Path, PathBuf};

@@ -4,7 +4,7 @@
 use super::text::{draw_text, Align};
 use super::VizError;
 use crate::bank::{ChipPrediction, ExemplarBank};
-use crate::features::ChipBox;
+use crate::geometry::chips::ChipBox;
 use crate::predict::colour::{colour, VtiKind};
 use image::imageops::{self, FilterType};
 use image::{Rgb, RgbImage};

@@ -3,7 +3,7 @@
 
 use super::frame::blit;
 use super::text::{draw_text, text_width, Align};
-use crate::predict::colour::VtiKind;
+use crate::vti::VtiKind;
 use image::{Rgb, RgbImage};
 
 /// Space between cells and around the border, px.

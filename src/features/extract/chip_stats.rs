@@ -1,8 +1,9 @@
 //! Statistics of each chip over a feature image (mean, std, median, with Canny-masked pixels
 //! left out), from the chip sums of [`crate::features::kernels::chip_sums`].
 
-use super::*;
+use crate::features::filters::Rect;
 pub(super) use crate::features::kernels::chip_sums::{chip_sums, ChipRows, Term};
+use crate::features::ChipStat;
 
 /// The statistic `s` of the values of `values` in the rows `rows`, leaving out those
 /// whose `keep` weight is 0 (weights are 0 or 1); when every value is left out, of all of

@@ -33,14 +33,15 @@ use super::filters::{
     canny, lane_sum, local_entropy_band, quantize, CannyScratch, EntropyScratch, Integral,
     MaskDilation, QuantPlane, Rect, Root,
 };
-use super::params::{ChipStat, FeatureConfig, FeatureImage, FeatureSpec};
+use super::params::{FeatureConfig, FeatureImage, FeatureSpec};
 use crate::geometry::chips::{chip_grid_into, ChipBox, Roi};
-use chip_stats::*;
+
+use crate::features::extract::chip_stats::{chip_stat, copy_rect};
+use crate::features::kernels::chip_sums::ChipRows;
 use image::RgbImage;
-use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis};
-pub use normalize::*;
+use ndarray::Array2;
+pub use normalize::{Normalization, STD_FLOOR};
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// Errors from extraction and normalisation.
@@ -733,8 +734,11 @@ struct TileScratch {
 #[cfg(test)]
 mod tests {
     use super::super::params::FeatureParams;
+    use super::chip_stats::moments;
     use super::*;
+    use crate::features::kernels::chip_sums::{chip_sums, Term};
     use crate::features::kernels::chip_sums::{fold_wide, wide_sums, WIDE};
+    use crate::features::params::ChipStat;
     use image::GrayImage;
     use rand::{Rng, SeedableRng};
     use rand_xoshiro::Xoshiro256Plus;

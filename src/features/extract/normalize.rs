@@ -1,8 +1,9 @@
 //! Weighted z-score normalisation of chip features: fitted on a bank's training chips, applied
 //! to every chip compared with its exemplars.
 
-use super::*;
-
+use crate::features::FeatureError;
+use ndarray::{ArrayView2, ArrayViewMut2, Axis};
+use serde::{Deserialize, Serialize};
 /// Smallest std used by [`Normalization`] (a constant feature would otherwise divide by 0).
 pub const STD_FLOOR: f32 = 1e-6;
 

@@ -1,8 +1,8 @@
 //! Canny edges (Gaussian blur, Sobel, non-maximum suppression, hysteresis) in strips of rows,
 //! the mask the local std suppresses strong edges with.
 
-use super::*;
-
+use rayon::iter::{IndexedParallelIterator, IntoParallelRefMutIterator, ParallelIterator};
+use rayon::prelude::ParallelSliceMut;
 /// Reusable buffers for [`canny`].
 #[derive(Clone, Debug, Default)]
 pub struct CannyScratch {

@@ -1,8 +1,7 @@
 //! Local entropy of a quantised plane over square windows: column histograms slid along the
 //! rows, with the portable kernel and the AVX-512 paths' dispatch.
 
-use super::*;
-
+use crate::features::filters::Rect;
 /// A quantised plane: `q` holds `w * h` bins (row-major), each in `0..levels`.
 #[derive(Clone, Copy, Debug)]
 pub struct QuantPlane<'a> {

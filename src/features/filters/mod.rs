@@ -12,8 +12,10 @@ mod canny;
 mod entropy;
 use crate::features::kernels::integral::integral_row;
 pub use crate::features::kernels::quantize::quantize;
-pub use canny::*;
-pub use entropy::*;
+pub use canny::{canny, CannyScratch};
+pub use entropy::{
+    local_entropy, local_entropy_band, local_entropy_portable, EntropyScratch, QuantPlane,
+};
 use rayon::prelude::*;
 
 /// Half-open rectangle of pixels in plane coordinates: columns `x0..x1`, rows `y0..y1`.
@@ -388,6 +390,8 @@ crate::features::kernels::vectorised! {
 
 #[cfg(test)]
 mod tests {
+    use super::canny::{blur_h_row, blur_v_row, canny_kernel, sobel_row, Sector, CANNY_R};
+    use super::entropy::local_entropy_gather;
     use super::*;
     use crate::features::kernels::integral::integral_row_portable;
     use rand::{Rng, SeedableRng};

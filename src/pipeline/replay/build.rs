@@ -1,8 +1,18 @@
 //! The one bank builder: labelled chips (as `replay` gathers them or `merge` samples them)
 //! to a bank, with the held-out part that calibrates its confidence.
 
-use super::*;
-
+use crate::bank::levels::LevelTables;
+use crate::bank::BankMeta;
+use crate::bank::Learner;
+use crate::bank::ProvenanceEntry;
+use crate::bank::{ChipSource, ExemplarBank};
+use crate::bank::{TrainingRow, TrainingSet};
+use crate::features::FeatureConfig;
+use crate::pipeline::replay::CalibrateOn;
+use crate::pipeline::replay::{ReplayParams, ReplayReport};
+use crate::pipeline::PipelineError;
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256Plus;
 /// The features a bank is built on, and which of its chips are held out to calibrate it.
 pub struct Chosen {
     pub config: FeatureConfig,

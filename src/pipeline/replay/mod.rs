@@ -14,19 +14,15 @@
 mod build;
 pub mod select;
 
-use crate::bank::levels::LevelTables;
 use crate::bank::partial::{PartialBank, PartialDrive};
-use crate::bank::{
-    BankMeta, BankParams, ChipLabels, ChipSource, ExemplarBank, ProvenanceEntry, TrainingRow,
-    TrainingSet,
-};
+use crate::bank::Learner;
+use crate::bank::{BankParams, ChipLabels, ChipSource, ExemplarBank, ProvenanceEntry, TrainingRow};
 use crate::features::{chip_image, ChipBox, FeatureConfig, FeatureExtractor};
 use crate::labels::{LabelParams, Labeler};
 use crate::log::{Drive, DriveOptions};
 use crate::pipeline::drive::{self, Flow, FrameCtx, PassStats, Sink};
 use crate::pipeline::PipelineError;
-use crate::predict::Learner;
-pub use build::*;
+pub use build::{build_bank, holdout_of, Chosen};
 use image::RgbImage;
 use ndarray::Array2;
 use rand::{Rng, SeedableRng};

@@ -1,8 +1,8 @@
 //! The lookup grid of a `Patches` world: which seeds and strips can own each bucket, so that
 //! finding a point's region checks a few candidates, not every seed.
 
-use super::*;
-
+use crate::truth::world::{Seed, Strip};
+use rayon::iter::{IntoParallelIterator, ParallelIterator};
 /// Per-bucket candidate lists (ranges into the flat arrays of [`LookupIndex`]).
 #[derive(Debug, Clone, Copy, Default)]
 pub(super) struct Bucket {

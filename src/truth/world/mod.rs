@@ -25,10 +25,10 @@
 
 mod index;
 use crate::vti::Vti;
-use index::*;
+
+use crate::truth::world::index::{brute_force_lookup, build_index, LookupIndex};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// The terrain kinds, named like the folders in `textures/` (`asphalt`, `brick_pavers`, ...).
