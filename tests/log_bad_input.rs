@@ -549,9 +549,10 @@ fn non_finite_readings_are_counted_and_skipped() {
     let mut odom_n = 0;
     for m in &mut msgs {
         match m.topic.as_str() {
-            "/imu/data" if imu_n < 3 => {
+            "/imu/data" if imu_n < 4 => {
                 imu_n += 1;
-                let v = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY][imu_n - 1];
+                // the last: finite, and beyond any vehicle (a damaged payload)
+                let v = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300][imu_n - 1];
                 *m = imu(m.t_ns, [0.0, v, 9.81]);
             }
             "/joint_states" if js_n < 2 => {
@@ -578,7 +579,7 @@ fn non_finite_readings_are_counted_and_skipped() {
     let path = fixture(&dir, "nan.mcap", &msgs, &Layout::default());
     let mut drive = open(&path);
     let (events, _) = read_all(&mut drive);
-    assert_eq!(count(&events, "imu"), 97);
+    assert_eq!(count(&events, "imu"), 96);
     assert_eq!(count(&events, "wheels"), 48);
     assert_eq!(count(&events, "odom"), 49);
     for e in &events {
@@ -599,15 +600,40 @@ fn non_finite_readings_are_counted_and_skipped() {
             _ => {}
         }
     }
-    let nan = "NaN or Inf reading";
-    assert_eq!(drive.counts()["/imu/data"].problems[nan], 3);
+    let nan = "NaN, Inf or absurd reading (beyond ±1e9)";
+    assert_eq!(drive.counts()["/imu/data"].problems[nan], 4);
     assert_eq!(drive.counts()["/joint_states"].problems[nan], 2);
     assert_eq!(drive.counts()["/odom"].problems[nan], 1);
     let report = inspect(path.to_str().unwrap(), None).unwrap();
-    assert_eq!(topic(&report, "/imu/data").problems[nan], 3);
+    assert_eq!(topic(&report, "/imu/data").problems[nan], 4);
     assert_eq!(topic(&report, "/joint_states").problems[nan], 2);
     assert_eq!(topic(&report, "/odom").problems[nan], 1);
     assert!(role(&report, Role::Imu).detail.contains(nan));
+}
+
+/// A CameraInfo claiming a size no camera has (a damaged message) is counted and skipped: the
+/// chip grid of a 100000-pixel-wide frame would not fit in memory.
+#[test]
+fn a_camera_info_of_absurd_size_is_counted_and_skipped() {
+    let mut msgs = drive(1.0);
+    let mut n = 0;
+    for m in &mut msgs {
+        if m.topic == "/camera/camera_info" && n < 2 {
+            n += 1;
+            let mut info = terramem::log::msg::CameraInfo::decode(&m.payload).unwrap();
+            info.width = 100_000;
+            m.payload = info.encode();
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = fixture(&dir, "huge-info.mcap", &msgs, &Layout::default());
+    let mut drive = open(&path);
+    let (events, _) = read_all(&mut drive);
+    assert!(count(&events, "camera_info") > 0);
+    let problems = &drive.counts()["/camera/camera_info"].problems;
+    let (why, k) = problems.iter().next().expect("a problem");
+    assert_eq!(*k, 2);
+    assert!(why.contains("camera_info claims 100000×"), "{why}");
 }
 
 #[test]

@@ -18,6 +18,7 @@
 //!
 //! `soak_short` (3 minutes of drive, 30 s of label history; 25–35 s here, 10 s of it
 //! simulating) runs with the other tests;
+//! `soak_10_minutes` (60 s of label history) is CI's, `#[ignore]`d here;
 //! `soak_60_minutes` is `#[ignore]`d: `cargo test --release --test soak -- --ignored
 //! --nocapture` (8.5 minutes here, plus 2.5 minutes to simulate the 714 MB drive the first
 //! time; `TERRAMEM_SOAK_MINUTES` changes its length). Both print
@@ -349,6 +350,14 @@ fn soak(minutes: f64, label_history_s: Option<f64>) {
 #[test]
 fn soak_short() {
     soak(3.0, Some(30.0));
+}
+
+/// Ten minutes of drive with 60 s of label history (full by the warm-up window, 100–200 s):
+/// CI's soak, about two minutes of wall time.
+#[test]
+#[ignore = "10 minutes of drive, about 2 minutes of wall time: CI runs it (--ignored soak_10_minutes)"]
+fn soak_10_minutes() {
+    soak(10.0, Some(60.0));
 }
 
 #[test]

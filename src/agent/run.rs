@@ -123,7 +123,14 @@ impl RunSummary {
             },
             self.input_error.as_ref().map_or(String::new(), |e| format!(
                 "\ninput ended with an error: {e}"
-            ))
+            )) + &if self.problems > 0 {
+                format!(
+                    "\nskipped {} bad messages of the log (each was logged; `terramem inspect` lists them by topic)",
+                    self.problems
+                )
+            } else {
+                String::new()
+            }
         )
     }
 }

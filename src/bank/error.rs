@@ -6,6 +6,8 @@ use thiserror::Error;
 /// Errors of building, using and storing a bank.
 #[derive(Error, Debug)]
 pub enum BankError {
+    #[error("the bank holds a non-finite {what}: not saved (what is on disk is kept); the labels behind it hold values too large to add, so check the log with `terramem inspect`")]
+    NonFiniteBank { what: String },
     #[error(transparent)]
     Fcm(#[from] FcmError),
     #[error("training set has {got} {what} for {expected} feature rows")]

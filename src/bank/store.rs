@@ -76,9 +76,11 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> BankError + '_ {
 }
 
 /// Saves `bank` so that a reader sees the old bank or the new one, never a mix: the new one is
-/// written beside the old (each file atomically), then the folders are swapped. A kill between
-/// the two renames leaves only the old folder, moved aside as `.NAME.old-PID`, which
-/// [`ExemplarBank::load`]'s callers recover (the agent's checkpoints do).
+/// written into a uniquely named folder beside the old (each file atomically), then the
+/// folders are swapped. A kill between the two renames leaves only the old folder, moved
+/// aside as `.NAME.old-…`, which [`ExemplarBank::load`]'s callers recover (the agent's
+/// checkpoints do). Leftovers of earlier killed saves (`.NAME.new-…`, `.NAME.old-…`, older
+/// than a minute) are removed once the new bank is in place.
 pub fn save_bank(bank: &ExemplarBank, dir: &Path) -> Result<(), BankError> {
     let name = dir
         .file_name()
@@ -89,19 +91,61 @@ pub fn save_bank(bank: &ExemplarBank, dir: &Path) -> Result<(), BankError> {
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).map_err(io_err(parent))?;
-    let tmp = parent.join(format!(".{name}.new-{}", std::process::id()));
-    let old = parent.join(format!(".{name}.old-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&tmp);
-    bank.save(&tmp)?;
-    if dir.exists() {
+    // unique names: a leftover of a killed run with the same process id is never in the way
+    let tmp = tempfile::Builder::new()
+        .prefix(&format!(".{name}.new-"))
+        .tempdir_in(parent)
+        .map_err(io_err(parent))?;
+    bank.save(tmp.path())?;
+    let old = if dir.exists() {
+        let old = tempfile::Builder::new()
+            .prefix(&format!(".{name}.old-"))
+            .tempdir_in(parent)
+            .map_err(io_err(parent))?
+            .keep();
+        // onto the empty folder just made (rename replaces an empty directory)
         std::fs::rename(dir, &old).map_err(io_err(dir))?;
-    }
+        Some(old)
+    } else {
+        None
+    };
+    let tmp = tmp.keep();
     if let Err(e) = std::fs::rename(&tmp, dir) {
-        let _ = std::fs::rename(&old, dir);
+        if let Some(old) = &old {
+            let _ = std::fs::rename(old, dir);
+        }
+        let _ = std::fs::remove_dir_all(&tmp);
         return Err(io_err(dir)(e));
     }
-    let _ = std::fs::remove_dir_all(&old);
+    if let Some(old) = old {
+        let _ = std::fs::remove_dir_all(old);
+    }
+    remove_leftovers(parent, &name);
     Ok(())
+}
+
+/// Removes the `.NAME.new-…` and `.NAME.old-…` folders of saves that were killed, once the
+/// bank itself is in place; those touched in the last minute are left to a save still running.
+fn remove_leftovers(parent: &Path, name: &str) {
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return;
+    };
+    let (new, old) = (format!(".{name}.new-"), format!(".{name}.old-"));
+    for e in entries.flatten() {
+        let f = e.file_name().to_string_lossy().into_owned();
+        if !(f.starts_with(&new) || f.starts_with(&old)) {
+            continue;
+        }
+        let stale = e
+            .metadata()
+            .and_then(|m| m.modified())
+            .ok()
+            .and_then(|t| t.elapsed().ok())
+            .is_some_and(|age| age.as_secs() >= 60);
+        if stale {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
 }
 
 /// An exemplar's chip image, as saved in the bank.
@@ -167,10 +211,41 @@ fn png_name(id: usize) -> String {
 }
 
 impl ExemplarBank {
+    /// Every number a saved bank holds is finite: JSON has no NaN nor infinity, so one would
+    /// come back as `null` and the bank would not load.
+    fn check_finite(&self) -> Result<(), BankError> {
+        for (j, e) in self.exemplars.iter().enumerate() {
+            let tags = [
+                ("resistance", e.resistance),
+                ("roughness", e.roughness),
+                ("friction", e.friction),
+            ];
+            for (name, tag) in tags {
+                if let Some(t) = tag {
+                    if ![t.value, t.mean, t.spread].iter().all(|v| v.is_finite()) {
+                        return Err(BankError::NonFiniteBank {
+                            what: format!("{name} tag (exemplar {j})"),
+                        });
+                    }
+                }
+            }
+            let features = e.features.iter().chain(e.recent.iter().flatten());
+            if !e.radius.is_finite() || !features.chain(&e.friction_min).all(|v| v.is_finite()) {
+                return Err(BankError::NonFiniteBank {
+                    what: format!("feature, radius or label value (exemplar {j})"),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl ExemplarBank {
     /// Writes the bank into `dir` (created if needed): `bank.json`, `exemplars/NNN.png`,
     /// `contact_sheet.png`. Identical banks give identical bytes.
     pub fn save(&self, dir: impl AsRef<Path>) -> Result<(), BankError> {
         let dir = dir.as_ref();
+        self.check_finite()?;
         let ex_dir = dir.join(EXEMPLAR_DIR);
         fs::create_dir_all(&ex_dir).map_err(io_err(&ex_dir))?;
         let mut records = Vec::with_capacity(self.exemplars.len());

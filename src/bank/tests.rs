@@ -832,3 +832,39 @@ fn friction_bounds_tag_exemplars() {
         bank.exemplars()[e2].friction_min
     );
 }
+
+#[test]
+fn save_bank_is_not_stopped_by_leftovers_of_killed_saves() {
+    let bank = ExemplarBank::build(&training(3), &BankParams::new(4), meta()).unwrap();
+    let parent = tempfile::tempdir().unwrap();
+    let dir = parent.path().join("bank");
+    save_bank(&bank, &dir).unwrap();
+    // what a kill leaves, under this process's id (a container restarts with the same id)
+    for left in [".bank.old-", ".bank.new-"] {
+        let p = parent.path().join(format!("{left}{}", std::process::id()));
+        std::fs::create_dir_all(&p).unwrap();
+        std::fs::write(p.join("bank.json"), b"half").unwrap();
+    }
+    save_bank(&bank, &dir).unwrap();
+    save_bank(&bank, &dir).unwrap();
+    assert_eq!(ExemplarBank::load(&dir).unwrap(), bank);
+}
+
+#[test]
+fn a_bank_with_a_non_finite_value_is_not_saved_and_the_saved_one_stays() {
+    let bank = ExemplarBank::build(&training(3), &BankParams::new(4), meta()).unwrap();
+    let parent = tempfile::tempdir().unwrap();
+    let dir = parent.path().join("bank");
+    save_bank(&bank, &dir).unwrap();
+    let mut bad = bank.clone();
+    let e = bad.exemplar_mut(0).unwrap();
+    let mut tag = e.resistance.expect("a resistance tag");
+    tag.spread = f64::INFINITY;
+    e.resistance = Some(tag);
+    let err = save_bank(&bad, &dir).unwrap_err().to_string();
+    assert!(
+        err.contains("non-finite resistance tag (exemplar 0)"),
+        "{err}"
+    );
+    assert_eq!(ExemplarBank::load(&dir).unwrap(), bank);
+}

@@ -16,6 +16,10 @@
 use super::msg::Image;
 
 /// The raw encodings read, for messages.
+/// The largest image side terramem takes (pixels): a CameraInfo or image claiming more is a
+/// damaged message, not a camera (the chip grid of one would not fit in memory).
+pub const MAX_IMAGE_SIDE: u32 = 16_384;
+
 pub const RAW_ENCODINGS: &str = "rgb8, bgr8, rgba8, bgra8, mono8, mono16, rgb16, bgr16, bayer_rggb8, bayer_bggr8, bayer_gbrg8, bayer_grbg8, yuv422 (uyvy) and yuv422_yuy2 (yuyv)";
 
 /// How a compressed image is stored.
@@ -126,6 +130,12 @@ pub fn check_raw(raw: &Image<'_>) -> Result<(), String> {
             raw.encoding
         )
     })?;
+    if raw.width > MAX_IMAGE_SIDE || raw.height > MAX_IMAGE_SIDE {
+        return Err(format!(
+            "{}×{} pixels is more than the {MAX_IMAGE_SIDE} a side of any camera",
+            raw.width, raw.height
+        ));
+    }
     let (w, h, step) = (raw.width as usize, raw.height as usize, raw.step as usize);
     let expected = h.checked_mul(step).ok_or("height × step overflows")?;
     if raw.data.len() != expected {

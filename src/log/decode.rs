@@ -7,8 +7,19 @@ use crate::log::{
 };
 use crate::robot::Robot;
 use std::sync::Arc;
+
+/// The largest magnitude a reading may have (wheel velocity, effort, acceleration, pose, twist):
+/// far beyond any vehicle, and small enough that sums of squares of readings cannot overflow
+/// (a damaged message with 1e300 in it is refused as a NaN is, rather than poisoning a bank).
+pub const MAX_READING: f64 = 1e9;
+
+/// Whether a reading is a number within [`MAX_READING`].
+fn sane(x: f64) -> bool {
+    x.is_finite() && x.abs() <= MAX_READING
+}
+
 pub(super) fn finite(xs: &[f64]) -> bool {
-    xs.iter().all(|x| x.is_finite())
+    xs.iter().all(|&x| sane(x))
 }
 
 /// Decodes one raw message for its role, on its own. `Ok(None)` for topics without a role,
@@ -135,7 +146,7 @@ fn wheel_readings(
                 )))
             }
         };
-        if !v.is_finite() || e.is_some_and(|e| !e.is_finite()) {
+        if !sane(v) || e.is_some_and(|e| !sane(e)) {
             return Err(Problem::NonFinite);
         }
         readings.push((k, v, e));
@@ -179,10 +190,17 @@ pub(super) fn decode_parts(raw: &RawMessage, robot: &Robot) -> Result<Option<Dec
             };
             return Ok(Some(Decoded::Image(kind, frame.into())));
         }
-        MsgType::CameraInfo => LogEvent::CameraInfo {
-            t_ns,
-            info: CameraInfo::decode(&raw.data).map_err(d)?,
-        },
+        MsgType::CameraInfo => {
+            let info = CameraInfo::decode(&raw.data).map_err(d)?;
+            let max = camera::MAX_IMAGE_SIDE;
+            if info.width > max || info.height > max {
+                return Err(Problem::BadImage(format!(
+                    "camera_info claims {}×{} pixels, more than the {max} a side of any camera",
+                    info.width, info.height
+                )));
+            }
+            LogEvent::CameraInfo { t_ns, info }
+        }
         MsgType::TfMessage => LogEvent::Tf {
             t_ns,
             tf: TfMessage::decode(&raw.data).map_err(d)?,

@@ -16,6 +16,7 @@ pub mod reader;
 pub mod write;
 
 mod decode;
+mod mcap_bounds;
 use crate::log::decode::{decode_parts, image_event, Decoded, WheelMerge};
 use crate::robot::{Robot, RobotError, RobotSource};
 pub use decode::decode_event;
@@ -105,7 +106,7 @@ fn mcap_hint(e: &mcap::McapError) -> &'static str {
 pub enum Problem {
     /// The CDR payload could not be decoded (too short, absurd length, bad encapsulation).
     Decode(String),
-    /// A reading was NaN or infinite.
+    /// A reading was NaN, infinite, or beyond any vehicle's ([`decode::MAX_READING`]).
     NonFinite,
     /// The log time went backwards within the topic.
     Backwards,
@@ -121,7 +122,11 @@ impl std::fmt::Display for Problem {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Problem::Decode(e) => write!(f, "undecodable CDR: {e}"),
-            Problem::NonFinite => write!(f, "NaN or Inf reading"),
+            Problem::NonFinite => write!(
+                f,
+                "NaN, Inf or absurd reading (beyond ±{:e})",
+                decode::MAX_READING
+            ),
             Problem::Backwards => write!(f, "timestamp goes backwards"),
             Problem::MissingJoint(j) => write!(f, "wheel joint `{j}` missing from JointState"),
             Problem::BadImage(e) => write!(f, "bad image: {e}"),

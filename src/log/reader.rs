@@ -126,6 +126,9 @@ impl McapDecoder {
                     if self.past_data_end {
                         continue; // the summary repeats what we have seen
                     }
+                    if !super::mcap_bounds::lengths_fit(opcode, data) {
+                        return Err(McapError::UnexpectedEoc.into());
+                    }
                     match mcap::parse_record(opcode, data)? {
                         Record::Schema { header, data: _ } => {
                             self.schemas
@@ -621,7 +624,9 @@ pub fn summary_topics(path: &Path) -> Result<Option<Vec<String>>, LogError> {
         return Ok(None);
     };
     let topics = summary_records(&summary)
-        .filter(|(opcode, _)| *opcode == op::CHANNEL)
+        .filter(|(opcode, body)| {
+            *opcode == op::CHANNEL && super::mcap_bounds::lengths_fit(*opcode, body)
+        })
         .filter_map(|(opcode, body)| match mcap::parse_record(opcode, body) {
             Ok(Record::Channel(ch)) => Some(ch.topic),
             _ => None,
@@ -644,7 +649,7 @@ pub fn find_attachment(path: &Path, name: &str) -> Result<Option<Vec<u8>>, LogEr
         return Ok(None);
     };
     for (opcode, body) in summary_records(&summary) {
-        if opcode != op::ATTACHMENT_INDEX {
+        if opcode != op::ATTACHMENT_INDEX || !super::mcap_bounds::lengths_fit(opcode, body) {
             continue;
         }
         let Ok(Record::AttachmentIndex(index)) = mcap::parse_record(opcode, body) else {
@@ -665,6 +670,9 @@ pub fn find_attachment(path: &Path, name: &str) -> Result<Option<Vec<u8>>, LogEr
             messages_read: 0,
             source: e,
         };
+        if !super::mcap_bounds::lengths_fit(rec[0], &rec[9..]) {
+            return Err(mcap_err(McapError::UnexpectedEoc));
+        }
         if let Record::Attachment { data, .. } =
             mcap::parse_record(rec[0], &rec[9..]).map_err(mcap_err)?
         {
