@@ -166,9 +166,9 @@ fn drive_onto(
             let Some(label) = r.label else { continue };
             let p = r.payload;
             let pairs = [
-                (p.resistance, label.resistance),
-                (p.roughness, label.roughness),
-                (p.friction, label.friction),
+                (p.vti.resistance, label.vti.resistance),
+                (p.vti.roughness, label.vti.roughness),
+                (p.vti.friction, label.vti.friction),
             ];
             chips.push(Scored {
                 seen_s: secs(r.seen.stamp_ns),

@@ -43,17 +43,17 @@ fn errors(labels: &[Resolved<()>], world: &World) -> Errors {
     for r in labels {
         let l = r.label.unwrap();
         let t = world.vti_at(r.seen.centre[0], r.seen.centre[1]);
-        if let Some(s) = l.resistance {
+        if let Some(s) = l.vti.resistance {
             er.push(relative_error(s.mean, t.resistance));
         }
-        if let Some(s) = l.roughness {
+        if let Some(s) = l.vti.roughness {
             let e = relative_error(s.mean, t.roughness);
             eh.push(e);
             if r.seen.centre[1].abs() > 4.0 {
                 es.push(e);
             }
         }
-        if let (Some(s), true) = (l.friction, t.friction < 0.5) {
+        if let (Some(s), true) = (l.vti.friction, t.friction < 0.5) {
             ef.push(relative_error(s.mean, t.friction));
         }
     }
@@ -205,12 +205,12 @@ fn a_chip_seen_ahead_takes_the_samples_from_when_the_wheels_got_there() {
                 && r.seen.centre[0] - r.seen.range_m < 10.0
                 && r.seen.centre[0] > 12.5
         })
-        .filter_map(|r| r.label.unwrap().resistance.map(|s| s.mean))
+        .filter_map(|r| r.label.unwrap().vti.resistance.map(|s| s.mean))
         .collect();
     let before: Vec<f64> = labels
         .iter()
         .filter(|r| r.seen.centre[0] < 11.5)
-        .filter_map(|r| r.label.unwrap().resistance.map(|s| s.mean))
+        .filter_map(|r| r.label.unwrap().vti.resistance.map(|s| s.mean))
         .collect();
     let m_ahead = median(&ahead).unwrap();
     let m_before = median(&before).unwrap();
@@ -241,7 +241,7 @@ fn friction_lower_bounds_hold_where_the_wheels_did_not_slip() {
         let l = r.label.unwrap();
         let Some(b) = l.friction_min else { continue };
         bounds += 1;
-        both += usize::from(l.friction.is_some());
+        both += usize::from(l.vti.friction.is_some());
         let t = truth
             .world
             .vti_at(r.seen.centre[0], r.seen.centre[1])

@@ -147,7 +147,7 @@ fn sqlite3_bags_read_as_the_mcap_does() {
                         r.seen.frame,
                         r.seen.chip.x,
                         r.seen.chip.y,
-                        l.resistance.map(|s| s.mean),
+                        l.vti.resistance.map(|s| s.mean),
                     ));
                 }
             },

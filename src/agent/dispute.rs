@@ -222,9 +222,11 @@ mod tests {
         Exemplar {
             features: vec![0.0; 3],
             chip: RgbImage::new(1, 1),
-            resistance: Some(tag(resistance, 0.1 * resistance)),
-            roughness: None,
-            friction: Some(tag(friction, 0.05 * friction)),
+            tags: crate::vti::Vti {
+                resistance: Some(tag(resistance, 0.1 * resistance)),
+                roughness: None,
+                friction: Some(tag(friction, 0.05 * friction)),
+            },
             recent: Default::default(),
             friction_min: Vec::new(),
             source: ChipSource::default(),
@@ -282,7 +284,7 @@ mod tests {
                 assert_eq!(*kind, VtiKind::Resistance);
                 assert_eq!(values.len(), i + 1);
                 // the agent re-tags the bank; here, by hand
-                e.resistance = Some(tag(0.2, 0.02));
+                e.tags.resistance = Some(tag(0.2, 0.02));
             }
         }
         // relative error of 0.05 against 0.2 is 1.2 > the floor: disputed on the fifth label

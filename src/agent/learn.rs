@@ -90,11 +90,9 @@ impl Agent {
         let p = bank.predict(ArrayView1::from(&chip.features));
         // Online error of what was predicted when the chip was seen.
         let pred = &r.payload.prediction;
-        let predicted = [pred.resistance, pred.roughness, pred.friction];
-        let measured = [labels.resistance, labels.roughness, labels.friction];
-        let fused = pred
-            .fused
-            .map_or([None; 3], |f| [f.resistance, f.roughness, f.friction]);
+        let predicted = pred.vti.to_array();
+        let measured = labels.to_array();
+        let fused = pred.fused.map_or([None; 3], |f| f.to_array());
         let since_s = self
             .first_frame_ns
             .map_or(0.0, |t0| (r.seen.stamp_ns - t0) as f64 * 1e-9);

@@ -400,11 +400,7 @@ pub struct Agent {
 }
 
 fn labels_of(r: &Resolved<ChipPayload>) -> Option<ChipLabels> {
-    r.label.map(|l| ChipLabels {
-        resistance: l.resistance.map(|s| s.mean),
-        roughness: l.roughness.map(|s| s.mean),
-        friction: l.friction.map(|s| s.mean),
-    })
+    r.label.map(|l| l.means())
 }
 
 fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
@@ -667,9 +663,11 @@ impl Agent {
                 y: b.y,
                 w: b.w,
                 h: b.h,
-                resistance: None,
-                roughness: None,
-                friction: None,
+                vti: crate::vti::Vti {
+                    resistance: None,
+                    roughness: None,
+                    friction: None,
+                },
                 confidence: 0.0,
                 exemplar: 0,
                 known: false,

@@ -15,11 +15,7 @@ use std::path::Path;
 
 /// This value of a predicted chip.
 fn value(kind: VtiKind, c: &ChipOut) -> Option<f64> {
-    match kind {
-        VtiKind::Resistance => c.resistance,
-        VtiKind::Roughness => c.roughness,
-        VtiKind::Friction => c.friction,
-    }
+    c.vti.get(kind)
 }
 
 /// How undesirable a value is, in [0, 1] (0 at the desirable end of [`VtiKind::range`]).
@@ -313,9 +309,11 @@ mod tests {
             y: 0,
             w: 8,
             h: 8,
-            resistance: r,
-            roughness: None,
-            friction: None,
+            vti: crate::vti::Vti {
+                resistance: r,
+                roughness: None,
+                friction: None,
+            },
             confidence: 0.5,
             exemplar: 0,
             known,

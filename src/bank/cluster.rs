@@ -277,9 +277,9 @@ impl<'a> Pool<'a> {
         self.chips.push(&e.chip);
         self.sources.push(&e.source);
         self.stats.push([
-            Stat::from_tag(e.resistance),
-            Stat::from_tag(e.roughness),
-            Stat::from_tag(e.friction),
+            Stat::from_tag(e.tags.resistance),
+            Stat::from_tag(e.tags.roughness),
+            Stat::from_tag(e.tags.friction),
         ]);
         self.items.push(ItemLabels::Exemplar(e));
         self.spreads.push(e.radius);
@@ -327,11 +327,7 @@ impl Assigned {
         }
         match item {
             ItemLabels::Chip(l, bound, truth) => {
-                for (vals, v) in self
-                    .values
-                    .iter_mut()
-                    .zip([l.resistance, l.roughness, l.friction])
-                {
+                for (vals, v) in self.values.iter_mut().zip(l.to_array()) {
                     if let Some(v) = v.filter(|v| v.is_finite()) {
                         vals.push((v, scale * f64::from(w)));
                     }
@@ -357,7 +353,7 @@ impl Assigned {
                     // the exemplar's chips without a friction label stand behind its bounds
                     let behind = e
                         .n_chips
-                        .saturating_sub(e.friction.map_or(0, |t| t.count))
+                        .saturating_sub(e.tags.friction.map_or(0, |t| t.count))
                         .max(1);
                     let each = scale * behind as f64 / e.friction_min.len() as f64;
                     self.friction_min
@@ -482,9 +478,11 @@ pub(super) fn cluster_pool(pool: &Pool, params: &BankParams) -> Result<Clustered
             Exemplar {
                 features: xs[i * nf..(i + 1) * nf].to_vec(),
                 chip: pool.chips[i].clone(),
-                resistance,
-                roughness,
-                friction,
+                tags: crate::vti::Vti {
+                    resistance,
+                    roughness,
+                    friction,
+                },
                 recent: [r0, r1, r2],
                 friction_min,
                 source: pool.sources[i].clone(),

@@ -135,12 +135,7 @@ pub struct LevelPrediction {
 }
 
 /// Tree predictions for one chip; `None` where no training chip had that label.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct TreePrediction {
-    pub resistance: Option<LevelPrediction>,
-    pub roughness: Option<LevelPrediction>,
-    pub friction: Option<LevelPrediction>,
-}
+pub type TreePrediction = crate::vti::Vti<Option<LevelPrediction>>;
 
 /// The tree for one VTI value.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

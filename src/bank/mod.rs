@@ -26,7 +26,7 @@ use rand_xoshiro::Xoshiro256Plus;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-use crate::vti::relative_error;
+use crate::vti::{relative_error, Vti};
 
 use crate::bank::cluster::{
     bound_tag, censored_median, cluster_pool, recent_median, weighted_median, Clustered, Pool, Stat,
@@ -80,9 +80,8 @@ pub struct Exemplar {
     pub features: Vec<f32>,
     /// The exemplar chip image.
     pub chip: RgbImage,
-    pub resistance: Option<Tag>,
-    pub roughness: Option<Tag>,
-    pub friction: Option<Tag>,
+    /// The tags of resistance, roughness and friction (`None` where no chip had that label).
+    pub tags: Vti<Option<Tag>>,
     /// Label values behind each tag (resistance, roughness, friction), oldest first, at most
     /// [`TAG_SAMPLES`]: after a build, quantiles of the assigned chips' values; online, the
     /// most recent values learnt.
@@ -105,8 +104,8 @@ pub struct Exemplar {
 
 impl Exemplar {
     /// The tags in the contract's order.
-    pub fn tags(&self) -> [Option<Tag>; 3] {
-        [self.resistance, self.roughness, self.friction]
+    pub fn tags(&self) -> Vti<Option<Tag>> {
+        self.tags
     }
 
     /// The truth class most of its chips had, if any.
@@ -123,14 +122,14 @@ impl Exemplar {
         let unit =
             |v: &[f32]| -> Vec<(f64, f64)> { v.iter().map(|&x| (f64::from(x), 1.0)).collect() };
         let bounds = unit(&self.friction_min);
-        match self.friction.as_mut() {
+        match self.tags.friction.as_mut() {
             Some(t) => {
                 let mut exact = unit(&self.recent[2]);
                 if let Some(v) = censored_median(&mut exact, &bounds, high_grip) {
                     t.value = v;
                 }
             }
-            None => self.friction = bound_tag(&bounds, high_grip),
+            None => self.tags.friction = bound_tag(&bounds, high_grip),
         }
     }
 
@@ -195,9 +194,7 @@ pub struct ChipPrediction {
     pub known: bool,
     /// The predicted values (the exemplar's tag values, or a blend of the nearest
     /// exemplars'); `None` where no exemplar holds that label.
-    pub resistance: Option<f64>,
-    pub roughness: Option<f64>,
-    pub friction: Option<f64>,
+    pub vti: Vti<Option<f64>>,
     /// In [0, 1]; see [`ExemplarBank::predict`].
     pub confidence: f64,
 }
@@ -395,7 +392,9 @@ impl ExemplarBank {
             .exemplars
             .iter()
             .map(|e| {
-                let fs: Vec<f64> = [e.resistance, e.roughness, e.friction]
+                let fs: Vec<f64> = e
+                    .tags
+                    .to_array()
                     .iter()
                     .flatten()
                     .map(|t| {
@@ -510,11 +509,7 @@ impl ExemplarBank {
         let mut rows = Vec::new();
         for (p, l) in preds.iter().zip(labels) {
             let mut e = Vec::new();
-            for (pv, lv) in [
-                (p.resistance, l.resistance),
-                (p.roughness, l.roughness),
-                (p.friction, l.friction),
-            ] {
+            for (pv, lv) in p.vti.to_array().into_iter().zip(l.to_array()) {
                 if let (Some(a), Some(b)) = (pv, lv.filter(|v| v.is_finite())) {
                     e.push(relative_error(a, b));
                 }
@@ -635,9 +630,7 @@ impl ExemplarBank {
             distance: f32::INFINITY,
             membership: 0.0,
             known: false,
-            resistance: None,
-            roughness: None,
-            friction: None,
+            vti: Vti::default(),
             confidence: 0.0,
         };
         if k == 0 || x.len() != self.n_features || x.iter().any(|v| !v.is_finite()) {
@@ -707,16 +700,14 @@ impl ExemplarBank {
             distance,
             membership: u,
             known,
-            resistance: values[0],
-            roughness: values[1],
-            friction: values[2],
+            vti: values,
             confidence,
         }
     }
 
     /// The membership-weighted median of the `n` nearest exemplars' tag values, from the
     /// squared distances `d2` (least `dmin`).
-    fn blend(&self, d2: &[f32], dmin: f32, n: usize) -> [Option<f64>; 3] {
+    fn blend(&self, d2: &[f32], dmin: f32, n: usize) -> Vti<Option<f64>> {
         let mut order: Vec<usize> = (0..d2.len()).collect();
         order.select_nth_unstable_by(n - 1, |&a, &b| d2[a].total_cmp(&d2[b]));
         order.truncate(n);
@@ -741,7 +732,7 @@ impl ExemplarBank {
                 .collect();
             *slot = weighted_median(&mut vw);
         }
-        out
+        Vti::from_array(out)
     }
 
     fn exemplar_mut(&mut self, index: usize) -> Result<&mut Exemplar, BankError> {
@@ -757,14 +748,12 @@ impl ExemplarBank {
     pub fn update_tags(&mut self, exemplar: usize, labels: &ChipLabels) -> Result<(), BankError> {
         let high_grip = self.params.high_grip_friction;
         let e = self.exemplar_mut(exemplar)?;
-        let [r0, r1, r2] = &mut e.recent;
-        for ((tag, recent), v) in [
-            (&mut e.resistance, r0),
-            (&mut e.roughness, r1),
-            (&mut e.friction, r2),
-        ]
-        .into_iter()
-        .zip([labels.resistance, labels.roughness, labels.friction])
+        for ((tag, recent), v) in e
+            .tags
+            .each_mut()
+            .into_iter()
+            .zip(e.recent.iter_mut())
+            .zip(labels.to_array())
         {
             if let Some(v) = v.filter(|v| v.is_finite()) {
                 let mut s = Stat::from_tag(*tag);
@@ -836,13 +825,9 @@ impl ExemplarBank {
                 bound_tag(&b, high_grip)
             }
         };
-        match kind {
-            crate::vti::VtiKind::Resistance => e.resistance = tag,
-            crate::vti::VtiKind::Roughness => e.roughness = tag,
-            crate::vti::VtiKind::Friction => {
-                e.friction = tag;
-                e.friction_min = bounds.iter().map(|&v| v as f32).collect();
-            }
+        *e.tags.get_mut(kind) = tag;
+        if kind == crate::vti::VtiKind::Friction {
+            e.friction_min = bounds.iter().map(|&v| v as f32).collect();
         }
         self.refresh();
         Ok(())
@@ -879,7 +864,7 @@ impl ExemplarBank {
         if features.iter().any(|v| !v.is_finite()) {
             return Err(BankError::NonFinite { row: 0 });
         }
-        let recent = [labels.resistance, labels.roughness, labels.friction].map(|v| {
+        let recent = labels.to_array().map(|v| {
             v.filter(|v| v.is_finite())
                 .map(|v| vec![v as f32])
                 .unwrap_or_default()
@@ -887,9 +872,11 @@ impl ExemplarBank {
         self.exemplars.push(Exemplar {
             features: features.to_vec(),
             chip,
-            resistance: Stat::from_value(labels.resistance).tag(),
-            roughness: Stat::from_value(labels.roughness).tag(),
-            friction: Stat::from_value(labels.friction).tag(),
+            tags: crate::vti::Vti {
+                resistance: Stat::from_value(labels.resistance).tag(),
+                roughness: Stat::from_value(labels.roughness).tag(),
+                friction: Stat::from_value(labels.friction).tag(),
+            },
             recent,
             friction_min: Vec::new(),
             source,

@@ -15,6 +15,7 @@ use super::{
     BankError, BankMeta, BankParams, Calibration, ChipSource, Exemplar, ExemplarBank, FitReport,
     ProvenanceEntry, Tag,
 };
+use crate::vti::{Vti, VtiKind};
 use std::collections::BTreeMap;
 
 /// Version of the `bank.json` layout; [`ExemplarBank::load`] refuses any other.
@@ -33,9 +34,9 @@ struct ExemplarRecord {
     /// Relative to the bank directory.
     png: String,
     features: Vec<f32>,
-    resistance: Option<Tag>,
-    roughness: Option<Tag>,
-    friction: Option<Tag>,
+    /// The `resistance`, `roughness` and `friction` tags.
+    #[serde(flatten)]
+    tags: Vti<Option<Tag>>,
     /// Recent label values of resistance, roughness, friction.
     recent: [Vec<f32>; 3],
     /// Lower bounds of friction behind the friction tag (censored values).
@@ -215,12 +216,8 @@ impl ExemplarBank {
     /// come back as `null` and the bank would not load.
     fn check_finite(&self) -> Result<(), BankError> {
         for (j, e) in self.exemplars.iter().enumerate() {
-            let tags = [
-                ("resistance", e.resistance),
-                ("roughness", e.roughness),
-                ("friction", e.friction),
-            ];
-            for (name, tag) in tags {
+            for (kind, tag) in VtiKind::ALL.into_iter().zip(e.tags.to_array()) {
+                let name = kind.name();
                 if let Some(t) = tag {
                     if ![t.value, t.mean, t.spread].iter().all(|v| v.is_finite()) {
                         return Err(BankError::NonFiniteBank {
@@ -257,9 +254,7 @@ impl ExemplarBank {
                 id,
                 png: rel,
                 features: e.features.clone(),
-                resistance: e.resistance,
-                roughness: e.roughness,
-                friction: e.friction,
+                tags: e.tags,
                 recent: e.recent.clone(),
                 friction_min: e.friction_min.clone(),
                 source: e.source.clone(),
@@ -364,9 +359,7 @@ impl ExemplarBank {
             exemplars.push(Exemplar {
                 features: r.features,
                 chip,
-                resistance: r.resistance,
-                roughness: r.roughness,
-                friction: r.friction,
+                tags: r.tags,
                 recent: r.recent,
                 friction_min: r.friction_min,
                 source: r.source,

@@ -121,9 +121,9 @@ fn tags_are_blob_label_means() {
         let pick = |f: fn(&ChipLabels) -> Option<f64>| -> Vec<f64> {
             rows.clone().filter_map(|i| f(&t.labels[i])).collect()
         };
-        check_tag(e.resistance, &pick(|l| l.resistance));
-        check_tag(e.roughness, &pick(|l| l.roughness));
-        check_tag(e.friction, &pick(|l| l.friction));
+        check_tag(e.tags.resistance, &pick(|l| l.resistance));
+        check_tag(e.tags.roughness, &pick(|l| l.roughness));
+        check_tag(e.tags.friction, &pick(|l| l.friction));
         assert_eq!(e.n_chips, N_PER as u64);
     }
     blobs.sort();
@@ -143,7 +143,7 @@ fn membership_weighting_on_separated_blobs_is_close_to_hard() {
     for e in bank.exemplars() {
         let b = blob_of(&t, e);
         let (r, _, _) = blob_labels(b);
-        let tag = e.resistance.unwrap();
+        let tag = e.tags.resistance.unwrap();
         assert!((tag.mean - r).abs() < 0.002);
         assert_eq!(tag.count, N_PER as u64);
     }
@@ -217,15 +217,15 @@ fn far_vector_is_unknown_with_nearest_values_and_lower_confidence() {
     assert!(p.distance > bank.exemplars()[p.exemplar].radius);
     let e = &bank.exemplars()[p.exemplar];
     assert_eq!(blob_of(&t, e), 3);
-    assert_eq!(p.resistance, e.resistance.map(|t| t.value));
-    assert_eq!(p.roughness, e.roughness.map(|t| t.value));
-    assert_eq!(p.friction, None); // blob 3 has no friction label
+    assert_eq!(p.vti.resistance, e.tags.resistance.map(|t| t.value));
+    assert_eq!(p.vti.roughness, e.tags.roughness.map(|t| t.value));
+    assert_eq!(p.vti.friction, None); // blob 3 has no friction label
     assert!(p.confidence < near.confidence * 0.5);
     assert!((0.0..=1.0).contains(&p.confidence) && near.confidence > 0.0);
     // wrong length: no panic, no values
     let bad = bank.predict(Array1::<f32>::zeros(3).view());
     assert_eq!(bad.confidence, 0.0);
-    assert!(bad.resistance.is_none() && !bad.known);
+    assert!(bad.vti.resistance.is_none() && !bad.known);
 }
 
 #[test]
@@ -258,7 +258,9 @@ fn predict_batch_equals_predict_and_confidence_formula() {
             1.0 / d2.iter().map(|d| d2[j] / d).sum::<f64>()
         };
         let e = &bank.exemplars()[j];
-        let fs: Vec<f64> = [e.resistance, e.roughness, e.friction]
+        let fs: Vec<f64> = e
+            .tags
+            .to_array()
             .iter()
             .flatten()
             .map(|t| {
@@ -312,7 +314,7 @@ fn update_tags_matches_batch_mean_and_variance() {
     let e = &bank.exemplars()[j];
     // mean, spread and count over all; the value is the median of the recent values
     let (mean, std) = mean_std(&vals);
-    let r = e.resistance.unwrap();
+    let r = e.tags.resistance.unwrap();
     assert!((r.mean - mean).abs() < 1e-9 && (r.spread - std).abs() < 1e-9);
     assert_eq!(r.count, vals.len() as u64);
     assert_eq!(e.recent[0].len(), TAG_SAMPLES);
@@ -322,7 +324,7 @@ fn update_tags_matches_batch_mean_and_variance() {
     // the 30 new values are the last 30 recent ones, in order
     let tail: Vec<f32> = vals[vals.len() - 30..].iter().map(|&v| v as f32).collect();
     assert_eq!(&e.recent[0][TAG_SAMPLES - 30..], &tail[..]);
-    assert_eq!(e.friction.unwrap().count, frs.len() as u64);
+    assert_eq!(e.tags.friction.unwrap().count, frs.len() as u64);
     assert_eq!(e.n_chips, (N_PER + 30) as u64);
     assert!(matches!(
         bank.update_tags(99, &ChipLabels::default()),
@@ -347,7 +349,7 @@ fn add_exemplar_then_predict_finds_it() {
     let p = bank.predict(x.view());
     assert_eq!(p.exemplar, j);
     assert_eq!(p.distance, 0.0);
-    assert_eq!(p.resistance, Some(0.2));
+    assert_eq!(p.vti.resistance, Some(0.2));
     assert!(bank
         .add_exemplar(
             Array1::zeros(2).view(),
@@ -388,7 +390,7 @@ fn refit_keeps_bank_small_and_counts_every_chip() {
     let res_after: u64 = bank
         .exemplars()
         .iter()
-        .filter_map(|e| e.resistance.map(|t| t.count))
+        .filter_map(|e| e.tags.resistance.map(|t| t.count))
         .sum();
     assert_eq!(res_after, res_before as u64);
     assert!(matches!(
@@ -416,7 +418,7 @@ fn a_mixed_cluster_takes_the_median_not_the_mean() {
         l.resistance = Some(if i % 5 < 3 { 0.015 } else { 0.2 });
     }
     let bank = ExemplarBank::build(&t, &BankParams::new(1), meta()).unwrap();
-    let tag = bank.exemplars()[0].resistance.unwrap();
+    let tag = bank.exemplars()[0].tags.resistance.unwrap();
     assert_eq!(tag.value, 0.015);
     assert!((tag.mean - (0.6 * 0.015 + 0.4 * 0.2)).abs() < 1e-9);
     let err = |p: f64| -> f64 {
@@ -558,7 +560,7 @@ fn blending_takes_the_weighted_median_of_the_nearest_tags() {
             one.predict(t.features.row(i)),
             all.predict(t.features.row(i)),
         );
-        assert_eq!(a.resistance, b.resistance);
+        assert_eq!(a.vti.resistance, b.vti.resistance);
     }
     // half way between blobs 0 and 1 the blend is one of their two values
     let mid: Vec<f32> = (0..NF).map(|d| if d < 2 { 4.0 } else { 0.0 }).collect();
@@ -566,9 +568,9 @@ fn blending_takes_the_weighted_median_of_the_nearest_tags() {
     let vals: Vec<f64> = all
         .exemplars()
         .iter()
-        .filter_map(|e| e.resistance.map(|t| t.value))
+        .filter_map(|e| e.tags.resistance.map(|t| t.value))
         .collect();
-    assert!(vals.contains(&p.resistance.unwrap()));
+    assert!(vals.contains(&p.vti.resistance.unwrap()));
     assert!(matches!(
         ExemplarBank::build(&t, &BankParams::new(4).with_blend(0), meta()),
         Err(BankError::Blend)
@@ -804,13 +806,13 @@ fn friction_bounds_tag_exemplars() {
             .unwrap()
     };
     let e3 = &bank.exemplars()[of_blob(&bank, 3)];
-    let tag = e3.friction.expect("a friction tag from bounds alone");
+    let tag = e3.tags.friction.expect("a friction tag from bounds alone");
     assert!((tag.value - 0.8).abs() < 1e-6, "{tag:?}");
     assert!(!e3.friction_min.is_empty());
     // the blobs with measured friction keep their measured tags
     let e2 = of_blob(&bank, 2);
     assert!(bank.exemplars()[e2].friction_min.is_empty());
-    let before = bank.exemplars()[e2].friction.unwrap().value;
+    let before = bank.exemplars()[e2].tags.friction.unwrap().value;
     assert!((before - 0.35).abs() < 0.05, "{before}");
 
     // online: the exemplar measured at 0.35 meets chips that pulled without slipping, bounds
@@ -820,7 +822,7 @@ fn friction_bounds_tag_exemplars() {
         bank.update_friction_bound(e2, 0.7).unwrap();
         bank.update_tags(e2, &ChipLabels::default()).unwrap();
     }
-    let after = bank.exemplars()[e2].friction.unwrap().value;
+    let after = bank.exemplars()[e2].tags.friction.unwrap().value;
     assert!((after - 0.7).abs() < 1e-6, "{before} -> {after}");
     assert!(bank.update_friction_bound(999, 0.5).is_err());
     // saved and loaded, the bounds stay
@@ -858,9 +860,9 @@ fn a_bank_with_a_non_finite_value_is_not_saved_and_the_saved_one_stays() {
     save_bank(&bank, &dir).unwrap();
     let mut bad = bank.clone();
     let e = bad.exemplar_mut(0).unwrap();
-    let mut tag = e.resistance.expect("a resistance tag");
+    let mut tag = e.tags.resistance.expect("a resistance tag");
     tag.spread = f64::INFINITY;
-    e.resistance = Some(tag);
+    e.tags.resistance = Some(tag);
     let err = save_bank(&bad, &dir).unwrap_err().to_string();
     assert!(
         err.contains("non-finite resistance tag (exemplar 0)"),

@@ -65,9 +65,9 @@ pub(crate) fn cmd_inspect(
             let summary = label_drive(&mut drive, params, &stop_flag(), |r| {
                 chips += 1;
                 if let Some(l) = &r.label {
-                    labelled[0] += u64::from(l.resistance.is_some());
-                    labelled[1] += u64::from(l.roughness.is_some());
-                    labelled[2] += u64::from(l.friction.is_some());
+                    labelled[0] += u64::from(l.vti.resistance.is_some());
+                    labelled[1] += u64::from(l.vti.roughness.is_some());
+                    labelled[2] += u64::from(l.vti.friction.is_some());
                 }
                 if chips % 5000 == 0 {
                     spinner.tick();

@@ -53,9 +53,9 @@ fn cmd_labels(
     let summary = label_drive(&mut drive, params, &stop, |r| {
         let Some(label) = r.label else { return };
         n += 1;
-        n_res += u64::from(label.resistance.is_some());
-        n_rough += u64::from(label.roughness.is_some());
-        n_fric += u64::from(label.friction.is_some());
+        n_res += u64::from(label.vti.resistance.is_some());
+        n_rough += u64::from(label.vti.roughness.is_some());
+        n_fric += u64::from(label.vti.friction.is_some());
         n_fric_min += u64::from(label.friction_min.is_some());
         delays.push(label.delay_s);
         if n % 5000 == 0 {
@@ -65,9 +65,9 @@ fn cmd_labels(
             "stamp_ns": r.seen.stamp_ns, "frame": r.seen.frame,
             "x": r.seen.chip.x, "y": r.seen.chip.y, "w": r.seen.chip.w, "h": r.seen.chip.h,
             "centre": r.seen.centre, "range_m": r.seen.range_m, "side": label.side,
-            "resistance": label.resistance.map(|s| s.mean),
-            "roughness": label.roughness.map(|s| s.mean),
-            "friction": label.friction.map(|s| s.mean),
+            "resistance": label.vti.resistance.map(|s| s.mean),
+            "roughness": label.vti.roughness.map(|s| s.mean),
+            "friction": label.vti.friction.map(|s| s.mean),
             "friction_min": label.friction_min.map(|s| s.mean),
             "samples": label.contacts, "delay_s": label.delay_s,
         });

@@ -314,7 +314,7 @@ pub fn training_means(bank: &ExemplarBank) -> [Option<f64>; 3] {
 }
 
 fn values(c: &ChipOut) -> [Option<f64>; 3] {
-    [c.resistance, c.roughness, c.friction]
+    c.vti.to_array()
 }
 
 /// Scores one drive. `on_frame` gets every frame's predictions (for `--predictions`).
@@ -465,12 +465,8 @@ impl DriveScore {
         }
         if let Some(label) = r.label {
             self.chips_labelled += 1;
-            let measured =
-                [label.resistance, label.roughness, label.friction].map(|m| m.map(|m| m.mean));
-            let fused = r
-                .payload
-                .fused
-                .map_or([None; 3], |f| [f.resistance, f.roughness, f.friction]);
+            let measured = label.vti.to_array().map(|m| m.map(|m| m.mean));
+            let fused = r.payload.fused.map_or([None; 3], |f| f.to_array());
             for k in 0..3 {
                 if let Some(m) = measured[k] {
                     if let Some(p) = predicted[k] {
@@ -500,7 +496,7 @@ impl DriveScore {
         if let (Some(t), Some(scores)) = (&truth, self.truth.as_mut()) {
             let region = t.world.region_at(r.seen.centre[0], r.seen.centre[1]);
             let v = region.vti;
-            let truth_v = [v.resistance, v.roughness, v.friction];
+            let truth_v = v.to_array();
             let by_kind = self
                 .truth_by_kind
                 .entry(region.kind.name().to_string())

@@ -19,7 +19,7 @@ use crate::geometry::{ChipBox, Roi};
 use crate::log::msg::CameraInfo;
 use crate::log::LogEvent;
 use crate::robot::Robot;
-use crate::vti::{Side, VtiConfig, VtiParams, VtiParamsError, VtiProcessor, VtiSample};
+use crate::vti::{Side, Vti, VtiConfig, VtiParams, VtiParamsError, VtiProcessor, VtiSample};
 pub use camera::CameraSource;
 pub use check::{GeometryCheck, LabelSummary};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
@@ -114,9 +114,9 @@ pub enum Crossed {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ChipLabel {
     pub side: Crossed,
-    pub resistance: Option<Stat>,
-    pub roughness: Option<Stat>,
-    pub friction: Option<Stat>,
+    /// The measured resistance, roughness and friction (`None` where not measured).
+    #[serde(flatten)]
+    pub vti: Vti<Option<Stat>>,
     /// Lower bounds of μ from the samples where the wheels pulled without measurable slip
     /// (`vti::physics::friction_lower_bound`): censored observations, the true friction lies
     /// above them. Kept apart from `friction`, which is the contract's measured label; present
@@ -130,9 +130,14 @@ pub struct ChipLabel {
 }
 
 impl ChipLabel {
+    /// The mean of each measured value.
+    pub fn means(&self) -> Vti<Option<f64>> {
+        self.vti.map(|s| s.map(|s| s.mean))
+    }
+
     /// Whether any VTI value is known.
     pub fn any(&self) -> bool {
-        self.resistance.is_some() || self.roughness.is_some() || self.friction.is_some()
+        self.vti.to_array().iter().any(Option::is_some)
     }
 }
 
@@ -726,9 +731,11 @@ impl<T> Labeler<T> {
                 (false, true) => Crossed::Right,
                 _ => Crossed::Both,
             },
-            resistance: stat(&res),
-            roughness: stat(&rough),
-            friction: stat(&fric),
+            vti: crate::vti::Vti {
+                resistance: stat(&res),
+                roughness: stat(&rough),
+                friction: stat(&fric),
+            },
             // a measured friction supersedes the bounds
             friction_min: if fric.is_empty() {
                 stat(&fric_min)

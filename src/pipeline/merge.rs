@@ -62,9 +62,9 @@ pub fn partial_from_bank(
             features: norm.invert(&e.features),
             chip: e.chip.clone(),
             labels: ChipLabels {
-                resistance: e.resistance.map(|t| t.value),
-                roughness: e.roughness.map(|t| t.value),
-                friction: e.friction.map(|t| t.value),
+                resistance: e.tags.resistance.map(|t| t.value),
+                roughness: e.tags.roughness.map(|t| t.value),
+                friction: e.tags.friction.map(|t| t.value),
             },
             source: e.source.clone(),
             truth: e.majority_truth().map(str::to_string),
@@ -310,7 +310,7 @@ mod tests {
                 .apply(ndarray::ArrayViewMut2::from_shape((1, nf), &mut z).unwrap())
                 .unwrap();
             let p = bank.predict(ndarray::ArrayView1::from(&z));
-            assert_eq!(p.resistance, Some(want), "{x}");
+            assert_eq!(p.vti.resistance, Some(want), "{x}");
         }
     }
 

@@ -60,30 +60,17 @@ impl VtiKind {
 
     /// This value of a prediction.
     pub fn of_prediction(self, p: &ChipPrediction) -> Option<f64> {
-        match self {
-            VtiKind::Resistance => p.resistance,
-            VtiKind::Roughness => p.roughness,
-            VtiKind::Friction => p.friction,
-        }
+        p.vti.get(self)
     }
 
     /// This tag of an exemplar.
     pub fn of_exemplar(self, e: &Exemplar) -> Option<Tag> {
-        match self {
-            VtiKind::Resistance => e.resistance,
-            VtiKind::Roughness => e.roughness,
-            VtiKind::Friction => e.friction,
-        }
+        e.tags.get(self)
     }
 
     /// The measured mean of this value in a chip label.
     pub fn of_label(self, l: &ChipLabel) -> Option<f64> {
-        match self {
-            VtiKind::Resistance => l.resistance,
-            VtiKind::Roughness => l.roughness,
-            VtiKind::Friction => l.friction,
-        }
-        .map(|s| s.mean)
+        l.vti.get(self).map(|s| s.mean)
     }
 }
 

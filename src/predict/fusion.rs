@@ -12,6 +12,7 @@
 use crate::geometry::Footprint;
 use crate::labels::Labeler;
 use crate::predict::{ChipOut, FramePrediction};
+use crate::vti::Vti;
 use serde::{Deserialize, Serialize};
 
 /// Settings of the terrain map. [`MapParams::default`] lists the defaults.
@@ -164,7 +165,7 @@ impl TerrainMap {
 
     /// Adds one chip's prediction over its footprint.
     pub fn add(&mut self, fp: &Footprint, chip: &ChipOut) {
-        let values = [chip.resistance, chip.roughness, chip.friction];
+        let values = chip.vti.to_array();
         if values.iter().all(Option::is_none) {
             return;
         }
@@ -185,7 +186,7 @@ impl TerrainMap {
 
     /// The fused values over `fp`: the weighted geometric mean over its cells; `None` where
     /// no view gave that value.
-    pub fn fused(&mut self, fp: &Footprint) -> [Option<f64>; 3] {
+    pub fn fused(&mut self, fp: &Footprint) -> Vti<Option<f64>> {
         self.rasterise(fp);
         let mut out = [None; 3];
         for (k, slot) in out.iter_mut().enumerate() {
@@ -199,7 +200,7 @@ impl TerrainMap {
                 *slot = Some((s / w).exp());
             }
         }
-        out
+        Vti::from_array(out)
     }
 
     /// Adds one frame's chips (each with its footprint, `None` where it has none) and then
@@ -211,14 +212,7 @@ impl TerrainMap {
             }
         }
         for (c, fp) in chips.iter_mut().zip(footprints) {
-            c.fused = fp.as_ref().map(|fp| {
-                let [resistance, roughness, friction] = self.fused(fp);
-                crate::predict::Fused {
-                    resistance,
-                    roughness,
-                    friction,
-                }
-            });
+            c.fused = fp.as_ref().map(|fp| self.fused(fp));
         }
     }
 
@@ -292,9 +286,11 @@ mod tests {
             y: 0,
             w: 24,
             h: 24,
-            resistance: Some(r),
-            roughness: None,
-            friction: Some(0.5),
+            vti: crate::vti::Vti {
+                resistance: Some(r),
+                roughness: None,
+                friction: Some(0.5),
+            },
             confidence: conf,
             exemplar: 0,
             known: true,

@@ -8,6 +8,7 @@ pub mod fusion;
 
 use crate::bank::{ChipPrediction, ExemplarBank};
 use crate::features::{ChipBox, FeatureConfig, FeatureExtractor, Normalization, Roi};
+use crate::vti::Vti;
 use image::RgbImage;
 use ndarray::Array2;
 use serde::{Deserialize, Serialize};
@@ -30,9 +31,9 @@ pub struct ChipOut {
     pub y: u32,
     pub w: u32,
     pub h: u32,
-    pub resistance: Option<f64>,
-    pub roughness: Option<f64>,
-    pub friction: Option<f64>,
+    /// The predicted values (the contract's `resistance`, `roughness`, `friction` keys).
+    #[serde(flatten)]
+    pub vti: Vti<Option<f64>>,
     pub confidence: f64,
     pub exemplar: usize,
     pub known: bool,
@@ -42,7 +43,7 @@ pub struct ChipOut {
     /// The values of the terrain map over the chip's ground once this frame is fused in
     /// ([`crate::predict::fusion`]); absent where there is no map or the chip has no footprint.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub fused: Option<Fused>,
+    pub fused: Option<Vti<Option<f64>>>,
 }
 
 /// Why a chip is reported `known: false`.
@@ -58,14 +59,6 @@ pub enum UnknownReason {
     Disputed,
     /// There is no bank yet (the online agent's cold start, before its first bank).
     NoBank,
-}
-
-/// The fused values of a chip (`null` where no view gave that value).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Fused {
-    pub resistance: Option<f64>,
-    pub roughness: Option<f64>,
-    pub friction: Option<f64>,
 }
 
 impl ChipOut {
@@ -170,14 +163,10 @@ impl FramePredictor {
             .enumerate()
             .map(|(i, b)| {
                 let p = self.preds.get(i);
-                let (mut r, mut h, mut f) = p.map_or((None, None, None), |p| {
-                    (p.resistance, p.roughness, p.friction)
-                });
+                let mut vti = p.map_or(Vti::default(), |p| p.vti);
                 if self.learner == Learner::Tree {
                     if let Some(t) = self.tree_preds.get(i) {
-                        r = t.resistance.map(|l| l.value);
-                        h = t.roughness.map(|l| l.value);
-                        f = t.friction.map(|l| l.value);
+                        vti = t.map(|l| l.map(|l| l.value));
                     }
                 }
                 ChipOut {
@@ -185,9 +174,7 @@ impl FramePredictor {
                     y: b.y,
                     w: b.w,
                     h: b.h,
-                    resistance: r,
-                    roughness: h,
-                    friction: f,
+                    vti,
                     confidence: p.map_or(0.0, |p| p.confidence),
                     exemplar: p.map_or(0, |p| p.exemplar),
                     known: p.is_some_and(|p| p.known),

@@ -265,14 +265,7 @@ struct Held {
 fn predicted(kind: VtiKind, pred: &FramePrediction) -> Vec<(Option<f64>, bool)> {
     pred.chips
         .iter()
-        .map(|c| {
-            let v = match kind {
-                VtiKind::Resistance => c.resistance,
-                VtiKind::Roughness => c.roughness,
-                VtiKind::Friction => c.friction,
-            };
-            (v, c.known)
-        })
+        .map(|c| (c.vti.get(kind), c.known))
         .collect()
 }
 

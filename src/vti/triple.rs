@@ -57,6 +57,65 @@ impl<T: Copy> Vti<T> {
     }
 }
 
+impl<T> Vti<T> {
+    /// The value of `kind`, to change it.
+    pub fn get_mut(&mut self, kind: VtiKind) -> &mut T {
+        match kind {
+            VtiKind::Resistance => &mut self.resistance,
+            VtiKind::Roughness => &mut self.roughness,
+            VtiKind::Friction => &mut self.friction,
+        }
+    }
+
+    /// The three values in the contract's order, to change them.
+    pub fn each_mut(&mut self) -> [&mut T; 3] {
+        [
+            &mut self.resistance,
+            &mut self.roughness,
+            &mut self.friction,
+        ]
+    }
+
+    /// The three values in the contract's order, by reference.
+    pub fn iter(&self) -> std::array::IntoIter<&T, 3> {
+        [&self.resistance, &self.roughness, &self.friction].into_iter()
+    }
+}
+
+/// The three values in the contract's order.
+impl<T> IntoIterator for Vti<T> {
+    type Item = T;
+    type IntoIter = std::array::IntoIter<T, 3>;
+    fn into_iter(self) -> Self::IntoIter {
+        [self.resistance, self.roughness, self.friction].into_iter()
+    }
+}
+
+/// By position in the contract's order (0 resistance, 1 roughness, 2 friction), for loops over
+/// the three; [`VtiKind::index`] gives a kind's.
+impl<T> std::ops::Index<usize> for Vti<T> {
+    type Output = T;
+    fn index(&self, k: usize) -> &T {
+        match k {
+            0 => &self.resistance,
+            1 => &self.roughness,
+            2 => &self.friction,
+            _ => panic!("a VTI triple has 3 values, not {}", k + 1),
+        }
+    }
+}
+
+impl<T> std::ops::IndexMut<usize> for Vti<T> {
+    fn index_mut(&mut self, k: usize) -> &mut T {
+        match k {
+            0 => &mut self.resistance,
+            1 => &mut self.roughness,
+            2 => &mut self.friction,
+            _ => panic!("a VTI triple has 3 values, not {}", k + 1),
+        }
+    }
+}
+
 /// One of the three VTI values.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

@@ -542,11 +542,7 @@ impl Sink for GatherSink<'_> {
             };
             w.frames[k].labelled.push(LabelledChip {
                 chip: r.seen.chip,
-                labels: ChipLabels {
-                    resistance: label.resistance.map(|s| s.mean),
-                    roughness: label.roughness.map(|s| s.mean),
-                    friction: label.friction.map(|s| s.mean),
-                },
+                labels: label.means(),
                 friction_min: label.friction_min.map(|s| s.mean),
                 source: ChipSource {
                     log: self.log.to_string(),

@@ -161,9 +161,9 @@ impl Split<'_> {
         for (p, &i) in preds.iter().zip(&self.check) {
             let l = &self.labels[i];
             for (k, (pv, lv)) in [
-                (p.resistance, l.resistance),
-                (p.roughness, l.roughness),
-                (p.friction, l.friction),
+                (p.vti.resistance, l.resistance),
+                (p.vti.roughness, l.roughness),
+                (p.vti.friction, l.friction),
             ]
             .into_iter()
             .enumerate()
