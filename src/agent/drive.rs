@@ -106,6 +106,12 @@ impl Sink for AgentSink<'_> {
         self.agent.skip_frame();
         self.observer.skipped(why);
     }
+    /// The labeler is asked for its resolved chips on the frames whose chips it takes (every
+    /// `learn_every`-th, learning on); a step's worth is learnt after every frame.
+    fn collects(&self, ctx: &FrameCtx) -> bool {
+        let p = &self.agent.params;
+        p.learn && ctx.index.is_multiple_of(p.learn_every)
+    }
     fn resolved(&mut self, chips: Vec<Resolved<ChipPayload>>) -> Result<(), AgentError> {
         self.agent.take_resolved(chips);
         Ok(())

@@ -113,6 +113,11 @@ pub trait Sink {
     }
     /// A frame asked for did not decode (logged and counted; the pass goes on).
     fn undecodable(&mut self, _index: u64, _why: &str) {}
+    /// Whether the chips resolved so far are collected after frame `ctx` (default: after every
+    /// frame); [`Sink::resolved`] is called after every frame all the same, with none when not.
+    fn collects(&self, _ctx: &FrameCtx) -> bool {
+        true
+    }
     /// Chips whose label is final, after each frame handed to [`Sink::frame`] and at the end.
     fn resolved(&mut self, _chips: Vec<Resolved<Self::Payload>>) -> Result<(), Self::Error> {
         Ok(())
@@ -380,6 +385,7 @@ impl Pass<'_> {
                 tracing::warn!("{why}: frame skipped");
                 self.stats.frames_undecodable += 1;
                 sink.undecodable(index, &why);
+                Ok(())
             }
             Ok((ctx, out)) => {
                 self.stats.frames_processed += 1;
@@ -387,9 +393,14 @@ impl Pass<'_> {
                     l.set_frame_size(ctx.width, ctx.height);
                 }
                 sink.frame(ctx, out?)?;
+                let chips = if sink.collects(&ctx) {
+                    sink.labeler().map(|l| l.pop_resolved()).unwrap_or_default()
+                } else {
+                    Vec::new()
+                };
+                sink.resolved(chips)
             }
         }
-        resolve(sink)
     }
 
     /// The end-of-drive checks: roles (for a whole drive), the last chips, the diagnosis.
@@ -436,14 +447,6 @@ fn apply<S: Sink>(sink: &mut S, index: Option<u64>, event: LogEvent) -> Result<(
         l.push(&event);
     }
     Ok(())
-}
-
-fn resolve<S: Sink>(sink: &mut S) -> Result<(), S::Error> {
-    let Some(l) = sink.labeler() else {
-        return Ok(());
-    };
-    let chips = l.pop_resolved();
-    sink.resolved(chips)
 }
 
 /// Decodes a frame (the only place terramem decodes camera images).
