@@ -127,7 +127,7 @@ impl McapDecoder {
                         continue; // the summary repeats what we have seen
                     }
                     if !super::mcap_bounds::lengths_fit(opcode, data) {
-                        return Err(McapError::UnexpectedEoc.into());
+                        return Err(McapError::UnexpectedEoc);
                     }
                     match mcap::parse_record(opcode, data)? {
                         Record::Schema { header, data: _ } => {

@@ -434,7 +434,9 @@ impl Pass<'_> {
     }
 }
 
-/// An event read: a camera frame (with its index) or anything else.
+/// An event read: a camera frame (with its index) or anything else. (As large as a
+/// `LogEvent`, which travels by value the same way: one lives at a time.)
+#[allow(clippy::large_enum_variant)]
 enum Item {
     Frame(u64, ImageMsg),
     Event(LogEvent),
