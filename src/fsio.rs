@@ -22,6 +22,23 @@ fn folder_of(path: &Path) -> &Path {
         .unwrap_or(Path::new("."))
 }
 
+/// A `tempfile` builder whose files and folders get the permissions `File::create` and
+/// `create_dir` give (0o666 and 0o777 less the umask), not tempfile's private 0o600 / 0o700:
+/// what terramem writes is for the robot's other users and tools to read.
+pub fn temp_builder(prefix: &str, folder: bool) -> tempfile::Builder<'_, 'static> {
+    let mut b = tempfile::Builder::new();
+    b.prefix(prefix);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = if folder { 0o777 } else { 0o666 };
+        b.permissions(std::fs::Permissions::from_mode(mode));
+    }
+    #[cfg(not(unix))]
+    let _ = folder;
+    b
+}
+
 impl AtomicFile {
     /// Starts writing `path`: a temporary `.NAME.XXXXXX` in the same folder.
     pub fn create(path: &Path) -> io::Result<Self> {
@@ -29,8 +46,8 @@ impl AtomicFile {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let tmp = tempfile::Builder::new()
-            .prefix(&format!(".{name}."))
+        let prefix = format!(".{name}.");
+        let tmp = temp_builder(&prefix, false)
             .suffix(".tmp")
             .tempfile_in(folder_of(path))?;
         Ok(Self {
@@ -139,6 +156,18 @@ mod tests {
         drop(dropped);
         assert_eq!(std::fs::read(&path).unwrap(), b"old");
         assert_eq!(names(dir.path()), ["bank.json"]);
+        // readable by others, as File::create makes files (umask 022 here)
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let mode = std::fs::metadata(&path).unwrap().permissions().mode();
+            let umask_allows_others = mode & 0o004 != 0 || {
+                let probe = dir.path().join("probe");
+                std::fs::File::create(&probe).unwrap();
+                std::fs::metadata(&probe).unwrap().permissions().mode() & 0o004 == 0
+            };
+            assert!(umask_allows_others, "mode {mode:o}");
+        }
         // a folder that does not exist is an error, not a panic
         assert!(write(&dir.path().join("no/such/folder/f"), b"x").is_err());
     }

@@ -18,8 +18,12 @@ pub trait Observer {
     fn before(&mut self, _agent: &Agent, _event: &LogEvent) -> Result<(), AgentError> {
         Ok(())
     }
-    /// A predicted frame; `latency_s` is the wall time from the start of its decoding to its
-    /// prediction.
+    /// Before the agent predicts the frame stamped `stamp_ns`.
+    fn before_frame(&mut self, _agent: &Agent, _stamp_ns: i64) -> Result<(), AgentError> {
+        Ok(())
+    }
+    /// A predicted frame, once its learning step is done; `latency_s` is the wall time from the
+    /// start of its decoding to then.
     fn frame(
         &mut self,
         _agent: &Agent,
@@ -54,13 +58,23 @@ pub fn drive_agent(
     observer: &mut dyn Observer,
     stop: &AtomicBool,
 ) -> Result<PassStats, AgentError> {
-    let mut sink = AgentSink { agent, observer };
+    let mut sink = AgentSink {
+        agent,
+        observer,
+        predicted: None,
+        skipped: false,
+    };
     drive::run(source, &mut sink, &mut [()], stop)
 }
 
 struct AgentSink<'a> {
     agent: &'a mut Agent,
     observer: &'a mut dyn Observer,
+    /// The frame just predicted, with when its decoding started, until its learning step is
+    /// done (the latency covers decoding, prediction and learning, as a robot waits for all).
+    predicted: Option<(Box<FrameOutcome>, Instant)>,
+    /// The frame just handed over could not be predicted: nothing is collected nor learnt.
+    skipped: bool,
 }
 
 impl Sink for AgentSink<'_> {
@@ -79,6 +93,10 @@ impl Sink for AgentSink<'_> {
     fn wants_labels(&self) -> bool {
         self.agent.params.learn
     }
+    /// [`Agent::finish`] ends the labeler's input (learning what resolves), not the loop.
+    fn finishes_labeler(&self) -> bool {
+        false
+    }
     fn wants_frame(&mut self, _index: u64, _stamp_ns: i64) -> bool {
         true
     }
@@ -86,14 +104,21 @@ impl Sink for AgentSink<'_> {
         Ok(image)
     }
     fn frame(&mut self, ctx: FrameCtx, image: RgbImage) -> Result<(), AgentError> {
-        let t0 = Instant::now();
+        let decoding = std::time::Duration::from_secs_f64(ctx.decode_s);
+        let started = Instant::now()
+            .checked_sub(decoding)
+            .unwrap_or_else(Instant::now);
+        self.observer.before_frame(self.agent, ctx.stamp_ns)?;
         self.agent.see(ctx.stamp_ns);
         match self.agent.frame(image, ctx) {
             StepOutcome::Frame(f) => {
-                let latency_s = ctx.decode_s + t0.elapsed().as_secs_f64();
-                self.observer.frame(self.agent, &f, latency_s)?;
+                self.skipped = false;
+                self.predicted = Some((f, started));
             }
-            StepOutcome::Skipped { why } => self.observer.skipped(&why),
+            StepOutcome::Skipped { why } => {
+                self.skipped = true;
+                self.observer.skipped(&why);
+            }
         }
         Ok(())
     }
@@ -102,18 +127,25 @@ impl Sink for AgentSink<'_> {
         self.agent.see(event.t_ns());
         Ok(())
     }
-    fn undecodable(&mut self, _index: u64, why: &str) {
-        self.agent.skip_frame();
+    fn undecodable(&mut self, _index: u64, stamp_ns: i64, why: &str) {
+        self.agent.see(stamp_ns);
+        self.agent.skip_frame(stamp_ns);
         self.observer.skipped(why);
     }
     /// The labeler is asked for its resolved chips on the frames whose chips it takes (every
-    /// `learn_every`-th, learning on); a step's worth is learnt after every frame.
+    /// `learn_every`-th, learning on); a step's worth is learnt after every frame predicted.
     fn collects(&self, ctx: &FrameCtx) -> bool {
         let p = &self.agent.params;
-        p.learn && ctx.index.is_multiple_of(p.learn_every)
+        !self.skipped && p.learn && ctx.index.is_multiple_of(p.learn_every)
     }
     fn resolved(&mut self, chips: Vec<Resolved<ChipPayload>>) -> Result<(), AgentError> {
-        self.agent.take_resolved(chips);
+        if !self.skipped {
+            self.agent.take_resolved(chips);
+        }
+        if let Some((f, started)) = self.predicted.take() {
+            let latency_s = started.elapsed().as_secs_f64();
+            self.observer.frame(self.agent, &f, latency_s)?;
+        }
         Ok(())
     }
     fn stepped(&mut self) -> Result<(), AgentError> {

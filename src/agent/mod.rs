@@ -538,8 +538,8 @@ impl Agent {
     }
 
     /// A camera frame that did not decode: counted and skipped.
-    fn skip_frame(&mut self) {
-        self.first_frame_ns.get_or_insert(self.now_ns);
+    fn skip_frame(&mut self, stamp_ns: i64) {
+        self.first_frame_ns.get_or_insert(stamp_ns);
         self.stats.frames += 1;
         self.stats.frames_undecodable += 1;
     }

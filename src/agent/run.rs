@@ -219,9 +219,13 @@ pub fn run(
         progress,
     };
     let pass = drive_agent(&mut agent, &mut drive, &mut observer, stop)?;
+    // a drive read to its end (even one missing a role) ends the agent's input: what waits
+    // is learnt; a stopped or broken one is checkpointed as it stands
     if !pass.interrupted && pass.input_error.is_none() {
         agent.finish();
     }
+    // (the CLI warns of it)
+    let no_labels = agent.no_labels().filter(|_| agent.params().learn);
     let RunObserver {
         mut checkpoints,
         outputs,
@@ -247,11 +251,11 @@ pub fn run(
         learned: agent.params().learn,
         checkpoints: checkpoints.saves(),
         interrupted: pass.interrupted,
-        input_error: pass.input_error,
+        input_error: pass.input_error.or(pass.roles_error),
         problems: pass.problems,
         out_bank,
         agent: agent.stats().clone(),
-        no_labels: pass.no_labels,
+        no_labels,
     })
 }
 

@@ -93,20 +93,20 @@ pub fn save_bank(bank: &ExemplarBank, dir: &Path) -> Result<(), BankError> {
         .unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).map_err(io_err(parent))?;
     // unique names: a leftover of a killed run with the same process id is never in the way
-    let tmp = tempfile::Builder::new()
-        .prefix(&format!(".{name}.new-"))
+    let new_prefix = format!(".{name}.new-");
+    let tmp = crate::fsio::temp_builder(&new_prefix, true)
         .tempdir_in(parent)
         .map_err(io_err(parent))?;
     bank.save(tmp.path())?;
     let old = if dir.exists() {
-        let old = tempfile::Builder::new()
-            .prefix(&format!(".{name}.old-"))
+        let old_prefix = format!(".{name}.old-");
+        let old = crate::fsio::temp_builder(&old_prefix, true)
             .tempdir_in(parent)
-            .map_err(io_err(parent))?
-            .keep();
-        // onto the empty folder just made (rename replaces an empty directory)
-        std::fs::rename(dir, &old).map_err(io_err(dir))?;
-        Some(old)
+            .map_err(io_err(parent))?;
+        // onto the empty folder just made (rename replaces an empty directory); dropped on
+        // failure, it is removed
+        std::fs::rename(dir, old.path()).map_err(io_err(dir))?;
+        Some(old.keep())
     } else {
         None
     };

@@ -112,7 +112,7 @@ pub trait Sink {
         Ok(())
     }
     /// A frame asked for did not decode (logged and counted; the pass goes on).
-    fn undecodable(&mut self, _index: u64, _why: &str) {}
+    fn undecodable(&mut self, _index: u64, _stamp_ns: i64, _why: &str) {}
     /// Whether the chips resolved so far are collected after frame `ctx` (default: after every
     /// frame); [`Sink::resolved`] is called after every frame all the same, with none when not.
     fn collects(&self, _ctx: &FrameCtx) -> bool {
@@ -129,9 +129,19 @@ pub trait Sink {
     /// Seconds of log walked, now and then.
     fn progress(&mut self, _log_s: f64) {}
     /// An input error ends the pass as an end of drive (what came before is kept, and the
-    /// error is reported in [`PassStats::input_error`]) rather than failing it.
+    /// error is reported in [`PassStats::input_error`], or a missing role in
+    /// [`PassStats::roles_error`]) rather than failing it. (Only for sequential sinks: a
+    /// batched one would lose the batch in flight.)
     fn keeps_input_errors(&self) -> bool {
         false
+    }
+    /// Whether the loop ends the labeler's input at the end of a drive (its last chips to
+    /// [`Sink::resolved`], the no-label diagnosis): true, as replay and eval want even when
+    /// stopped. A sink whose owner ends it (the agent's [`finish`]) says false.
+    ///
+    /// [`finish`]: ../../agent/struct.Agent.html#method.finish
+    fn finishes_labeler(&self) -> bool {
+        true
     }
 }
 
@@ -143,8 +153,11 @@ pub struct PassStats {
     pub frames_undecodable: u64,
     pub log_seconds: f64,
     pub interrupted: bool,
-    /// The input ended with this error ([`Sink::keeps_input_errors`]).
+    /// The input ended with this read error ([`Sink::keeps_input_errors`]).
     pub input_error: Option<String>,
+    /// The whole drive was read, but a role the contract needs was missing from it
+    /// ([`Sink::keeps_input_errors`]).
+    pub roles_error: Option<String>,
     /// Messages the source skipped.
     pub problems: u64,
     /// Why no chip got a label although the vehicle drove ([`Labeler::diagnosis`]); only
@@ -271,7 +284,7 @@ impl Pass<'_> {
                     });
                     let done = decode(index, &msg, roi_model.as_ref())
                         .map(|(image, ctx)| (ctx, S::work(worker, image, ctx)));
-                    self.emit(sink, index, done).or_end()?;
+                    self.emit(sink, (index, msg.t_ns), done).or_end()?;
                 }
             }
             sink.stepped().or_end()?;
@@ -314,8 +327,8 @@ impl Pass<'_> {
                 }
             });
             ended = read?;
-            for (done, (index, _)) in processed.into_iter().zip(&queue) {
-                self.emit(sink, *index, done).or_end()?;
+            for (done, (index, msg)) in processed.into_iter().zip(&queue) {
+                self.emit(sink, (*index, msg.t_ns), done).or_end()?;
             }
             for (index, e) in ahead.drain(..) {
                 apply(sink, index, e).or_end()?;
@@ -377,14 +390,14 @@ impl Pass<'_> {
     fn emit<S: Sink>(
         &mut self,
         sink: &mut S,
-        index: u64,
+        (index, stamp_ns): (u64, i64),
         done: Processed<S::Out, S::Error>,
     ) -> Result<(), S::Error> {
         match done {
             Err(why) => {
                 tracing::warn!("{why}: frame skipped");
                 self.stats.frames_undecodable += 1;
-                sink.undecodable(index, &why);
+                sink.undecodable(index, stamp_ns, &why);
                 Ok(())
             }
             Ok((ctx, out)) => {
@@ -410,11 +423,11 @@ impl Pass<'_> {
                 if !sink.keeps_input_errors() {
                     return Err(e.into());
                 }
-                self.stats.input_error = Some(e.to_string());
+                self.stats.roles_error = Some(e.to_string());
             }
         }
-        let wants_labels = sink.wants_labels();
-        if let Some(l) = sink.labeler() {
+        let (wants_labels, finishes) = (sink.wants_labels(), sink.finishes_labeler());
+        if let Some(l) = sink.labeler().filter(|_| finishes) {
             let last = l.finish();
             if wants_labels {
                 self.stats.no_labels = l.diagnosis();
@@ -445,7 +458,8 @@ enum Item {
 /// Gives an event to the sink, then to its labeler.
 fn apply<S: Sink>(sink: &mut S, index: Option<u64>, event: LogEvent) -> Result<(), S::Error> {
     sink.event(index, &event)?;
-    if let Some(l) = sink.labeler() {
+    if let (Some(l), None) = (sink.labeler(), index) {
+        // camera frames are the sink's to add; the labeler takes the rest
         l.push(&event);
     }
     Ok(())

@@ -137,9 +137,9 @@ struct Marks<'a> {
     failed: Option<StudyError>,
 }
 
-impl Observer for Marks<'_> {
-    fn before(&mut self, agent: &Agent, event: &LogEvent) -> Result<(), AgentError> {
-        let t = event.t_ns();
+impl Marks<'_> {
+    /// Scores the bank when log time `t` crosses the next mark.
+    fn at(&mut self, agent: &Agent, t: i64) -> Result<(), AgentError> {
         let every_ns = self.every_ns;
         let next_mark = &mut self.next_mark;
         let t0 = *self.start.get_or_insert_with(|| {
@@ -158,6 +158,15 @@ impl Observer for Marks<'_> {
             }
         }
         Ok(())
+    }
+}
+
+impl Observer for Marks<'_> {
+    fn before(&mut self, agent: &Agent, event: &LogEvent) -> Result<(), AgentError> {
+        self.at(agent, event.t_ns())
+    }
+    fn before_frame(&mut self, agent: &Agent, stamp_ns: i64) -> Result<(), AgentError> {
+        self.at(agent, stamp_ns)
     }
 }
 

@@ -230,6 +230,15 @@ impl<'a> Sink for ShowSink<'a> {
         });
         Ok(())
     }
+    /// The chips resolved by the frames not drawn are collected too (as the labeler is asked
+    /// after every frame, which also lets it forget old wheel tracks).
+    fn event(&mut self, index: Option<u64>, _event: &LogEvent) -> Result<(), StudyError> {
+        if index.is_some() {
+            let chips = self.labeler.pop_resolved();
+            self.resolved(chips)?;
+        }
+        Ok(())
+    }
     fn resolved(
         &mut self,
         chips: Vec<crate::labels::Resolved<(usize, usize)>>,
