@@ -54,11 +54,13 @@ pub fn allowed(feature: &str) -> bool {
 }
 
 /// `has!("avx2")`: the CPU has the feature and `TERRAMEM_SIMD` allows it.
+#[cfg(target_arch = "x86_64")]
 macro_rules! has {
     ($feature:tt) => {
         $crate::features::simd::allowed($feature) && std::arch::is_x86_feature_detected!($feature)
     };
 }
+#[cfg(target_arch = "x86_64")]
 pub(crate) use has;
 
 #[cfg(test)]

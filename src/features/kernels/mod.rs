@@ -3,6 +3,12 @@
 //! path gives the same values. `unsafe` is allowed here and nowhere else in the crate: the
 //! rest of `features` calls safe functions.
 #![allow(unsafe_code)]
+// Off x86-64 only the portable code runs: the x86 paths' dispatch, buffers and test hooks are
+// left unused there (CI checks the aarch64 build).
+#![cfg_attr(
+    not(target_arch = "x86_64"),
+    allow(dead_code, unused_variables, unused_imports)
+)]
 
 pub(crate) mod chip_sums;
 pub mod entropy;
