@@ -15,8 +15,8 @@ pub struct AtomicFile {
     path: PathBuf,
 }
 
-/// The folder a file goes into (`.` for a bare name).
-fn folder_of(path: &Path) -> &Path {
+/// The folder a file or folder goes into (`.` for a bare name).
+pub fn folder_of(path: &Path) -> &Path {
     path.parent()
         .filter(|d| !d.as_os_str().is_empty())
         .unwrap_or(Path::new("."))

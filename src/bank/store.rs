@@ -87,10 +87,7 @@ pub fn save_bank(bank: &ExemplarBank, dir: &Path) -> Result<(), BankError> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "bank".into());
-    let parent = dir
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
+    let parent = crate::fsio::folder_of(dir);
     std::fs::create_dir_all(parent).map_err(io_err(parent))?;
     // unique names: a leftover of a killed run with the same process id is never in the way
     let new_prefix = format!(".{name}.new-");

@@ -103,8 +103,10 @@ pub trait Sink {
         image: RgbImage,
         ctx: FrameCtx,
     ) -> Result<Self::Out, Self::Error>;
-    /// A frame's result, in log order.
-    fn frame(&mut self, ctx: FrameCtx, out: Self::Out) -> Result<(), Self::Error>;
+    /// A frame's result, in log order (nothing to do for a sink that asks for no frames).
+    fn frame(&mut self, _ctx: FrameCtx, _out: Self::Out) -> Result<(), Self::Error> {
+        Ok(())
+    }
     /// Every event but the frames handed to [`Sink::frame`], in log order, before the labeler
     /// takes it (camera frames it did not ask for come here too, undecoded, with their index;
     /// a sink that adds their chips to its labeler collects what resolves itself).

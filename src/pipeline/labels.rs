@@ -67,9 +67,6 @@ impl<F: FnMut(Resolved<()>)> Sink for LabelSink<F> {
     fn work(_: &mut (), _image: RgbImage, _ctx: FrameCtx) -> Result<(), LabelDriveError> {
         Ok(())
     }
-    fn frame(&mut self, _ctx: FrameCtx, _out: ()) -> Result<(), LabelDriveError> {
-        Ok(())
-    }
     fn event(&mut self, index: Option<u64>, event: &LogEvent) -> Result<(), LabelDriveError> {
         let (Some(index), LogEvent::Image(img)) = (index, event) else {
             return Ok(());

@@ -156,9 +156,6 @@ impl Sink for StampSink {
     fn work(_: &mut (), _image: RgbImage, _ctx: FrameCtx) -> Result<(), StudyError> {
         Ok(())
     }
-    fn frame(&mut self, _ctx: FrameCtx, _out: ()) -> Result<(), StudyError> {
-        Ok(())
-    }
     fn event(&mut self, index: Option<u64>, event: &LogEvent) -> Result<(), StudyError> {
         if let (Some(_), LogEvent::Image(m)) = (index, event) {
             self.0.push(m.t_ns);
