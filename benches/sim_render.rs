@@ -6,7 +6,8 @@ use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use nalgebra::Point3;
-use terramem::sim::render::{camera_pose, encode_jpeg, Renderer};
+use terramem::log::camera::encode_jpeg;
+use terramem::sim::render::{camera_pose, Renderer};
 use terramem::sim::texture::TextureSet;
 use terramem::truth::world::World;
 

@@ -9,8 +9,9 @@
 //! footprints) → `labels` (VTI tied to chips) → `features` (chip appearance) → `bank` (fuzzy
 //! c-means, exemplars) → `predict` (one per-frame path, the terrain map) → `pipeline` (the drive
 //! loop, building banks) → `agent` (online) / `eval` (scores) / `viz` (pictures) → `study`
-//! (what joins them over whole drives), with `sim` making drives whose truth is known. No
-//! module imports one above it (`tests/layers.rs`).
+//! (what joins them over whole drives) and `ros` (the agent on a live robot: the ROS 2 node
+//! and player), with `sim` making drives whose truth is known. No module imports one above it
+//! (`tests/layers.rs`).
 
 // `unsafe` is allowed only behind the feature kernels' wall (`features::kernels`), where the
 // vector intrinsics are.
@@ -29,6 +30,7 @@ pub mod pipeline;
 pub mod predict;
 pub mod robot;
 pub mod robot_draft;
+pub mod ros;
 pub mod sim;
 pub mod study;
 pub mod truth;

@@ -64,6 +64,7 @@ fn run_params(log: &str, bank: &Path) -> RunParams {
         checkpoint_every_s: 30.0,
         predictions: None,
         out_mcap: None,
+        outputs: Default::default(),
         agent: AgentParams::default(),
     }
 }

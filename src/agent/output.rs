@@ -1,14 +1,19 @@
-//! What `run` writes for each predicted frame: the contract's JSON Lines, and an MCAP for
-//! Foxglove with per-VTI overlays (`sensor_msgs/msg/Image`, rgb8, coloured as the paper's
-//! Fig. 7: red least desirable, green most, unknown chips magenta..cyan), a ground grid per
-//! VTI (`nav_msgs/msg/OccupancyGrid` in `odom` around the vehicle: 0 most desirable, 100
-//! least, −1 unknown) and the predictions as JSON text (`std_msgs/msg/String`).
+//! What `run` (and the ROS 2 node) make of each predicted frame: the contract's JSON Lines,
+//! per-VTI overlays (JPEG `sensor_msgs/msg/CompressedImage`, coloured as the paper's Fig. 7:
+//! red least desirable, green most, unknown chips magenta..cyan), a ground grid per VTI
+//! (`nav_msgs/msg/OccupancyGrid` in `odom` around the vehicle: 0 most desirable, 100 least,
+//! −1 unknown), the planner's costmap (the three blended, [`CostWeights`]) and the
+//! predictions as JSON text (`std_msgs/msg/String`); `run --out` writes them to an MCAP for
+//! Foxglove.
 
 use super::{AgentError, FrameOutcome};
-use crate::log::msg::{Header, Image, MapMetaData, MsgType, OccupancyGrid, StringMsg, Time};
+use crate::log::msg::{
+    CompressedImage, Header, MapMetaData, MsgType, OccupancyGrid, StringMsg, Time,
+};
 use crate::log::write::RosWriter;
 use crate::predict::{ChipOut, FramePrediction};
-use crate::vti::VtiKind;
+use crate::predict::fusion::{MapLayer, TerrainMap};
+use crate::vti::{Vti, VtiKind};
 use image::RgbImage;
 use std::io::Write;
 use std::path::Path;
@@ -127,21 +132,8 @@ pub fn grid(
     })
 }
 
-/// The terrain map's layer of one VTI as a planner's grid: each cell's badness (0 most
-/// desirable … 100 least) of its fused value, −1 where no known chip was seen.
-pub fn map_grid(
-    layer: &crate::predict::fusion::MapLayer,
-    kind: VtiKind,
-    stamp_ns: i64,
-) -> OccupancyGrid {
-    let data = layer
-        .values
-        .iter()
-        .map(|v| match v {
-            Some(v) => (100.0 * badness(kind, *v)).round().clamp(0.0, 100.0) as i8,
-            None => -1,
-        })
-        .collect();
+/// A grid message over the map window of `layer` with cells `data`.
+fn layer_grid(layer: &MapLayer, data: Vec<i8>, stamp_ns: i64) -> OccupancyGrid {
     let stamp = Time::from_nanos(stamp_ns);
     OccupancyGrid {
         header: Header {
@@ -160,9 +152,91 @@ pub fn map_grid(
     }
 }
 
-/// Topic of the overlay of one VTI.
+/// The terrain map's layer of one VTI as a planner's grid: each cell's badness (0 most
+/// desirable … 100 least) of its fused value, −1 where no known chip was seen.
+pub fn map_grid(layer: &MapLayer, kind: VtiKind, stamp_ns: i64) -> OccupancyGrid {
+    let data = layer
+        .values
+        .iter()
+        .map(|v| match v {
+            Some(v) => (100.0 * badness(kind, *v)).round().clamp(0.0, 100.0) as i8,
+            None => -1,
+        })
+        .collect();
+    layer_grid(layer, data, stamp_ns)
+}
+
+/// How the costmap blends the three values: each cell's cost is the weighted mean of the
+/// badness of the values known there. The default weighs them equally (1, 1, 1); a weight
+/// of 0 leaves that value out.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CostWeights(pub Vti<f64>);
+
+impl Default for CostWeights {
+    fn default() -> Self {
+        CostWeights(Vti {
+            resistance: 1.0,
+            roughness: 1.0,
+            friction: 1.0,
+        })
+    }
+}
+
+/// The highest cost the costmap gives: terrain is graded, never lethal (Nav2 reads 100 as an
+/// obstacle).
+pub const MAX_TERRAIN_COST: f64 = 99.0;
+
+/// The planner's costmap from the terrain map: per cell `round(99 × Σ wₖ·badnessₖ / Σ wₖ)`
+/// over the values known there (0 best … 99 worst), −1 where none is.
+pub fn costmap(map: &TerrainMap, weights: CostWeights, stamp_ns: i64) -> OccupancyGrid {
+    let layers: Vec<MapLayer> = VtiKind::ALL.iter().map(|&k| map.layer(k as usize)).collect();
+    let n = layers[0].values.len();
+    let data = (0..n)
+        .map(|i| {
+            let (mut sum, mut total) = (0.0, 0.0);
+            for (k, layer) in VtiKind::ALL.iter().zip(&layers) {
+                let w = weights.0.get(*k);
+                if let (Some(v), true) = (layer.values[i], w > 0.0 && w.is_finite()) {
+                    sum += w * badness(*k, v);
+                    total += w;
+                }
+            }
+            if total > 0.0 {
+                (MAX_TERRAIN_COST * sum / total).round().clamp(0.0, MAX_TERRAIN_COST) as i8
+            } else {
+                -1
+            }
+        })
+        .collect();
+    layer_grid(&layers[0], data, stamp_ns)
+}
+
+/// The overlay of one VTI as a JPEG image message.
+pub fn overlay_message(
+    frame: &RgbImage,
+    prediction: &FramePrediction,
+    kind: VtiKind,
+    quality: u8,
+) -> Result<Vec<u8>, AgentError> {
+    let img = overlay(frame, prediction, kind);
+    let jpeg = crate::log::camera::encode_jpeg(&img, quality).map_err(|e| AgentError::Output {
+        what: overlay_topic(kind),
+        why: e.to_string(),
+    })?;
+    Ok(CompressedImage {
+        header: Header {
+            stamp: Time::from_nanos(prediction.stamp_ns),
+            frame_id: "camera_optical_frame".into(),
+        },
+        format: "jpeg".into(),
+        data: &jpeg,
+    }
+    .encode())
+}
+
+/// Topic of the overlay of one VTI (compressed, as image_transport names it).
 pub fn overlay_topic(kind: VtiKind) -> String {
-    format!("/terramem/overlay/{}", kind.name())
+    format!("/terramem/overlay/{}/compressed", kind.name())
 }
 /// Topic of the ground grid of one VTI.
 pub fn grid_topic(kind: VtiKind) -> String {
@@ -170,6 +244,41 @@ pub fn grid_topic(kind: VtiKind) -> String {
 }
 /// Topic of the JSON predictions.
 pub const PREDICTIONS_TOPIC: &str = "/terramem/predictions";
+/// Topic of the planner's costmap.
+pub const COSTMAP_TOPIC: &str = "/terramem/costmap";
+
+/// Overlays are drawn for every this many predicted frames by default (5 Hz for a 15 Hz
+/// camera).
+pub const DEFAULT_OVERLAY_EVERY: u64 = 3;
+
+/// What the outputs draw, and how often.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OutputParams {
+    /// Overlays are drawn for every this many predicted frames (1: all).
+    pub overlay_every: u64,
+    /// Their JPEG quality.
+    pub jpeg_quality: u8,
+    pub cost: CostWeights,
+}
+
+impl Default for OutputParams {
+    /// Overlays of every third frame at quality 75: at 640×480 and 15 Hz the three come to
+    /// about 0.5 MB/s, and `run --out` stays below the size of its input log.
+    fn default() -> Self {
+        Self {
+            overlay_every: DEFAULT_OVERLAY_EVERY,
+            jpeg_quality: 75,
+            cost: CostWeights::default(),
+        }
+    }
+}
+
+impl OutputParams {
+    /// Whether predicted frame number `n` (from 0) gets overlays.
+    pub fn draws_overlay(&self, n: u64) -> bool {
+        n.is_multiple_of(self.overlay_every.max(1))
+    }
+}
 
 /// The optional outputs of a run. Each file is written under a temporary name and moved into
 /// place by [`Outputs::finish`].
@@ -178,6 +287,7 @@ pub struct Outputs {
     jsonl: Option<crate::fsio::AtomicFile>,
     mcap: Option<RosWriter>,
     grid: GridParams,
+    params: OutputParams,
     frames: u64,
 }
 
@@ -189,7 +299,11 @@ fn out_err(what: &Path, e: impl std::fmt::Display) -> AgentError {
 }
 
 impl Outputs {
-    pub fn create(predictions: Option<&Path>, mcap: Option<&Path>) -> Result<Self, AgentError> {
+    pub fn create(
+        predictions: Option<&Path>,
+        mcap: Option<&Path>,
+        params: OutputParams,
+    ) -> Result<Self, AgentError> {
         let jsonl = match predictions {
             Some(p) => Some(crate::fsio::AtomicFile::create(p).map_err(|e| out_err(p, e))?),
             None => None,
@@ -198,9 +312,10 @@ impl Outputs {
             Some(p) => {
                 let mut w = RosWriter::create(p)?;
                 for k in VtiKind::ALL {
-                    w.add_topic(&overlay_topic(k), MsgType::Image)?;
+                    w.add_topic(&overlay_topic(k), MsgType::CompressedImage)?;
                     w.add_topic(&grid_topic(k), MsgType::OccupancyGrid)?;
                 }
+                w.add_topic(COSTMAP_TOPIC, MsgType::OccupancyGrid)?;
                 // JSON text in a std_msgs/String: Foxglove shows it, and every ROS 2 reader
                 // (mcap-ros2-support included) decodes it, which a `json` channel is not.
                 w.add_topic(PREDICTIONS_TOPIC, MsgType::String)?;
@@ -212,6 +327,7 @@ impl Outputs {
             jsonl,
             mcap,
             grid: GridParams::default(),
+            params,
             frames: 0,
         })
     }
@@ -226,8 +342,9 @@ impl Outputs {
     pub fn write(
         &mut self,
         outcome: &FrameOutcome,
-        map: Option<&crate::predict::fusion::TerrainMap>,
+        map: Option<&TerrainMap>,
     ) -> Result<(), AgentError> {
+        let n = self.frames;
         self.frames += 1;
         let pred = &outcome.prediction;
         if let Some(w) = self.jsonl.as_mut() {
@@ -239,22 +356,12 @@ impl Outputs {
             return Ok(());
         };
         let t = pred.stamp_ns;
-        let header = Header {
-            stamp: Time::from_nanos(t),
-            frame_id: "camera_optical_frame".into(),
-        };
+        let overlays = self.params.draws_overlay(n);
         for k in VtiKind::ALL {
-            let img = overlay(&outcome.image, pred, k);
-            let msg = Image {
-                header: header.clone(),
-                height: img.height(),
-                width: img.width(),
-                encoding: "rgb8".into(),
-                is_bigendian: 0,
-                step: img.width() * 3,
-                data: img.as_raw(),
-            };
-            w.write(&overlay_topic(k), t, &msg.encode())?;
+            if overlays {
+                let msg = overlay_message(&outcome.image, pred, k, self.params.jpeg_quality)?;
+                w.write(&overlay_topic(k), t, &msg)?;
+            }
             let g = match map {
                 Some(m) => Some(map_grid(&m.layer(k as usize), k, t)),
                 None => grid(outcome, k, self.grid, t),
@@ -262,6 +369,9 @@ impl Outputs {
             if let Some(g) = g {
                 w.write(&grid_topic(k), t, &g.encode())?;
             }
+        }
+        if let Some(m) = map {
+            w.write(COSTMAP_TOPIC, t, &costmap(m, self.params.cost, t).encode())?;
         }
         let json = serde_json::to_string(pred).map_err(|e| out_err(Path::new("mcap"), e))?;
         w.write(PREDICTIONS_TOPIC, t, &StringMsg { data: json }.encode())?;

@@ -4,7 +4,7 @@
 
 use super::checkpoint::{load_checkpoint, Checkpointer};
 use super::drive::{drive_agent, Observer};
-use super::output::Outputs;
+use super::output::{OutputParams, Outputs};
 use super::{Agent, AgentError, AgentParams, AgentStats, FrameOutcome};
 use crate::log::reader::ReadOptions;
 use crate::log::{Drive, DriveOptions};
@@ -29,6 +29,8 @@ pub struct RunParams {
     pub checkpoint_every_s: f64,
     pub predictions: Option<PathBuf>,
     pub out_mcap: Option<PathBuf>,
+    /// What the MCAP holds (overlay cadence and quality, the costmap's blend).
+    pub outputs: OutputParams,
     pub agent: AgentParams,
 }
 
@@ -138,9 +140,15 @@ impl RunSummary {
 /// Prediction latencies in a fixed set of log-spaced bins (1 % wide, 1 µs to 100 s), so a
 /// drive of any length is summarised in constant memory; quantiles come back to within 0.5 %.
 #[derive(Debug, Clone)]
-struct LatencyHistogram {
+pub struct LatencyHistogram {
     counts: Vec<u64>,
     n: u64,
+}
+
+impl Default for LatencyHistogram {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 impl LatencyHistogram {
@@ -148,7 +156,7 @@ impl LatencyHistogram {
     const MAX_MS: f64 = 1e5;
     const STEP: f64 = 1.01;
 
-    fn new() -> Self {
+    pub fn new() -> Self {
         let bins = ((Self::MAX_MS / Self::MIN_MS).ln() / Self::STEP.ln()).ceil() as usize + 1;
         LatencyHistogram {
             counts: vec![0; bins],
@@ -156,7 +164,7 @@ impl LatencyHistogram {
         }
     }
 
-    fn add(&mut self, ms: f64) {
+    pub fn add(&mut self, ms: f64) {
         let x = ms.clamp(Self::MIN_MS, Self::MAX_MS);
         let i = ((x / Self::MIN_MS).ln() / Self::STEP.ln()) as usize;
         let last = self.counts.len() - 1;
@@ -165,7 +173,7 @@ impl LatencyHistogram {
     }
 
     /// The `q` quantile (nearest rank), as the geometric centre of its bin.
-    fn quantile_ms(&self, q: f64) -> Option<f64> {
+    pub fn quantile_ms(&self, q: f64) -> Option<f64> {
         if self.n == 0 {
             return None;
         }
@@ -214,7 +222,11 @@ pub fn run(
         .unwrap_or_else(|| params.bank.clone());
     let mut observer = RunObserver {
         checkpoints: Checkpointer::new(&out_bank, params.checkpoint_every_s, 0),
-        outputs: Outputs::create(params.predictions.as_deref(), params.out_mcap.as_deref())?,
+        outputs: Outputs::create(
+            params.predictions.as_deref(),
+            params.out_mcap.as_deref(),
+            params.outputs,
+        )?,
         latencies: LatencyHistogram::new(),
         progress,
     };

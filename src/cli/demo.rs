@@ -149,8 +149,7 @@ fn demo(
         "[3/5] running the agent on {test_s} (learning on, from {})",
         online.display()
     );
-    // No --out MCAP here: the agent writes three raw 640×480 overlays per frame (over a GB
-    // for a 40 s drive). The panels of step 5 go to an MCAP instead.
+    let run_mcap = out.join("run.mcap");
     let run_params = terramem::agent::run::RunParams {
         log: test_s.clone(),
         robot: None,
@@ -159,7 +158,8 @@ fn demo(
         out_bank: None,
         checkpoint_every_s: 30.0,
         predictions: Some(predictions.clone()),
-        out_mcap: None,
+        out_mcap: Some(run_mcap.clone()),
+        outputs: Default::default(),
         agent: terramem::agent::AgentParams::default(),
     };
     let curve = out.join("learning_curve.png");
@@ -315,9 +315,10 @@ fn print_where(
         curve.display()
     );
     eprintln!(
-        "  for Foxglove:   {} (panels on {})",
+        "  for Foxglove:   {} (panels on {}); {}/run.mcap (the online run: overlays, grids, costmap)",
         show_mcap.display(),
-        terramem::study::PANEL_TOPIC
+        terramem::study::PANEL_TOPIC,
+        out.display()
     );
     eprintln!(
         "  predictions:    {} (online run); learnt bank: {}",

@@ -17,6 +17,7 @@ mod eval;
 mod inspect;
 mod labels;
 mod merge;
+mod node;
 mod paper;
 mod replay;
 mod robot;
@@ -170,11 +171,24 @@ enum Command {
     Robot(robot::RobotArgs),
     /// Show each topic of a log and whether the log satisfies every role of the contract.
     Inspect(inspect::InspectArgs),
+    /// A ROS 2 node: predict and learn from the robot's live topics, and publish a costmap
+    /// for Nav2 (`~/costmap`), a grid per VTI, overlays, predictions and /diagnostics.
+    /// ROS arguments follow `--ros-args` (-r from:=to, -p name:=value, -r __node:=name).
+    Node(node::NodeArgs),
+    /// Publish a log's topics live, at its pace, as `ros2 bag play` does (no ROS needed).
+    Play(node::PlayArgs),
 }
 
 pub fn run() -> Result<ExitCode> {
-    let cli = Cli::parse();
+    let mut argv: Vec<String> = std::env::args().collect();
+    let ros = node::split_ros_args(&mut argv);
+    let cli = Cli::parse_from(argv);
+    if !ros.is_empty() && !matches!(cli.command, Command::Node(_) | Command::Play(_)) {
+        anyhow::bail!("--ros-args is for `terramem node` and `terramem play`");
+    }
     match cli.command {
+        Command::Node(args) => node::node(args, &ros),
+        Command::Play(args) => node::play(args, &ros),
         Command::Labels(args) => labels::run(args),
         Command::Chips(args) => chips::run(args),
         Command::Replay(args) => replay::run(args),

@@ -45,9 +45,12 @@ pub(super) struct RunArgs {
     /// Every frame's predictions (JSON Lines, contract section 4).
     #[arg(long)]
     predictions: Option<PathBuf>,
-    /// An MCAP for Foxglove: overlays, ground grids and predictions.
+    /// An MCAP for Foxglove: overlays (JPEG), ground grids, the costmap and predictions.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Draw the overlays of every Nth predicted frame only (1: every frame).
+    #[arg(long, default_value_t = terramem::agent::output::DEFAULT_OVERLAY_EVERY, value_parser = clap::value_parser!(u64).range(1..))]
+    overlay_every: u64,
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -78,6 +81,7 @@ pub(super) fn run(args: RunArgs) -> Result<ExitCode> {
         label_history,
         predictions,
         out,
+        overlay_every,
         json,
         plot,
     } = args;
@@ -91,6 +95,10 @@ pub(super) fn run(args: RunArgs) -> Result<ExitCode> {
         checkpoint_every_s: checkpoint_every,
         predictions,
         out_mcap: out,
+        outputs: terramem::agent::output::OutputParams {
+            overlay_every,
+            ..Default::default()
+        },
         agent: terramem::agent::AgentParams {
             learn: learn == OnOff::On,
             disputes: disputes == OnOff::On,

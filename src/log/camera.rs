@@ -284,6 +284,31 @@ fn demosaic(raw: &Image<'_>, step: usize, cell: [u8; 4], out: &mut [u8]) {
     }
 }
 
+/// Why a frame could not be encoded as JPEG.
+#[derive(Debug, thiserror::Error)]
+pub enum JpegError {
+    #[error("JPEG encoding failed: {0}")]
+    Encode(String),
+    #[error("image {width}x{height} is too large for JPEG (at most 65535 a side)")]
+    TooLarge { width: u32, height: u32 },
+}
+
+/// Encodes an image as baseline JPEG at `quality` (1–100, clamped) with standard Huffman
+/// tables and 4:2:0 chroma subsampling below quality 90 (4:4:4 from 90), as libjpeg and
+/// ROS `image_transport` do by default. Uses the `jpeg-encoder` crate (AVX2 DCT when the CPU
+/// has it), several times faster than the `image` crate's encoder.
+pub fn encode_jpeg(img: &image::RgbImage, quality: u8) -> Result<Vec<u8>, JpegError> {
+    let (width, height) = img.dimensions();
+    let too_large = || JpegError::TooLarge { width, height };
+    let w16 = u16::try_from(width).map_err(|_| too_large())?;
+    let h16 = u16::try_from(height).map_err(|_| too_large())?;
+    let mut out = Vec::with_capacity(img.as_raw().len() / 8);
+    let enc = jpeg_encoder::Encoder::new(&mut out, quality.clamp(1, 100));
+    enc.encode(img.as_raw(), w16, h16, jpeg_encoder::ColorType::Rgb)
+        .map_err(|e| JpegError::Encode(e.to_string()))?;
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

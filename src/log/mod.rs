@@ -346,12 +346,20 @@ impl DriveOptions {
     }
 }
 
-/// An open drive: its inputs, its robot, and the decoded event stream.
+/// An open drive: its inputs and the [`Decoder`] that turns their messages into events.
 pub struct Drive {
-    name: String,
     reader: MergedReader,
-    robot: Robot,
+    decoder: Decoder,
     robot_source: RobotSource,
+}
+
+/// Raw messages to [`LogEvent`]s, whatever carries them (a log's reader, live topics): the
+/// roles by the robot file, the per-topic counts and problems, time order within a topic, the
+/// compressed topic preferred over the raw one, wheel readings merged across JointState
+/// messages, and the end-of-drive check that every role was there.
+pub struct Decoder {
+    name: String,
+    robot: Robot,
     counts: BTreeMap<String, TopicCounts>,
     saw_compressed: bool,
     wheels: WheelMerge,
@@ -359,8 +367,6 @@ pub struct Drive {
     joint_names: std::collections::BTreeSet<String>,
 }
 
-/// The storage behind a path: a rosbag2 folder's (from its `metadata.yaml`), a `.db3` file's
-/// sqlite3, else MCAP (a file or stdin).
 pub fn storage_of(path: &str) -> Result<reader::Bag, LogError> {
     let p = Path::new(path);
     if path != "-" && p.is_dir() {
@@ -453,36 +459,75 @@ impl Drive {
     pub fn open(path: &str, options: &DriveOptions) -> Result<Self, LogError> {
         let mut reader = MergedReader::new(open_sources(path, options.read)?);
         let (robot, robot_source) = resolve_robot(path, options.robot.as_deref(), &mut reader)?;
+        let mut decoder = Decoder::new(path, robot);
         // Seekable files say up front whether the compressed image topic is there: then the
         // raw topic is not used at all (contract section 1). Streams learn it as they read.
-        let mut compressed_logged = false;
         for src in reader.sources() {
             if let Source::File(f) = src {
                 if let Some(topics) = reader::summary_topics(f)? {
-                    compressed_logged |= topics.contains(&robot.topics.image);
+                    if topics.contains(&decoder.robot.topics.image) {
+                        decoder.saw_compressed = true;
+                    }
                 }
             }
         }
         Ok(Self {
-            name: path.to_string(),
             reader,
-            robot,
+            decoder,
             robot_source,
-            counts: BTreeMap::new(),
-            saw_compressed: compressed_logged,
-            wheels: WheelMerge::default(),
-            joint_names: Default::default(),
         })
     }
 
     pub fn name(&self) -> &str {
-        &self.name
+        &self.decoder.name
     }
     pub fn robot(&self) -> &Robot {
-        &self.robot
+        &self.decoder.robot
     }
     pub fn robot_source(&self) -> &RobotSource {
         &self.robot_source
+    }
+    /// What was read and skipped so far, per topic.
+    pub fn counts(&self) -> &BTreeMap<String, TopicCounts> {
+        &self.decoder.counts
+    }
+    /// Total messages skipped for a problem.
+    pub fn problems(&self) -> u64 {
+        self.decoder.problems()
+    }
+
+    /// The next event with a role, in log-time order. Bad messages are counted, logged and
+    /// skipped; an error ends the stream.
+    pub fn next_event(&mut self) -> Result<Option<LogEvent>, LogError> {
+        while let Some(raw) = self.reader.next_message()? {
+            if let Some(event) = self.decoder.push(raw) {
+                return Ok(Some(event));
+            }
+        }
+        Ok(None)
+    }
+
+    /// Checks that every required role was seen, naming what is missing.
+    pub fn check_roles(&self) -> Result<(), LogError> {
+        self.decoder.check_roles()
+    }
+}
+
+impl Decoder {
+    /// A decoder for the drive called `name` (a path, or a node's name), read with `robot`.
+    pub fn new(name: &str, robot: Robot) -> Self {
+        Self {
+            name: name.to_string(),
+            robot,
+            counts: BTreeMap::new(),
+            saw_compressed: false,
+            wheels: WheelMerge::default(),
+            joint_names: Default::default(),
+        }
+    }
+
+    pub fn robot(&self) -> &Robot {
+        &self.robot
     }
     /// What was read and skipped so far, per topic.
     pub fn counts(&self) -> &BTreeMap<String, TopicCounts> {
@@ -493,68 +538,72 @@ impl Drive {
         self.counts.values().flat_map(|c| c.problems.values()).sum()
     }
 
-    /// The next event with a role, in log-time order. Bad messages are counted, logged and
-    /// skipped; an error ends the stream.
-    pub fn next_event(&mut self) -> Result<Option<LogEvent>, LogError> {
-        while let Some(raw) = self.reader.next_message()? {
-            let counts = self
-                .counts
-                .entry(raw.channel.topic.to_string())
-                .or_default();
-            counts.messages += 1;
-            if counts
-                .last_time_ns
-                .is_some_and(|last| raw.log_time_ns < last)
-            {
-                *counts
-                    .problems
-                    .entry(Problem::Backwards.to_string())
-                    .or_default() += 1;
-                tracing::warn!(topic = %raw.channel.topic, t_ns = raw.log_time_ns, "timestamp goes backwards: message skipped");
-                continue;
-            }
-            counts.last_time_ns = Some(raw.log_time_ns);
-            let topic = raw.channel.clone();
-            let t_ns = raw.log_time_ns;
-            if role_of(&topic.topic, &self.robot) == Some(Role::Wheels)
-                && self.joint_names.len() < 256
-            {
-                if let Ok(js) = JointState::decode(&raw.data) {
-                    self.joint_names.extend(js.name);
-                }
-            }
-            match decode_parts(&raw, &self.robot) {
-                Ok(Some(Decoded::Image(kind, frame))) => {
-                    // The raw topic is used only when the compressed one is absent (contract
-                    // section 1): known from the summary for files, from the first compressed
-                    // frame for streams.
-                    if kind == ImageKind::Compressed {
-                        self.saw_compressed = true;
-                    } else if self.saw_compressed {
-                        continue;
-                    }
-                    let mut raw = raw;
-                    let data = std::mem::take(&mut raw.data);
-                    return Ok(Some(image_event(&raw, kind, frame, data)));
-                }
-                Ok(Some(Decoded::Wheels(t, readings))) => {
-                    let n = self.robot.vehicle.wheel_joints.len();
-                    if let Some(event) = self.wheels.push(n, t, readings) {
-                        return Ok(Some(event));
-                    }
-                }
-                Ok(Some(Decoded::Event(event))) => return Ok(Some(event)),
-                Ok(None) => {}
-                Err(problem) => {
-                    tracing::debug!(topic = %topic.topic, t_ns, %problem, "message skipped");
-                    *counts.problems.entry(problem.to_string()).or_default() += 1;
-                }
-            }
+    /// Forgets the times seen and the wheels merged so far (a clock that jumped back, as a
+    /// looping player's does), keeping the counts.
+    pub fn reset_time(&mut self) {
+        for c in self.counts.values_mut() {
+            c.last_time_ns = None;
         }
-        Ok(None)
+        self.wheels = WheelMerge::default();
     }
 
-    /// Checks that every required role was seen, naming what is missing.
+    /// Decodes one message: the event it completes, if any. A bad message is counted under
+    /// its topic, logged and skipped.
+    pub fn push(&mut self, raw: RawMessage) -> Option<LogEvent> {
+        let counts = self
+            .counts
+            .entry(raw.channel.topic.to_string())
+            .or_default();
+        counts.messages += 1;
+        if counts
+            .last_time_ns
+            .is_some_and(|last| raw.log_time_ns < last)
+        {
+            *counts
+                .problems
+                .entry(Problem::Backwards.to_string())
+                .or_default() += 1;
+            tracing::warn!(topic = %raw.channel.topic, t_ns = raw.log_time_ns, "timestamp goes backwards: message skipped");
+            return None;
+        }
+        counts.last_time_ns = Some(raw.log_time_ns);
+        let topic = raw.channel.clone();
+        let t_ns = raw.log_time_ns;
+        if role_of(&topic.topic, &self.robot) == Some(Role::Wheels) && self.joint_names.len() < 256
+        {
+            if let Ok(js) = JointState::decode(&raw.data) {
+                self.joint_names.extend(js.name);
+            }
+        }
+        match decode_parts(&raw, &self.robot) {
+            Ok(Some(Decoded::Image(kind, frame))) => {
+                // The raw topic is used only when the compressed one is absent (contract
+                // section 1): known from the summary for files, from the first compressed
+                // frame for streams and live topics.
+                if kind == ImageKind::Compressed {
+                    self.saw_compressed = true;
+                } else if self.saw_compressed {
+                    return None;
+                }
+                let mut raw = raw;
+                let data = std::mem::take(&mut raw.data);
+                Some(image_event(&raw, kind, frame, data))
+            }
+            Ok(Some(Decoded::Wheels(t, readings))) => {
+                let n = self.robot.vehicle.wheel_joints.len();
+                self.wheels.push(n, t, readings)
+            }
+            Ok(Some(Decoded::Event(event))) => Some(event),
+            Ok(None) => None,
+            Err(problem) => {
+                tracing::debug!(topic = %topic.topic, t_ns, %problem, "message skipped");
+                let counts = self.counts.entry(topic.topic.to_string()).or_default();
+                *counts.problems.entry(problem.to_string()).or_default() += 1;
+                None
+            }
+        }
+    }
+
     pub fn check_roles(&self) -> Result<(), LogError> {
         let seen: Vec<&String> = self.counts.keys().collect();
         let joints = &self.robot.vehicle.wheel_joints;

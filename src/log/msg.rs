@@ -514,6 +514,173 @@ impl OccupancyGrid {
     }
 }
 
+/// `map_msgs/msg/OccupancyGridUpdate`: a window of an OccupancyGrid that changed (Nav2's
+/// `StaticLayer` reads it on `<map_topic>_updates`).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct OccupancyGridUpdate {
+    pub header: Header,
+    /// The window's first cell (column, row) in the grid.
+    pub x: i32,
+    pub y: i32,
+    pub width: u32,
+    pub height: u32,
+    /// `(height, width)` row-major.
+    pub data: Vec<i8>,
+}
+
+impl OccupancyGridUpdate {
+    pub fn decode(payload: &[u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(payload)?;
+        Ok(Self {
+            header: read_header(&mut r)?,
+            x: r.i32("x")?,
+            y: r.i32("y")?,
+            width: r.u32("width")?,
+            height: r.u32("height")?,
+            data: r.bytes("data")?.iter().map(|&b| b as i8).collect(),
+        })
+    }
+    /// The little-endian CDR payload.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new(true);
+        write_header(&mut w, &self.header);
+        w.i32(self.x);
+        w.i32(self.y);
+        w.u32(self.width);
+        w.u32(self.height);
+        let bytes: Vec<u8> = self.data.iter().map(|&v| v as u8).collect();
+        w.bytes(&bytes);
+        w.finish()
+    }
+}
+
+/// `diagnostic_msgs/msg/DiagnosticStatus`.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct DiagnosticStatus {
+    /// 0 OK, 1 WARN, 2 ERROR, 3 STALE.
+    pub level: u8,
+    pub name: String,
+    pub message: String,
+    pub hardware_id: String,
+    /// `diagnostic_msgs/msg/KeyValue` pairs.
+    pub values: Vec<(String, String)>,
+}
+
+/// `diagnostic_msgs/msg/DiagnosticArray`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct DiagnosticArray {
+    pub header: Header,
+    pub status: Vec<DiagnosticStatus>,
+}
+
+impl DiagnosticArray {
+    pub fn decode(payload: &[u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(payload)?;
+        let header = read_header(&mut r)?;
+        let n = r.seq_len("status", 1)?;
+        let mut status = Vec::with_capacity(n);
+        for _ in 0..n {
+            let level = r.u8("status.level")?;
+            let name = r.string("status.name")?.to_owned();
+            let message = r.string("status.message")?.to_owned();
+            let hardware_id = r.string("status.hardware_id")?.to_owned();
+            let k = r.seq_len("status.values", 8)?;
+            let mut values = Vec::with_capacity(k);
+            for _ in 0..k {
+                let key = r.string("status.values.key")?.to_owned();
+                let value = r.string("status.values.value")?.to_owned();
+                values.push((key, value));
+            }
+            status.push(DiagnosticStatus {
+                level,
+                name,
+                message,
+                hardware_id,
+                values,
+            });
+        }
+        Ok(Self { header, status })
+    }
+    /// The little-endian CDR payload.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new(true);
+        write_header(&mut w, &self.header);
+        w.u32(u32::try_from(self.status.len()).unwrap_or(u32::MAX));
+        for s in &self.status {
+            w.u8(s.level);
+            w.string(&s.name);
+            w.string(&s.message);
+            w.string(&s.hardware_id);
+            w.u32(u32::try_from(s.values.len()).unwrap_or(u32::MAX));
+            for (k, v) in &s.values {
+                w.string(k);
+                w.string(v);
+            }
+        }
+        w.finish()
+    }
+}
+
+/// `rosgraph_msgs/msg/Clock`: the simulated time (`/clock`, read when `use_sim_time` is set).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Clock {
+    pub clock: Time,
+}
+
+impl Clock {
+    pub fn decode(payload: &[u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(payload)?;
+        Ok(Self {
+            clock: Time {
+                sec: r.i32("clock.sec")?,
+                nanosec: r.u32("clock.nanosec")?,
+            },
+        })
+    }
+    /// The little-endian CDR payload.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new(true);
+        w.i32(self.clock.sec);
+        w.u32(self.clock.nanosec);
+        w.finish()
+    }
+}
+
+/// `nav2_msgs/msg/CostmapFilterInfo`: tells Nav2's speed filter where its mask is and how
+/// to read it (`speed = base + multiplier × mask value`).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct CostmapFilterInfo {
+    pub header: Header,
+    /// 1: speed limit in % of the maximum speed; 2: in m/s.
+    pub filter_type: u8,
+    pub filter_mask_topic: String,
+    pub base: f32,
+    pub multiplier: f32,
+}
+
+impl CostmapFilterInfo {
+    pub fn decode(payload: &[u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(payload)?;
+        Ok(Self {
+            header: read_header(&mut r)?,
+            filter_type: r.u8("type")?,
+            filter_mask_topic: r.string("filter_mask_topic")?.to_owned(),
+            base: f32::from_bits(r.u32("base")?),
+            multiplier: f32::from_bits(r.u32("multiplier")?),
+        })
+    }
+    /// The little-endian CDR payload.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new(true);
+        write_header(&mut w, &self.header);
+        w.u8(self.filter_type);
+        w.string(&self.filter_mask_topic);
+        w.u32(self.base.to_bits());
+        w.u32(self.multiplier.to_bits());
+        w.finish()
+    }
+}
+
 /// The message types this crate reads, by their ROS 2 name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
 #[serde(rename_all = "snake_case")]

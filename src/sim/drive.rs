@@ -3,7 +3,8 @@
 //! MCAP file exactly as `ros2 bag record` would write it, with the robot file attached as
 //! `robot.toml`. Beside it goes the truth: the world and the vehicle's true poses.
 
-use super::render::{camera_pose, encode_jpeg, ExposureDrift, Renderer};
+use super::render::{camera_pose, ExposureDrift, Renderer};
+use crate::log::camera::encode_jpeg;
 use super::texture::TextureSet;
 use super::vehicle::{RouteKind, State, Vehicle, VehicleParams, Wheels, G};
 use crate::log::msg::{

@@ -34,10 +34,8 @@ const MAX_RANGE_M: f64 = 5_000.0;
 pub enum RenderError {
     #[error("JPEG encoding failed")]
     Jpeg(#[from] image::ImageError),
-    #[error("JPEG encoding failed")]
-    Encode(#[from] jpeg_encoder::EncodingError),
-    #[error("image {width}x{height} is too large for JPEG (at most 65535 a side)")]
-    TooLarge { width: u32, height: u32 },
+    #[error(transparent)]
+    Encode(#[from] crate::log::camera::JpegError),
 }
 
 /// A pinhole camera renderer with precomputed rays (one per row; rays are affine along a
@@ -357,21 +355,6 @@ impl Renderer {
         RgbImage::from_raw(self.width, self.height, buf)
             .unwrap_or_else(|| RgbImage::new(self.width, self.height))
     }
-}
-
-/// Encodes an image as baseline JPEG at `quality` (1–100, clamped) with standard Huffman
-/// tables and 4:2:0 chroma subsampling below quality 90 (4:4:4 from 90), as libjpeg and
-/// ROS `image_transport` do by default. Uses the `jpeg-encoder` crate (AVX2 DCT when the CPU
-/// has it), several times faster than the `image` crate's encoder.
-pub fn encode_jpeg(img: &RgbImage, quality: u8) -> Result<Vec<u8>, RenderError> {
-    let (width, height) = img.dimensions();
-    let too_large = || RenderError::TooLarge { width, height };
-    let w16 = u16::try_from(width).map_err(|_| too_large())?;
-    let h16 = u16::try_from(height).map_err(|_| too_large())?;
-    let mut out = Vec::with_capacity(img.as_raw().len() / 8);
-    let enc = jpeg_encoder::Encoder::new(&mut out, quality.clamp(1, 100));
-    enc.encode(img.as_raw(), w16, h16, jpeg_encoder::ColorType::Rgb)?;
-    Ok(out)
 }
 
 /// A slowly drifting camera exposure: 1 + x where x is a seeded Ornstein–Uhlenbeck random
@@ -711,7 +694,7 @@ mod tests {
         let mut r = Renderer::new(160, 120, 125.0, 125.0, 79.5, 59.5);
         let tex = TextureSet::procedural(0);
         let img = r.render(&World::uniform(TerrainKind::Grass), &tex, &pose(), 1.0, 0);
-        let jpg = encode_jpeg(&img, 90).unwrap();
+        let jpg = crate::log::camera::encode_jpeg(&img, 90).unwrap();
         assert_eq!(&jpg[..2], &[0xFF, 0xD8]);
         let back = image::load_from_memory(&jpg).unwrap().to_rgb8();
         assert_eq!(back.dimensions(), (160, 120));
