@@ -10,7 +10,8 @@ use std::process::ExitCode;
 #[derive(clap::Args, Debug)]
 pub(super) struct NodeArgs {
     /// The robot file (topics, wheels, camera), or a log whose `robot.toml` attachment to use;
-    /// default: `robot.toml` in the bank folder.
+    /// default: `robot.toml` in the bank folder, else the contract's example robot (its
+    /// default topics), with a warning.
     #[arg(long)]
     robot: Option<PathBuf>,
     /// The bank folder to start from; started cold (empty) when it does not exist.
@@ -30,6 +31,10 @@ pub(super) struct NodeArgs {
     /// Publish the overlays of every Nth predicted frame (the `overlay_every` parameter).
     #[arg(long, default_value_t = terramem::agent::output::DEFAULT_OVERLAY_EVERY, value_parser = clap::value_parser!(u64).range(1..))]
     overlay_every: u64,
+    /// Also write every frame's predictions here (JSON Lines, contract section 4), moved into
+    /// place when the node stops.
+    #[arg(long)]
+    predictions: Option<PathBuf>,
     /// Print what the node did as JSON on stdout when it stops.
     #[arg(long)]
     json: bool,
@@ -65,6 +70,20 @@ pub(super) fn split_ros_args(argv: &mut Vec<String>) -> Vec<String> {
     argv.drain(start..end).collect()
 }
 
+/// A robot file, or the `robot.toml` attachment of a log.
+fn robot_from(path: &std::path::Path) -> Result<terramem::robot::Robot> {
+    let is_log = path.is_dir() || path.extension().is_some_and(|e| e == "mcap" || e == "db3");
+    if is_log {
+        let log = path.display().to_string();
+        terramem::log::Drive::open(&log, &Default::default())
+            .map(|d| d.robot().clone())
+            .with_context(|| format!("taking the robot file from {log}"))
+    } else {
+        terramem::robot::Robot::from_file(path)
+            .with_context(|| format!("reading the robot file {}", path.display()))
+    }
+}
+
 fn ros_args(args: &[String]) -> Result<terramem::ros::args::RosArgs> {
     let domain = std::env::var("ROS_DOMAIN_ID").ok();
     terramem::ros::args::RosArgs::parse(args, domain.as_deref()).context("reading --ros-args")
@@ -72,30 +91,16 @@ fn ros_args(args: &[String]) -> Result<terramem::ros::args::RosArgs> {
 
 /// `terramem node`.
 pub(super) fn node(args: NodeArgs, ros: &[String]) -> Result<ExitCode> {
-    let robot_path = args
-        .robot
-        .clone()
-        .unwrap_or_else(|| args.bank.join("robot.toml"));
-    let is_log = robot_path.is_dir()
-        || robot_path
-            .extension()
-            .is_some_and(|e| e == "mcap" || e == "db3");
-    let robot = if is_log {
-        let log = robot_path.display().to_string();
-        terramem::log::Drive::open(&log, &Default::default())
-            .map(|d| d.robot().clone())
-            .with_context(|| format!("taking the robot file from {log}"))?
-    } else {
-        terramem::robot::Robot::from_file(&robot_path).with_context(|| {
-        if args.robot.is_none() {
-            format!(
-                "the node needs a robot file (its topics, wheels and camera): pass --robot FILE, or put one at {}",
-                robot_path.display()
-            )
-        } else {
-            format!("reading {}", robot_path.display())
+    let robot = match &args.robot {
+        Some(p) => robot_from(p)?,
+        None if args.bank.join("robot.toml").exists() => robot_from(&args.bank.join("robot.toml"))?,
+        None => {
+            eprintln!(
+                "terramem: no --robot and no {}: using the contract's example robot (its default topics and vehicle); pass --robot FILE for yours",
+                args.bank.join("robot.toml").display()
+            );
+            terramem::robot::Robot::builtin()
         }
-    })?
     };
     let defaults = terramem::agent::AgentParams::default();
     let params = terramem::ros::node::NodeParams {
@@ -103,6 +108,7 @@ pub(super) fn node(args: NodeArgs, ros: &[String]) -> Result<ExitCode> {
         bank: args.bank,
         out_bank: args.out_bank,
         checkpoint_every_s: args.checkpoint_every,
+        predictions: args.predictions,
         ros: ros_args(ros)?,
         agent: terramem::agent::AgentParams {
             learn: args.learn == OnOff::On,

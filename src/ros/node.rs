@@ -50,6 +50,8 @@ pub struct NodeParams {
     pub out_bank: Option<PathBuf>,
     /// Checkpoint every this many seconds of ROS time.
     pub checkpoint_every_s: f64,
+    /// Every frame's predictions also go here (JSON Lines), moved into place at the end.
+    pub predictions: Option<PathBuf>,
     pub ros: RosArgs,
     pub agent: AgentParams,
     /// Overlay cadence and quality, and the costmap's default blend (the `cost_weight_*`
@@ -252,6 +254,7 @@ struct NodeObserver<'a> {
     /// The costmap with the updates published since applied.
     current: &'a mut Option<OccupancyGrid>,
     frames: &'a mut u64,
+    jsonl: &'a mut Option<crate::fsio::AtomicFile>,
     use_sim_time: bool,
     /// Labels learnt by the agents before the last clock reset.
     labels_before: u64,
@@ -329,6 +332,14 @@ impl Observer for NodeObserver<'_> {
             what: "predictions".into(),
             why: e.to_string(),
         })?;
+        if let Some(w) = self.jsonl.as_mut() {
+            use std::io::Write;
+            let path = w.path().display().to_string();
+            writeln!(w, "{json}").map_err(|e| AgentError::Output {
+                what: path,
+                why: e.to_string(),
+            })?;
+        }
         self.pubs
             .predictions
             .write(StringMsg { data: json }.encode())
@@ -637,6 +648,15 @@ pub fn run_node(
     let mut last_full = None;
     let mut current = None;
     let mut frames = 0u64;
+    let mut jsonl = match &params.predictions {
+        Some(p) => Some(crate::fsio::AtomicFile::create(p).map_err(|e| {
+            RosError::Agent(AgentError::Output {
+                what: p.display().to_string(),
+                why: e.to_string(),
+            })
+        })?),
+        None => None,
+    };
     let mut clock_resets = 0u64;
     let mut labels_before = 0u64;
     let result: Result<(), RosError> = (|| {
@@ -653,6 +673,7 @@ pub fn run_node(
                     last_full: &mut last_full,
                     current: &mut current,
                     frames: &mut frames,
+                    jsonl: &mut jsonl,
                     use_sim_time,
                     labels_before,
                 };
@@ -699,6 +720,15 @@ pub fn run_node(
     diag_stop.store(true, Ordering::Relaxed);
     let _ = diag_thread.join();
     result?;
+    if let Some(w) = jsonl {
+        let path = w.path().display().to_string();
+        w.commit().map_err(|e| {
+            RosError::Agent(AgentError::Output {
+                what: path,
+                why: e.to_string(),
+            })
+        })?;
+    }
     let summary = NodeSummary {
         node: fq,
         domain_id: params.ros.domain_id,
