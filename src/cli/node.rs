@@ -56,6 +56,12 @@ pub(super) struct PlayArgs {
     /// Seconds to wait after advertising the topics, for subscribers to discover them.
     #[arg(long, default_value_t = 1.0)]
     delay: f64,
+    /// Play only these topics (comma-separated; default: all).
+    #[arg(long, value_delimiter = ',')]
+    topics: Vec<String>,
+    /// Never play these topics (comma-separated).
+    #[arg(long, value_delimiter = ',')]
+    exclude_topics: Vec<String>,
 }
 
 /// Splits `--ros-args …` (to the end, or to a `--`) off the command line, as rcl does.
@@ -156,6 +162,8 @@ pub(super) fn play(args: PlayArgs, ros: &[String]) -> Result<ExitCode> {
         clock: args.clock,
         looping: args.looping,
         delay_s: args.delay,
+        topics: args.topics,
+        exclude: args.exclude_topics,
         ros: ros_args(ros)?,
     };
     let stop = stop_flag();

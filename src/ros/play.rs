@@ -28,7 +28,19 @@ pub struct PlayParams {
     pub looping: bool,
     /// Wait this long (s) after advertising, so that subscribers discover the topics.
     pub delay_s: f64,
+    /// Only these topics (all when empty).
+    pub topics: Vec<String>,
+    /// Never these topics.
+    pub exclude: Vec<String>,
     pub ros: RosArgs,
+}
+
+impl PlayParams {
+    /// Whether `topic` is played.
+    pub fn plays(&self, topic: &str) -> bool {
+        (self.topics.is_empty() || self.topics.iter().any(|t| t == topic))
+            && !self.exclude.iter().any(|t| t == topic)
+    }
 }
 
 /// What a play published.
@@ -90,7 +102,7 @@ pub fn play(
         while let Some(raw) = reader.next_message()? {
             let t0 = *first.get_or_insert(raw.log_time_ns);
             let topic = raw.channel.topic.to_string();
-            if !writers.contains_key(&topic) {
+            if params.plays(&topic) && !writers.contains_key(&topic) {
                 let w = participant.writer(
                     &resolve(&topic),
                     &raw.channel.schema_name,
@@ -114,6 +126,9 @@ pub fn play(
         while let Some(raw) = reader.next_message()? {
             if stop.load(Ordering::Relaxed) {
                 break;
+            }
+            if !params.plays(&raw.channel.topic) {
+                continue;
             }
             let t0 = *log0.get_or_insert(raw.log_time_ns);
             let dt = raw.log_time_ns.saturating_sub(t0) as f64 * 1e-9;

@@ -52,3 +52,5 @@ pub fn bank(dir: &Path, name: &str, logs: &[&Path], clusters: usize) -> PathBuf 
     terramem::bank::save_bank(&built.expect("bank"), &bank).expect("save");
     bank
 }
+
+pub mod ros;
