@@ -70,7 +70,11 @@ fn node_predictions_equal_runs_frame_for_frame() {
         summary.latency_median_ms,
         summary.latency_p99_ms
     );
-    assert!(kept >= 0.99, "the node kept {:.1} % of the frames", 100.0 * kept);
+    assert!(
+        kept >= 0.99,
+        "the node kept {:.1} % of the frames",
+        100.0 * kept
+    );
     let mut compared = 0;
     for (stamp, g) in &got {
         let w = want
@@ -78,12 +82,26 @@ fn node_predictions_equal_runs_frame_for_frame() {
             .unwrap_or_else(|| panic!("the node predicted a frame at {stamp} that run did not"));
         assert_eq!(g["width"], w["width"]);
         assert_eq!(g["height"], w["height"]);
-        let (gc, wc) = (g["chips"].as_array().unwrap(), w["chips"].as_array().unwrap());
+        let (gc, wc) = (
+            g["chips"].as_array().unwrap(),
+            w["chips"].as_array().unwrap(),
+        );
         assert_eq!(gc.len(), wc.len(), "chips of the frame at {stamp}");
         for (a, b) in gc.iter().zip(wc) {
             // every field of the contract, exactly; the terrain map's fused values depend on
             // when odometry arrived, and are compared apart
-            for k in ["x", "y", "w", "h", "resistance", "roughness", "friction", "confidence", "exemplar", "known"] {
+            for k in [
+                "x",
+                "y",
+                "w",
+                "h",
+                "resistance",
+                "roughness",
+                "friction",
+                "confidence",
+                "exemplar",
+                "known",
+            ] {
                 assert_eq!(a[k], b[k], "{k} of a chip of the frame at {stamp}");
             }
         }

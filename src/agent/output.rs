@@ -11,8 +11,8 @@ use crate::log::msg::{
     CompressedImage, Header, MapMetaData, MsgType, OccupancyGrid, StringMsg, Time,
 };
 use crate::log::write::RosWriter;
-use crate::predict::{ChipOut, FramePrediction};
 use crate::predict::fusion::{MapLayer, TerrainMap};
+use crate::predict::{ChipOut, FramePrediction};
 use crate::vti::{Vti, VtiKind};
 use image::RgbImage;
 use std::io::Write;
@@ -189,7 +189,10 @@ pub const MAX_TERRAIN_COST: f64 = 99.0;
 /// The planner's costmap from the terrain map: per cell `round(99 × Σ wₖ·badnessₖ / Σ wₖ)`
 /// over the values known there (0 best … 99 worst), −1 where none is.
 pub fn costmap(map: &TerrainMap, weights: CostWeights, stamp_ns: i64) -> OccupancyGrid {
-    let layers: Vec<MapLayer> = VtiKind::ALL.iter().map(|&k| map.layer(k as usize)).collect();
+    let layers: Vec<MapLayer> = VtiKind::ALL
+        .iter()
+        .map(|&k| map.layer(k as usize))
+        .collect();
     let n = layers[0].values.len();
     let data = (0..n)
         .map(|i| {
@@ -202,7 +205,9 @@ pub fn costmap(map: &TerrainMap, weights: CostWeights, stamp_ns: i64) -> Occupan
                 }
             }
             if total > 0.0 {
-                (MAX_TERRAIN_COST * sum / total).round().clamp(0.0, MAX_TERRAIN_COST) as i8
+                (MAX_TERRAIN_COST * sum / total)
+                    .round()
+                    .clamp(0.0, MAX_TERRAIN_COST) as i8
             } else {
                 -1
             }

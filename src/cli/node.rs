@@ -135,7 +135,11 @@ pub(super) fn node(args: NodeArgs, ros: &[String]) -> Result<ExitCode> {
     })
     .context("running the node")?;
     if args.json {
-        writeln!(std::io::stdout().lock(), "{}", serde_json::to_string_pretty(&summary)?)?;
+        writeln!(
+            std::io::stdout().lock(),
+            "{}",
+            serde_json::to_string_pretty(&summary)?
+        )?;
     }
     let ms = |x: Option<f64>| x.map_or("–".into(), |v| format!("{v:.1} ms"));
     eprintln!(

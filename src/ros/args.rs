@@ -43,7 +43,10 @@ pub fn parse_value(text: &str) -> ParameterValue {
             .filter(|s| !s.is_empty())
             .map(parse_value)
             .collect();
-        if items.iter().all(|v| matches!(v, ParameterValue::Boolean(_))) {
+        if items
+            .iter()
+            .all(|v| matches!(v, ParameterValue::Boolean(_)))
+        {
             return ParameterValue::BooleanArray(
                 items
                     .iter()
@@ -54,7 +57,10 @@ pub fn parse_value(text: &str) -> ParameterValue {
                     .collect(),
             );
         }
-        if items.iter().all(|v| matches!(v, ParameterValue::Integer(_))) {
+        if items
+            .iter()
+            .all(|v| matches!(v, ParameterValue::Integer(_)))
+        {
             return ParameterValue::IntegerArray(
                 items
                     .iter()
@@ -65,12 +71,10 @@ pub fn parse_value(text: &str) -> ParameterValue {
                     .collect(),
             );
         }
-        if items.iter().all(|v| {
-            matches!(
-                v,
-                ParameterValue::Integer(_) | ParameterValue::Double(_)
-            )
-        }) {
+        if items
+            .iter()
+            .all(|v| matches!(v, ParameterValue::Integer(_) | ParameterValue::Double(_)))
+        {
             return ParameterValue::DoubleArray(
                 items
                     .iter()
@@ -120,13 +124,13 @@ impl RosArgs {
     pub fn parse(args: &[String], domain_env: Option<&str>) -> Result<Self, RosError> {
         let mut out = RosArgs::default();
         if let Some(d) = domain_env.map(str::trim).filter(|d| !d.is_empty()) {
-            out.domain_id = d
-                .parse::<u16>()
-                .ok()
-                .filter(|&d| d <= 232)
-                .ok_or_else(|| RosError::Args {
-                    why: format!("ROS_DOMAIN_ID={d}: expected a number from 0 to 232"),
-                })?;
+            out.domain_id =
+                d.parse::<u16>()
+                    .ok()
+                    .filter(|&d| d <= 232)
+                    .ok_or_else(|| RosError::Args {
+                        why: format!("ROS_DOMAIN_ID={d}: expected a number from 0 to 232"),
+                    })?;
         }
         let mut it = args.iter().skip_while(|a| *a == "--ros-args").peekable();
         while let Some(a) = it.next() {
@@ -252,16 +256,16 @@ mod tests {
         assert_eq!(a.node_name.as_deref(), Some("terrain"));
         assert_eq!(a.namespace(), "/robot1");
         assert_eq!(a.domain_id, 42);
-        assert_eq!(a.param("use_sim_time"), Some(&ParameterValue::Boolean(true)));
+        assert_eq!(
+            a.param("use_sim_time"),
+            Some(&ParameterValue::Boolean(true))
+        );
         assert_eq!(
             a.param("cost_weight_friction"),
             Some(&ParameterValue::Double(0.5))
         );
         assert_eq!(a.param("n"), Some(&ParameterValue::Integer(3)));
-        assert_eq!(
-            a.param("s"),
-            Some(&ParameterValue::String("hello".into()))
-        );
+        assert_eq!(a.param("s"), Some(&ParameterValue::String("hello".into())));
         assert_eq!(a.resolve("terrain", "/camera/image_raw"), "/cam/img");
         // relative names live in the namespace, and so do their remaps
         assert_eq!(a.resolve("terrain", "odom"), "/wheel/odom");
@@ -285,7 +289,10 @@ mod tests {
             parse_value("[0.4, 0.3, 1]"),
             ParameterValue::DoubleArray(vec![0.4, 0.3, 1.0])
         );
-        assert_eq!(parse_value("[1, 2]"), ParameterValue::IntegerArray(vec![1, 2]));
+        assert_eq!(
+            parse_value("[1, 2]"),
+            ParameterValue::IntegerArray(vec![1, 2])
+        );
         assert_eq!(parse_value("1e-3"), ParameterValue::Double(1e-3));
         assert_eq!(parse_value("'x'"), ParameterValue::String("x".into()));
     }

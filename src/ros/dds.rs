@@ -31,7 +31,10 @@ impl rustdds::no_key::DeserializerAdapter<Vec<u8>> for RawCdr {
     type Error = RawCdrError;
     type Decoded = Vec<u8>;
     fn supported_encodings() -> &'static [RepresentationIdentifier] {
-        &[RepresentationIdentifier::CDR_LE, RepresentationIdentifier::CDR_BE]
+        &[
+            RepresentationIdentifier::CDR_LE,
+            RepresentationIdentifier::CDR_BE,
+        ]
     }
     fn transform_decoded(decoded: Vec<u8>) -> Vec<u8> {
         decoded

@@ -92,16 +92,56 @@ fn subscriptions(robot: &Robot) -> Vec<(String, Role, MsgType, Qos)> {
     // the image topics keep 2 s of frames at 15 Hz, so that a busy agent drops the oldest
     // itself (and counts them) rather than DDS dropping them silently
     let mut subs = vec![
-        (t.image.clone(), Role::Camera, MsgType::CompressedImage, Qos::reader(30, false)),
-        (t.image_raw.clone(), Role::Camera, MsgType::Image, Qos::reader(30, false)),
-        (t.camera_info.clone(), Role::CameraInfo, MsgType::CameraInfo, Qos::reader(10, false)),
-        (t.tf_static.clone(), Role::Tf, MsgType::TfMessage, Qos::reader(100, true)),
-        (t.tf.clone(), Role::Tf, MsgType::TfMessage, Qos::reader(100, false)),
-        (t.imu.clone(), Role::Imu, MsgType::Imu, Qos::reader(400, false)),
-        (t.odom.clone(), Role::Odom, MsgType::Odometry, Qos::reader(200, false)),
+        (
+            t.image.clone(),
+            Role::Camera,
+            MsgType::CompressedImage,
+            Qos::reader(30, false),
+        ),
+        (
+            t.image_raw.clone(),
+            Role::Camera,
+            MsgType::Image,
+            Qos::reader(30, false),
+        ),
+        (
+            t.camera_info.clone(),
+            Role::CameraInfo,
+            MsgType::CameraInfo,
+            Qos::reader(10, false),
+        ),
+        (
+            t.tf_static.clone(),
+            Role::Tf,
+            MsgType::TfMessage,
+            Qos::reader(100, true),
+        ),
+        (
+            t.tf.clone(),
+            Role::Tf,
+            MsgType::TfMessage,
+            Qos::reader(100, false),
+        ),
+        (
+            t.imu.clone(),
+            Role::Imu,
+            MsgType::Imu,
+            Qos::reader(400, false),
+        ),
+        (
+            t.odom.clone(),
+            Role::Odom,
+            MsgType::Odometry,
+            Qos::reader(200, false),
+        ),
     ];
     for js in &t.joint_states {
-        subs.push((js.clone(), Role::Wheels, MsgType::JointState, Qos::reader(400, false)));
+        subs.push((
+            js.clone(),
+            Role::Wheels,
+            MsgType::JointState,
+            Qos::reader(400, false),
+        ));
     }
     subs
 }
@@ -156,7 +196,8 @@ impl LiveSource {
         }
         let clock = if use_sim_time {
             let resolved = resolve("/clock");
-            let mut r = participant.reader(&resolved, "rosgraph_msgs/msg/Clock", Qos::reader(10, false))?;
+            let mut r =
+                participant.reader(&resolved, "rosgraph_msgs/msg/Clock", Qos::reader(10, false))?;
             r.register(poll.registry(), mio1::Token(subs.len()))
                 .map_err(|e| RosError::Dds {
                     what: format!("waiting on {resolved}"),
@@ -314,8 +355,10 @@ impl LiveSource {
             if self.decoder.problems() > before {
                 if let Some(st) = status.as_mut() {
                     let c = &self.decoder.counts()[&*sub.channel.topic];
-                    st.problems
-                        .insert(sub.reader.topic.clone(), c.problems.clone().into_iter().collect());
+                    st.problems.insert(
+                        sub.reader.topic.clone(),
+                        c.problems.clone().into_iter().collect(),
+                    );
                 }
             }
             let Some(event) = event else { continue };
@@ -360,7 +403,9 @@ fn image_stamp(payload: &[u8]) -> Option<i64> {
             return Some(c.header.stamp.as_nanos());
         }
     }
-    Image::decode(payload).ok().map(|i| i.header.stamp.as_nanos())
+    Image::decode(payload)
+        .ok()
+        .map(|i| i.header.stamp.as_nanos())
 }
 
 /// A CompressedImage's format names an image codec (a raw Image payload can decode as a

@@ -172,7 +172,11 @@ impl Publishers {
             )?,
             grids,
             overlays,
-            predictions: p.writer(&resolve("~/predictions"), "std_msgs/msg/String", Qos::DEFAULT)?,
+            predictions: p.writer(
+                &resolve("~/predictions"),
+                "std_msgs/msg/String",
+                Qos::DEFAULT,
+            )?,
             speed_mask: p.writer(&resolve("~/speed_mask"), grid_t, Qos::LATCHED)?,
             filter_info: p.writer(
                 &resolve("~/costmap_filter_info"),
@@ -297,7 +301,9 @@ impl NodeObserver<'_> {
             for (k, w) in VtiKind::ALL.iter().zip(&self.pubs.grids) {
                 w.write(map_grid(&map.layer(*k as usize), *k, stamp_ns).encode())?;
             }
-            self.pubs.speed_mask.write(speed_mask(map, stamp_ns).encode())?;
+            self.pubs
+                .speed_mask
+                .write(speed_mask(map, stamp_ns).encode())?;
             *self.current = Some(cm.clone());
             *self.last_full = Some((cm, Instant::now()));
         } else if let Some(current) = self.current.as_mut() {
@@ -324,7 +330,12 @@ fn agent_err(e: RosError) -> AgentError {
 }
 
 impl Observer for NodeObserver<'_> {
-    fn frame(&mut self, agent: &Agent, f: &FrameOutcome, _latency_s: f64) -> Result<(), AgentError> {
+    fn frame(
+        &mut self,
+        agent: &Agent,
+        f: &FrameOutcome,
+        _latency_s: f64,
+    ) -> Result<(), AgentError> {
         let n = *self.frames;
         *self.frames += 1;
         let pred = &f.prediction;
@@ -451,17 +462,28 @@ fn diagnostics(
             ("learning".into(), agent.learning.to_string()),
             (
                 "last_checkpoint".into(),
-                agent.last_checkpoint.as_ref().map_or("none".into(), |(p, at)| {
-                    format!("{p} ({:.0} s ago)", at.elapsed().as_secs_f64())
-                }),
+                agent
+                    .last_checkpoint
+                    .as_ref()
+                    .map_or("none".into(), |(p, at)| {
+                        format!("{p} ({:.0} s ago)", at.elapsed().as_secs_f64())
+                    }),
             ),
             ("clock_resets".into(), agent.clock_resets.to_string()),
         ],
     }];
     let t = &robot.topics;
     let roles: Vec<(&str, Vec<String>, f64)> = vec![
-        ("camera", vec![t.image.clone(), t.image_raw.clone()], STALE_S),
-        ("camera_info", vec![t.camera_info.clone()], STALE_CAMERA_INFO_S),
+        (
+            "camera",
+            vec![t.image.clone(), t.image_raw.clone()],
+            STALE_S,
+        ),
+        (
+            "camera_info",
+            vec![t.camera_info.clone()],
+            STALE_CAMERA_INFO_S,
+        ),
         // /tf_static is latched: heard once is enough
         ("tf", vec![t.tf_static.clone(), t.tf.clone()], f64::INFINITY),
         ("imu", vec![t.imu.clone()], STALE_S),
@@ -604,7 +626,11 @@ pub fn run_node(
     let inputs = source.status();
     // /diagnostics at 1 Hz, from its own thread: inputs that stop are reported while the
     // drive loop waits for them
-    let diag_writer = participant.writer("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Qos::DEFAULT)?;
+    let diag_writer = participant.writer(
+        "/diagnostics",
+        "diagnostic_msgs/msg/DiagnosticArray",
+        Qos::DEFAULT,
+    )?;
     let diag_stop = Arc::new(AtomicBool::new(false));
     let diag_thread = {
         let (status, inputs, stop) = (status.clone(), inputs.clone(), diag_stop.clone());
@@ -699,7 +725,11 @@ pub fn run_node(
                     labels_before += agent.stats().labels_learned;
                     let bank = agent.bank().cloned();
                     agent = Agent::new(bank, &params.robot, agent_params.clone())?;
-                    checkpoints = Checkpointer::new(&out_bank, params.checkpoint_every_s, agent.bank_version());
+                    checkpoints = Checkpointer::new(
+                        &out_bank,
+                        params.checkpoint_every_s,
+                        agent.bank_version(),
+                    );
                     last_full = None;
                     current = None;
                     if let Ok(mut s) = status.lock() {

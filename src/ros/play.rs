@@ -115,7 +115,10 @@ pub fn play(
             }
         }
     }
-    sleep_until(started + Duration::from_secs_f64(params.delay_s.max(0.0)), stop);
+    sleep_until(
+        started + Duration::from_secs_f64(params.delay_s.max(0.0)),
+        stop,
+    );
     loop {
         summary.passes += 1;
         let mut reader = MergedReader::new(open_sources(&params.log, ReadOptions::default())?);
@@ -148,7 +151,11 @@ pub fn play(
             let writer = match writers.get(&topic) {
                 Some(w) => w,
                 None => {
-                    let w = participant.writer(&resolve(&topic), &raw.channel.schema_name, driver_qos(&topic))?;
+                    let w = participant.writer(
+                        &resolve(&topic),
+                        &raw.channel.schema_name,
+                        driver_qos(&topic),
+                    )?;
                     writers.entry(topic).or_insert(w)
                 }
             };
@@ -167,7 +174,10 @@ pub fn play(
         if !params.looping || stop.load(Ordering::Relaxed) {
             break;
         }
-        tracing::info!("end of {}: playing it again (the clock jumps back)", params.log);
+        tracing::info!(
+            "end of {}: playing it again (the clock jumps back)",
+            params.log
+        );
     }
     summary.wall_seconds = started.elapsed().as_secs_f64();
     Ok(summary)

@@ -4,9 +4,9 @@
 //! `robot.toml`. Beside it goes the truth: the world and the vehicle's true poses.
 
 use super::render::{camera_pose, ExposureDrift, Renderer};
-use crate::log::camera::encode_jpeg;
 use super::texture::TextureSet;
 use super::vehicle::{RouteKind, State, Vehicle, VehicleParams, Wheels, G};
+use crate::log::camera::encode_jpeg;
 use crate::log::msg::{
     CameraInfo, CompressedImage, Header, Imu, JointState, MsgType, Odometry, TfMessage, Time,
     TransformStamped,

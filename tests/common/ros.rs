@@ -80,7 +80,12 @@ impl Drop for RunningNode {
 }
 
 /// Node settings for `robot`'s drives on `ros`, learning or not.
-pub fn node_params(bank: &Path, ros: RosArgs, learn: bool, predictions: Option<PathBuf>) -> NodeParams {
+pub fn node_params(
+    bank: &Path,
+    ros: RosArgs,
+    learn: bool,
+    predictions: Option<PathBuf>,
+) -> NodeParams {
     NodeParams {
         robot: terramem::robot::Robot::builtin(),
         bank: bank.to_path_buf(),
@@ -97,7 +102,12 @@ pub fn node_params(bank: &Path, ros: RosArgs, learn: bool, predictions: Option<P
 }
 
 /// Plays `log` on `ros` (blocking).
-pub fn play_log(log: &Path, ros: RosArgs, clock: bool, looping_for: Option<Duration>) -> PlaySummary {
+pub fn play_log(
+    log: &Path,
+    ros: RosArgs,
+    clock: bool,
+    looping_for: Option<Duration>,
+) -> PlaySummary {
     play_with(log, ros, clock, looping_for, &[], &[])
 }
 
@@ -144,7 +154,8 @@ impl DiagnosticsListener {
         let stop = Arc::new(AtomicBool::new(false));
         let (h, s) = (heard.clone(), stop.clone());
         let handle = std::thread::spawn(move || {
-            let p = Participant::new(domain, "/", "diagnostics_listener", &[]).expect("participant");
+            let p =
+                Participant::new(domain, "/", "diagnostics_listener", &[]).expect("participant");
             let r = p
                 .reader(
                     "/diagnostics",
