@@ -128,12 +128,14 @@ fn learning_off_predicts_exactly_as_eval() {
     assert_eq!(summary.agent.labels_learned, 0);
     assert_eq!(summary.checkpoints, 0);
     assert_eq!(ExemplarBank::load(&f.bank).expect("load"), bank);
-    // The MCAP holds 3 overlays and 1 JSON message per frame, and 3 grids per frame: the
-    // terrain map's window around the vehicle.
+    // The MCAP holds 1 JSON message per frame, 3 JPEG overlays every 3rd frame, and per
+    // frame 3 grids (the terrain map's window around the vehicle) and the costmap that
+    // blends them.
     let bytes = std::fs::read(&mcap).expect("mcap");
     let n = eval_lines.len();
     let mut per_topic = std::collections::BTreeMap::<String, usize>::new();
     let mut grids = 0;
+    let mut by_stamp = std::collections::BTreeMap::<(u64, String), Vec<i8>>::new();
     for m in mcap::MessageStream::new(&bytes).expect("stream") {
         let m = m.expect("message");
         *per_topic.entry(m.channel.topic.clone()).or_default() += 1;
@@ -147,14 +149,62 @@ fn learning_off_predicts_exactly_as_eval() {
             assert!(g.data.iter().all(|&v| v == -1 || (0..=100).contains(&v)));
             grids += usize::from(g.data.iter().any(|&v| v >= 0));
         }
+        if m.channel.topic.starts_with("/terramem/grid/") || m.channel.topic == "/terramem/costmap"
+        {
+            let g = terramem::log::msg::OccupancyGrid::decode(&m.data).expect("grid");
+            by_stamp.insert((m.log_time, m.channel.topic.clone()), g.data);
+        }
+        if m.channel.topic.starts_with("/terramem/overlay/") {
+            let c = terramem::log::msg::CompressedImage::decode(&m.data).expect("overlay");
+            assert_eq!(c.format, "jpeg");
+            let img = image::load_from_memory(c.data).expect("a JPEG");
+            assert_eq!((img.width(), img.height()), (320, 240));
+        }
         if m.channel.topic == "/terramem/predictions" {
             let text = terramem::log::msg::StringMsg::decode(&m.data).expect("string");
             let p: serde_json::Value = serde_json::from_str(&text.data).expect("json");
             assert!(p["chips"].is_array());
         }
     }
+    // the costmap, against the three grids blended by hand: equal weights, 0..99, unknown
+    // only where all three are
+    let stamps: std::collections::BTreeSet<u64> = by_stamp.keys().map(|(t, _)| *t).collect();
+    let mut cells = 0;
+    for t in &stamps {
+        let get = |topic: &str| by_stamp.get(&(*t, topic.to_string()));
+        let (Some(cost), Some(r), Some(g), Some(f)) = (
+            get("/terramem/costmap"),
+            get("/terramem/grid/resistance"),
+            get("/terramem/grid/roughness"),
+            get("/terramem/grid/friction"),
+        ) else {
+            continue;
+        };
+        for i in 0..cost.len() {
+            let known: Vec<f64> = [r[i], g[i], f[i]]
+                .iter()
+                .filter(|&&v| v >= 0)
+                .map(|&v| f64::from(v) / 100.0)
+                .collect();
+            if known.is_empty() {
+                assert_eq!(cost[i], -1);
+            } else {
+                let want = 99.0 * known.iter().sum::<f64>() / known.len() as f64;
+                assert!(
+                    (f64::from(cost[i]) - want).abs() <= 1.5,
+                    "cost {} for {want}",
+                    cost[i]
+                );
+                cells += 1;
+            }
+        }
+    }
+    assert!(cells > 1000, "{cells} costmap cells compared");
     for k in ["resistance", "roughness", "friction"] {
-        assert_eq!(per_topic[&format!("/terramem/overlay/{k}")], n);
+        assert_eq!(
+            per_topic[&format!("/terramem/overlay/{k}/compressed")],
+            n.div_ceil(3)
+        );
         let g = per_topic[&format!("/terramem/grid/{k}")];
         assert!(g <= n && g + 5 >= n, "{g} grids for {n} frames");
     }

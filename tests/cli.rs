@@ -23,10 +23,11 @@ fn text(o: &Output) -> String {
 }
 
 /// Every command that `--help` lists; each is exercised by a test (`run`: tests/agent.rs, `show`:
-/// tests/show.rs, `robot`: tests/robot_draft.rs, `merge`: here and tests/fleet.rs).
-const WORKING: [&str; 13] = [
-    "chips", "curve", "demo", "eval", "inspect", "labels", "merge", "paper", "replay", "robot",
-    "run", "show", "simulate",
+/// tests/show.rs, `robot`: tests/robot_draft.rs, `merge`: here and tests/fleet.rs, `node` and
+/// `play`: tests/node.rs, tests/node_faults.rs).
+const WORKING: [&str; 15] = [
+    "chips", "curve", "demo", "eval", "inspect", "labels", "merge", "node", "paper", "play",
+    "replay", "robot", "run", "show", "simulate",
 ];
 
 #[test]
@@ -53,6 +54,13 @@ fn help_lists_only_working_commands() {
     }
     let o = terramem(&["frobnicate"]);
     assert_eq!(o.status.code(), Some(2));
+    // ROS arguments belong to the ROS commands, and bad ones are named
+    let o = terramem(&["inspect", "x.mcap", "--ros-args", "-p", "a:=1"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).contains("--ros-args is for"), "{}", text(&o));
+    let o = terramem(&["node", "--bank", "nowhere", "--ros-args", "-p", "oops"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).contains("name:=value"), "{}", text(&o));
 }
 
 #[test]

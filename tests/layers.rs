@@ -37,6 +37,7 @@ const RANKS: &[(&str, u32)] = &[
     ("viz", 9),
     ("study", 10),
     ("sim", 10),
+    ("ros", 10),
 ];
 
 /// `(importer, imported)` pairs of the same rank that are allowed anyway: the studies run the

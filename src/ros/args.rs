@@ -6,7 +6,7 @@ use super::RosError;
 use ros2_client::parameters::ParameterValue;
 
 /// What `--ros-args` and the environment set.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct RosArgs {
     /// `-r __node:=name`.
     pub node_name: Option<String>,
@@ -18,18 +18,6 @@ pub struct RosArgs {
     pub params: Vec<(String, ParameterValue)>,
     /// `ROS_DOMAIN_ID` (0 when unset).
     pub domain_id: u16,
-}
-
-impl Default for RosArgs {
-    fn default() -> Self {
-        Self {
-            node_name: None,
-            namespace: None,
-            remaps: Vec::new(),
-            params: Vec::new(),
-            domain_id: 0,
-        }
-    }
 }
 
 /// A parameter value as rcl reads one from the command line (YAML scalars): `true`/`false`,

@@ -141,6 +141,9 @@ pub fn play_with(
     play(&params, &stop, &mut |_| {}).expect("play")
 }
 
+/// One status as heard: level, message and values.
+pub type Heard = (u8, String, Vec<(String, String)>);
+
 /// Every `/diagnostics` message heard on `domain`, collected by a thread.
 pub struct DiagnosticsListener {
     pub heard: Arc<Mutex<Vec<(Instant, DiagnosticArray)>>>,
@@ -179,7 +182,7 @@ impl DiagnosticsListener {
     }
 
     /// The statuses named `name` heard so far: (level, message, values).
-    pub fn statuses(&self, name: &str) -> Vec<(u8, String, Vec<(String, String)>)> {
+    pub fn statuses(&self, name: &str) -> Vec<Heard> {
         self.heard
             .lock()
             .unwrap()

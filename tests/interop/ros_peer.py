@@ -40,6 +40,7 @@ Exit status: 0 on PASS, 1 on FAIL, 2 on a usage or setup error.
 """
 
 import argparse
+import gc
 import json
 import os
 import sys
@@ -251,6 +252,15 @@ class OccupancyGridUpdate(IdlStruct, typename="map_msgs::msg::dds_::OccupancyGri
 
 
 @dataclass
+class CostmapFilterInfo(IdlStruct, typename="nav2_msgs::msg::dds_::CostmapFilterInfo_"):
+    header: Header = field(default_factory=Header)
+    type: t.uint8 = 0
+    filter_mask_topic: str = ""
+    base: t.float32 = 0.0
+    multiplier: t.float32 = 0.0
+
+
+@dataclass
 class KeyValue(IdlStruct, typename="diagnostic_msgs::msg::dds_::KeyValue_"):
     key: str = ""
     value: str = ""
@@ -284,6 +294,7 @@ PUBLISHABLE = {
 
 CAMERA_TOPICS = ("/camera/image_raw/compressed", "/camera/image_raw")
 NODE = "terramem"
+VTIS = ("resistance", "roughness", "friction")
 INPUT_ROLES = ("camera", "camera_info", "tf", "imu", "wheels", "odom")
 
 # --------------------------------------------------------------------------------------------
@@ -464,11 +475,15 @@ class Listener:
         self.costmaps: list[Grid] = []
         self.updates: list[tuple[float, OccupancyGridUpdate]] = []
         self.costmap_joined_s: float | None = None
+        # the other outputs: role -> [(reception s, summary)]
+        self.others: dict[str, list[tuple[float, object]]] = {}
         self.join_costmap = threading.Event()
         self.stop = threading.Event()
         self.readers: list[tuple[str, DataReader]] = []
         self._add("predictions", "rt/terramem/predictions", String, qos_reliable(100))
         self._add("diagnostics", "rt/diagnostics", DiagnosticArray, qos_reliable(100))
+        for v in VTIS:
+            self._add(f"overlay/{v}", f"rt/terramem/overlay/{v}/compressed", CompressedImage, qos_best_effort(10))
         self.thread = threading.Thread(target=self._run, daemon=True)
 
     def now(self) -> float:
@@ -489,6 +504,11 @@ class Listener:
             if self.join_costmap.is_set() and self.costmap_joined_s is None:
                 self._add("costmap", "rt/terramem/costmap", OccupancyGrid, qos_reliable(1, True))
                 self._add("updates", "rt/terramem/costmap_updates", OccupancyGridUpdate, qos_reliable(100))
+                for v in VTIS:
+                    self._add(f"grid/{v}", f"rt/terramem/{v}", OccupancyGrid, qos_reliable(1, True))
+                self._add("grid/speed_mask", "rt/terramem/speed_mask", OccupancyGrid, qos_reliable(1, True))
+                self._add("filter_info", "rt/terramem/costmap_filter_info", CostmapFilterInfo,
+                          qos_reliable(1, True))
                 self.costmap_joined_s = self.now()
             busy = False
             for role, reader in self.readers:
@@ -516,6 +536,15 @@ class Listener:
             self.costmaps.append(g)
         elif role == "updates":
             self.updates.append((now, s))
+        elif role.startswith("grid/"):
+            g = grid_of(s)
+            g.data = np.empty(0, dtype=np.int8) if len(self.others.get(role, [])) > 2 else g.data
+            self.others.setdefault(role, []).append((now, g))
+        elif role.startswith("overlay/"):
+            self.others.setdefault(role, []).append(
+                (now, (stamp_ns(s.header.stamp), s.header.frame_id, s.format, bytes(s.data[:3]), len(s.data))))
+        else:
+            self.others.setdefault(role, []).append((now, s))
 
 
 # --------------------------------------------------------------------------------------------
@@ -645,6 +674,38 @@ def check_costmap_shape(rep: Report, last: Grid) -> None:
               f"(min {int(vals.min()) if vals.size else '-'}, max {int(vals.max()) if vals.size else '-'})")
 
 
+def check_other_outputs(rep: Report, lst: Listener, costmap: Grid | None, n_frames: int) -> None:
+    """The VTI grids, the speed mask and its filter info (latched: the late reader gets
+    them), and the overlays (best effort, every 3rd frame)."""
+    for role in [f"grid/{v}" for v in VTIS] + ["grid/speed_mask"]:
+        got = lst.others.get(role, [])
+        desc = f"late-joined /terramem/{role[5:]} reader received {len(got)} grids"
+        if got:
+            g = got[0][1]
+            same = costmap is None or (g.width, g.height, g.resolution) == (costmap.width, costmap.height, costmap.resolution)
+            desc += f" ({g.frame_id!r}, {g.width}x{g.height} at {g.resolution} m)"
+            rep.check(g.frame_id == "odom" and same, desc)
+        else:
+            rep.check(False, desc)
+    fi = lst.others.get("filter_info", [])
+    if fi:
+        f = fi[-1][1]
+        rep.check(f.filter_mask_topic.rstrip("/").endswith("speed_mask"),
+                  f"/terramem/costmap_filter_info (latched, late reader): type {f.type}, mask "
+                  f"{f.filter_mask_topic!r}, base {f.base}, multiplier {f.multiplier}")
+    else:
+        rep.check(False, "late-joined /terramem/costmap_filter_info reader received nothing")
+    for v in VTIS:
+        got = lst.others.get(f"overlay/{v}", [])
+        want = n_frames / 3
+        jpeg = all(x[3][:2] == b"\xff\xd8" for _, x in got)
+        sizes = [x[4] for _, x in got]
+        rep.check(len(got) >= 0.9 * want and jpeg,
+                  f"/terramem/overlay/{v}/compressed: {len(got)} images for {n_frames} frames "
+                  f"(>= 90 % of every 3rd), JPEG {jpeg}"
+                  + (f", {min(sizes) // 1000}..{max(sizes) // 1000} KB" if sizes else ""))
+
+
 def check_diagnostics(rep: Report, lst: Listener, play_window: tuple[float, float] | None) -> None:
     diags = lst.diagnostics
     if len(diags) < 2:
@@ -688,7 +749,8 @@ def check_diagnostics(rep: Report, lst: Listener, play_window: tuple[float, floa
             if s is None:
                 absent.add(role)
             elif s.level != 0:
-                bad.append(f"{tm:.1f} s {role}: level {s.level} {s.message!r}")
+                extra = "; ".join(f"{kv.key}: {kv.value}" for kv in s.values if "skipped" in kv.key)
+                bad.append(f"{tm:.1f} s {role}: level {s.level} {s.message!r}" + (f" ({extra})" if extra else ""))
     rep.check(not absent and not bad,
               f"six input statuses at level 0 in all {len(during)} arrays while playing "
               f"({lo:.1f}..{hi:.1f} s)" + (f"; absent: {sorted(absent)}" if absent else "")
@@ -749,6 +811,11 @@ def play_mode(args) -> int:
          for log_ns, topic, _ros_type, obj in messages),
         key=lambda m: m[0])
     log0 = schedule[0][0]
+    # the drive's objects never die: keep the collector from walking them while playing
+    gc.collect()
+    gc.freeze()
+    late_count = 0
+    gaps: list[float] = []
     wall0 = time.monotonic()
     play_start = lst.now()
     last_clock = None
@@ -762,16 +829,22 @@ def play_mode(args) -> int:
             time.sleep(delay)
         else:
             max_lag = max(max_lag, -delay)
+            late_count += -delay > 0.02
         if not lst.join_costmap.is_set() and log_ns - log0 >= late_ns:
             lst.join_costmap.set()
+        w_start = time.monotonic()
         if last_clock is None or log_ns > last_clock:
             clock.write(Clock(clock=ns_to_time(log_ns)))
             last_clock = log_ns
         writers[topic].write(obj)
+        gap = time.monotonic() - w_start
+        gaps.append(gap)
         published += 1
     play_end = lst.now()
     print(f"ros_peer: published {published} messages in {play_end - play_start:.1f} s "
-          f"(max lag behind the log's pace {max_lag * 1000:.0f} ms)", file=sys.stderr)
+          f"(max lag behind the log's pace {max_lag * 1000:.0f} ms, {late_count} over 20 ms; "
+          f"/clock to message write max {max(gaps) * 1000:.1f} ms, {sum(g > 0.005 for g in gaps)} over 5 ms)",
+          file=sys.stderr)
     # keep listening: the last frames' predictions, a full costmap after the last update
     time.sleep(args.tail_s)
     lst.close()
@@ -780,7 +853,7 @@ def play_mode(args) -> int:
         dump(args.dump, lst)
     rep = Report()
     rep.note(f"play {play_end - play_start:.1f} s for {(messages[-1][0] - log0) * 1e-9:.1f} s of log, "
-             f"max lag {max_lag * 1000:.0f} ms; QoS {'sensor-data best effort' if args.sensor_qos else 'reliable volatile keep-last 10'}")
+             f"max lag {max_lag * 1000:.0f} ms ({late_count} messages over 20 ms late); QoS {'sensor-data best effort' if args.sensor_qos else 'reliable volatile keep-last 10'}")
     check_predictions(rep, lst, frames, args.min_frames_pct, by_stamp=True)
     last = check_late_costmap(rep, lst)
     if last is not None:
@@ -813,19 +886,40 @@ def play_mode(args) -> int:
                      f"{max(a['unknown_diff_pct'] for a, _ in allc):.2f} %, origins equal "
                      f"{sum(o for _, o in allc)}/{len(allc)}")
         check_updates(rep, lst, ref)
+    check_other_outputs(rep, lst, last, len(frames))
     check_diagnostics(rep, lst, (play_start + 2.0, play_end))
     return rep.finish(f"play {args.drive} on ROS_DOMAIN_ID {args.domain}")
 
 
+def shifted_overlap(a: Grid, ref: Grid) -> Grid | None:
+    """`a`'s cells over the part of the plane `ref` covers too, as a grid of `ref`'s shape
+    (unknown elsewhere) when the two windows differ by whole cells; None otherwise."""
+    res = ref.resolution
+    dx = (a.origin[0] - ref.origin[0]) / res
+    dy = (a.origin[1] - ref.origin[1]) / res
+    if abs(dx - round(dx)) > 1e-3 or abs(dy - round(dy)) > 1e-3 or a.origin[3:] != ref.origin[3:]:
+        return None
+    dx, dy = int(round(dx)), int(round(dy))
+    src = a.data.reshape(a.height, a.width)
+    out = np.full((ref.height, ref.width), -1, dtype=np.int8)
+    # cell (i, j) of `a` is cell (i + dy, j + dx) of `ref`
+    y0, y1 = max(0, dy), min(ref.height, a.height + dy)
+    x0, x1 = max(0, dx), min(ref.width, a.width + dx)
+    if y0 < y1 and x0 < x1:
+        out[y0:y1, x0:x1] = src[y0 - dy:y1 - dy, x0 - dx:x1 - dx]
+    return Grid(ref.stamp_ns, a.frame_id, res, ref.width, ref.height, ref.origin, out.reshape(-1))
+
+
 def check_updates(rep: Report, lst: Listener, ref: dict[int, Grid]) -> None:
     """The costmap rebuilt from the full maps and /terramem/costmap_updates (as nav2's
-    costmap subscriber does), against the reference at each update's stamp."""
+    costmap subscriber does), against the reference at each update's stamp; where the
+    reference's window had moved and the node's had not, on the cells both cover."""
     # in stamp order (a full map and an update taken in one poll of the two readers share
     # a reception time); at one stamp the full map first
     events = [(g.stamp_ns, 0, g) for g in lst.costmaps] + [(stamp_ns(u.header.stamp), 1, u) for _, u in lst.updates]
     events.sort(key=lambda e: (e[0], e[1]))
     cur = None
-    stats, unapplied, stale = [], 0, 0
+    stats, unapplied, no_ref, moved = [], 0, 0, 0
     for _, kind, e in events:
         if kind == 0:
             cur = e
@@ -840,21 +934,33 @@ def check_updates(rep: Report, lst: Listener, ref: dict[int, Grid]) -> None:
             continue
         cur = Grid(s, cur.frame_id, cur.resolution, cur.width, cur.height, cur.origin, data, 0.0)
         r = ref.get(s)
-        if r is None or r.data.size != data.size:
-            stale += 1
+        if r is None:
+            no_ref += 1
             continue
-        stats.append(compare_grids(cur, r))
+        if cur.origin != r.origin or cur.data.size != r.data.size:
+            moved += 1
+            c = shifted_overlap(cur, r)
+            if c is None:
+                continue
+            cmp = compare_grids(c, r)
+            # the strip the reference's window newly covers is unknown to the node's
+            cmp["unknown_diff_pct"] = None
+            stats.append(cmp)
+        else:
+            stats.append(compare_grids(cur, r))
     if not lst.updates:
         rep.note("no /terramem/costmap_updates received")
         return
     if stats:
-        rep.note(f"costmap rebuilt from updates: {len(stats)} updates compared, within +-2 min "
+        ud = [s["unknown_diff_pct"] for s in stats if s["unknown_diff_pct"] is not None]
+        rep.note(f"costmap rebuilt from {len(lst.updates)} updates: {len(stats)} compared, within +-2 min "
                  f"{min(s['within2_pct'] for s in stats):.2f} % / median "
                  f"{float(np.median([s['within2_pct'] for s in stats])):.2f} %, unknown diff max "
-                 f"{max(s['unknown_diff_pct'] for s in stats):.2f} %; not applicable {unapplied}, "
-                 f"no same-stamp reference {stale}")
+                 f"{max(ud) if ud else 0:.2f} %; {moved} at a stamp where the reference's window had "
+                 f"moved and the node's not (compared on the overlap); not applicable {unapplied}, "
+                 f"no same-stamp reference {no_ref}")
     else:
-        rep.note(f"{len(lst.updates)} updates, none comparable (not applicable {unapplied}, no reference {stale})")
+        rep.note(f"{len(lst.updates)} updates, none comparable (not applicable {unapplied}, no reference {no_ref})")
 
 
 def dump(path: str, lst: Listener) -> None:
@@ -917,7 +1023,11 @@ def listen_mode(args) -> int:
             rep.note(f"last costmap vs the reference's last: size {last.width}x{last.height} vs "
                      f"{r.width}x{r.height}, origin {fmt_origin(last.origin)} vs {fmt_origin(r.origin)}, "
                      f"within +-2 {c['within2_pct']:.2f} %, unknown diff {c['unknown_diff_pct']:.2f} %")
-    check_diagnostics(rep, lst, None) if len(lst.diagnostics) >= 2 else None
+    window = None
+    if t_first is not None and lst.predictions:
+        # while the drive played: from 2 s after the first prediction to the last one
+        window = (t_first + 2.0, lst.predictions[-1][0])
+    check_diagnostics(rep, lst, window)
     return rep.finish(f"listen-only on ROS_DOMAIN_ID {args.domain}")
 
 
