@@ -109,3 +109,77 @@ fn node_predictions_equal_runs_frame_for_frame() {
     }
     assert_eq!(compared, got.len());
 }
+
+/// The node's parameters are declared: a ROS 2 client (ros2-client's own, as `ros2 param get`
+/// does it) reads back the values given with `-p` and the defaults.
+#[test]
+fn parameters_can_be_read_back() {
+    use ros2_client::rcl_interfaces::{GetParametersRequest, GetParametersResponse};
+    use ros2_client::{
+        Context, ContextOptions, Name, NodeName, NodeOptions, ParameterValue, QosProfile,
+        ServiceMapping, ServiceTypeName,
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let (log, _) = common::drive(dir.path(), "p", common::small(8.0, 5));
+    let bank = common::bank(dir.path(), "bank", &[&log], 5);
+    let d = domain(8);
+    let _node = RunningNode::start(node_params(
+        &bank,
+        ros(d, &[("cost_weight_friction", "0.5")]),
+        false,
+        None,
+    ));
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let context = Context::with_options(ContextOptions::new().domain_id(d)).unwrap();
+        let mut node = context
+            .new_node(
+                NodeName::new("/", "param_reader").unwrap(),
+                NodeOptions::new().enable_rosout(false),
+            )
+            .unwrap();
+        let spinner = node.spinner().unwrap();
+        std::thread::spawn(move || futures::executor::block_on(spinner.spin()));
+        let client = node
+            .create_client::<GetParametersRequest, GetParametersResponse>(
+                ServiceMapping::Enhanced,
+                &Name::new("/terramem", "get_parameters").unwrap(),
+                &ServiceTypeName::new("rcl_interfaces", "GetParameters"),
+                QosProfile::publisher_default(),
+                QosProfile::publisher_default(),
+            )
+            .unwrap();
+        let response = futures::executor::block_on(async {
+            client.wait_for_service(&node).await;
+            client
+                .async_call_service(GetParametersRequest {
+                    names: vec![
+                        "cost_weight_friction".into(),
+                        "cost_weight_resistance".into(),
+                        "overlay_every".into(),
+                        "use_sim_time".into(),
+                    ],
+                })
+                .await
+        });
+        let values: Vec<ParameterValue> = response
+            .expect("get_parameters")
+            .values
+            .into_iter()
+            .map(ParameterValue::from)
+            .collect();
+        let _ = tx.send(values);
+    });
+    let values = rx
+        .recv_timeout(std::time::Duration::from_secs(30))
+        .expect("the node answered get_parameters within 30 s");
+    assert_eq!(
+        values,
+        vec![
+            ParameterValue::Double(0.5),
+            ParameterValue::Double(1.0),
+            ParameterValue::Integer(3),
+            ParameterValue::Boolean(false),
+        ]
+    );
+}
