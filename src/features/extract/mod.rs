@@ -1225,16 +1225,16 @@ mod tests {
                     if bw == WIDE {
                         let portable = wide_sums(&values, k, rows, t).map(fold_wide);
                         assert_eq!(got.map(f64::to_bits), portable.map(f64::to_bits), "{t:?}");
-                        // each vector path this CPU has, where it takes the terms
-                        {
-                            let vector = crate::features::kernels::chip_sums::wide_sums_each_path(
-                                &values, k, rows, t,
-                            );
-                            for w in vector {
-                                let w = w.map(fold_wide).map(f64::to_bits);
-                                assert_eq!(w, portable.map(f64::to_bits), "{t:?}");
-                            }
-                        }
+                        // the terms' own loops equal the generic one, bit for bit
+                        let generic = crate::features::kernels::chip_sums::lane_sums::<WIDE>(
+                            &values, k, rows, t,
+                        )
+                        .map(fold_wide);
+                        assert_eq!(
+                            portable.map(f64::to_bits),
+                            generic.map(f64::to_bits),
+                            "{t:?}"
+                        );
                     }
                 }
             }

@@ -1,9 +1,9 @@
 //! Sums over a chip's rows of a plane (counts, values, deviations), weighted by a keep mask:
-//! lane-wise in a fixed order, so every path (portable, AVX2, AVX-512) gives the same bits.
+//! lane-wise in a fixed order, so every path gives the same bits. Plain loops only: compiled
+//! for AVX2 they ran as fast as the hand-written AVX2 kernel they replaced (9.73 against
+//! 9.73–9.87 ms for the default features of a 640×480 ground band, interleaved).
 
 mod portable;
-#[cfg(target_arch = "x86_64")]
-mod x86;
 
 use crate::features::filters::lanes_total;
 pub(crate) use portable::{lane_sums, wide_sums};
@@ -72,22 +72,6 @@ pub(crate) fn chip_sums(
     if rows.bw != WIDE {
         return lane_sums::<LANES>(values, keep, rows, t).map(lanes_total);
     }
-    #[cfg(target_arch = "x86_64")]
-    {
-        use crate::features::simd::has;
-        if has!("avx512f") && has!("avx512dq") {
-            // SAFETY: the CPU has AVX-512 F and DQ (detected just above)
-            if let Some(w) = unsafe { x86::wide_sums_avx512(values, keep, rows, t) } {
-                return w.map(fold_wide);
-            }
-        }
-        if has!("avx2") {
-            // SAFETY: the CPU has AVX2 (detected just above)
-            if let Some(w) = unsafe { x86::wide_sums_avx2(values, keep, rows, t) } {
-                return w.map(fold_wide);
-            }
-        }
-    }
     wide_sums(values, keep, rows, t).map(fold_wide)
 }
 
@@ -99,30 +83,4 @@ pub(crate) fn fold_wide(w: [f64; WIDE]) -> f64 {
         *a = (w[i] + w[LANES + i]) + w[2 * LANES + i];
     }
     lanes_total(acc)
-}
-
-/// [`wide_sums`] on each vector path this CPU has, where it takes the terms (for tests that
-/// hold every path to the portable one).
-#[cfg(test)]
-pub(crate) fn wide_sums_each_path(
-    values: &[f64],
-    keep: Option<&[u8]>,
-    rows: ChipRows,
-    t: [Term; 2],
-) -> Vec<[[f64; WIDE]; 2]> {
-    #[allow(unused_mut)]
-    let mut out = Vec::new();
-    #[cfg(target_arch = "x86_64")]
-    {
-        use crate::features::simd::has;
-        if has!("avx2") {
-            // SAFETY: the CPU has AVX2
-            out.extend(unsafe { x86::wide_sums_avx2(values, keep, rows, t) });
-        }
-        if has!("avx512f") && has!("avx512dq") {
-            // SAFETY: the CPU has AVX-512 F and DQ
-            out.extend(unsafe { x86::wide_sums_avx512(values, keep, rows, t) });
-        }
-    }
-    out
 }
