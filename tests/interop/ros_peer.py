@@ -13,28 +13,43 @@ keep last 10) for the camera, camera_info, IMU, joint_states and odom, as usb_ca
 image_transport, realsense-ros, ros2_control's broadcasters and diff_drive_controller offer
 (`--sensor-qos` makes them best effort keep last 5, rclcpp::SensorDataQoS, instead);
 `/tf_static` reliable transient local (tf2_ros' static broadcaster); `/clock` reliable keep
-last 1. Meanwhile it listens to `/terramem/predictions` and `/diagnostics`, and, only after
-`--late-join-s` of playing (a late joiner), reads `/terramem/costmap` (reliable, transient
-local) and `/terramem/costmap_updates`. At the end it checks:
+last 1. The samples are serialized before playing and written right after their /clock (the
+node stamps a non-image message with the last /clock plus the wall time since it arrived).
+Meanwhile it listens to `/terramem/predictions`, `/diagnostics` and the overlays, and, only
+after `--late-join-s` of playing (a late joiner), reads `/terramem/costmap` (reliable,
+transient local), `/terramem/costmap_updates`, the latched VTI grids, speed mask and costmap
+filter info. At the end it checks:
 
   * predictions arrived for >= --min-frames-pct of the drive's camera frames, matched by
     stamp_ns against the images' log times (under sim time the node stamps a frame with
-    its header stamp, which the simulator sets to the log time);
+    its header stamp, which the simulator sets to the log time), and none for other stamps;
   * the late-joined costmap reader got a map;
   * the last costmap is in frame `odom`, 0.25 m cells, and has the size and origin of the
     `terramem run --out` costmap of the same header stamp (the nearest one) in
     --reference, with >= --min-cells-pct of its cells within +-2 of it and the unknown
-    (-1) cells differing in <= --max-unknown-diff-pct of all cells;
+    (-1) cells differing in <= --max-unknown-diff-pct of all cells (measured on 20 s drives
+    of seeds 3 and 5: 99.95 and 99.86 % within +-2, 0.03 and 0.10 % unknown cells apart);
+  * the late readers of the VTI grids and the speed mask got an `odom` grid of the
+    costmap's shape, the filter info names the speed mask, and the three overlays came
+    as JPEG for >= 90 % of every 3rd frame;
   * /diagnostics came at ~1 Hz, its "terramem: prediction" status had frames > 0, and the
     six "terramem: input ..." statuses were all at level 0 (OK) while playing.
 
+It also notes (no check) every full map against the reference of its stamp, and the
+costmap rebuilt from the full maps and the updates as a nav2 costmap subscriber does.
+
 Listen-only mode (`--listen-only`): somebody else plays the drive (`terramem play`, no
 /clock) to a node without sim time; the peer only listens: predictions (counted: their
-stamps are wall times), and a late reader of `/terramem/costmap` that must get a map.
+stamps are wall times), a late reader of `/terramem/costmap` that must get a map, the
+costmap's frame and cells, /diagnostics as above (the inputs while predictions came).
 
 usage:
   ros_peer.py --drive d.mcap --reference run.mcap [--late-join-s 5] [--domain N]
-  ros_peer.py --listen-only --drive d.mcap [--late-join-s 5] [--timeout-s 60]
+  ros_peer.py --listen-only --drive d.mcap [--reference run.mcap] [--late-join-s 5] [--timeout-s 60]
+
+Faults, to study the node: `--camera-latency-ms L` publishes images L ms after their stamp
+(as a camera does); `--stall-at-s S [--stall-ms 15] [--stall-topic /imu/data]` once waits
+between a /clock and the next message on that topic.
 
 Exit status: 0 on PASS, 1 on FAIL, 2 on a usage or setup error.
 """
@@ -345,6 +360,14 @@ def to_idl(cls: type, msg) -> IdlStruct:
         else:
             kwargs[name] = v
     return cls(**kwargs)
+
+
+def preserialize(obj: IdlStruct, writer: DataWriter) -> None:
+    """Serializes `obj` now, as `writer` will (cyclonedds' DataWriter.write calls
+    `sample.serialize(use_version_2=...)`), so that writing it later costs no Python work."""
+    v2 = getattr(writer, "_use_version_2", None)
+    data = obj.serialize(use_version_2=v2)
+    object.__setattr__(obj, "serialize", lambda use_version_2=None, _d=data: _d)
 
 
 def stamp_ns(time_: Time) -> int:
@@ -811,14 +834,24 @@ def play_mode(args) -> int:
          for log_ns, topic, _ros_type, obj in messages),
         key=lambda m: m[0])
     log0 = schedule[0][0]
-    # the drive's objects never die: keep the collector from walking them while playing
+    # The node stamps a message with the last /clock plus the wall time since that /clock
+    # arrived: the write of /clock and of the messages of its tick must follow each other
+    # closely (a 10 ms stall before an IMU message makes its time overtake the next one's).
+    # So the samples are serialized before playing, the collector is kept off the drive's
+    # objects, and the listener thread gives the GIL back within 0.5 ms.
+    for _, topic, obj in schedule:
+        preserialize(obj, writers[topic])
     gc.collect()
     gc.freeze()
+    sys.setswitchinterval(0.0005)
+    stall_ns = int(args.stall_at_s * 1e9) if args.stall_at_s is not None else None
     late_count = 0
     gaps: list[float] = []
     wall0 = time.monotonic()
     play_start = lst.now()
     last_clock = None
+    clock_at = 0.0
+    clock_again = 0
     late_ns = int(args.late_join_s * 1e9)
     published = 0
     max_lag = 0.0
@@ -832,18 +865,30 @@ def play_mode(args) -> int:
             late_count += -delay > 0.02
         if not lst.join_costmap.is_set() and log_ns - log0 >= late_ns:
             lst.join_costmap.set()
-        w_start = time.monotonic()
         if last_clock is None or log_ns > last_clock:
+            clock_at = time.monotonic()
             clock.write(Clock(clock=ns_to_time(log_ns)))
             last_clock = log_ns
+        elif time.monotonic() - clock_at > 0.001:
+            # this tick's /clock went out over 1 ms ago (the peer was preempted): again, so
+            # that the node's time for the message stays the tick's
+            clock_at = time.monotonic()
+            clock.write(Clock(clock=ns_to_time(log_ns)))
+            clock_again += 1
+        if stall_ns is not None and topic == args.stall_topic and log_ns - log0 >= stall_ns:
+            # --stall-at-s: one late message after its /clock (what a busy player does)
+            time.sleep(args.stall_ms * 1e-3)
+            stall_ns = None
         writers[topic].write(obj)
-        gap = time.monotonic() - w_start
-        gaps.append(gap)
+        if topic not in CAMERA_TOPICS:
+            # how long after its tick's /clock this message went out (an image's time is
+            # its stamp)
+            gaps.append(time.monotonic() - clock_at)
         published += 1
     play_end = lst.now()
     print(f"ros_peer: published {published} messages in {play_end - play_start:.1f} s "
           f"(max lag behind the log's pace {max_lag * 1000:.0f} ms, {late_count} over 20 ms; "
-          f"/clock to message write max {max(gaps) * 1000:.1f} ms, {sum(g > 0.005 for g in gaps)} over 5 ms)",
+          f"non-image messages written at most {max(gaps) * 1000:.1f} ms after their /clock, {sum(g > 0.005 for g in gaps)} over 5 ms; /clock sent again {clock_again} times)",
           file=sys.stderr)
     # keep listening: the last frames' predictions, a full costmap after the last update
     time.sleep(args.tail_s)
@@ -1046,15 +1091,20 @@ def main() -> int:
                     help="publish sensors best effort keep last 5 (rclcpp::SensorDataQoS)")
     ap.add_argument("--camera-latency-ms", type=float, default=0.0,
                     help="publish images (and camera_info) this long after their stamp, as a camera does")
+    ap.add_argument("--stall-at-s", type=float, help="(a fault) once, this long into the drive, ...")
+    ap.add_argument("--stall-ms", type=float, default=15.0, help="... wait this long between /clock and ...")
+    ap.add_argument("--stall-topic", default="/imu/data", help="... the next message on this topic")
     ap.add_argument("--discovery-s", type=float, default=10.0, help="wait at most this long for the node's readers")
     ap.add_argument("--settle-s", type=float, default=0.5, help="wait this long after discovery before playing")
     ap.add_argument("--tail-s", type=float, default=3.0, help="keep listening this long after the last message")
     ap.add_argument("--timeout-s", type=float, default=90.0, help="listen-only: give up after this long")
     ap.add_argument("--quiet-s", type=float, default=3.0, help="listen-only: stop when no prediction came for this long")
     ap.add_argument("--dump", help="save what was received here (pickle), to study a failure")
-    ap.add_argument("--min-frames-pct", type=float, default=99.0)
-    ap.add_argument("--min-cells-pct", type=float, default=95.0)
-    ap.add_argument("--max-unknown-diff-pct", type=float, default=2.0)
+    ap.add_argument("--min-frames-pct", type=float, default=99.0, help="frames with a prediction at least")
+    ap.add_argument("--min-cells-pct", type=float, default=99.0,
+                    help="last costmap: cells within +-2 of the reference at least (measured 99.86 to 99.95 %%)")
+    ap.add_argument("--max-unknown-diff-pct", type=float, default=0.5,
+                    help="last costmap: cells unknown in one only at most (measured 0.03 to 0.10 %%)")
     args = ap.parse_args()
     if not os.path.isfile(args.drive):
         ap.error(f"{args.drive}: no such file")

@@ -42,6 +42,7 @@ BIN=$(cd "$(dirname "$BIN")" && pwd)/$(basename "$BIN")
     echo "$0: $PYTHON cannot import cyclonedds, mcap_ros2, numpy (pip install -r $HERE/requirements.txt)" >&2
     exit 2
 }
+[[ -n "$OUT" && "$OUT" != "/" ]] || { echo "$0: refusing OUTDIR '$OUT'" >&2; exit 2; }
 rm -rf "$OUT" && mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
 PEER=$HERE/ros_peer.py
@@ -49,24 +50,31 @@ PEER=$HERE/ros_peer.py
 t0=$SECONDS
 step() { echo "== [$((SECONDS - t0)) s] $*" >&2; }
 
-# every process started here, stopped on the way out (the nodes with SIGINT first: they
-# checkpoint and exit; anything still alive after the grace period is killed)
+# every process started here, stopped on the way out: the nodes with SIGINT (they checkpoint
+# and exit; a second signal would abort that), the others with SIGTERM (a background job of
+# a script ignores SIGINT); anything still alive 5 s later is killed
 PIDS=()
+declare -A STOP_SIG=()
+track() { PIDS+=("$1"); STOP_SIG[$1]=$2; }
+forget() { local keep=() p; for p in "${PIDS[@]}"; do [[ $p == "$1" ]] || keep+=("$p"); done; PIDS=("${keep[@]}"); }
 cleanup() {
     local rc=$? pid
+    trap - INT TERM
     for pid in "${PIDS[@]}"; do
-        kill -0 "$pid" 2>/dev/null && kill -INT "$pid" 2>/dev/null || true
+        kill -0 "$pid" 2>/dev/null && kill "-${STOP_SIG[$pid]}" "$pid" 2>/dev/null || true
     done
     for pid in "${PIDS[@]}"; do
         for _ in $(seq 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
-        kill -0 "$pid" 2>/dev/null && { echo "$0: pid $pid still alive: killed" >&2; kill -KILL "$pid" 2>/dev/null || true; }
+        if kill -0 "$pid" 2>/dev/null; then
+            echo "$0: pid $pid still alive 5 s after SIG${STOP_SIG[$pid]}: killed" >&2
+            kill -KILL "$pid" 2>/dev/null || true
+        fi
     done
     exit "$rc"
 }
 trap cleanup EXIT
-trap 'exit 130' INT TERM
-
-forget() { local keep=() p; for p in "${PIDS[@]}"; do [[ $p == "$1" ]] || keep+=("$p"); done; PIDS=("${keep[@]}"); }
+trap 'exit 130' INT
+trap 'exit 143' TERM
 
 # start_node LOG DOMAIN ARGS...: the node in the background, waited for until it is up;
 # sets NODE_PID
@@ -75,7 +83,7 @@ start_node() {
     shift 2
     ROS_DOMAIN_ID=$domain "$BIN" node "$@" > "$log.out" 2> "$log.err" &
     NODE_PID=$!
-    PIDS+=("$NODE_PID")
+    track "$NODE_PID" INT
     for _ in $(seq 300); do
         grep -q "up on ROS_DOMAIN_ID $domain" "$log.err" && return 0
         kill -0 "$NODE_PID" 2>/dev/null || break
@@ -116,9 +124,15 @@ step "a 20 s drive (seed $SEED), its bank, the reference run"
 step "1. node (sim time) on ROS_DOMAIN_ID $D1, the cyclonedds peer plays the drive"
 start_node "$OUT/node-sim" "$D1" --robot "$DRIVE" --bank "$BANK" --learn off \
     --predictions "$OUT/node-sim.jsonl" --ros-args -p use_sim_time:=true
-rc=0
+# (in the background, waited for: a signal to this script is acted on at once)
 "$PYTHON" "$PEER" --drive "$DRIVE" --reference "$OUT/run.mcap" --domain "$D1" --late-join-s 5 \
-    2>&1 | tee "$OUT/peer-sim.log" || rc=$?
+    > "$OUT/peer-sim.log" 2>&1 &
+PEER_PID=$!
+track "$PEER_PID" TERM
+rc=0
+wait "$PEER_PID" || rc=$?
+forget "$PEER_PID"
+cat "$OUT/peer-sim.log"
 [[ $rc -eq 0 ]] || { echo "$0: the peer failed ($rc) against the sim-time node" >&2; exit 1; }
 stop_node "$OUT/node-sim"
 echo "node's --predictions: $(wc -l < "$OUT/node-sim.jsonl") lines" >&2
@@ -128,10 +142,10 @@ start_node "$OUT/node-wall" "$D2" --bank "$BANK" --learn off
 "$PYTHON" "$PEER" --listen-only --drive "$DRIVE" --reference "$OUT/run.mcap" --domain "$D2" \
     --late-join-s 5 --timeout-s 60 > "$OUT/peer-listen.log" 2>&1 &
 LISTEN_PID=$!
-PIDS+=("$LISTEN_PID")
+track "$LISTEN_PID" TERM
 ROS_DOMAIN_ID=$D2 "$BIN" play "$DRIVE" --delay 1 > "$OUT/play.log" 2>&1 &
 PLAY_PID=$!
-PIDS+=("$PLAY_PID")
+track "$PLAY_PID" INT
 rc=0
 wait "$PLAY_PID" || rc=$?
 forget "$PLAY_PID"
