@@ -8,9 +8,8 @@ use std::process::ExitCode;
 fn main() -> ExitCode {
     // RustDDS logs every discovery step and, at shutdown, benign errors: quiet unless asked
     // for (TERRAMEM_LOG=rustdds=info)
-    let filter = tracing_subscriber::EnvFilter::try_from_env("TERRAMEM_LOG").unwrap_or_else(|_| {
-        tracing_subscriber::EnvFilter::new("warn,rustdds=off,ros2_client=error")
-    });
+    let filter = tracing_subscriber::EnvFilter::try_from_env("TERRAMEM_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,rustdds=off,ros2_client=off"));
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

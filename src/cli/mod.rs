@@ -57,11 +57,19 @@ pub(crate) fn stop_flag() -> Arc<AtomicBool> {
     FLAG.get_or_init(|| {
         let flag = Arc::new(AtomicBool::new(false));
         let f = flag.clone();
+        // a second signal aborts, but not in the first 10 s: `ros2 launch` sends SIGINT, then
+        // SIGTERM 5 s later, and the last checkpoint must not be cut short by the second
+        let first: std::sync::OnceLock<std::time::Instant> = std::sync::OnceLock::new();
         let _ = ctrlc::set_handler(move || {
             if f.swap(true, Ordering::SeqCst) {
-                std::process::exit(130);
+                if first.get().is_some_and(|t| t.elapsed().as_secs() >= 10) {
+                    std::process::exit(130);
+                }
+                eprintln!("terramem: still saving (a signal 10 s after the first aborts)");
+                return;
             }
-            eprintln!("\nterramem: stopping after saving (Ctrl-C again to abort)");
+            let _ = first.set(std::time::Instant::now());
+            eprintln!("\nterramem: stopping after saving (Ctrl-C again after 10 s to abort)");
         });
         flag
     })

@@ -448,6 +448,9 @@ impl<T> Labeler<T> {
                     }
                     self.last_patches = Some((*t_ns, patches));
                 }
+                // memory stays flat whether or not anyone collects resolved chips (a frozen
+                // agent never does); rate-limited to every 10 s of log time
+                self.prune();
             }
             LogEvent::Image(_) => {}
         }

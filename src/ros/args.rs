@@ -14,10 +14,60 @@ pub struct RosArgs {
     pub namespace: Option<String>,
     /// `-r from:=to`, in order.
     pub remaps: Vec<(String, String)>,
+    /// `-r node:from:=to`: (node, from, to), for the node of that name only.
+    pub node_remaps: Vec<(String, String, String)>,
     /// `-p name:=value`, in order (a later one wins).
     pub params: Vec<(String, ParameterValue)>,
     /// `ROS_DOMAIN_ID` (0 when unset).
     pub domain_id: u16,
+    /// `--params-file` contents: (node pattern, parameter, value), in order.
+    pub params_files: Vec<Vec<(String, String, ParameterValue)>>,
+}
+
+/// The parameters of a ROS 2 parameters file (YAML, as `ros2 launch` writes one): under each
+/// node pattern (`/**`, a node name, or `/ns/name`), its `ros__parameters`, nested keys joined
+/// by dots. Scalars and flow lists (`[a, b]`) are read; anything else is named as an error.
+pub fn parse_params_file(text: &str) -> Result<Vec<(String, String, ParameterValue)>, String> {
+    let mut out = Vec::new();
+    let mut stack: Vec<(usize, String)> = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let content = match line.find(" #") {
+            Some(i) => &line[..i],
+            None if line.trim_start().starts_with('#') => "",
+            None => line,
+        };
+        if content.trim().is_empty() || content.trim() == "---" {
+            continue;
+        }
+        let indent = content.len() - content.trim_start().len();
+        let item = content.trim();
+        if item.starts_with("- ") {
+            return Err(format!(
+                "line {}: block lists are not read; write the list as [a, b]",
+                n + 1
+            ));
+        }
+        let Some((key, value)) = item.split_once(':') else {
+            return Err(format!("line {}: expected `key: value`", n + 1));
+        };
+        let key = key.trim().trim_matches('"').trim_matches('\'').to_string();
+        while stack.last().is_some_and(|(i, _)| *i >= indent) {
+            stack.pop();
+        }
+        let value = value.trim();
+        if value.is_empty() {
+            stack.push((indent, key));
+            continue;
+        }
+        // node pattern, then `ros__parameters`, then the (nested) name
+        let path: Vec<&str> = stack.iter().map(|(_, k)| k.as_str()).collect();
+        if let [node, "ros__parameters", rest @ ..] = path.as_slice() {
+            let mut name: Vec<&str> = rest.to_vec();
+            name.push(&key);
+            out.push((node.to_string(), name.join("."), parse_value(value)));
+        }
+    }
+    Ok(out)
 }
 
 /// A parameter value as rcl reads one from the command line (YAML scalars): `true`/`false`,
@@ -127,8 +177,12 @@ impl RosArgs {
                 "--" => break,
                 "-r" | "--remap" => {
                     let (from, to) = split_assign(a, it.next())?;
-                    // `node:__node:=x` applies to one node of a process: we have one
-                    let from = from.rsplit_once(':').map_or(from, |(_, f)| f);
+                    // `node:from:=to` applies to the node of that name only (kept with its
+                    // prefix, matched once the node's name is known)
+                    if let Some((node, rest)) = from.split_once(':') {
+                        out.node_remaps.push((node.to_string(), rest.to_string(), to.to_string()));
+                        continue;
+                    }
                     match from {
                         "__node" | "__name" => out.node_name = Some(to.to_string()),
                         "__ns" => out.namespace = Some(to.to_string()),
@@ -144,10 +198,16 @@ impl RosArgs {
                     tracing::info!("{a} is not used by terramem (use RUST_LOG for its logs)");
                 }
                 "--params-file" => {
-                    return Err(RosError::Args {
-                        why: "--params-file is not read: give each parameter with -p name:=value"
-                            .into(),
-                    })
+                    let path = it.next().ok_or_else(|| RosError::Args {
+                        why: "--params-file needs a file".into(),
+                    })?;
+                    let text = std::fs::read_to_string(path).map_err(|e| RosError::Args {
+                        why: format!("--params-file {path}: {e}"),
+                    })?;
+                    out.params_files
+                        .push(parse_params_file(&text).map_err(|why| RosError::Args {
+                            why: format!("--params-file {path}: {why}"),
+                        })?);
                 }
                 "--disable-rosout-logs" | "--disable-stdout-logs" | "--enable-stdout-logs"
                 | "--enable-rosout-logs" | "--disable-external-lib-logs" => {}
@@ -160,12 +220,57 @@ impl RosArgs {
                 }
             }
         }
+        // a node-specific rule names this node only: `__node`/`__ns` are read when the node's
+        // own default name matches (see [`RosArgs::for_node`])
         if let Some(ns) = &out.namespace {
             if !ns.starts_with('/') {
                 out.namespace = Some(format!("/{ns}"));
             }
         }
         Ok(out)
+    }
+
+    /// These arguments for the node whose default name is `default_name`: the node-specific
+    /// rules (`name:from:=to`) that name it join the others, the rest are dropped; the
+    /// parameters files' entries for this node (`/**`, its name or its full name) come before
+    /// the `-p` ones, which win.
+    pub fn for_node(&self, default_name: &str) -> RosArgs {
+        let mut out = self.clone();
+        out.node_remaps.clear();
+        out.params_files.clear();
+        for (node, from, to) in &self.node_remaps {
+            if node != default_name {
+                continue;
+            }
+            match from.as_str() {
+                "__node" | "__name" => out.node_name = Some(to.clone()),
+                "__ns" => {
+                    out.namespace = Some(if to.starts_with('/') {
+                        to.clone()
+                    } else {
+                        format!("/{to}")
+                    })
+                }
+                _ => out.remaps.push((from.clone(), to.clone())),
+            }
+        }
+        let name = out
+            .node_name
+            .clone()
+            .unwrap_or_else(|| default_name.to_string());
+        let full = format!("{}/{name}", out.namespace().trim_end_matches('/'));
+        let mut from_files = Vec::new();
+        for file in &self.params_files {
+            for (node, key, value) in file {
+                let node = node.trim_start_matches('/');
+                if node == "**" || node == name || node == full.trim_start_matches('/') {
+                    from_files.push((key.clone(), value.clone()));
+                }
+            }
+        }
+        from_files.append(&mut out.params);
+        out.params = from_files;
+        out
     }
 
     /// The namespace (`/` when none was given).
@@ -259,6 +364,15 @@ mod tests {
         assert_eq!(a.resolve("terrain", "odom"), "/wheel/odom");
         assert_eq!(a.resolve("terrain", "~/costmap"), "/robot1/terrain/costmap");
         assert_eq!(a.resolve("terrain", "/tf"), "/tf");
+        // a rule for another node is not ours
+        let a = RosArgs::parse(
+            &args("--ros-args -r camera:image:=/x -r terramem:odom:=/o"),
+            None,
+        )
+        .unwrap()
+        .for_node("terramem");
+        assert_eq!(a.resolve("terramem", "/image"), "/image");
+        assert_eq!(a.resolve("terramem", "/odom"), "/o");
     }
 
     #[test]
@@ -269,6 +383,45 @@ mod tests {
         assert!(e.to_string().contains("unknown ROS argument"), "{e}");
         let e = RosArgs::parse(&[], Some("999")).unwrap_err();
         assert!(e.to_string().contains("ROS_DOMAIN_ID"), "{e}");
+    }
+
+    #[test]
+    fn parameters_files_as_launch_writes_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("p.yaml");
+        std::fs::write(
+            &f,
+            "/**:\n  ros__parameters:\n    use_sim_time: true\n# a comment\nterramem:\n  ros__parameters:\n    cost_weight_friction: 0.25  # less\n    nested:\n      k: [1, 2]\nother_node:\n  ros__parameters:\n    cost_weight_friction: 9.0\n",
+        )
+        .unwrap();
+        let a = RosArgs::parse(
+            &[
+                "--ros-args".into(),
+                "--params-file".into(),
+                f.display().to_string(),
+                "-p".into(),
+                "overlay_every:=2".into(),
+            ],
+            None,
+        )
+        .unwrap()
+        .for_node("terramem");
+        assert_eq!(
+            a.param("use_sim_time"),
+            Some(&ParameterValue::Boolean(true))
+        );
+        assert_eq!(
+            a.param("cost_weight_friction"),
+            Some(&ParameterValue::Double(0.25))
+        );
+        assert_eq!(
+            a.param("nested.k"),
+            Some(&ParameterValue::IntegerArray(vec![1, 2]))
+        );
+        assert_eq!(a.param("overlay_every"), Some(&ParameterValue::Integer(2)));
+        assert!(parse_params_file("a:\n  - x\n")
+            .unwrap_err()
+            .contains("line 2"));
     }
 
     #[test]

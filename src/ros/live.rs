@@ -1,9 +1,10 @@
 //! Live topics as a drive: [`LiveSource`] subscribes to the robot file's topics (remapped by
-//! `--ros-args`), stamps each message with the ROS time it arrived (the system clock, or
-//! `/clock` under `use_sim_time`, as `ros2 bag record` stamps a log), decodes it with the
+//! `--ros-args`), stamps each message with the ROS time it arrived (the system clock, or the
+//! last `/clock` under `use_sim_time`, as rcl and `ros2 bag record` do), decodes it with the
 //! log's [`Decoder`] and hands the events to the one drive loop. When the agent falls behind
 //! the camera it drops the oldest waiting frames, never the newest, and counts them; when the
-//! clock jumps back (a looping player) it ends the pass so that the node can reset.
+//! clock jumps back (a looping player) it ends the pass so that the node can reset, and gives
+//! the next pass the latched inputs again (the last `/tf_static` and camera_info).
 
 use super::dds::{Participant, Qos, RawReader, RawSample};
 use super::RosError;
@@ -21,9 +22,12 @@ use std::time::Duration;
 /// A clock step back larger than this (s) resets the node's time-dependent state.
 pub const CLOCK_JUMP_S: f64 = 1.0;
 
-/// An image's header stamp is taken as its time when it lies within this of the ROS time it
-/// arrived at (s); a camera on another clock is stamped on arrival instead.
-const STAMP_TRUST_S: f64 = 1.0;
+/// Messages kept while waiting for the first `/clock` under `use_sim_time` (a latched
+/// `/tf_static` comes at discovery, often before it).
+const BEFORE_CLOCK: usize = 2_000;
+
+/// A skipped message keeps its topic's status at WARN for this long (s).
+pub const PROBLEM_WARN_S: f64 = 10.0;
 
 /// How long a wait for messages blocks before the stop flag is looked at again.
 const WAIT: Duration = Duration::from_millis(50);
@@ -36,8 +40,11 @@ pub struct TopicStatus {
     pub messages: u64,
     /// Wall time (ns) of the last message.
     pub last_wall_ns: Option<i64>,
-    /// Samples DDS could not deliver.
+    /// Samples DDS could not deliver, and the last reason.
     pub transport_errors: u64,
+    pub transport_error: Option<String>,
+    /// Wall time (ns) of the last message skipped as bad.
+    pub last_problem_wall_ns: Option<i64>,
 }
 
 /// The inputs as the diagnostics see them, shared with the node's publisher thread.
@@ -51,8 +58,9 @@ pub struct InputStatus {
     pub problems: BTreeMap<String, BTreeMap<String, u64>>,
     /// Clock jumps back seen.
     pub clock_jumps: u64,
-    /// Wall time (ns) the last delivered image arrived, and its stamp (ROS time).
-    pub last_image: Option<(i64, i64)>,
+    /// The last image delivered: the wall time (ns) it arrived, its time as an event, and its
+    /// header stamp.
+    pub last_image: Option<(i64, i64, i64)>,
     /// When the source started (wall, ns).
     pub started_wall_ns: i64,
     /// The latest `/clock` and the wall time it arrived (ns).
@@ -64,6 +72,14 @@ struct Sub {
     reader: RawReader,
     channel: Arc<ChannelInfo>,
     image: bool,
+    /// `/tf_static` or camera_info: kept for after a clock reset.
+    latched: Option<Latched>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Latched {
+    TfStatic,
+    CameraInfo,
 }
 
 /// The robot's live topics as a [`Source`].
@@ -82,6 +98,12 @@ pub struct LiveSource {
     last_t_ns: Option<i64>,
     /// Set when the clock jumped back: the pass ends; [`LiveSource::take_jump`] clears it.
     jumped: Option<(i64, i64)>,
+    /// Messages heard before the first `/clock` (under `use_sim_time`).
+    before_clock: Vec<(usize, RawSample)>,
+    /// The latest `/tf_static` messages (one per distinct payload, a few) and camera_info,
+    /// given again after a clock reset: their publishers send them once.
+    latched_tf: Vec<Vec<u8>>,
+    latched_info: Option<Vec<u8>>,
     status: Arc<Mutex<InputStatus>>,
     stop: Arc<AtomicBool>,
 }
@@ -192,6 +214,13 @@ impl LiveSource {
                     schema_encoding: "ros2msg".into(),
                 }),
                 image: role == Role::Camera,
+                latched: if topic == robot.topics.tf_static {
+                    Some(Latched::TfStatic)
+                } else if role == Role::CameraInfo {
+                    Some(Latched::CameraInfo)
+                } else {
+                    None
+                },
             });
         }
         let clock = if use_sim_time {
@@ -226,6 +255,9 @@ impl LiveSource {
             pending: VecDeque::new(),
             last_t_ns: None,
             jumped: None,
+            before_clock: Vec::new(),
+            latched_tf: Vec::new(),
+            latched_info: None,
             status: Arc::new(Mutex::new(status)),
             stop,
         })
@@ -252,9 +284,14 @@ impl LiveSource {
         ros_now(self.use_sim_time, self.sim, super::dds::wall_ns())
     }
 
-    /// The ROS time of a message that arrived at wall time `wall_ns`.
+    /// The ROS time of a message that arrives now: the system clock, or the last `/clock`
+    /// (held, as rcl holds it, so that times never run ahead of the clock).
     fn ros_time(&self, wall_ns: i64) -> Option<i64> {
-        ros_now(self.use_sim_time, self.sim, wall_ns)
+        if self.use_sim_time {
+            self.sim.map(|(clock, _)| clock)
+        } else {
+            Some(wall_ns)
+        }
     }
 
     /// Takes every waiting sample of every topic, in arrival order, into `pending`.
@@ -284,6 +321,7 @@ impl LiveSource {
                         if let Ok(mut st) = self.status.lock() {
                             if let Some(t) = st.topics.get_mut(&sub.reader.topic) {
                                 t.transport_errors += 1;
+                                t.transport_error = Some(e.clone());
                             }
                         }
                         break;
@@ -295,7 +333,8 @@ impl LiveSource {
             return;
         }
         batch.sort_by_key(|(t, i, _)| (*t, i.map_or(0, |i| i + 1)));
-        let mut status = self.status.lock().ok();
+        let shared = self.status.clone();
+        let mut status = shared.lock().ok();
         for (wall, idx, sample) in batch {
             let Some(i) = idx else {
                 match Clock::decode(&sample.payload) {
@@ -315,69 +354,128 @@ impl LiveSource {
                 }
                 continue;
             };
-            let sub = &self.subs[i];
             if let Some(st) = status.as_mut() {
-                if let Some(t) = st.topics.get_mut(&sub.reader.topic) {
+                if let Some(t) = st.topics.get_mut(&self.subs[i].reader.topic) {
                     t.messages += 1;
                     t.last_wall_ns = Some(wall);
                 }
             }
-            let Some(mut t_ns) = self.ros_time(wall) else {
-                // under use_sim_time nothing has a time before the first /clock
+            let Some(t_ns) = self.ros_time(wall) else {
+                // under use_sim_time nothing has a time before the first /clock: kept (a few)
+                // and stamped with it
+                if self.before_clock.len() < BEFORE_CLOCK {
+                    self.before_clock.push((i, sample));
+                }
                 continue;
             };
-            if sub.image {
-                if let Some(stamp) = image_stamp(&sample.payload) {
-                    if ((stamp - t_ns) as f64).abs() * 1e-9 < STAMP_TRUST_S {
-                        t_ns = stamp;
-                    }
-                }
+            for (j, early) in std::mem::take(&mut self.before_clock) {
+                self.accept(j, early, t_ns, &mut status);
             }
-            if let Some(last) = self.last_t_ns {
-                if ((last - t_ns) as f64) * 1e-9 > CLOCK_JUMP_S {
-                    self.pending.clear();
-                    self.decoder.reset_time();
-                    self.jumped = Some((last, t_ns));
-                    self.last_t_ns = None;
-                    if let Some(st) = status.as_mut() {
-                        st.clock_jumps += 1;
-                    }
-                }
-            }
-            let before = self.decoder.problems();
-            let event = self.decoder.push(RawMessage {
-                channel: sub.channel.clone(),
-                log_time_ns: t_ns.max(0) as u64,
-                data: sample.payload,
-                file_index: 0,
-                offset: 0,
-            });
-            if self.decoder.problems() > before {
+            self.accept(i, sample, t_ns, &mut status);
+        }
+    }
+
+    /// One message at ROS time `t_ns`: the clock-jump check, decoding, and the frame policy.
+    fn accept(
+        &mut self,
+        i: usize,
+        sample: RawSample,
+        t_ns: i64,
+        status: &mut Option<std::sync::MutexGuard<'_, InputStatus>>,
+    ) {
+        let wall = sample.received_ns;
+        if let Some(last) = self.last_t_ns {
+            if ((last - t_ns) as f64) * 1e-9 > CLOCK_JUMP_S {
+                self.pending.clear();
+                self.decoder.reset_time();
+                self.jumped = Some((last, t_ns));
+                self.last_t_ns = None;
                 if let Some(st) = status.as_mut() {
-                    let c = &self.decoder.counts()[&*sub.channel.topic];
+                    st.clock_jumps += 1;
+                }
+                // the latched inputs again, at the new time (their publishers send them once)
+                let again: Vec<(usize, Vec<u8>)> = self
+                    .subs
+                    .iter()
+                    .enumerate()
+                    .flat_map(|(j, s)| match s.latched {
+                        Some(Latched::TfStatic) => self
+                            .latched_tf
+                            .iter()
+                            .map(|p| (j, p.clone()))
+                            .collect::<Vec<_>>(),
+                        Some(Latched::CameraInfo) => {
+                            self.latched_info.iter().map(|p| (j, p.clone())).collect()
+                        }
+                        None => Vec::new(),
+                    })
+                    .collect();
+                for (j, payload) in again {
+                    self.decode(j, payload, t_ns, wall, status);
+                }
+            }
+        }
+        match self.subs[i].latched {
+            Some(Latched::TfStatic) if !self.latched_tf.contains(&sample.payload) => {
+                if self.latched_tf.len() >= 16 {
+                    self.latched_tf.remove(0);
+                }
+                self.latched_tf.push(sample.payload.clone());
+            }
+            Some(Latched::CameraInfo) => self.latched_info = Some(sample.payload.clone()),
+            _ => {}
+        }
+        self.decode(i, sample.payload, t_ns, wall, status);
+    }
+
+    /// Decodes one payload of subscription `i` into `pending`.
+    fn decode(
+        &mut self,
+        i: usize,
+        payload: Vec<u8>,
+        t_ns: i64,
+        wall: i64,
+        status: &mut Option<std::sync::MutexGuard<'_, InputStatus>>,
+    ) {
+        let sub = &self.subs[i];
+        let stamp = if sub.image {
+            image_stamp(&payload)
+        } else {
+            None
+        };
+        let before = self.decoder.problems();
+        let event = self.decoder.push(RawMessage {
+            channel: sub.channel.clone(),
+            log_time_ns: t_ns.max(0) as u64,
+            data: payload,
+            file_index: 0,
+            offset: 0,
+        });
+        if self.decoder.problems() > before {
+            if let Some(st) = status.as_mut() {
+                if let Some(c) = self.decoder.counts().get(&*sub.channel.topic) {
                     st.problems.insert(
                         sub.reader.topic.clone(),
                         c.problems.clone().into_iter().collect(),
                     );
                 }
-            }
-            let Some(event) = event else { continue };
-            if let LogEvent::Image(_) = event {
-                // the newest frame replaces any still waiting: never queue behind the camera
-                let before = self.pending.len();
-                self.pending.retain(|e| !matches!(e, LogEvent::Image(_)));
-                let dropped = (before - self.pending.len()) as u64;
-                if dropped > 0 {
-                    if let Some(st) = status.as_mut() {
-                        st.frames_dropped += dropped;
-                    }
-                }
-                if let Some(st) = status.as_mut() {
-                    st.last_image = Some((wall, t_ns));
+                if let Some(t) = st.topics.get_mut(&sub.reader.topic) {
+                    t.last_problem_wall_ns = Some(wall);
                 }
             }
-            self.pending.push_back(event);
         }
+        let Some(event) = event else { return };
+        if let LogEvent::Image(_) = event {
+            // the newest frame replaces any still waiting: never queue behind the camera
+            let before = self.pending.len();
+            self.pending.retain(|e| !matches!(e, LogEvent::Image(_)));
+            let dropped = (before - self.pending.len()) as u64;
+            if let Some(st) = status.as_mut() {
+                st.frames_dropped += dropped;
+                st.last_image = Some((wall, t_ns, stamp.unwrap_or(t_ns)));
+            }
+        }
+        self.pending.push_back(event);
     }
 
     /// Frames dropped so far.

@@ -7,7 +7,7 @@
 
 use super::args::{as_bool, as_f64, RosArgs};
 use super::dds::{wall_ns, Participant, Qos, RawWriter};
-use super::live::{ros_now, InputStatus, LiveSource, CLOCK_JUMP_S};
+use super::live::{ros_now, InputStatus, LiveSource, CLOCK_JUMP_S, PROBLEM_WARN_S};
 use super::RosError;
 use crate::agent::checkpoint::{load_checkpoint, Checkpointer};
 use crate::agent::drive::{drive_agent, Observer};
@@ -189,14 +189,15 @@ impl Publishers {
 
 /// Nav2's speed filter mask from resistance: each cell's speed limit in % of the maximum,
 /// `100 − 70 × badness` (30 % on the worst ground), read with base 0 and multiplier 1
-/// ([`CostmapFilterInfo`] type 1); −1 (no limit) where resistance is unknown.
+/// ([`CostmapFilterInfo`] type 1); 0 (Nav2's "no limit") where resistance is unknown (Nav2
+/// takes −1 as invalid in a filter mask).
 pub fn speed_mask(map: &crate::predict::fusion::TerrainMap, stamp_ns: i64) -> OccupancyGrid {
     let layer = map.layer(VtiKind::Resistance as usize);
     let mut g = map_grid(&layer, VtiKind::Resistance, stamp_ns);
     for (c, v) in g.data.iter_mut().zip(&layer.values) {
         *c = match v {
             Some(v) => (100.0 - 70.0 * badness(VtiKind::Resistance, *v)).round() as i8,
-            None => -1,
+            None => 0,
         };
     }
     g
@@ -252,6 +253,8 @@ struct NodeObserver<'a> {
     status: Arc<Mutex<AgentStatus>>,
     inputs: Arc<Mutex<InputStatus>>,
     latencies: &'a mut LatencyHistogram,
+    /// The latencies of the current 10 s window (what `/diagnostics` reports), and when it began.
+    window: &'a mut (LatencyHistogram, Instant),
     outputs: OutputParams,
     /// The costmap as last published in full, and when (wall).
     last_full: &'a mut Option<(OccupancyGrid, Instant)>,
@@ -259,6 +262,8 @@ struct NodeObserver<'a> {
     current: &'a mut Option<OccupancyGrid>,
     frames: &'a mut u64,
     jsonl: &'a mut Option<crate::fsio::AtomicFile>,
+    /// Checkpoint period (s).
+    every_s: f64,
     use_sim_time: bool,
     /// Labels learnt by the agents before the last clock reset.
     labels_before: u64,
@@ -306,11 +311,15 @@ impl NodeObserver<'_> {
                 .write(speed_mask(map, stamp_ns).encode())?;
             *self.current = Some(cm.clone());
             *self.last_full = Some((cm, Instant::now()));
-        } else if let Some(current) = self.current.as_mut() {
-            if let Some(update) = changed_window(current, &cm) {
-                self.pubs.updates.write(update.encode())?;
+        } else if let Some((full, _)) = self.last_full.as_ref() {
+            // each update covers every cell changed since the latched full map, so that a
+            // subscriber that missed one (or joined late) is whole again with the next
+            if self.current.as_ref() != Some(&cm) {
+                if let Some(update) = changed_window(full, &cm) {
+                    self.pubs.updates.write(update.encode())?;
+                }
+                *self.current = Some(cm);
             }
-            *current = cm;
         }
         Ok(())
     }
@@ -356,21 +365,23 @@ impl Observer for NodeObserver<'_> {
             .write(StringMsg { data: json }.encode())
             .map_err(agent_err)?;
         self.publish_maps(agent, pred.stamp_ns).map_err(agent_err)?;
-        // the latency: from the image's stamp (the ROS clock's) to the costmap's publication;
-        // from its arrival when the camera's stamps are on another clock
-        let stamp_latency = self
-            .ros_now()
-            .map(|now| (now - pred.stamp_ns) as f64 * 1e-6)
-            .filter(|ms| (0.0..10_000.0).contains(ms));
-        let arrival_latency = self
+        // the latency: from the image's header stamp (on the ROS clock) to the costmap's
+        // publication; from its arrival when the camera stamps on another clock
+        let image = self
             .inputs
             .lock()
             .ok()
             .and_then(|s| s.last_image)
-            .filter(|(_, stamp)| *stamp == pred.stamp_ns)
-            .map(|(wall, _)| (wall_ns() - wall) as f64 * 1e-6);
+            .filter(|(_, t, _)| *t == pred.stamp_ns);
+        let stamp_latency = image.and_then(|(_, _, stamp)| {
+            self.ros_now()
+                .map(|now| (now - stamp) as f64 * 1e-6)
+                .filter(|ms| (0.0..10_000.0).contains(ms))
+        });
+        let arrival_latency = image.map(|(wall, _, _)| (wall_ns() - wall) as f64 * 1e-6);
         if let Some(ms) = stamp_latency.or(arrival_latency) {
             self.latencies.add(ms);
+            self.window.0.add(ms);
         }
         let every = self.overlay_every();
         if n.is_multiple_of(every) {
@@ -380,7 +391,10 @@ impl Observer for NodeObserver<'_> {
             }
         }
         if let Ok(mut s) = self.status.lock() {
-            s.latencies = Some(self.latencies.clone());
+            s.latencies = Some(self.window.0.clone());
+            if self.window.1.elapsed() >= Duration::from_secs(10) {
+                *self.window = (LatencyHistogram::new(), Instant::now());
+            }
             s.frames = *self.frames;
             s.labels_learned = self.labels_before + agent.stats().labels_learned;
             s.exemplars = agent.stats().exemplars;
@@ -408,11 +422,14 @@ impl Observer for NodeObserver<'_> {
                 }
                 Ok(false) => {}
                 Err(e) => {
-                    // a robot keeps driving: the error is reported, the node goes on
-                    tracing::error!("{e}");
+                    // a robot keeps driving: the error is reported, the node goes on and tries
+                    // again at the next checkpoint (a full disk may be freed)
+                    tracing::error!("{e}; trying again in {:.0} s", self.every_s);
                     if let Ok(mut s) = self.status.lock() {
                         s.checkpoint_error = Some(e.to_string());
                     }
+                    let dir = self.checkpoints.dir().to_path_buf();
+                    *self.checkpoints = Checkpointer::new(&dir, self.every_s, u64::MAX);
                 }
             }
         }
@@ -452,8 +469,8 @@ fn diagnostics(
         message,
         hardware_id: node.to_string(),
         values: vec![
-            ("latency_median_ms".into(), ms(median)),
-            ("latency_p99_ms".into(), ms(p99)),
+            ("latency_median_ms (last 10 s)".into(), ms(median)),
+            ("latency_p99_ms (last 10 s)".into(), ms(p99)),
             ("frames".into(), agent.frames.to_string()),
             ("frames_dropped".into(), inputs.frames_dropped.to_string()),
             ("frames_skipped".into(), agent.frames_skipped.to_string()),
@@ -529,10 +546,30 @@ fn diagnostics(
                 }
             }
         }
-        let level = if level == 0 && values.iter().any(|(k, _)| k.ends_with("skipped")) {
-            1
+        let recent_problem = resolved.iter().any(|r| {
+            inputs
+                .topics
+                .get(r)
+                .and_then(|t| t.last_problem_wall_ns)
+                .is_some_and(|at| ((now - at) as f64) * 1e-9 < PROBLEM_WARN_S)
+        });
+        for r in &resolved {
+            if let Some(t) = inputs.topics.get(r) {
+                if let Some(e) = &t.transport_error {
+                    values.push((
+                        format!("{r} undeliverable"),
+                        format!("{} × {e}", t.transport_errors),
+                    ));
+                }
+            }
+        }
+        let (level, message) = if level == 0 && recent_problem {
+            (
+                1,
+                format!("{message}; messages skipped in the last {PROBLEM_WARN_S:.0} s"),
+            )
         } else {
-            level
+            (level, message)
         };
         status.push(DiagnosticStatus {
             level,
@@ -558,6 +595,10 @@ pub fn run_node(
     stop: Arc<AtomicBool>,
     ready: &mut dyn FnMut(&str),
 ) -> Result<NodeSummary, RosError> {
+    let params = &NodeParams {
+        ros: params.ros.for_node(DEFAULT_NODE_NAME),
+        ..params.clone()
+    };
     let name = params
         .ros
         .node_name
@@ -671,6 +712,7 @@ pub fn run_node(
     ready(&fq);
 
     let mut latencies = LatencyHistogram::new();
+    let mut window = (LatencyHistogram::new(), Instant::now());
     let mut last_full = None;
     let mut current = None;
     let mut frames = 0u64;
@@ -695,11 +737,13 @@ pub fn run_node(
                     status: status.clone(),
                     inputs: inputs.clone(),
                     latencies: &mut latencies,
+                    window: &mut window,
                     outputs: params.outputs,
                     last_full: &mut last_full,
                     current: &mut current,
                     frames: &mut frames,
                     jsonl: &mut jsonl,
+                    every_s: params.checkpoint_every_s,
                     use_sim_time,
                     labels_before,
                 };
@@ -713,7 +757,7 @@ pub fn run_node(
                     clock_resets += 1;
                     tracing::warn!(
                         "the clock jumped back {:.1} s (from {:.3} s to {:.3} s, more than {CLOCK_JUMP_S} s): \
-                         labels waiting, poses, tracks and the terrain map were reset; the bank is kept",
+                         the labels waiting were learnt, then poses, wheel tracks and the terrain map were reset; the bank is kept",
                         (from - to) as f64 * 1e-9,
                         from as f64 * 1e-9,
                         to as f64 * 1e-9

@@ -79,6 +79,10 @@ pub fn play(
             why: format!("--rate {}: expected a positive number", params.rate),
         });
     }
+    let params = &PlayParams {
+        ros: params.ros.for_node(PLAYER_NODE_NAME),
+        ..params.clone()
+    };
     let name = params
         .ros
         .node_name
