@@ -86,8 +86,8 @@ impl LabLut {
     }
 
     /// L* of a row of packed RGB pixels (`rgb.len() == 3 * out.len()`), as f64; the same
-    /// values as [`LabLut::l`], sixteen or eight pixels at a time on CPUs with AVX-512 or
-    /// AVX2 (chosen by `TERRAMEM_SIMD` and the CPU), else in portable blocks of eight.
+    /// values as [`LabLut::l`], in blocks of eight the compiler vectorises (compiled for AVX2
+    /// and AVX-512 too, chosen by `TERRAMEM_SIMD` and the CPU).
     pub fn l_row(&self, rgb: &[u8], out: &mut [f64]) {
         l_row(&self.tab[1], rgb, out);
     }
@@ -140,7 +140,6 @@ crate::features::kernels::vectorised! {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::features::kernels::lab::LRowPath;
     use palette::{white_point::D65, Lab};
     use rand::{Rng, SeedableRng};
 
@@ -212,12 +211,12 @@ mod tests {
             .flat_map(|v| [v, v, v, v, 0, 0, 0, v, 0, 0, 0, v])
             .collect();
         rgb.extend((0..3 * 1001).map(|_| rng.gen::<u8>()));
-        let paths = [LRowPath::Avx512, LRowPath::Avx2, LRowPath::Portable];
-        for path in paths.into_iter().filter(|p| p.available()) {
+        {
+            let path = crate::features::kernels::vector_path();
             for n in [rgb.len() / 3, 1024 + 15, 16, 9, 1, 0] {
                 let rgb = &rgb[..3 * n];
                 let mut out = vec![-1.0; n];
-                path.run(&lut.tab[1], rgb, &mut out);
+                crate::features::kernels::lab::l_row(&lut.tab[1], rgb, &mut out);
                 for (o, p) in out.iter().zip(rgb.chunks_exact(3)) {
                     assert_eq!(
                         o.to_bits(),

@@ -1,11 +1,11 @@
-//! L* of a row of pixels from the Lab table's Y row: the dispatch to the fastest path this CPU
-//! has ([`l_row`]); the paths give the same values.
+//! L* of a row of pixels from the Lab table's Y row ([`l_row`]), and the cube root the L*a*b*
+//! formulas share. Plain loops only: compiled for AVX2 they run faster than the hand-written
+//! AVX2 kernel they replaced (`L_mean` of a 640×480 ground band 0.58–0.63 ms against
+//! 0.79 ms, interleaved).
 
 mod portable;
-#[cfg(target_arch = "x86_64")]
-mod x86;
 
-use portable::l_row_portable;
+pub(crate) use portable::l_row_portable as l_row;
 
 pub(crate) const EPSILON: f32 = (6.0 / 29.0) * (6.0 / 29.0) * (6.0 / 29.0);
 pub(crate) const KAPPA: f32 = 841.0 / 108.0;
@@ -41,64 +41,4 @@ pub(crate) fn lab_f(t: f32) -> f32 {
     } else {
         KAPPA * t + DELTA
     }
-}
-
-#[cfg(target_arch = "x86_64")]
-use x86::{l_row_avx2, l_row_avx512};
-
-/// The ways [`l_row`] can run, the fastest first; they give the same values.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum LRowPath {
-    /// [`l_row_avx512`]: AVX-512 F, BW and VBMI (and AVX2)
-    Avx512,
-    /// [`l_row_avx2`]
-    Avx2,
-    /// [`l_row_portable`]
-    Portable,
-}
-
-impl LRowPath {
-    /// Whether this CPU can take the path.
-    pub(crate) fn available(self) -> bool {
-        #[cfg(target_arch = "x86_64")]
-        {
-            use crate::features::simd::has;
-            match self {
-                LRowPath::Avx512 => {
-                    // AVX2 too: the row's last pixels take the AVX2 path
-                    has!("avx512f") && has!("avx512bw") && has!("avx512vbmi") && has!("avx2")
-                }
-                LRowPath::Avx2 => has!("avx2"),
-                LRowPath::Portable => true,
-            }
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            self == LRowPath::Portable
-        }
-    }
-
-    /// [`l_row`] on this path; the portable one where the CPU lacks the path's features.
-    pub(crate) fn run(self, t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
-        #[cfg(target_arch = "x86_64")]
-        if self.available() {
-            match self {
-                // SAFETY: the CPU has the path's features (`available`)
-                LRowPath::Avx512 => return unsafe { l_row_avx512(t, rgb, out) },
-                // SAFETY: as above
-                LRowPath::Avx2 => return unsafe { l_row_avx2(t, rgb, out) },
-                LRowPath::Portable => {}
-            }
-        }
-        l_row_portable(t, rgb, out)
-    }
-}
-
-/// [`LabLut::l_row`] over the Y row `t` of the table, on the fastest path this CPU has.
-pub(crate) fn l_row(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
-    let path = [LRowPath::Avx512, LRowPath::Avx2]
-        .into_iter()
-        .find(|p| p.available())
-        .unwrap_or(LRowPath::Portable);
-    path.run(t, rgb, out)
 }

@@ -2,9 +2,10 @@
 
 use super::{fast_cbrt, lab_f, DELTA, EPSILON, KAPPA};
 
+crate::features::kernels::vectorised! {
 /// [`l_row`] without vector intrinsics, in blocks of 8 with the cube root taken branch-free
-/// (so the compiler can vectorise it).
-pub(super) fn l_row_portable(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
+/// (so the compiler can vectorise it; compiled for AVX2 and AVX-512 too).
+pub(crate) fn l_row_portable(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
     let (t0, t1, t2) = (&t[0], &t[1], &t[2]);
     let mut px = rgb.chunks_exact(24);
     let mut blocks = out.chunks_exact_mut(8);
@@ -31,4 +32,5 @@ pub(super) fn l_row_portable(t: &[[f32; 256]; 3], rgb: &[u8], out: &mut [f64]) {
         let y = t0[p[0] as usize] + t1[p[1] as usize] + t2[p[2] as usize];
         *o = (116.0 * lab_f(y) - 16.0) as f64;
     }
+}
 }
