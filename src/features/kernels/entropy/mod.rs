@@ -15,6 +15,12 @@
 //! `vpmadd52luq`: one operation where a shift and an add took two). The sum is the exact
 //! integer the portable path keeps incrementally, so `H = log2 n - s / n` is the same
 //! f64 operation on the same operands.
+//!
+//! Measured ratio: not on the developers' machine, which has AVX2 and no AVX-512 and cannot run
+//! these kernels. On a CPU with AVX-512 a whole 640×480 frame (`eval`, one thread) took
+//! 11.8–12.7 ms on `native` (these kernels) against 18.0 ms on `avx2` (the portable entropy
+//! compiled for AVX2): 1.4–1.5× the frame, most of it the entropy, whose portable path is 41 %
+//! of a frame's features here.
 
 use crate::features::filters::{QuantPlane, Rect};
 

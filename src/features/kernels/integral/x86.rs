@@ -1,4 +1,8 @@
 //! [`super::integral_row`] in AVX-512 registers.
+//!
+//! Measured ratio: not on the developers' machine (AVX2, no AVX-512), which runs the portable
+//! rows (6 % of a portable frame's features); kept from the AVX-512 machine's figures, where
+//! `native` ran a frame 1.4–1.5× faster than `avx2` (this kernel and the entropy's together).
 
 use super::SCAN;
 
