@@ -331,6 +331,17 @@ pub fn local_entropy_portable(
             }
         }
     }
+    // 2 side pixel updates a step (each waiting on the last when they hit one bin) against 32
+    // independent loads: the byte columns from 9×9 up (11×11: 5.3-5.5 against 6.1 ms for
+    // ent11_mean on AVX2, 5.9 against 6.4 ms portable; 5×5 was slower by them)
+    if side >= 9 && side * side <= BYTE_COUNTS_MAX && levels <= BYTE_BINS {
+        let byte_table: &[i64; 256] = match t[..256].try_into() {
+            Ok(b) => b,
+            Err(_) => unreachable!("TABLE holds at least 256 entries"),
+        };
+        by_byte_columns(plane, r, rect, byte_table, log2n, inv_n, out);
+        return;
+    }
     let (mut hist_ya, mut hist_yb) = (0usize, 0usize); // rows held in column histograms
     for y in rect.y0..rect.y1 {
         let ya = y.saturating_sub(r);
@@ -388,6 +399,110 @@ pub fn local_entropy_portable(
                     let ca = (add < w).then(|| &qt[add * h + ya..add * h + yb]);
                     slide_by_pixels(&mut win, ca, cr, &mut ncols, &mut s, up);
                 }
+            }
+            let n = ix(ncols * hy);
+            *o = (log2n[n] - s as f64 * inv_n[n]).max(0.0);
+        }
+    }
+}
+
+/// Windows of at most this many pixels keep byte counts ([`by_byte_columns`]).
+const BYTE_COUNTS_MAX: usize = 255;
+/// Levels the byte column histograms hold.
+const BYTE_BINS: usize = 32;
+
+crate::features::kernels::vectorised! {
+    /// The window histogram moved one column right by byte column histograms (`ca` entering,
+    /// `cr` leaving; 32 byte lanes), and `s = sum c log2 c` summed afresh over its bins: 32
+    /// independent table loads, where adding pixel by pixel made each update wait on the last
+    /// (compiled for AVX2 and AVX-512 too).
+    fn slide_bytes(win: &mut [u8; BYTE_BINS], ca: &[u8; BYTE_BINS], cr: &[u8; BYTE_BINS], t: &[i64; 256]) -> i64 {
+        for ((w, &a), &b) in win.iter_mut().zip(ca).zip(cr) {
+            *w = w.wrapping_add(a).wrapping_sub(b);
+        }
+        let mut acc = [0i64; 4];
+        for c4 in win.chunks_exact(4) {
+            for (a, &c) in acc.iter_mut().zip(c4) {
+                *a += t[c as usize];
+            }
+        }
+        acc.iter().sum()
+    }
+}
+
+/// [`local_entropy_portable`] for windows of at most [`BYTE_COUNTS_MAX`] pixels and at most
+/// [`BYTE_BINS`] levels (the defaults: 5×5 and 11×11, 32 levels): each column keeps its
+/// histogram over the window's rows in bytes (a 640-pixel row's columns fit in 20 KiB), moved
+/// down a row at a time; the window's moves right by a whole column entering and one leaving,
+/// and `s` is summed afresh from the table, an exact integer as on every path, so the values
+/// are the same bits.
+fn by_byte_columns(
+    plane: QuantPlane<'_>,
+    r: usize,
+    rect: Rect,
+    t: &[i64; 256],
+    log2n: &[f64; TABLE],
+    inv_n: &[f64; TABLE],
+    out: &mut [f64],
+) {
+    let QuantPlane { q, w, h, .. } = plane;
+    let ix = |c: u32| (c as usize) & (TABLE - 1);
+    let ow = rect.width();
+    let cx0 = rect.x0.saturating_sub(r);
+    let cx1 = (rect.x1 + r).min(w);
+    let mut cols = vec![[0u8; BYTE_BINS]; cx1 - cx0];
+    let zero = [0u8; BYTE_BINS];
+    let (mut held_a, mut held_b) = (0usize, 0usize);
+    for y in rect.y0..rect.y1 {
+        let ya = y.saturating_sub(r);
+        let yb = (y + r + 1).min(h);
+        let (from_a, from_b) = if y == rect.y0 {
+            (ya, ya)
+        } else {
+            (held_a, held_b)
+        };
+        for yy in from_a..ya {
+            for (c, &b) in cols.iter_mut().zip(&q[yy * w + cx0..yy * w + cx1]) {
+                c[b as usize] -= 1;
+            }
+        }
+        for yy in from_b.max(ya)..yb {
+            for (c, &b) in cols.iter_mut().zip(&q[yy * w + cx0..yy * w + cx1]) {
+                c[b as usize] += 1;
+            }
+        }
+        (held_a, held_b) = (ya, yb);
+        let hy = (yb - ya) as u32;
+        // the row's first window, from its columns
+        let xa = rect.x0.saturating_sub(r);
+        let xb = (rect.x0 + r + 1).min(w);
+        let mut win = [0u8; BYTE_BINS];
+        for c in &cols[xa - cx0..xb - cx0] {
+            for (wb, &cb) in win.iter_mut().zip(c) {
+                *wb += cb;
+            }
+        }
+        let mut s = slide_bytes(&mut win, &zero, &zero, t);
+        let mut ncols = (xb - xa) as u32;
+        let orow = &mut out[(y - rect.y0) * ow..(y - rect.y0 + 1) * ow];
+        for (i, o) in orow.iter_mut().enumerate() {
+            let x = rect.x0 + i;
+            if i > 0 {
+                let add = x + r; // column entering
+                let rem = x as isize - r as isize - 1; // column leaving
+                let ca = if add < w {
+                    &cols[add - cx0]
+                } else {
+                    ncols -= 1;
+                    &zero
+                };
+                let cr = if rem >= 0 {
+                    &cols[rem as usize - cx0]
+                } else {
+                    ncols += 1;
+                    &zero
+                };
+                s = slide_bytes(&mut win, ca, cr, t);
             }
             let n = ix(ncols * hy);
             *o = (log2n[n] - s as f64 * inv_n[n]).max(0.0);
