@@ -186,18 +186,21 @@ impl Default for CostWeights {
 /// obstacle).
 pub const MAX_TERRAIN_COST: f64 = 99.0;
 
-/// The planner's costmap from the terrain map: per cell `round(99 × Σ wₖ·badnessₖ / Σ wₖ)`
-/// over the values known there (0 best … 99 worst), −1 where none is.
-pub fn costmap(map: &TerrainMap, weights: CostWeights, stamp_ns: i64) -> OccupancyGrid {
-    let layers: Vec<MapLayer> = VtiKind::ALL
-        .iter()
-        .map(|&k| map.layer(k as usize))
-        .collect();
+/// The terrain map's three layers, in the contract's order (each taken once a frame, for the
+/// grids and the costmap alike).
+pub fn map_layers(map: &TerrainMap) -> [MapLayer; 3] {
+    VtiKind::ALL.map(|k| map.layer(k as usize))
+}
+
+/// The planner's costmap from the terrain map's [`map_layers`]: per cell
+/// `round(99 × Σ wₖ·badnessₖ / Σ wₖ)` over the values known there (0 best … 99 worst), −1
+/// where none is.
+pub fn costmap(layers: &[MapLayer; 3], weights: CostWeights, stamp_ns: i64) -> OccupancyGrid {
     let n = layers[0].values.len();
     let data = (0..n)
         .map(|i| {
             let (mut sum, mut total) = (0.0, 0.0);
-            for (k, layer) in VtiKind::ALL.iter().zip(&layers) {
+            for (k, layer) in VtiKind::ALL.iter().zip(layers) {
                 let w = weights.0.get(*k);
                 if let (Some(v), true) = (layer.values[i], w > 0.0 && w.is_finite()) {
                     sum += w * badness(*k, v);
@@ -362,21 +365,22 @@ impl Outputs {
         };
         let t = pred.stamp_ns;
         let overlays = self.params.draws_overlay(n);
+        let layers = map.map(map_layers);
         for k in VtiKind::ALL {
             if overlays {
                 let msg = overlay_message(&outcome.image, pred, k, self.params.jpeg_quality)?;
                 w.write(&overlay_topic(k), t, &msg)?;
             }
-            let g = match map {
-                Some(m) => Some(map_grid(&m.layer(k as usize), k, t)),
+            let g = match &layers {
+                Some(l) => Some(map_grid(&l[k as usize], k, t)),
                 None => grid(outcome, k, self.grid, t),
             };
             if let Some(g) = g {
                 w.write(&grid_topic(k), t, &g.encode())?;
             }
         }
-        if let Some(m) = map {
-            w.write(COSTMAP_TOPIC, t, &costmap(m, self.params.cost, t).encode())?;
+        if let Some(l) = &layers {
+            w.write(COSTMAP_TOPIC, t, &costmap(l, self.params.cost, t).encode())?;
         }
         let json = serde_json::to_string(pred).map_err(|e| out_err(Path::new("mcap"), e))?;
         w.write(PREDICTIONS_TOPIC, t, &StringMsg { data: json }.encode())?;

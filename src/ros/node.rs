@@ -12,7 +12,7 @@ use super::RosError;
 use crate::agent::checkpoint::{load_checkpoint, Checkpointer};
 use crate::agent::drive::{drive_agent, Observer};
 use crate::agent::output::{
-    badness, costmap, map_grid, overlay_message, CostWeights, OutputParams,
+    badness, costmap, map_grid, map_layers, overlay_message, CostWeights, OutputParams,
 };
 use crate::agent::run::LatencyHistogram;
 use crate::agent::{Agent, AgentError, AgentParams, FrameOutcome};
@@ -20,6 +20,7 @@ use crate::log::msg::{
     CostmapFilterInfo, DiagnosticArray, DiagnosticStatus, Header, OccupancyGrid,
     OccupancyGridUpdate, StringMsg, Time,
 };
+use crate::predict::fusion::MapLayer;
 use crate::robot::Robot;
 use crate::vti::{Vti, VtiKind};
 use ros2_client::parameters::ParameterValue;
@@ -191,9 +192,9 @@ impl Publishers {
 /// `100 − 70 × badness` (30 % on the worst ground), read with base 0 and multiplier 1
 /// ([`CostmapFilterInfo`] type 1); 0 (Nav2's "no limit") where resistance is unknown (Nav2
 /// takes −1 as invalid in a filter mask).
-pub fn speed_mask(map: &crate::predict::fusion::TerrainMap, stamp_ns: i64) -> OccupancyGrid {
-    let layer = map.layer(VtiKind::Resistance as usize);
-    let mut g = map_grid(&layer, VtiKind::Resistance, stamp_ns);
+pub fn speed_mask(layers: &[MapLayer; 3], stamp_ns: i64) -> OccupancyGrid {
+    let layer = &layers[VtiKind::Resistance as usize];
+    let mut g = map_grid(layer, VtiKind::Resistance, stamp_ns);
     for (c, v) in g.data.iter_mut().zip(&layer.values) {
         *c = match v {
             Some(v) => (100.0 - 70.0 * badness(VtiKind::Resistance, *v)).round() as i8,
@@ -294,7 +295,8 @@ impl NodeObserver<'_> {
         let Some(map) = agent.map() else {
             return Ok(());
         };
-        let cm = costmap(map, self.weights(), stamp_ns);
+        let layers = map_layers(map);
+        let cm = costmap(&layers, self.weights(), stamp_ns);
         let full_due = match &*self.last_full {
             None => true,
             Some((last, at)) => {
@@ -303,12 +305,12 @@ impl NodeObserver<'_> {
         };
         if full_due {
             self.pubs.costmap.write(cm.encode())?;
-            for (k, w) in VtiKind::ALL.iter().zip(&self.pubs.grids) {
-                w.write(map_grid(&map.layer(*k as usize), *k, stamp_ns).encode())?;
+            for ((k, w), layer) in VtiKind::ALL.iter().zip(&self.pubs.grids).zip(&layers) {
+                w.write(map_grid(layer, *k, stamp_ns).encode())?;
             }
             self.pubs
                 .speed_mask
-                .write(speed_mask(map, stamp_ns).encode())?;
+                .write(speed_mask(&layers, stamp_ns).encode())?;
             *self.current = Some(cm.clone());
             *self.last_full = Some((cm, Instant::now()));
         } else if let Some((full, _)) = self.last_full.as_ref() {
