@@ -81,48 +81,37 @@ pub fn parse_value(text: &str) -> ParameterValue {
             .filter(|s| !s.is_empty())
             .map(parse_value)
             .collect();
-        if items
+        // one kind for all the items, else strings (integers among doubles count as doubles)
+        let bools: Option<Vec<bool>> = items
             .iter()
-            .all(|v| matches!(v, ParameterValue::Boolean(_)))
-        {
-            return ParameterValue::BooleanArray(
-                items
-                    .iter()
-                    .filter_map(|v| match v {
-                        ParameterValue::Boolean(b) => Some(*b),
-                        _ => None,
-                    })
-                    .collect(),
-            );
+            .map(|v| match v {
+                ParameterValue::Boolean(b) => Some(*b),
+                _ => None,
+            })
+            .collect();
+        if let Some(b) = bools {
+            return ParameterValue::BooleanArray(b);
         }
-        if items
+        let ints: Option<Vec<i64>> = items
             .iter()
-            .all(|v| matches!(v, ParameterValue::Integer(_)))
-        {
-            return ParameterValue::IntegerArray(
-                items
-                    .iter()
-                    .filter_map(|v| match v {
-                        ParameterValue::Integer(i) => Some(*i),
-                        _ => None,
-                    })
-                    .collect(),
-            );
+            .map(|v| match v {
+                ParameterValue::Integer(i) => Some(*i),
+                _ => None,
+            })
+            .collect();
+        if let Some(i) = ints {
+            return ParameterValue::IntegerArray(i);
         }
-        if items
+        let doubles: Option<Vec<f64>> = items
             .iter()
-            .all(|v| matches!(v, ParameterValue::Integer(_) | ParameterValue::Double(_)))
-        {
-            return ParameterValue::DoubleArray(
-                items
-                    .iter()
-                    .filter_map(|v| match v {
-                        ParameterValue::Integer(i) => Some(*i as f64),
-                        ParameterValue::Double(d) => Some(*d),
-                        _ => None,
-                    })
-                    .collect(),
-            );
+            .map(|v| match v {
+                ParameterValue::Integer(i) => Some(*i as f64),
+                ParameterValue::Double(d) => Some(*d),
+                _ => None,
+            })
+            .collect();
+        if let Some(d) = doubles {
+            return ParameterValue::DoubleArray(d);
         }
         return ParameterValue::StringArray(
             inner
